@@ -1,0 +1,572 @@
+//! [`Platform`]: the scale table that turns raw counts into SI units and back.
+
+use crate::Error;
+use core::f64::consts::PI;
+
+/// How a raw field's sign relates to the API's right-handed convention (x forward, z up,
+/// counter-clockwise yaw positive).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
+pub enum Sign {
+    /// The wire value has the API's sign.
+    Same,
+    /// The wire value is the negative of the API's value.
+    Negated,
+}
+
+impl Sign {
+    /// +1.0 or -1.0.
+    #[inline]
+    pub const fn factor(self) -> f64 {
+        match self {
+            Sign::Same => 1.0,
+            Sign::Negated => -1.0,
+        }
+    }
+}
+
+/// The direction in which the CU counts yaw on the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
+pub enum WireYaw {
+    /// Clockwise positive (what the Player and Orca drivers report): the four yaw fields are
+    /// negated at the API. The default.
+    Clockwise,
+    /// Counter-clockwise positive: the wire already matches the API.
+    CounterClockwise,
+}
+
+/// The sign mapping of every yaw-like raw field: the one place where the wire's convention is
+/// turned into the API's counter-clockwise-positive one.
+///
+/// Only these four fields have a sign that the drivers disagree about; every other field is taken
+/// with its wire sign (forward positive, pitch forward positive as the CU reports it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct WireSigns {
+    /// 0x402 slot 2.
+    pub yaw_rate: Sign,
+    /// 0x404 slots 2–3.
+    pub yaw_displacement: Sign,
+    /// 0x413 slot 1.
+    pub turn_command: Sign,
+    /// 0x407 slot 1.
+    pub turn_echo: Sign,
+}
+
+impl WireSigns {
+    /// All four yaw fields mapped for the given wire convention.
+    pub const fn for_wire(yaw: WireYaw) -> Self {
+        let s = match yaw {
+            WireYaw::Clockwise => Sign::Negated,
+            WireYaw::CounterClockwise => Sign::Same,
+        };
+        Self {
+            yaw_rate: s,
+            yaw_displacement: s,
+            turn_command: s,
+            turn_echo: s,
+        }
+    }
+}
+
+impl Default for WireSigns {
+    fn default() -> Self {
+        Self::for_wire(WireYaw::Clockwise)
+    }
+}
+
+/// A physical quantity carried in a raw field, for [`Platform::to_si`] and
+/// [`Platform::to_counts_i16`] / [`Platform::to_counts_i32`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Quantity {
+    /// Pitch or roll angle, rad.
+    Angle,
+    /// Pitch or roll rate, rad/s.
+    AngularRate,
+    /// Yaw rate, rad/s (with the yaw-rate sign).
+    YawRate,
+    /// Wheel velocity, m/s.
+    WheelVelocity,
+    /// Wheel or fore/aft displacement, m.
+    Displacement,
+    /// Yaw displacement, rad (with the yaw-displacement sign).
+    YawDisplacement,
+    /// Motor torque, N·m.
+    MotorTorque,
+    /// Velocity command (0x413 slot 0, 0x407 slot 0), m/s.
+    VelocityCommand,
+    /// Turn command (0x413 slot 1), rad/s (with the turn-command sign).
+    TurnCommand,
+    /// Turn command as echoed by the CU (0x407 slot 1), rad/s (with the echo's sign).
+    TurnEcho,
+}
+
+/// Whether a conversion from SI to counts was exact up to rounding.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
+pub enum Conversion {
+    /// Rounded to the nearest count, within range.
+    InRange,
+    /// Out of range: clamped to the limit of the same sign.
+    Saturated,
+    /// NaN or ±infinity: replaced by 0.
+    NonFinite,
+}
+
+/// Counts produced from an SI value, with what happened on the way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Quantized<T> {
+    /// The counts to put on the wire.
+    pub counts: T,
+    /// Whether they are the rounded value, a saturated one, or a replaced non-finite input.
+    pub conversion: Conversion,
+}
+
+/// Rounds to nearest, ties away from zero, then saturates into `[lo, hi]`; NaN and ±inf give 0.
+///
+/// `core` has no `f64::round`, so the rounding is done on the integer part; exact for every
+/// finite input because the fractional part of an `f64` is always representable.
+#[inline]
+pub fn round_saturate(x: f64, lo: i64, hi: i64) -> (i64, Conversion) {
+    if x.is_nan() || x.is_infinite() {
+        return (0, Conversion::NonFinite);
+    }
+    if x >= hi as f64 + 0.5 {
+        return (hi, Conversion::Saturated);
+    }
+    if x <= lo as f64 - 0.5 {
+        return (lo, Conversion::Saturated);
+    }
+    // |x| < 2^63 here, so the cast truncates toward zero without saturating.
+    let t = x as i64;
+    let frac = x - t as f64;
+    let r = if frac >= 0.5 {
+        t + 1
+    } else if frac <= -0.5 {
+        t - 1
+    } else {
+        t
+    };
+    (r, Conversion::InRange)
+}
+
+/// The scale table of one robot: counts per unit of every raw field, the battery formulas, the
+/// command limits and the sign mapping of the yaw fields (PROTOCOL.md, "Scale factors").
+///
+/// Fields use the units of the manuals' tables (per degree, per revolution) so that an override
+/// can be copied from a datasheet; the conversions to SI happen in the methods. Every field is
+/// public and overridable (some RMP 50/100 firmware reports odometry about 2× off), and
+/// [`Platform::validate`] checks a hand-made table. With the `serde` feature, [`PlatformConfig`]
+/// reads a base profile plus overrides from e.g. TOML.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
+pub struct Platform {
+    /// Pitch and roll: counts per degree (7.8, thesis table 5.3).
+    pub angle_counts_per_deg: f64,
+    /// Pitch, roll and yaw rate: counts per degree/second (7.8).
+    pub angular_rate_counts_per_deg_s: f64,
+    /// Wheel velocity: counts per m/s (401 RMP 50/100, 332 RMP 200/400).
+    pub wheel_velocity_counts_per_m_s: f64,
+    /// Wheel and fore/aft displacement: counts per metre (40181, 33215).
+    pub displacement_counts_per_m: f64,
+    /// Yaw displacement: counts per revolution (117031, 112644).
+    pub yaw_displacement_counts_per_rev: f64,
+    /// Motor torque: counts per N·m (1463, 1094).
+    pub motor_torque_counts_per_nm: f64,
+    /// Servo frame counter: seconds per count (0.01).
+    pub servo_frame_s: f64,
+    /// Powerbase battery: counts per volt (volts = counts / 4).
+    pub powerbase_battery_counts_per_v: f64,
+    /// UI battery: volts at zero counts (volts = 1.4 + 0.0125 · counts).
+    pub ui_battery_offset_v: f64,
+    /// UI battery: volts per count.
+    pub ui_battery_v_per_count: f64,
+    /// Velocity command (0x413 slot 0 and its 0x407 echo): counts per m/s (401, 332).
+    pub velocity_command_counts_per_m_s: f64,
+    /// Turn command (0x413 slot 1 and its 0x407 echo): counts per rad/s (413.6755 thesis; the
+    /// RMP 200/400 value is disputed, see [`Platform::rmp200`]).
+    pub turn_command_counts_per_rad_s: f64,
+    /// Largest velocity command magnitude the CU accepts, counts (1176).
+    pub velocity_command_limit_counts: i16,
+    /// Largest turn command magnitude the CU accepts, counts (1024).
+    pub turn_command_limit_counts: i16,
+    /// Sign mapping of the yaw fields.
+    pub signs: WireSigns,
+}
+
+impl Default for Platform {
+    /// The RMP-100 ([`Platform::rmp100`]).
+    fn default() -> Self {
+        Self::rmp100()
+    }
+}
+
+impl Platform {
+    /// RMP 50/100: the thesis' table 5.3, turn command 413.6755 counts per rad/s, yaw fields
+    /// clockwise-positive on the wire.
+    pub const fn rmp100() -> Self {
+        Self {
+            angle_counts_per_deg: 7.8,
+            angular_rate_counts_per_deg_s: 7.8,
+            wheel_velocity_counts_per_m_s: 401.0,
+            displacement_counts_per_m: 40181.0,
+            yaw_displacement_counts_per_rev: 117031.0,
+            motor_torque_counts_per_nm: 1463.0,
+            servo_frame_s: 0.01,
+            powerbase_battery_counts_per_v: 4.0,
+            ui_battery_offset_v: 1.4,
+            ui_battery_v_per_count: 0.0125,
+            velocity_command_counts_per_m_s: 401.0,
+            turn_command_counts_per_rad_s: 413.6755,
+            velocity_command_limit_counts: 1176,
+            turn_command_limit_counts: 1024,
+            signs: WireSigns::for_wire(WireYaw::Clockwise),
+        }
+    }
+
+    /// RMP 200/400 per the open drivers. The turn command scale is disputed among them (7.8 per
+    /// deg/s, 1024/π per rad/s, 415 per rad/s); this profile takes 7.8 counts per deg/s
+    /// (≈ 446.9 per rad/s), the same scale as the yaw-rate feedback. A guess: override it per
+    /// robot.
+    pub const fn rmp200() -> Self {
+        Self {
+            wheel_velocity_counts_per_m_s: 332.0,
+            displacement_counts_per_m: 33215.0,
+            yaw_displacement_counts_per_rev: 112644.0,
+            motor_torque_counts_per_nm: 1094.0,
+            velocity_command_counts_per_m_s: 332.0,
+            turn_command_counts_per_rad_s: 7.8 * 180.0 / PI,
+            ..Self::rmp100()
+        }
+    }
+
+    /// Signed counts per SI unit of a quantity, the wire sign included.
+    #[inline]
+    pub fn counts_per_unit(&self, q: Quantity) -> f64 {
+        const DEG_PER_RAD: f64 = 180.0 / PI;
+        match q {
+            Quantity::Angle => self.angle_counts_per_deg * DEG_PER_RAD,
+            Quantity::AngularRate => self.angular_rate_counts_per_deg_s * DEG_PER_RAD,
+            Quantity::YawRate => {
+                self.signs.yaw_rate.factor() * self.angular_rate_counts_per_deg_s * DEG_PER_RAD
+            }
+            Quantity::WheelVelocity => self.wheel_velocity_counts_per_m_s,
+            Quantity::Displacement => self.displacement_counts_per_m,
+            Quantity::YawDisplacement => {
+                self.signs.yaw_displacement.factor() * self.yaw_displacement_counts_per_rev
+                    / (2.0 * PI)
+            }
+            Quantity::MotorTorque => self.motor_torque_counts_per_nm,
+            Quantity::VelocityCommand => self.velocity_command_counts_per_m_s,
+            Quantity::TurnCommand => {
+                self.signs.turn_command.factor() * self.turn_command_counts_per_rad_s
+            }
+            Quantity::TurnEcho => self.signs.turn_echo.factor() * self.turn_command_counts_per_rad_s,
+        }
+    }
+
+    /// Raw counts of `q` to its SI value (m, m/s, rad, rad/s, N·m).
+    #[inline]
+    pub fn to_si(&self, q: Quantity, counts: i64) -> f64 {
+        counts as f64 / self.counts_per_unit(q)
+    }
+
+    /// An SI value of `q` to 16-bit counts: round to nearest (ties away from zero), saturate to
+    /// the i16 range, NaN/±inf → 0.
+    #[inline]
+    pub fn to_counts_i16(&self, q: Quantity, si: f64) -> Quantized<i16> {
+        let (c, conversion) = round_saturate(
+            si * self.counts_per_unit(q),
+            i64::from(i16::MIN),
+            i64::from(i16::MAX),
+        );
+        Quantized {
+            counts: c as i16,
+            conversion,
+        }
+    }
+
+    /// An SI value of `q` to 32-bit integrator counts (same rules as [`Platform::to_counts_i16`]).
+    #[inline]
+    pub fn to_counts_i32(&self, q: Quantity, si: f64) -> Quantized<i32> {
+        let (c, conversion) = round_saturate(
+            si * self.counts_per_unit(q),
+            i64::from(i32::MIN),
+            i64::from(i32::MAX),
+        );
+        Quantized {
+            counts: c as i32,
+            conversion,
+        }
+    }
+
+    /// Velocity command counts for `velocity_m_s`, saturated to ±`velocity_command_limit_counts`.
+    #[inline]
+    pub fn velocity_command_counts(&self, velocity_m_s: f64) -> Quantized<i16> {
+        let lim = i64::from(self.velocity_command_limit_counts);
+        let (c, conversion) = round_saturate(
+            velocity_m_s * self.velocity_command_counts_per_m_s,
+            -lim,
+            lim,
+        );
+        Quantized {
+            counts: c as i16,
+            conversion,
+        }
+    }
+
+    /// Turn command counts for `turn_rad_s` (counter-clockwise positive), wire sign applied,
+    /// saturated to ±`turn_command_limit_counts`.
+    #[inline]
+    pub fn turn_command_counts(&self, turn_rad_s: f64) -> Quantized<i16> {
+        let lim = i64::from(self.turn_command_limit_counts);
+        let (c, conversion) = round_saturate(
+            turn_rad_s * self.counts_per_unit(Quantity::TurnCommand),
+            -lim,
+            lim,
+        );
+        Quantized {
+            counts: c as i16,
+            conversion,
+        }
+    }
+
+    /// Largest velocity command the CU accepts, m/s (≈ 2.93 m/s on the RMP-100).
+    pub fn max_velocity_command_m_s(&self) -> f64 {
+        f64::from(self.velocity_command_limit_counts) / self.velocity_command_counts_per_m_s
+    }
+
+    /// Largest turn command the CU accepts, rad/s (≈ 2.48 rad/s on the RMP-100).
+    pub fn max_turn_command_rad_s(&self) -> f64 {
+        f64::from(self.turn_command_limit_counts) / self.turn_command_counts_per_rad_s
+    }
+
+    /// UI battery counts (0x406 slot 2) to volts.
+    #[inline]
+    pub fn ui_battery_v(&self, counts: u16) -> f64 {
+        self.ui_battery_offset_v + self.ui_battery_v_per_count * f64::from(counts)
+    }
+
+    /// Volts to UI battery counts (rounded, saturated to 0..=65535).
+    pub fn ui_battery_counts(&self, volts: f64) -> Quantized<u16> {
+        let (c, conversion) = round_saturate(
+            (volts - self.ui_battery_offset_v) / self.ui_battery_v_per_count,
+            0,
+            i64::from(u16::MAX),
+        );
+        Quantized {
+            counts: c as u16,
+            conversion,
+        }
+    }
+
+    /// Powerbase battery counts (0x406 slot 3) to volts.
+    #[inline]
+    pub fn powerbase_battery_v(&self, counts: u16) -> f64 {
+        f64::from(counts) / self.powerbase_battery_counts_per_v
+    }
+
+    /// Volts to powerbase battery counts (rounded, saturated to 0..=65535).
+    pub fn powerbase_battery_counts(&self, volts: f64) -> Quantized<u16> {
+        let (c, conversion) = round_saturate(
+            volts * self.powerbase_battery_counts_per_v,
+            0,
+            i64::from(u16::MAX),
+        );
+        Quantized {
+            counts: c as u16,
+            conversion,
+        }
+    }
+
+    /// Servo frame counter to seconds (it wraps every 655.36 s; use differences).
+    #[inline]
+    pub fn servo_time_s(&self, servo_frames: u16) -> f64 {
+        f64::from(servo_frames) * self.servo_frame_s
+    }
+
+    /// Checks that every factor is finite and positive and that the command limits are positive.
+    pub fn validate(&self) -> Result<(), Error> {
+        if !self.ui_battery_offset_v.is_finite() {
+            return Err(Error::InvalidPlatform {
+                field: "ui_battery_offset_v",
+                value: self.ui_battery_offset_v,
+                reason: "must be finite",
+            });
+        }
+        let positive: [(&'static str, f64); 11] = [
+            ("angle_counts_per_deg", self.angle_counts_per_deg),
+            (
+                "angular_rate_counts_per_deg_s",
+                self.angular_rate_counts_per_deg_s,
+            ),
+            (
+                "wheel_velocity_counts_per_m_s",
+                self.wheel_velocity_counts_per_m_s,
+            ),
+            ("displacement_counts_per_m", self.displacement_counts_per_m),
+            (
+                "yaw_displacement_counts_per_rev",
+                self.yaw_displacement_counts_per_rev,
+            ),
+            ("motor_torque_counts_per_nm", self.motor_torque_counts_per_nm),
+            ("servo_frame_s", self.servo_frame_s),
+            (
+                "powerbase_battery_counts_per_v",
+                self.powerbase_battery_counts_per_v,
+            ),
+            ("ui_battery_v_per_count", self.ui_battery_v_per_count),
+            (
+                "velocity_command_counts_per_m_s",
+                self.velocity_command_counts_per_m_s,
+            ),
+            (
+                "turn_command_counts_per_rad_s",
+                self.turn_command_counts_per_rad_s,
+            ),
+        ];
+        for (field, value) in positive {
+            if !value.is_finite() {
+                return Err(Error::InvalidPlatform {
+                    field,
+                    value,
+                    reason: "must be finite",
+                });
+            }
+            if value <= 0.0 {
+                return Err(Error::InvalidPlatform {
+                    field,
+                    value,
+                    reason: "must be greater than zero",
+                });
+            }
+        }
+        for (field, value) in [
+            (
+                "velocity_command_limit_counts",
+                self.velocity_command_limit_counts,
+            ),
+            ("turn_command_limit_counts", self.turn_command_limit_counts),
+        ] {
+            if value <= 0 {
+                return Err(Error::InvalidPlatform {
+                    field,
+                    value: f64::from(value),
+                    reason: "must be between 1 and 32767",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A named base scale table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
+pub enum PlatformBase {
+    /// [`Platform::rmp100`] (also right for the RMP 50).
+    #[default]
+    Rmp100,
+    /// [`Platform::rmp200`] (also right for the RMP 400).
+    Rmp200,
+}
+
+impl PlatformBase {
+    /// The base table.
+    pub const fn platform(self) -> Platform {
+        match self {
+            PlatformBase::Rmp100 => Platform::rmp100(),
+            PlatformBase::Rmp200 => Platform::rmp200(),
+        }
+    }
+}
+
+impl core::str::FromStr for PlatformBase {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        match s {
+            "rmp100" | "rmp50" => Ok(Self::Rmp100),
+            "rmp200" | "rmp400" => Ok(Self::Rmp200),
+            _ => Err(Error::InvalidConfigSpec {
+                reason: "unknown platform (expected rmp100 or rmp200)",
+                text: crate::ShortText::new(s),
+            }),
+        }
+    }
+}
+
+/// A robot's scale table as written in a configuration file: a base profile plus overrides of any
+/// field. `wire_yaw` flips the sign mapping of all four yaw fields at once; `signs` sets them one
+/// by one (and wins over `wire_yaw`).
+///
+/// ```toml
+/// base = "rmp100"
+/// displacement_counts_per_m = 80362.0   # this robot's firmware reports odometry 2x off
+/// wire_yaw = "counter_clockwise"
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
+#[allow(missing_docs)]
+pub struct PlatformConfig {
+    /// The profile the overrides apply to.
+    pub base: PlatformBase,
+    pub angle_counts_per_deg: Option<f64>,
+    pub angular_rate_counts_per_deg_s: Option<f64>,
+    pub wheel_velocity_counts_per_m_s: Option<f64>,
+    pub displacement_counts_per_m: Option<f64>,
+    pub yaw_displacement_counts_per_rev: Option<f64>,
+    pub motor_torque_counts_per_nm: Option<f64>,
+    pub servo_frame_s: Option<f64>,
+    pub powerbase_battery_counts_per_v: Option<f64>,
+    pub ui_battery_offset_v: Option<f64>,
+    pub ui_battery_v_per_count: Option<f64>,
+    pub velocity_command_counts_per_m_s: Option<f64>,
+    pub turn_command_counts_per_rad_s: Option<f64>,
+    pub velocity_command_limit_counts: Option<i16>,
+    pub turn_command_limit_counts: Option<i16>,
+    /// The wire's yaw direction: sets all four signs.
+    pub wire_yaw: Option<WireYaw>,
+    /// Per-field signs (override `wire_yaw`).
+    pub signs: Option<WireSigns>,
+}
+
+impl PlatformConfig {
+    /// The base profile with the overrides applied, validated.
+    pub fn build(&self) -> Result<Platform, Error> {
+        let mut p = self.base.platform();
+        macro_rules! over {
+            ($($f:ident),*) => { $( if let Some(v) = self.$f { p.$f = v; } )* };
+        }
+        over!(
+            angle_counts_per_deg,
+            angular_rate_counts_per_deg_s,
+            wheel_velocity_counts_per_m_s,
+            displacement_counts_per_m,
+            yaw_displacement_counts_per_rev,
+            motor_torque_counts_per_nm,
+            servo_frame_s,
+            powerbase_battery_counts_per_v,
+            ui_battery_offset_v,
+            ui_battery_v_per_count,
+            velocity_command_counts_per_m_s,
+            turn_command_counts_per_rad_s,
+            velocity_command_limit_counts,
+            turn_command_limit_counts
+        );
+        if let Some(y) = self.wire_yaw {
+            p.signs = WireSigns::for_wire(y);
+        }
+        if let Some(s) = self.signs {
+            p.signs = s;
+        }
+        p.validate()?;
+        Ok(p)
+    }
+}
