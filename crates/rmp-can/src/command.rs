@@ -311,15 +311,17 @@ impl core::fmt::Display for ConfigCommand {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         for c in self.name().chars() {
             let mut buf = [0u8; 4];
-            f.write_str(if c == '_' { "-" } else { c.encode_utf8(&mut buf) })?;
+            f.write_str(if c == '_' {
+                "-"
+            } else {
+                c.encode_utf8(&mut buf)
+            })?;
         }
         match self {
             ConfigCommand::None => Ok(()),
             ConfigCommand::GainSchedule(g) => write!(f, "={}", g.name()),
             ConfigCommand::BalanceLockout(BalanceLockout::Allowed) => f.write_str("=allowed"),
-            ConfigCommand::BalanceLockout(BalanceLockout::LockedOut) => {
-                f.write_str("=locked-out")
-            }
+            ConfigCommand::BalanceLockout(BalanceLockout::LockedOut) => f.write_str("=locked-out"),
             ConfigCommand::OperationalMode(ModeRequest::Tractor) => f.write_str("=tractor"),
             ConfigCommand::OperationalMode(ModeRequest::Balance) => f.write_str("=balance"),
             ConfigCommand::OperationalMode(ModeRequest::PowerDown) => f.write_str("=power-down"),
@@ -332,7 +334,13 @@ impl core::fmt::Display for ConfigCommand {
 fn name_eq(a: &str, b: &str) -> bool {
     a.len() == b.len()
         && a.bytes().zip(b.bytes()).all(|(x, y)| {
-            let norm = |c: u8| if c == b'-' { b'_' } else { c.to_ascii_lowercase() };
+            let norm = |c: u8| {
+                if c == b'-' {
+                    b'_'
+                } else {
+                    c.to_ascii_lowercase()
+                }
+            };
             norm(x) == norm(y)
         })
 }
@@ -365,9 +373,7 @@ impl core::str::FromStr for ConfigCommand {
             None => (text.trim(), None),
         };
         let need = || value.ok_or(bad("needs a value: name=value"));
-        let number = |range_reason| {
-            need().and_then(|v| parse_u16(v).ok_or(bad(range_reason)))
-        };
+        let number = |range_reason| need().and_then(|v| parse_u16(v).ok_or(bad(range_reason)));
         let from = |id: u16, v: u16| {
             ConfigCommand::from_parts(id, v).map_err(|_| bad("value out of range"))
         };
@@ -424,7 +430,9 @@ impl core::str::FromStr for ConfigCommand {
                     return Ok(ConfigCommand::OperationalMode(m));
                 }
             }
-            return Err(bad("operational mode must be tractor, balance or power-down"));
+            return Err(bad(
+                "operational mode must be tractor, balance or power-down",
+            ));
         }
         if name_eq(name, "reset_integrators") {
             let v = need()?;

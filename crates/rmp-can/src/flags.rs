@@ -124,8 +124,9 @@ mod serde_impls {
     impl<'de> Deserialize<'de> for ResetIntegrators {
         fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
             let v = u16::deserialize(d)?;
-            ResetIntegrators::from_bits(v)
-                .ok_or_else(|| serde::de::Error::custom("reset-integrators mask has bits above 0x0F"))
+            ResetIntegrators::from_bits(v).ok_or_else(|| {
+                serde::de::Error::custom("reset-integrators mask has bits above 0x0F")
+            })
         }
     }
 }

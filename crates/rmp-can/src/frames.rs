@@ -107,7 +107,12 @@ impl RmpMessage for SetStart {
     const NAME: &'static str = "set_start";
     fn from_payload(p: &[u8; 8]) -> Result<Self, Error> {
         Ok(Self {
-            raw: [slot_u16(p, 0), slot_u16(p, 1), slot_u16(p, 2), slot_u16(p, 3)],
+            raw: [
+                slot_u16(p, 0),
+                slot_u16(p, 1),
+                slot_u16(p, 2),
+                slot_u16(p, 3),
+            ],
         })
     }
     fn to_payload(&self) -> [u8; 8] {
@@ -207,7 +212,10 @@ impl RmpMessage for WheelVelocityYawRate {
 impl WheelVelocityYawRate {
     /// Left wheel velocity, m/s.
     pub fn left_wheel_velocity_m_s(&self, p: &Platform) -> f64 {
-        p.to_si(Quantity::WheelVelocity, self.left_wheel_velocity_counts.into())
+        p.to_si(
+            Quantity::WheelVelocity,
+            self.left_wheel_velocity_counts.into(),
+        )
     }
     /// Right wheel velocity, m/s.
     pub fn right_wheel_velocity_m_s(&self, p: &Platform) -> f64 {
@@ -481,7 +489,10 @@ impl RmpMessage for CommandEcho {
 impl CommandEcho {
     /// Velocity command as received, m/s.
     pub fn velocity_command_m_s(&self, p: &Platform) -> f64 {
-        p.to_si(Quantity::VelocityCommand, self.velocity_command_counts.into())
+        p.to_si(
+            Quantity::VelocityCommand,
+            self.velocity_command_counts.into(),
+        )
     }
     /// Turn command as received, rad/s, counter-clockwise positive.
     pub fn turn_command_rad_s(&self, p: &Platform) -> f64 {
@@ -551,9 +562,8 @@ impl CuStatus {
     }
     /// Any safety shutdown bit set.
     pub const fn safety_shutdown(&self) -> bool {
-        self.status_word1.intersects(
-            StatusWord1::SAFETY_SHUTDOWN_1.union(StatusWord1::SAFETY_SHUTDOWN_2),
-        )
+        self.status_word1
+            .intersects(StatusWord1::SAFETY_SHUTDOWN_1.union(StatusWord1::SAFETY_SHUTDOWN_2))
     }
 }
 
@@ -571,7 +581,12 @@ impl RmpMessage for UiHeartbeat {
     const NAME: &'static str = "ui_heartbeat";
     fn from_payload(p: &[u8; 8]) -> Result<Self, Error> {
         Ok(Self {
-            raw: [slot_u16(p, 0), slot_u16(p, 1), slot_u16(p, 2), slot_u16(p, 3)],
+            raw: [
+                slot_u16(p, 0),
+                slot_u16(p, 1),
+                slot_u16(p, 2),
+                slot_u16(p, 3),
+            ],
         })
     }
     fn to_payload(&self) -> [u8; 8] {

@@ -126,15 +126,32 @@ pub struct Quantized<T> {
     pub conversion: Conversion,
 }
 
-/// Rounds to nearest, ties away from zero, then saturates into `[lo, hi]`; NaN and ±inf give 0.
+/// Rounds to nearest, ties away from zero, then saturates into `[lo, hi]`; NaN and ±inf give 0
+/// ([`Conversion::NonFinite`]).
 ///
 /// `core` has no `f64::round`, so the rounding is done on the integer part; exact for every
 /// finite input because the fractional part of an `f64` is always representable.
 #[inline]
 pub fn round_saturate(x: f64, lo: i64, hi: i64) -> (i64, Conversion) {
-    if x.is_nan() || x.is_infinite() {
+    if !x.is_finite() {
         return (0, Conversion::NonFinite);
     }
+    saturating_round(x, lo, hi)
+}
+
+/// `si · counts_per_unit` rounded and saturated. A non-finite `si` gives 0; a finite `si` whose
+/// product overflows to ±inf saturates with its sign (it is a huge value, not a missing one).
+#[inline]
+fn quantize(si: f64, counts_per_unit: f64, lo: i64, hi: i64) -> (i64, Conversion) {
+    let x = si * counts_per_unit;
+    if !si.is_finite() || x.is_nan() {
+        return (0, Conversion::NonFinite);
+    }
+    saturating_round(x, lo, hi)
+}
+
+#[inline]
+fn saturating_round(x: f64, lo: i64, hi: i64) -> (i64, Conversion) {
     if x >= hi as f64 + 0.5 {
         return (hi, Conversion::Saturated);
     }
@@ -266,7 +283,9 @@ impl Platform {
             Quantity::TurnCommand => {
                 self.signs.turn_command.factor() * self.turn_command_counts_per_rad_s
             }
-            Quantity::TurnEcho => self.signs.turn_echo.factor() * self.turn_command_counts_per_rad_s,
+            Quantity::TurnEcho => {
+                self.signs.turn_echo.factor() * self.turn_command_counts_per_rad_s
+            }
         }
     }
 
@@ -280,8 +299,9 @@ impl Platform {
     /// the i16 range, NaN/±inf → 0.
     #[inline]
     pub fn to_counts_i16(&self, q: Quantity, si: f64) -> Quantized<i16> {
-        let (c, conversion) = round_saturate(
-            si * self.counts_per_unit(q),
+        let (c, conversion) = quantize(
+            si,
+            self.counts_per_unit(q),
             i64::from(i16::MIN),
             i64::from(i16::MAX),
         );
@@ -294,8 +314,9 @@ impl Platform {
     /// An SI value of `q` to 32-bit integrator counts (same rules as [`Platform::to_counts_i16`]).
     #[inline]
     pub fn to_counts_i32(&self, q: Quantity, si: f64) -> Quantized<i32> {
-        let (c, conversion) = round_saturate(
-            si * self.counts_per_unit(q),
+        let (c, conversion) = quantize(
+            si,
+            self.counts_per_unit(q),
             i64::from(i32::MIN),
             i64::from(i32::MAX),
         );
@@ -309,8 +330,9 @@ impl Platform {
     #[inline]
     pub fn velocity_command_counts(&self, velocity_m_s: f64) -> Quantized<i16> {
         let lim = i64::from(self.velocity_command_limit_counts);
-        let (c, conversion) = round_saturate(
-            velocity_m_s * self.velocity_command_counts_per_m_s,
+        let (c, conversion) = quantize(
+            velocity_m_s,
+            self.velocity_command_counts_per_m_s,
             -lim,
             lim,
         );
@@ -325,8 +347,9 @@ impl Platform {
     #[inline]
     pub fn turn_command_counts(&self, turn_rad_s: f64) -> Quantized<i16> {
         let lim = i64::from(self.turn_command_limit_counts);
-        let (c, conversion) = round_saturate(
-            turn_rad_s * self.counts_per_unit(Quantity::TurnCommand),
+        let (c, conversion) = quantize(
+            turn_rad_s,
+            self.counts_per_unit(Quantity::TurnCommand),
             -lim,
             lim,
         );
@@ -354,8 +377,9 @@ impl Platform {
 
     /// Volts to UI battery counts (rounded, saturated to 0..=65535).
     pub fn ui_battery_counts(&self, volts: f64) -> Quantized<u16> {
-        let (c, conversion) = round_saturate(
-            (volts - self.ui_battery_offset_v) / self.ui_battery_v_per_count,
+        let (c, conversion) = quantize(
+            volts - self.ui_battery_offset_v,
+            1.0 / self.ui_battery_v_per_count,
             0,
             i64::from(u16::MAX),
         );
@@ -373,8 +397,9 @@ impl Platform {
 
     /// Volts to powerbase battery counts (rounded, saturated to 0..=65535).
     pub fn powerbase_battery_counts(&self, volts: f64) -> Quantized<u16> {
-        let (c, conversion) = round_saturate(
-            volts * self.powerbase_battery_counts_per_v,
+        let (c, conversion) = quantize(
+            volts,
+            self.powerbase_battery_counts_per_v,
             0,
             i64::from(u16::MAX),
         );
@@ -414,7 +439,10 @@ impl Platform {
                 "yaw_displacement_counts_per_rev",
                 self.yaw_displacement_counts_per_rev,
             ),
-            ("motor_torque_counts_per_nm", self.motor_torque_counts_per_nm),
+            (
+                "motor_torque_counts_per_nm",
+                self.motor_torque_counts_per_nm,
+            ),
             ("servo_frame_s", self.servo_frame_s),
             (
                 "powerbase_battery_counts_per_v",

@@ -40,7 +40,10 @@ pub mod id {
 /// that whatever arrived can be reported.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-#[cfg_attr(feature = "serde", serde(try_from = "RawFrameRepr", into = "RawFrameRepr"))]
+#[cfg_attr(
+    feature = "serde",
+    serde(try_from = "RawFrameRepr", into = "RawFrameRepr")
+)]
 pub struct RawFrame {
     id: u16,
     dlc: u8,
