@@ -1,0 +1,155 @@
+//! The test side of the bus: raw SocketCAN sockets that watch, inject and flood.
+//!
+//! These are the "third processes" of the HIL tests: a monitor that records every frame with its
+//! receive time, an injector of error frames and malformed frames, and a flooder. They use the
+//! socketcan crate like the runtime does, so they exercise the same kernel paths.
+
+use std::io;
+use std::time::{Duration, Instant};
+
+use socketcan::{
+    CanDataFrame, CanErrorFrame, CanFrame, CanSocket, EmbeddedFrame, Frame, Socket, SocketOptions,
+    StandardId,
+};
+
+/// `ARPHRD_CAN`, the link type a CAN interface shows in `/sys/class/net/IF/type`.
+const ARPHRD_CAN: u32 = 280;
+
+/// Checks that `bus` is an up CAN interface that a raw CAN socket can bind to.
+pub fn interface_ready(bus: &str) -> Result<(), String> {
+    let sys = format!("/sys/class/net/{bus}");
+    let link_type = std::fs::read_to_string(format!("{sys}/type"))
+        .map_err(|_| format!("no network interface {bus}"))?;
+    if link_type.trim().parse::<u32>() != Ok(ARPHRD_CAN) {
+        return Err(format!(
+            "{bus} is not a CAN interface (type {})",
+            link_type.trim()
+        ));
+    }
+    let flags = std::fs::read_to_string(format!("{sys}/flags")).unwrap_or_default();
+    let flags = u32::from_str_radix(flags.trim().trim_start_matches("0x"), 16).unwrap_or(0);
+    if flags & 1 == 0 {
+        return Err(format!("{bus} is down (ip link set {bus} up)"));
+    }
+    CanSocket::open(bus)
+        .map(drop)
+        .map_err(|e| format!("cannot open a raw CAN socket on {bus}: {e}"))
+}
+
+/// Opens a raw CAN socket on `bus` that receives every data frame and, when `errors`, every
+/// error frame too.
+pub fn open(bus: &str, errors: bool) -> io::Result<CanSocket> {
+    let sock = CanSocket::open(bus)?;
+    sock.set_filter_accept_all()?;
+    if errors {
+        sock.set_error_filter_accept_all()?;
+    }
+    Ok(sock)
+}
+
+/// A standard-id data frame; panics only on test-authoring mistakes (id > 0x7FF, > 8 bytes).
+pub fn data_frame(id: u16, data: &[u8]) -> CanFrame {
+    let id = StandardId::new(id).unwrap_or_else(|| panic!("id {id:#x} is not an 11-bit id"));
+    CanFrame::Data(
+        CanDataFrame::new(id, data)
+            .unwrap_or_else(|| panic!("{} bytes do not fit a CAN frame", data.len())),
+    )
+}
+
+/// A data frame whose DLC says `dlc` bytes while the payload buffer keeps all 8: a frame that is
+/// well-formed for the kernel but of the wrong length for an RMP id.
+pub fn frame_with_dlc(id: u16, dlc: u8, data: [u8; 8]) -> CanFrame {
+    let mut raw: libc::can_frame = unsafe { std::mem::zeroed() };
+    raw.can_id = u32::from(id & 0x7FF);
+    raw.can_dlc = dlc.min(8);
+    raw.data = data;
+    CanFrame::from(raw)
+}
+
+/// An error frame with the given `CAN_ERR_*` class bits in its id (`CAN_ERR_FLAG` is added) and
+/// data bytes, as a driver reports a bus error; on vcan any raw socket can send one.
+pub fn error_frame(class: u32, data: &[u8]) -> CanFrame {
+    CanFrame::Error(
+        CanErrorFrame::new_error(class, data)
+            .unwrap_or_else(|e| panic!("error frame {class:#x}: {e}")),
+    )
+}
+
+/// One frame seen on the bus and when (monotonic, relative to the recorder's start).
+#[derive(Debug, Clone)]
+pub struct Seen {
+    /// Receive time since the recorder started.
+    pub t: Duration,
+    /// The frame.
+    pub frame: CanFrame,
+}
+
+impl Seen {
+    /// The 11-bit id of a data frame, `None` for error and remote frames.
+    pub fn data_id(&self) -> Option<u16> {
+        match &self.frame {
+            CanFrame::Data(f) => Some((f.raw_id() & 0x7FF) as u16),
+            _ => None,
+        }
+    }
+
+    /// The payload of a data frame (empty for others).
+    pub fn data(&self) -> &[u8] {
+        match &self.frame {
+            CanFrame::Data(f) => f.data(),
+            _ => &[],
+        }
+    }
+}
+
+/// Reads every frame from `sock` until `deadline` passes or `stop` returns true.
+pub fn record_until(
+    sock: &CanSocket,
+    start: Instant,
+    deadline: Instant,
+    mut stop: impl FnMut(&Seen) -> bool,
+) -> io::Result<Vec<Seen>> {
+    let mut seen = Vec::new();
+    loop {
+        let now = Instant::now();
+        if now >= deadline {
+            return Ok(seen);
+        }
+        let wait = (deadline - now).min(Duration::from_millis(50));
+        match sock.read_frame_timeout(wait) {
+            Ok(frame) => {
+                let s = Seen {
+                    t: start.elapsed(),
+                    frame,
+                };
+                let done = stop(&s);
+                seen.push(s);
+                if done {
+                    return Ok(seen);
+                }
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// Reads one frame within `timeout`, or `None`.
+pub fn read_within(sock: &CanSocket, timeout: Duration) -> io::Result<Option<CanFrame>> {
+    match sock.read_frame_timeout(timeout) {
+        Ok(f) => Ok(Some(f)),
+        Err(e)
+            if matches!(
+                e.kind(),
+                io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+            ) =>
+        {
+            Ok(None)
+        }
+        Err(e) => Err(e),
+    }
+}
