@@ -1,1 +1,36 @@
-//! rmp-control
+//! # rmp-control — the thesis' controllers for the Segway RMP-100
+//!
+//! Self-balance mode (the RMP balances itself; the robot is a unicycle commanded in (v_c, ω_c)):
+//! - [`unicycle::oriolo`]: Oriolo et al. dynamic feedback linearisation (3.8) — posture
+//!   regulator (3.9) with A1/A2, an ε → 0 guard and a final heading alignment; tracker (3.19).
+//! - [`unicycle::tanner`]: Tanner–Kyriakopoulos kinematic law (3.13)–(3.14) with a backstepping
+//!   layer (3.15)–(3.16) derived in its module docs.
+//! - [`trajectory`]: references (3.1)–(3.3): circle, figure-eight, line, waypoint spline, checked
+//!   against the platform limits.
+//!
+//! Common pieces: the [`controller::Controller`] trait, [`observation::Observation`] and
+//! [`observation::VelocityCommand`], the [`safety::SafetyFilter`], the [`factory`] that builds a
+//! controller from its kebab-case name and TOML config, and the Riccati solvers of
+//! [`riccati`].
+//!
+//! ## Room
+//! This crate owns control laws, references, gain design and the safety filter. It is sans-IO:
+//! no clocks, files, sockets or threads (the MPC's solver time limit is handed in by the
+//! executor); controllers are deterministic and allocate nothing per step. It never encodes
+//! CAN frames (rmp-can), models the plant (rmp-model) or runs the loop (rmp-cli).
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod config;
+pub mod controller;
+pub mod factory;
+pub mod observation;
+pub mod riccati;
+pub mod safety;
+pub mod trajectory;
+pub mod unicycle;
+
+pub use config::ConfigError;
+pub use controller::{ControlFault, Controller, ControllerEvent, Signal};
+pub use observation::{Observation, VelocityCommand};
+pub use safety::{CommandLimits, Filtered, SafetyFault, SafetyFilter};

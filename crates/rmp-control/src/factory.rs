@@ -1,0 +1,104 @@
+//! Build any controller from its kebab-case name and a TOML config (the executor's
+//! `rmp run --controller NAME [--controller-config FILE]`).
+//!
+//! The TOML text holds the fields of that controller's config struct at the top level; every
+//! field is optional (defaults are the thesis' gains) and unknown fields are rejected, so a typo
+//! is an error that names the key. Tractor-mode controllers are designed for the robot's
+//! [`Parameters`] at build time (Riccati solve, linearisation).
+
+use rmp_model::Parameters;
+use serde::de::DeserializeOwned;
+
+use crate::config::ConfigError;
+use crate::controller::Controller;
+use crate::unicycle::oriolo::{
+    OrioloRegulator, OrioloRegulatorConfig, OrioloTracker, OrioloTrackerConfig,
+};
+use crate::unicycle::tanner::{TannerRegulator, TannerRegulatorConfig};
+
+/// Every name [`build`] accepts.
+pub const CONTROLLER_NAMES: &[&str] = &["oriolo-regulator", "tanner-regulator", "oriolo-tracker"];
+
+fn parse<T: DeserializeOwned + Default>(
+    name: &str,
+    toml_text: Option<&str>,
+) -> Result<T, ConfigError> {
+    match toml_text {
+        None => Ok(T::default()),
+        Some(text) => toml::from_str(text).map_err(|e| ConfigError::Parse {
+            what: name.to_string(),
+            message: e.to_string(),
+        }),
+    }
+}
+
+/// Build the controller called `name` from an optional TOML config, for the robot `params`.
+pub fn build(
+    name: &str,
+    toml_text: Option<&str>,
+    params: &Parameters,
+) -> Result<Box<dyn Controller>, ConfigError> {
+    let _ = params;
+    let within = |e: ConfigError| e.within(name);
+    match name {
+        "oriolo-regulator" => {
+            let cfg: OrioloRegulatorConfig = parse(name, toml_text)?;
+            Ok(Box::new(OrioloRegulator::new(cfg).map_err(within)?))
+        }
+        "tanner-regulator" => {
+            let cfg: TannerRegulatorConfig = parse(name, toml_text)?;
+            Ok(Box::new(TannerRegulator::new(cfg).map_err(within)?))
+        }
+        "oriolo-tracker" => {
+            let cfg: OrioloTrackerConfig = parse(name, toml_text)?;
+            Ok(Box::new(OrioloTracker::new(cfg).map_err(within)?))
+        }
+        other => Err(ConfigError::UnknownController(other.to_string())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builds_every_name_with_defaults() {
+        let p = Parameters::rmp100();
+        for name in CONTROLLER_NAMES {
+            let c = build(name, None, &p).unwrap();
+            assert_eq!(c.name(), *name);
+            let c = build(name, Some(""), &p).unwrap();
+            assert_eq!(c.name(), *name);
+        }
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let p = Parameters::rmp100();
+        let err = build("oriolo-regulator", Some("kp1 = -1.0"), &p)
+            .err()
+            .expect("must fail");
+        assert!(err.to_string().contains("oriolo-regulator.kp1"), "{err}");
+        let err = build("oriolo-regulator", Some("kd2 = 0.5"), &p)
+            .err()
+            .expect("must fail");
+        assert!(
+            err.to_string().contains("kd2") && err.to_string().contains("A1"),
+            "{err}"
+        );
+        let err = build("tanner-regulator", Some("kv_typo = 1.0"), &p)
+            .err()
+            .expect("must fail");
+        assert!(err.to_string().contains("kv_typo"), "{err}");
+        let err = build(
+            "oriolo-tracker",
+            Some("[trajectory]\nkind = \"circle\"\nangular_rate_rad_s = 4.0"),
+            &p,
+        )
+        .err()
+        .expect("must fail");
+        assert!(err.to_string().contains("trajectory"), "{err}");
+        let err = build("no-such", None, &p).err().expect("must fail");
+        assert!(err.to_string().contains("no-such"), "{err}");
+    }
+}

@@ -1,0 +1,756 @@
+//! Reference trajectories for the unicycle trackers (thesis §3.1.2).
+//!
+//! A trajectory is a twice-differentiable path p_d(t) = (x_d(t), y_d(t)); the unicycle
+//! reference follows from it by
+//! - (3.1) v_d = √(ẋ_d² + ẏ_d²),
+//! - (3.2) θ_d = atan2(ẏ_d, ẋ_d),
+//! - (3.3) ω_d = (ÿ_d ẋ_d − ẍ_d ẏ_d)/(ẋ_d² + ẏ_d²) (the thesis prints ÿ_d ẋ_d − ẋ_d ÿ_d, a
+//!   typo: the numerator is the planar cross product of velocity and acceleration).
+//!
+//! Four shapes: the thesis' circle x_d = c sin ω₀t, y_d = c(1 − cos ω₀t) (§6.2.1, c = 1 m,
+//! ω₀ = 2π/15 rad/s), a figure-eight (lemniscate of Gerono), a straight line at constant speed,
+//! and a C² cubic spline in time through user waypoints (clamped: it starts and ends at rest).
+//! Every trajectory is checked against the platform's [`CommandLimits`] before a run
+//! ([`Trajectory::check_limits`]): speed, yaw rate, and their rates of change.
+
+use core::f64::consts::PI;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ConfigError, finite, positive};
+use crate::safety::CommandLimits;
+
+/// The reference at one instant: position and its first three derivatives, and the unicycle
+/// reference (3.1)–(3.3) derived from them.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ReferenceSample {
+    /// x_d (m).
+    pub x_m: f64,
+    /// y_d (m).
+    pub y_m: f64,
+    /// ẋ_d (m/s).
+    pub vx_m_s: f64,
+    /// ẏ_d (m/s).
+    pub vy_m_s: f64,
+    /// ẍ_d (m/s²).
+    pub ax_m_s2: f64,
+    /// ÿ_d (m/s²).
+    pub ay_m_s2: f64,
+    /// x⃛_d (m/s³).
+    pub jx_m_s3: f64,
+    /// y⃛_d (m/s³).
+    pub jy_m_s3: f64,
+    /// θ_d, (3.2) (rad, in (−π, π]).
+    pub theta_rad: f64,
+    /// v_d, (3.1) (m/s, ≥ 0).
+    pub v_m_s: f64,
+    /// ω_d, (3.3) (rad/s; 0 where v_d = 0).
+    pub omega_rad_s: f64,
+    /// dv_d/dt (m/s²).
+    pub v_dot_m_s2: f64,
+    /// dω_d/dt (rad/s²).
+    pub omega_dot_rad_s2: f64,
+}
+
+/// Speeds below this are treated as "at rest" (heading taken from a neighbouring instant).
+const REST_SPEED_M_S: f64 = 1e-9;
+
+impl ReferenceSample {
+    /// Fill the derived unicycle quantities (3.1)–(3.3) from the path derivatives.
+    fn from_derivatives(p: [f64; 2], v: [f64; 2], a: [f64; 2], j: [f64; 2]) -> Self {
+        let speed2 = v[0] * v[0] + v[1] * v[1];
+        let speed = speed2.sqrt();
+        let (theta, omega, v_dot, omega_dot) = if speed > REST_SPEED_M_S {
+            let cross_va = v[0] * a[1] - v[1] * a[0];
+            let omega = cross_va / speed2;
+            let v_dot = (v[0] * a[0] + v[1] * a[1]) / speed;
+            let cross_vj = v[0] * j[1] - v[1] * j[0];
+            let omega_dot = cross_vj / speed2 - 2.0 * omega * v_dot / speed;
+            (v[1].atan2(v[0]), omega, v_dot, omega_dot)
+        } else {
+            // At rest the heading is the direction of the acceleration (starting from rest).
+            let a_norm = (a[0] * a[0] + a[1] * a[1]).sqrt();
+            let theta = if a_norm > 0.0 { a[1].atan2(a[0]) } else { 0.0 };
+            (theta, 0.0, a_norm, 0.0)
+        };
+        Self {
+            x_m: p[0],
+            y_m: p[1],
+            vx_m_s: v[0],
+            vy_m_s: v[1],
+            ax_m_s2: a[0],
+            ay_m_s2: a[1],
+            jx_m_s3: j[0],
+            jy_m_s3: j[1],
+            theta_rad: theta,
+            v_m_s: speed,
+            omega_rad_s: omega,
+            v_dot_m_s2: v_dot,
+            omega_dot_rad_s2: omega_dot,
+        }
+    }
+}
+
+/// One waypoint of a spline trajectory: where to be and when.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Waypoint {
+    /// Time since the start of the run (s).
+    pub t_s: f64,
+    /// x (m).
+    pub x_m: f64,
+    /// y (m).
+    pub y_m: f64,
+}
+
+/// A trajectory as written in a config file (`kind = "circle" | "figure-eight" | "line" |
+/// "spline"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum TrajectoryConfig {
+    /// x_d = x₀ + c sin(ω₀t), y_d = y₀ + c(1 − cos ω₀t): a circle through (x₀, y₀), starting
+    /// along +x, counter-clockwise for ω₀ > 0 (thesis §6.2.1).
+    Circle {
+        /// c (m). Thesis: 1.0.
+        #[serde(default = "default_radius")]
+        radius_m: f64,
+        /// ω₀ (rad/s). Thesis: 2π/15.
+        #[serde(default = "default_rate")]
+        angular_rate_rad_s: f64,
+        /// Start point x₀ (m).
+        #[serde(default)]
+        start_x_m: f64,
+        /// Start point y₀ (m).
+        #[serde(default)]
+        start_y_m: f64,
+        /// Run length checked against the limits (s).
+        #[serde(default = "default_duration")]
+        duration_s: f64,
+    },
+    /// Lemniscate of Gerono x_d = a sin(ωt), y_d = (a/2) sin(2ωt), through the origin.
+    FigureEight {
+        /// a (m).
+        #[serde(default = "default_radius")]
+        amplitude_m: f64,
+        /// Period of one full eight (s), ω = 2π/period.
+        #[serde(default = "default_eight_period")]
+        period_s: f64,
+        /// Run length checked against the limits (s).
+        #[serde(default = "default_duration")]
+        duration_s: f64,
+    },
+    /// Constant-speed straight line from (x₀, y₀) along heading ψ.
+    Line {
+        /// x₀ (m).
+        #[serde(default)]
+        start_x_m: f64,
+        /// y₀ (m).
+        #[serde(default)]
+        start_y_m: f64,
+        /// ψ (rad).
+        #[serde(default)]
+        heading_rad: f64,
+        /// Speed along the line (m/s, > 0).
+        #[serde(default = "default_line_speed")]
+        speed_m_s: f64,
+        /// Run length checked against the limits (s).
+        #[serde(default = "default_duration")]
+        duration_s: f64,
+    },
+    /// C² cubic spline in time through the waypoints, at rest at the first and last one; the
+    /// reference holds the last waypoint afterwards.
+    Spline {
+        /// At least two waypoints with strictly increasing times.
+        waypoints: Vec<Waypoint>,
+    },
+}
+
+fn default_radius() -> f64 {
+    1.0
+}
+fn default_rate() -> f64 {
+    2.0 * PI / 15.0
+}
+fn default_duration() -> f64 {
+    60.0
+}
+fn default_eight_period() -> f64 {
+    30.0
+}
+fn default_line_speed() -> f64 {
+    0.5
+}
+
+impl Default for TrajectoryConfig {
+    /// The thesis' circle (§6.2.1): c = 1 m, ω₀ = 2π/15 rad/s, 60 s.
+    fn default() -> Self {
+        Self::Circle {
+            radius_m: default_radius(),
+            angular_rate_rad_s: default_rate(),
+            start_x_m: 0.0,
+            start_y_m: 0.0,
+            duration_s: default_duration(),
+        }
+    }
+}
+
+/// Why a trajectory cannot be run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrajectoryError {
+    /// The reference needs more than the platform can do.
+    #[error("{quantity} reaches {value:.4} at t = {time_s:.3} s, above the limit {limit}")]
+    ExceedsLimit {
+        /// Which quantity (`v_d`, `omega_d`, `dv_d/dt`, `domega_d/dt`).
+        quantity: &'static str,
+        /// Its largest magnitude.
+        value: f64,
+        /// The limit.
+        limit: f64,
+        /// When it peaks (s since start).
+        time_s: f64,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Spline1 {
+    t: Vec<f64>,
+    y: Vec<f64>,
+    m: Vec<f64>, // second derivatives at knots
+}
+
+impl Spline1 {
+    /// Clamped cubic spline with zero end slopes.
+    fn clamped(t: &[f64], y: &[f64]) -> Self {
+        let n = t.len();
+        let h: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+        // Tridiagonal system for the knot second derivatives M_0..M_{n-1}.
+        let mut sub = vec![0.0; n];
+        let mut diag = vec![0.0; n];
+        let mut sup = vec![0.0; n];
+        let mut rhs = vec![0.0; n];
+        diag[0] = 2.0 * h[0];
+        sup[0] = h[0];
+        rhs[0] = 6.0 * ((y[1] - y[0]) / h[0]);
+        for i in 1..n - 1 {
+            sub[i] = h[i - 1];
+            diag[i] = 2.0 * (h[i - 1] + h[i]);
+            sup[i] = h[i];
+            rhs[i] = 6.0 * ((y[i + 1] - y[i]) / h[i] - (y[i] - y[i - 1]) / h[i - 1]);
+        }
+        sub[n - 1] = h[n - 2];
+        diag[n - 1] = 2.0 * h[n - 2];
+        rhs[n - 1] = 6.0 * (-(y[n - 1] - y[n - 2]) / h[n - 2]);
+        // Thomas algorithm (diagonally dominant: stable).
+        for i in 1..n {
+            let w = sub[i] / diag[i - 1];
+            diag[i] -= w * sup[i - 1];
+            rhs[i] -= w * rhs[i - 1];
+        }
+        let mut m = vec![0.0; n];
+        m[n - 1] = rhs[n - 1] / diag[n - 1];
+        for i in (0..n - 1).rev() {
+            m[i] = (rhs[i] - sup[i] * m[i + 1]) / diag[i];
+        }
+        Self {
+            t: t.to_vec(),
+            y: y.to_vec(),
+            m,
+        }
+    }
+
+    /// Value and first three derivatives at time `t` (held constant outside the knots).
+    fn eval(&self, t: f64) -> [f64; 4] {
+        let n = self.t.len();
+        if t <= self.t[0] {
+            return [self.y[0], 0.0, 0.0, 0.0];
+        }
+        if t >= self.t[n - 1] {
+            return [self.y[n - 1], 0.0, 0.0, 0.0];
+        }
+        // Segment i with t_i <= t < t_{i+1}.
+        let i = match self.t.binary_search_by(|probe| probe.total_cmp(&t)) {
+            Ok(i) => i.min(n - 2),
+            Err(i) => i - 1,
+        };
+        let (t0, t1) = (self.t[i], self.t[i + 1]);
+        let h = t1 - t0;
+        let (m0, m1) = (self.m[i], self.m[i + 1]);
+        let (y0, y1) = (self.y[i], self.y[i + 1]);
+        let a = t1 - t;
+        let b = t - t0;
+        let c0 = y0 / h - m0 * h / 6.0;
+        let c1 = y1 / h - m1 * h / 6.0;
+        let val = m0 * a * a * a / (6.0 * h) + m1 * b * b * b / (6.0 * h) + c0 * a + c1 * b;
+        let d1 = -m0 * a * a / (2.0 * h) + m1 * b * b / (2.0 * h) - c0 + c1;
+        let d2 = m0 * a / h + m1 * b / h;
+        let d3 = (m1 - m0) / h;
+        [val, d1, d2, d3]
+    }
+}
+
+/// A validated trajectory, evaluated without allocation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    shape: Shape,
+    duration_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Shape {
+    Circle {
+        c: f64,
+        w: f64,
+        x0: f64,
+        y0: f64,
+    },
+    Eight {
+        a: f64,
+        w: f64,
+    },
+    Line {
+        x0: f64,
+        y0: f64,
+        psi: f64,
+        speed: f64,
+    },
+    Spline {
+        x: Spline1,
+        y: Spline1,
+    },
+}
+
+impl Trajectory {
+    /// Validate a config and build the trajectory. Errors name the offending field.
+    pub fn new(cfg: &TrajectoryConfig) -> Result<Self, ConfigError> {
+        match cfg {
+            TrajectoryConfig::Circle {
+                radius_m,
+                angular_rate_rad_s,
+                start_x_m,
+                start_y_m,
+                duration_s,
+            } => {
+                positive("radius_m", *radius_m)?;
+                finite("angular_rate_rad_s", *angular_rate_rad_s)?;
+                if *angular_rate_rad_s == 0.0 {
+                    return Err(ConfigError::invalid(
+                        "angular_rate_rad_s",
+                        "must be non-zero",
+                    ));
+                }
+                finite("start_x_m", *start_x_m)?;
+                finite("start_y_m", *start_y_m)?;
+                positive("duration_s", *duration_s)?;
+                Ok(Self {
+                    shape: Shape::Circle {
+                        c: *radius_m,
+                        w: *angular_rate_rad_s,
+                        x0: *start_x_m,
+                        y0: *start_y_m,
+                    },
+                    duration_s: *duration_s,
+                })
+            }
+            TrajectoryConfig::FigureEight {
+                amplitude_m,
+                period_s,
+                duration_s,
+            } => {
+                positive("amplitude_m", *amplitude_m)?;
+                positive("period_s", *period_s)?;
+                positive("duration_s", *duration_s)?;
+                Ok(Self {
+                    shape: Shape::Eight {
+                        a: *amplitude_m,
+                        w: 2.0 * PI / period_s,
+                    },
+                    duration_s: *duration_s,
+                })
+            }
+            TrajectoryConfig::Line {
+                start_x_m,
+                start_y_m,
+                heading_rad,
+                speed_m_s,
+                duration_s,
+            } => {
+                finite("start_x_m", *start_x_m)?;
+                finite("start_y_m", *start_y_m)?;
+                finite("heading_rad", *heading_rad)?;
+                positive("speed_m_s", *speed_m_s)?;
+                positive("duration_s", *duration_s)?;
+                Ok(Self {
+                    shape: Shape::Line {
+                        x0: *start_x_m,
+                        y0: *start_y_m,
+                        psi: *heading_rad,
+                        speed: *speed_m_s,
+                    },
+                    duration_s: *duration_s,
+                })
+            }
+            TrajectoryConfig::Spline { waypoints } => {
+                if waypoints.len() < 2 {
+                    return Err(ConfigError::invalid(
+                        "waypoints",
+                        format!("need at least 2 waypoints, got {}", waypoints.len()),
+                    ));
+                }
+                for (i, w) in waypoints.iter().enumerate() {
+                    finite(&format!("waypoints[{i}].t_s"), w.t_s)?;
+                    finite(&format!("waypoints[{i}].x_m"), w.x_m)?;
+                    finite(&format!("waypoints[{i}].y_m"), w.y_m)?;
+                    if i > 0 && w.t_s <= waypoints[i - 1].t_s {
+                        return Err(ConfigError::invalid(
+                            format!("waypoints[{i}].t_s"),
+                            format!(
+                                "times must increase strictly: {} after {}",
+                                w.t_s,
+                                waypoints[i - 1].t_s
+                            ),
+                        ));
+                    }
+                }
+                let t: Vec<f64> = waypoints.iter().map(|w| w.t_s).collect();
+                let x: Vec<f64> = waypoints.iter().map(|w| w.x_m).collect();
+                let y: Vec<f64> = waypoints.iter().map(|w| w.y_m).collect();
+                let duration_s = t[t.len() - 1];
+                Ok(Self {
+                    shape: Shape::Spline {
+                        x: Spline1::clamped(&t, &x),
+                        y: Spline1::clamped(&t, &y),
+                    },
+                    duration_s,
+                })
+            }
+        }
+    }
+
+    /// The run length the trajectory was checked for (spline: time of the last waypoint).
+    pub fn duration_s(&self) -> f64 {
+        self.duration_s
+    }
+
+    /// Position and derivatives at `t_s` seconds since the start of the run.
+    pub fn sample(&self, t_s: f64) -> ReferenceSample {
+        match &self.shape {
+            Shape::Circle { c, w, x0, y0 } => {
+                let (s, co) = (w * t_s).sin_cos();
+                let p = [x0 + c * s, y0 + c * (1.0 - co)];
+                let v = [c * w * co, c * w * s];
+                let a = [-c * w * w * s, c * w * w * co];
+                let j = [-c * w * w * w * co, -c * w * w * w * s];
+                ReferenceSample::from_derivatives(p, v, a, j)
+            }
+            Shape::Eight { a, w } => {
+                let (s1, c1) = (w * t_s).sin_cos();
+                let (s2, c2) = (2.0 * w * t_s).sin_cos();
+                let p = [a * s1, 0.5 * a * s2];
+                let v = [a * w * c1, a * w * c2];
+                let acc = [-a * w * w * s1, -2.0 * a * w * w * s2];
+                let j = [-a * w * w * w * c1, -4.0 * a * w * w * w * c2];
+                ReferenceSample::from_derivatives(p, v, acc, j)
+            }
+            Shape::Line { x0, y0, psi, speed } => {
+                let (s, c) = psi.sin_cos();
+                let p = [x0 + speed * c * t_s, y0 + speed * s * t_s];
+                let mut out = ReferenceSample::from_derivatives(
+                    p,
+                    [speed * c, speed * s],
+                    [0.0; 2],
+                    [0.0; 2],
+                );
+                out.theta_rad = *psi;
+                out
+            }
+            Shape::Spline { x, y } => {
+                let ex = x.eval(t_s);
+                let ey = y.eval(t_s);
+                let mut out = ReferenceSample::from_derivatives(
+                    [ex[0], ey[0]],
+                    [ex[1], ey[1]],
+                    [ex[2], ey[2]],
+                    [ex[3], ey[3]],
+                );
+                if out.v_m_s <= REST_SPEED_M_S {
+                    // Before the start / after the end: keep the heading of the motion there.
+                    let t0 = x.t[0];
+                    let t1 = x.t[x.t.len() - 1];
+                    let probe = if t_s <= t0 + 1e-6 {
+                        t0 + 1e-3 * (t1 - t0)
+                    } else {
+                        t1 - 1e-3 * (t1 - t0)
+                    };
+                    let px = x.eval(probe);
+                    let py = y.eval(probe);
+                    out.theta_rad = py[1].atan2(px[1]);
+                }
+                out
+            }
+        }
+    }
+
+    /// Check the reference against the platform limits over `[0, duration]`, sampled every
+    /// millisecond (and at the knots of a spline). Run this before a run starts.
+    pub fn check_limits(&self, limits: &CommandLimits) -> Result<(), TrajectoryError> {
+        let dt = 1e-3;
+        let steps = (self.duration_s / dt).ceil() as usize;
+        let mut worst: [(f64, f64); 4] = [(0.0, 0.0); 4];
+        for k in 0..=steps {
+            let t = (k as f64 * dt).min(self.duration_s);
+            let s = self.sample(t);
+            let vals = [
+                s.v_m_s,
+                s.omega_rad_s.abs(),
+                s.v_dot_m_s2.abs(),
+                s.omega_dot_rad_s2.abs(),
+            ];
+            for (w, v) in worst.iter_mut().zip(vals) {
+                if v > w.0 || v.is_nan() {
+                    *w = (v, t);
+                }
+            }
+        }
+        let checks = [
+            ("v_d", limits.max_v_m_s),
+            ("omega_d", limits.max_omega_rad_s),
+            ("dv_d/dt", limits.max_accel_m_s2),
+            ("domega_d/dt", limits.max_yaw_accel_rad_s2),
+        ];
+        for ((quantity, limit), (value, time_s)) in checks.into_iter().zip(worst) {
+            if value.is_nan() || value > limit {
+                return Err(TrajectoryError::ExceedsLimit {
+                    quantity,
+                    value,
+                    limit,
+                    time_s,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn num_diff(tr: &Trajectory, t: f64) -> ReferenceSample {
+        let h = 1e-5;
+        let a = tr.sample(t - h);
+        let b = tr.sample(t + h);
+        ReferenceSample {
+            x_m: (b.x_m - a.x_m) / (2.0 * h),
+            y_m: (b.y_m - a.y_m) / (2.0 * h),
+            vx_m_s: (b.vx_m_s - a.vx_m_s) / (2.0 * h),
+            vy_m_s: (b.vy_m_s - a.vy_m_s) / (2.0 * h),
+            ax_m_s2: (b.ax_m_s2 - a.ax_m_s2) / (2.0 * h),
+            ay_m_s2: (b.ay_m_s2 - a.ay_m_s2) / (2.0 * h),
+            theta_rad: crate::controller::wrap_angle(b.theta_rad - a.theta_rad) / (2.0 * h),
+            v_m_s: (b.v_m_s - a.v_m_s) / (2.0 * h),
+            omega_rad_s: (b.omega_rad_s - a.omega_rad_s) / (2.0 * h),
+            ..Default::default()
+        }
+    }
+
+    fn all_shapes() -> Vec<Trajectory> {
+        vec![
+            Trajectory::new(&TrajectoryConfig::default()).unwrap(),
+            Trajectory::new(&TrajectoryConfig::FigureEight {
+                amplitude_m: 1.5,
+                period_s: 30.0,
+                duration_s: 60.0,
+            })
+            .unwrap(),
+            Trajectory::new(&TrajectoryConfig::Line {
+                start_x_m: 1.0,
+                start_y_m: -1.0,
+                heading_rad: 0.3,
+                speed_m_s: 0.4,
+                duration_s: 20.0,
+            })
+            .unwrap(),
+            Trajectory::new(&TrajectoryConfig::Spline {
+                waypoints: vec![
+                    Waypoint {
+                        t_s: 0.0,
+                        x_m: 0.0,
+                        y_m: 0.0,
+                    },
+                    Waypoint {
+                        t_s: 6.0,
+                        x_m: 2.0,
+                        y_m: 0.5,
+                    },
+                    Waypoint {
+                        t_s: 12.0,
+                        x_m: 3.0,
+                        y_m: 2.5,
+                    },
+                    Waypoint {
+                        t_s: 20.0,
+                        x_m: 1.0,
+                        y_m: 3.0,
+                    },
+                ],
+            })
+            .unwrap(),
+        ]
+    }
+
+    #[test]
+    fn derivatives_are_consistent() {
+        for tr in all_shapes() {
+            for k in 1..40 {
+                let t = k as f64 * 0.47;
+                let s = tr.sample(t);
+                let d = num_diff(&tr, t);
+                assert_relative_eq!(d.x_m, s.vx_m_s, epsilon = 1e-6);
+                assert_relative_eq!(d.y_m, s.vy_m_s, epsilon = 1e-6);
+                assert_relative_eq!(d.vx_m_s, s.ax_m_s2, epsilon = 1e-5);
+                assert_relative_eq!(d.vy_m_s, s.ay_m_s2, epsilon = 1e-5);
+                // (3.3): ω_d is the derivative of (3.2); (3.1) and its derivative.
+                if s.v_m_s > 1e-3 {
+                    assert_relative_eq!(d.theta_rad, s.omega_rad_s, epsilon = 1e-5);
+                    assert_relative_eq!(d.v_m_s, s.v_dot_m_s2, epsilon = 1e-5);
+                    assert_relative_eq!(d.omega_rad_s, s.omega_dot_rad_s2, epsilon = 1e-4);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn thesis_circle_values() {
+        let tr = Trajectory::new(&TrajectoryConfig::default()).unwrap();
+        let w0 = 2.0 * PI / 15.0;
+        for k in 0..30 {
+            let s = tr.sample(k as f64 * 0.5);
+            assert_relative_eq!(s.v_m_s, w0, epsilon = 1e-12);
+            assert_relative_eq!(s.omega_rad_s, w0, epsilon = 1e-12);
+        }
+        let s = tr.sample(7.5);
+        assert_relative_eq!(s.x_m, 0.0, epsilon = 1e-12);
+        assert_relative_eq!(s.y_m, 2.0, epsilon = 1e-12);
+        assert_relative_eq!(s.theta_rad.abs(), PI, epsilon = 1e-12);
+        assert!(tr.check_limits(&CommandLimits::RMP100).is_ok());
+    }
+
+    #[test]
+    fn spline_interpolates_and_rests_at_ends() {
+        let wps = vec![
+            Waypoint {
+                t_s: 1.0,
+                x_m: 0.0,
+                y_m: 0.0,
+            },
+            Waypoint {
+                t_s: 4.0,
+                x_m: 1.0,
+                y_m: 1.0,
+            },
+            Waypoint {
+                t_s: 9.0,
+                x_m: 2.0,
+                y_m: 0.0,
+            },
+        ];
+        let tr = Trajectory::new(&TrajectoryConfig::Spline {
+            waypoints: wps.clone(),
+        })
+        .unwrap();
+        for w in &wps {
+            let s = tr.sample(w.t_s);
+            assert_relative_eq!(s.x_m, w.x_m, epsilon = 1e-12);
+            assert_relative_eq!(s.y_m, w.y_m, epsilon = 1e-12);
+        }
+        let s0 = tr.sample(0.0);
+        let s9 = tr.sample(20.0);
+        assert_eq!((s0.v_m_s, s9.v_m_s), (0.0, 0.0));
+        assert_eq!((s9.x_m, s9.y_m), (2.0, 0.0));
+        // Heading at rest follows the motion there: going up-right at the start, down-right at the end.
+        assert!(s0.theta_rad > 0.0 && s0.theta_rad < PI / 2.0);
+        assert!(s9.theta_rad < 0.0 && s9.theta_rad > -PI / 2.0);
+        // C²: second derivative continuous across the interior knot.
+        let a = tr.sample(4.0 - 1e-9);
+        let b = tr.sample(4.0 + 1e-9);
+        assert_relative_eq!(a.ax_m_s2, b.ax_m_s2, epsilon = 1e-6);
+        assert_relative_eq!(a.ay_m_s2, b.ay_m_s2, epsilon = 1e-6);
+    }
+
+    #[test]
+    fn limits_are_enforced() {
+        let fast = Trajectory::new(&TrajectoryConfig::Circle {
+            radius_m: 1.0,
+            angular_rate_rad_s: 3.0,
+            start_x_m: 0.0,
+            start_y_m: 0.0,
+            duration_s: 10.0,
+        })
+        .unwrap();
+        match fast.check_limits(&CommandLimits::RMP100) {
+            Err(TrajectoryError::ExceedsLimit { quantity, .. }) => assert_eq!(quantity, "v_d"),
+            other => panic!("{other:?}"),
+        }
+        let jumpy = Trajectory::new(&TrajectoryConfig::Spline {
+            waypoints: vec![
+                Waypoint {
+                    t_s: 0.0,
+                    x_m: 0.0,
+                    y_m: 0.0,
+                },
+                Waypoint {
+                    t_s: 1.0,
+                    x_m: 2.0,
+                    y_m: 0.0,
+                },
+            ],
+        })
+        .unwrap();
+        assert!(jumpy.check_limits(&CommandLimits::RMP100).is_err());
+        for tr in all_shapes() {
+            assert!(tr.check_limits(&CommandLimits::RMP100).is_ok(), "{tr:?}");
+        }
+    }
+
+    #[test]
+    fn bad_configs_name_the_field() {
+        let err = Trajectory::new(&TrajectoryConfig::Spline {
+            waypoints: vec![
+                Waypoint {
+                    t_s: 0.0,
+                    x_m: 0.0,
+                    y_m: 0.0,
+                },
+                Waypoint {
+                    t_s: 0.0,
+                    x_m: 1.0,
+                    y_m: 0.0,
+                },
+            ],
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("waypoints[1].t_s"), "{err}");
+        let err = Trajectory::new(&TrajectoryConfig::Circle {
+            radius_m: f64::NAN,
+            angular_rate_rad_s: 1.0,
+            start_x_m: 0.0,
+            start_y_m: 0.0,
+            duration_s: 1.0,
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("radius_m"), "{err}");
+    }
+
+    #[test]
+    fn toml_round_trip() {
+        let text = r#"
+kind = "spline"
+waypoints = [ { t_s = 0.0, x_m = 0.0, y_m = 0.0 }, { t_s = 5.0, x_m = 1.0, y_m = 2.0 } ]
+"#;
+        let cfg: TrajectoryConfig = toml::from_str(text).unwrap();
+        assert!(matches!(cfg, TrajectoryConfig::Spline { ref waypoints } if waypoints.len() == 2));
+        let cfg: TrajectoryConfig = toml::from_str("kind = \"circle\"").unwrap();
+        assert_eq!(cfg, TrajectoryConfig::default());
+    }
+}
