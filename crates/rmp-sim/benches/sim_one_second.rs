@@ -1,0 +1,45 @@
+//! `sim_one_second`: one simulated second of the default RMP-100 in balance mode — 1000 RK4
+//! steps of the plant, 1000 firmware steps, 100 status sets encoded to frames, 100 commands
+//! decoded — the way the executor drives it in lockstep. Target ≤ 500 µs (≥ 2000× real time).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use rmp_can::{Command, ConfigCommand, ModeRequest, Platform};
+use rmp_sim::{SimConfig, Simulator};
+use std::hint::black_box;
+
+fn sim_one_second(c: &mut Criterion) {
+    let platform = Platform::rmp100();
+    let mut config = SimConfig::default();
+    config.firmware.initial_mode = rmp_sim::OperationalMode::Balance;
+    let base = Simulator::new(config, 1).expect("default config");
+    let cmd = Command::new(0.5, 0.2).encode(&platform).to_raw();
+    let balance = Command::new(0.0, 0.0)
+        .with_config(ConfigCommand::OperationalMode(ModeRequest::Balance))
+        .encode(&platform)
+        .to_raw();
+    c.bench_function("sim_one_second", |b| {
+        b.iter_batched_ref(
+            || {
+                let mut s = base.clone();
+                let _ = s.receive(&balance);
+                s
+            },
+            |sim| {
+                let start = sim.now_ns();
+                let mut frames = 0usize;
+                for k in 1..=100u64 {
+                    let _ = sim.receive(black_box(&cmd));
+                    let _ = sim.advance_to_ns(start + k * 10_000_000);
+                    while let Some(tx) = sim.poll_transmit() {
+                        frames += usize::from(tx.frame().is_some());
+                    }
+                }
+                black_box(frames)
+            },
+            criterion::BatchSize::SmallInput,
+        )
+    });
+}
+
+criterion_group!(benches, sim_one_second);
+criterion_main!(benches);

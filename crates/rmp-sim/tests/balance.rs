@@ -1,0 +1,58 @@
+//! Balance mode at the CAN boundary: standing still, following a 0.5 m/s step, and the
+//! non-minimum-phase coupling that perturbs the unicycle motion (thesis chapter 6).
+
+mod common;
+use common::Host;
+
+#[test]
+fn stands_within_one_degree() {
+    let mut config = rmp_sim::SimConfig::default();
+    config.firmware.initial_mode = rmp_sim::OperationalMode::Balance;
+    config.initial.pitch_rad = 3f64.to_radians();
+    let mut h = Host::new(config, 3);
+    let stop = h.command(0.0, 0.0);
+    let mut max_after = 0.0f64;
+    for k in 0..1000 {
+        let c = h.cycle(&[stop]);
+        assert!(c.cu().balance_mode(), "cycle {k}: left balance mode");
+        let p = c.pitch_rad(&h.platform).to_degrees();
+        if k >= 200 {
+            max_after = max_after.max(p.abs());
+        }
+    }
+    println!("standing: max |pitch| after 2 s = {max_after:.3} deg");
+    assert!(max_after <= 1.0, "{max_after}");
+}
+
+#[test]
+fn follows_half_metre_per_second_step() {
+    let mut h = Host::default_balance();
+    let stop = h.command(0.0, 0.0);
+    h.run(100, &[stop]);
+    let go = h.command(0.5, 0.0);
+    let mut max_pitch = 0.0f64;
+    let mut min_v = 0.0f64;
+    let mut v_end = 0.0;
+    for k in 0..500 {
+        let c = h.cycle(&[go]);
+        assert!(c.cu().balance_mode(), "cycle {k}: left balance mode");
+        let p = c.pitch_rad(&h.platform);
+        max_pitch = max_pitch.max(p.abs());
+        let v = c.velocity_m_s(&h.platform);
+        min_v = min_v.min(v);
+        v_end = v;
+    }
+    let truth = h.sim.truth();
+    println!(
+        "step: max |pitch| {:.2} deg, undershoot {:.3} m/s, v(5 s) {:.3} m/s, x {:.2} m",
+        max_pitch.to_degrees(),
+        min_v,
+        v_end,
+        truth.forward_m
+    );
+    assert!(max_pitch < 10f64.to_radians());
+    assert!((v_end - 0.5).abs() < 0.03, "{v_end}");
+    assert!(truth.motors_on);
+    // Non-minimum phase: the wheels first roll back to lean the body forward.
+    assert!(min_v < -0.005, "{min_v}");
+}
