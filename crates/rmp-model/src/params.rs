@@ -330,19 +330,20 @@ impl Parameters {
         // worst α; the checks below bound both (the determinant is monotone in cos²α and sin²α).
         let c = crate::dynamics::Constants::from_parameters(self);
         let det_x_alpha = c.m11 * c.m33 - c.m13 * c.m13;
-        if !(c.m11 > 0.0 && c.m33 > 0.0 && det_x_alpha > 0.0) {
+        // Relative tolerances: a determinant that is zero up to rounding is singular.
+        if !(c.m11 > 0.0 && c.m33 > 0.0 && det_x_alpha > 1e-9 * c.m11 * c.m33) {
             return Err(ParameterError::Inconsistent {
                 reason: "the forward/pitch mass block is singular: need (masses + wheel spin inertias / r²)·(m_p l_p² + I_py) > (m_p l_p)²",
             });
         }
         let m22_min = c.m22_0.min(c.m22_0 + c.m22_sin2);
-        if m22_min <= 0.0 {
+        if m22_min <= 1e-9 * (c.m22_0.abs() + c.m22_sin2.abs()) {
             return Err(ParameterError::Inconsistent {
                 reason: "the yaw inertia m22(α) is not positive at every pitch (pendulum inertias and com distance)",
             });
         }
         // Full determinant at its worst: det = m33·(m11 m22 − m12²) − m13² c² m22 ≥ m22·det_x_alpha − m33·m12².
-        if m22_min * det_x_alpha - c.m33 * c.m12 * c.m12 <= 0.0 {
+        if m22_min * det_x_alpha - c.m33 * c.m12 * c.m12 <= 1e-9 * m22_min * det_x_alpha {
             return Err(ParameterError::Inconsistent {
                 reason: "the wheels differ so much that the mass matrix is singular (left_wheel vs right_wheel)",
             });
