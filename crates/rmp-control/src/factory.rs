@@ -11,13 +11,23 @@ use serde::de::DeserializeOwned;
 
 use crate::config::ConfigError;
 use crate::controller::Controller;
+use crate::tractor::lqr::{
+    LqrIntegral, LqrIntegralConfig, LqrRegulator, LqrRegulatorConfig, LqrTracker, LqrTrackerConfig,
+};
 use crate::unicycle::oriolo::{
     OrioloRegulator, OrioloRegulatorConfig, OrioloTracker, OrioloTrackerConfig,
 };
 use crate::unicycle::tanner::{TannerRegulator, TannerRegulatorConfig};
 
 /// Every name [`build`] accepts.
-pub const CONTROLLER_NAMES: &[&str] = &["oriolo-regulator", "tanner-regulator", "oriolo-tracker"];
+pub const CONTROLLER_NAMES: &[&str] = &[
+    "oriolo-regulator",
+    "tanner-regulator",
+    "oriolo-tracker",
+    "lqr-regulator",
+    "lqr-tracker",
+    "lqr-integral",
+];
 
 fn parse<T: DeserializeOwned + Default>(
     name: &str,
@@ -38,7 +48,6 @@ pub fn build(
     toml_text: Option<&str>,
     params: &Parameters,
 ) -> Result<Box<dyn Controller>, ConfigError> {
-    let _ = params;
     let within = |e: ConfigError| e.within(name);
     match name {
         "oriolo-regulator" => {
@@ -52,6 +61,18 @@ pub fn build(
         "oriolo-tracker" => {
             let cfg: OrioloTrackerConfig = parse(name, toml_text)?;
             Ok(Box::new(OrioloTracker::new(cfg).map_err(within)?))
+        }
+        "lqr-regulator" => {
+            let cfg: LqrRegulatorConfig = parse(name, toml_text)?;
+            Ok(Box::new(LqrRegulator::new(cfg, params).map_err(within)?))
+        }
+        "lqr-tracker" => {
+            let cfg: LqrTrackerConfig = parse(name, toml_text)?;
+            Ok(Box::new(LqrTracker::new(cfg, params).map_err(within)?))
+        }
+        "lqr-integral" => {
+            let cfg: LqrIntegralConfig = parse(name, toml_text)?;
+            Ok(Box::new(LqrIntegral::new(cfg, params).map_err(within)?))
         }
         other => Err(ConfigError::UnknownController(other.to_string())),
     }
@@ -98,6 +119,18 @@ mod tests {
         .err()
         .expect("must fail");
         assert!(err.to_string().contains("trajectory"), "{err}");
+        let err = build(
+            "lqr-regulator",
+            Some("q_diag = [1.0, 1.0, 1.0, 1.0, 1.0, -1.0]"),
+            &p,
+        )
+        .err()
+        .expect("must fail");
+        assert!(err.to_string().contains("lqr-regulator.q_diag[5]"), "{err}");
+        let err = build("lqr-integral", Some("design = \"exact\""), &p)
+            .err()
+            .expect("must fail");
+        assert!(err.to_string().contains("design"), "{err}");
         let err = build("no-such", None, &p).err().expect("must fail");
         assert!(err.to_string().contains("no-such"), "{err}");
     }

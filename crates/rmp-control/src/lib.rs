@@ -27,6 +27,7 @@ pub mod factory;
 pub mod observation;
 pub mod riccati;
 pub mod safety;
+pub mod tractor;
 pub mod trajectory;
 pub mod unicycle;
 
