@@ -19,6 +19,7 @@
 
 pub mod build;
 pub mod can;
+pub mod procs;
 pub mod report;
 pub mod vm;
 
