@@ -1,0 +1,230 @@
+//! The real bus: a SocketCAN raw socket on a named interface (`can0`, `vcan0`), non-blocking,
+//! with every error class enabled (`CAN_RAW_ERR_FILTER`) so bus-off and controller problems
+//! reach the supervisor as [`BusEvent::Error`].
+
+use std::io;
+
+use rmp_can::RawFrame;
+use socketcan::{
+    CanDataFrame, CanFrame, CanSocket, EmbeddedFrame, Frame, Socket, SocketOptions, StandardId,
+};
+
+use super::{Bus, BusEvent, RecvError, SendError, classify_send_error};
+
+/// Why a CAN interface could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    /// The socket could not be created or bound.
+    #[error(
+        "cannot open CAN interface '{iface}': {source}. Check that it exists and is up \
+         (`ip link show {iface}`; for a real adapter `sudo ip link set {iface} up type can \
+         bitrate 500000`, for a virtual bus `sudo ip link add dev {iface} type vcan && sudo ip \
+         link set {iface} up`), and that the kernel has SocketCAN (modules can, can-raw)"
+    )]
+    Open {
+        /// Interface name.
+        iface: String,
+        /// The OS error.
+        source: io::Error,
+    },
+    /// A socket option could not be set.
+    #[error("cannot configure CAN socket on '{iface}' ({what}): {source}")]
+    Configure {
+        /// Interface name.
+        iface: String,
+        /// Which option.
+        what: &'static str,
+        /// The OS error.
+        source: io::Error,
+    },
+}
+
+/// A non-blocking SocketCAN raw socket.
+#[derive(Debug)]
+pub struct SocketCanBus {
+    socket: CanSocket,
+    iface: String,
+}
+
+impl SocketCanBus {
+    /// Opens `iface`, switches the socket to non-blocking I/O and enables all error frames.
+    pub fn open(iface: &str) -> Result<Self, OpenError> {
+        let socket = CanSocket::open(iface).map_err(|source| OpenError::Open {
+            iface: iface.to_string(),
+            source,
+        })?;
+        socket
+            .set_nonblocking(true)
+            .map_err(|source| OpenError::Configure {
+                iface: iface.to_string(),
+                what: "non-blocking I/O",
+                source,
+            })?;
+        socket
+            .set_error_filter_accept_all()
+            .map_err(|source| OpenError::Configure {
+                iface: iface.to_string(),
+                what: "CAN_RAW_ERR_FILTER",
+                source,
+            })?;
+        Ok(Self {
+            socket,
+            iface: iface.to_string(),
+        })
+    }
+
+    /// Discards every frame already waiting in the socket's receive queue (stale frames from
+    /// before start-up); returns how many were discarded.
+    pub fn drain(&mut self) -> usize {
+        let mut n = 0;
+        while let Ok(Some(_)) = self.try_recv() {
+            n += 1;
+        }
+        n
+    }
+}
+
+/// Converts a frame read from the socket to a bus event.
+pub fn event_from_socketcan(frame: &CanFrame) -> BusEvent {
+    match frame {
+        CanFrame::Error(e) => {
+            let mut data = [0u8; 8];
+            let d = e.data();
+            let n = d.len().min(8);
+            data[..n].copy_from_slice(&d[..n]);
+            BusEvent::Error {
+                class: e.error_bits(),
+                data,
+            }
+        }
+        CanFrame::Remote(r) => BusEvent::Foreign {
+            id: r.raw_id(),
+            extended: r.is_extended(),
+            remote: true,
+        },
+        CanFrame::Data(d) => {
+            if d.is_extended() {
+                return BusEvent::Foreign {
+                    id: d.raw_id(),
+                    extended: true,
+                    remote: false,
+                };
+            }
+            match RawFrame::new(d.raw_id() as u16, d.data()) {
+                Ok(f) => BusEvent::Frame(f),
+                // Unreachable for classic frames (id ≤ 0x7FF, ≤ 8 bytes), but never panic.
+                Err(_) => BusEvent::Foreign {
+                    id: d.raw_id(),
+                    extended: false,
+                    remote: false,
+                },
+            }
+        }
+    }
+}
+
+/// Converts an RMP frame to a SocketCAN data frame (standard id, `dlc` bytes).
+pub fn socketcan_from_raw(frame: &RawFrame) -> Option<CanDataFrame> {
+    let id = StandardId::new(frame.id())?;
+    CanDataFrame::new(id, frame.data())
+}
+
+impl Bus for SocketCanBus {
+    fn describe(&self) -> &str {
+        &self.iface
+    }
+
+    fn sync(&mut self, _t_s: f64) {}
+
+    fn try_recv(&mut self) -> Result<Option<BusEvent>, RecvError> {
+        match self.socket.read_frame() {
+            Ok(frame) => Ok(Some(event_from_socketcan(&frame))),
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock => Ok(None),
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => Ok(None),
+            Err(e) => Err(RecvError::Io(e)),
+        }
+    }
+
+    fn try_send(&mut self, frame: &RawFrame) -> Result<(), SendError> {
+        let Some(out) = socketcan_from_raw(frame) else {
+            return Err(SendError::Io(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                "frame is not a classic 11-bit CAN frame",
+            )));
+        };
+        self.socket.write_frame(&out).map_err(classify_send_error)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::error_class;
+    use socketcan::{CanErrorFrame, CanRemoteFrame, ExtendedId};
+
+    #[test]
+    fn data_frames_convert_both_ways() {
+        let raw = RawFrame::new(0x413, &[0x01, 0x91, 0xFF, 0x7F, 0, 0, 0, 0]).unwrap();
+        let sc = socketcan_from_raw(&raw).unwrap();
+        assert_eq!(sc.raw_id(), 0x413);
+        assert_eq!(sc.data(), raw.data());
+        assert_eq!(
+            event_from_socketcan(&CanFrame::Data(sc)),
+            BusEvent::Frame(raw)
+        );
+    }
+
+    #[test]
+    fn short_frames_keep_their_length() {
+        let raw = RawFrame::new(0x401, &[1, 2, 3]).unwrap();
+        let sc = socketcan_from_raw(&raw).unwrap();
+        assert_eq!(sc.dlc(), 3);
+        assert_eq!(
+            event_from_socketcan(&CanFrame::Data(sc)),
+            BusEvent::Frame(raw)
+        );
+    }
+
+    #[test]
+    fn error_frames_carry_their_class_bits() {
+        let e = CanErrorFrame::new_error(error_class::BUS_OFF, &[0, 0, 0, 0, 0, 0, 0, 0]).unwrap();
+        let ev = event_from_socketcan(&CanFrame::Error(e));
+        assert!(ev.is_bus_off(), "{ev:?}");
+        let e = CanErrorFrame::new_error(error_class::CONTROLLER, &[0, 0x04, 0, 0, 0, 0, 0, 0])
+            .unwrap();
+        match event_from_socketcan(&CanFrame::Error(e)) {
+            BusEvent::Error { class, data } => {
+                assert_eq!(class, error_class::CONTROLLER);
+                assert_eq!(data[1], 0x04);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn extended_and_remote_frames_are_foreign() {
+        let ext = CanDataFrame::new(ExtendedId::new(0x1234_5678).unwrap(), &[1]).unwrap();
+        assert!(matches!(
+            event_from_socketcan(&CanFrame::Data(ext)),
+            BusEvent::Foreign { extended: true, .. }
+        ));
+        let rtr = CanRemoteFrame::new_remote(StandardId::new(0x400).unwrap(), 8).unwrap();
+        assert!(matches!(
+            event_from_socketcan(&CanFrame::Remote(rtr)),
+            BusEvent::Foreign {
+                remote: true,
+                id: 0x400,
+                ..
+            }
+        ));
+    }
+
+    #[test]
+    fn opening_a_missing_interface_says_how_to_fix_it() {
+        // No such interface on any machine (and no AF_CAN on some): both must be a clear error.
+        let e = SocketCanBus::open("rmpnosuch0").unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("rmpnosuch0"), "{msg}");
+        assert!(msg.contains("ip link"), "{msg}");
+    }
+}

@@ -1,0 +1,415 @@
+//! `rmp config print-default`: the default [`Config`] as TOML, every table and field with a
+//! comment saying what it is, in which unit, and where the default comes from.
+
+use toml_edit::{DocumentMut, Item, Table};
+
+use super::Config;
+
+/// Comments by dotted path. A table's comment goes above its header, a field's above it.
+const DOCS: &[(&str, &str)] = &[
+    // ---- run
+    ("run", "What to run. Command-line options override these."),
+    (
+        "run.mode",
+        "Operational mode: \"balance\" (the robot balances itself; the controller commands v, ω) or \"tractor\".",
+    ),
+    (
+        "run.controller",
+        "Controller, by kebab-case name: oriolo-regulator, tanner-regulator, oriolo-tracker, lqr-regulator, lqr-tracker, lqr-integral, mpc-balance, mpc-tracker. Its settings: [controller.<name>].",
+    ),
+    (
+        "run.duration_s",
+        "Robot time to run, s; then a controlled stop (ramp to zero, zero for supervisor.stop_hold_s). 0 = until SIGINT.",
+    ),
+    (
+        "run.x0",
+        "Initial [x_m, y_m, theta_rad, pitch_rad]: the odometry's start pose and, in simulation, the simulated robot's pose and pitch.",
+    ),
+    (
+        "run.seed",
+        "Seed of every random stream of the simulator (sensor noise, corrupted payloads): same seed, same run, bit for bit.",
+    ),
+    (
+        "run.log_dir",
+        "Directory of the MCAP logs (runs/<timestamp>.mcap).",
+    ),
+    // ---- executor
+    (
+        "executor",
+        "The 100 Hz loop: read frames -> status set -> estimate -> controller -> safety filter -> supervisor -> one 0x413.",
+    ),
+    (
+        "executor.period_s",
+        "Control period, s. The RMP sends a status set every 0.01 s.",
+    ),
+    (
+        "executor.spin_us",
+        "Real time only: sleep until this many µs before each deadline, then busy-wait (lower wake-up jitter, costs CPU). 0 = sleep to the deadline.",
+    ),
+    (
+        "executor.max_frames_per_cycle",
+        "Most bus events read in one cycle: a flood of frames cannot starve the cycle (the rest wait for the next).",
+    ),
+    (
+        "executor.log_queue_capacity",
+        "Records the lock-free log queue holds; when full, records are dropped and counted, the cycle never waits (real time).",
+    ),
+    (
+        "executor.rt",
+        "Opt-in real-time treatment of the control thread; each fails with a clear error when not permitted.\n  fifo_priority = 80   # SCHED_FIFO priority 1..=99 (needs CAP_SYS_NICE or RLIMIT_RTPRIO); unset = normal scheduler\n  cpu = 1              # pin the control thread to this CPU; unset = no pinning",
+    ),
+    (
+        "executor.rt.fifo_priority",
+        "SCHED_FIFO priority 1..=99 (needs CAP_SYS_NICE or RLIMIT_RTPRIO). Unset = normal scheduler. Example: fifo_priority = 80",
+    ),
+    (
+        "executor.rt.lock_memory",
+        "mlockall(MCL_CURRENT | MCL_FUTURE): no page fault stalls a cycle (needs RLIMIT_MEMLOCK).",
+    ),
+    (
+        "executor.rt.cpu",
+        "Pin the control thread to this CPU. Unset = no pinning. Example: cpu = 1",
+    ),
+    // ---- supervisor
+    (
+        "supervisor",
+        "Safety rules: start-up handshake, monitors, latched safe stop, controlled stop.",
+    ),
+    (
+        "supervisor.startup_timeout_s",
+        "Start-up fails (clear error, never armed) if no complete status set arrives within this, s.",
+    ),
+    (
+        "supervisor.settle_sets",
+        "Consecutive complete status sets required before any value is trusted (the CU emits noise after power-up).",
+    ),
+    (
+        "supervisor.step_timeout_s",
+        "Time allowed for the integrator reset and the mode change to be confirmed, s.",
+    ),
+    (
+        "supervisor.resend_cycles",
+        "An unconfirmed configuration command is sent again every this many cycles.",
+    ),
+    (
+        "supervisor.integrator_tolerance_m",
+        "After the integrator reset, wheel and fore/aft displacements must read within this, m.",
+    ),
+    (
+        "supervisor.integrator_tolerance_rad",
+        "After the integrator reset, the yaw displacement must read within this, rad.",
+    ),
+    (
+        "supervisor.degraded_after_cycles",
+        "Missing status sets (cycles) before degrading: the last command is repeated, no new control action.",
+    ),
+    (
+        "supervisor.safe_stop_after_cycles",
+        "Safe stop no later than this many periods after the last complete status set.",
+    ),
+    (
+        "supervisor.tx_full_max_cycles",
+        "Consecutive cycles with a full transmit queue (ENOBUFS/EAGAIN) tolerated; one more is a safe stop.",
+    ),
+    (
+        "supervisor.tractor_pitch_limit_rad",
+        "Tractor mode: safe stop if |pitch| exceeds this, rad (0.35 rad = 20°).",
+    ),
+    (
+        "supervisor.stop_decel_m_s2",
+        "SIGINT/SIGTERM: the velocity command ramps to zero at this deceleration, m/s².",
+    ),
+    (
+        "supervisor.stop_turn_decel_rad_s2",
+        "SIGINT/SIGTERM: the turn command ramps to zero at this rate, rad/s².",
+    ),
+    (
+        "supervisor.stop_hold_s",
+        "After the ramp, zero commands are sent for this long before exiting, s.",
+    ),
+    (
+        "supervisor.scales",
+        "Configuration commands sent during the handshake (thesis table 5.2).",
+    ),
+    (
+        "supervisor.scales.max_velocity",
+        "Max velocity scale, 0..=16 (16 = 1.0), command 10.",
+    ),
+    (
+        "supervisor.scales.max_acceleration",
+        "Max acceleration scale, 0..=16, command 11.",
+    ),
+    (
+        "supervisor.scales.max_turn_rate",
+        "Max turn-rate scale, 0..=16, command 12.",
+    ),
+    (
+        "supervisor.scales.gain_schedule",
+        "Gain schedule: 0 light/normal, 1 tall, 2 heavy, command 13.",
+    ),
+    (
+        "supervisor.scales.current_limit",
+        "Current limit scale, 0..=256 (256 = 1.0), command 14.",
+    ),
+    // ---- limits
+    (
+        "limits",
+        "Safety filter every command passes through: saturation, rate limit, NaN -> 0 (a fault: safe stop).",
+    ),
+    (
+        "limits.max_v_m_s",
+        "Largest |v| command, m/s (table 4.1: 2.8).",
+    ),
+    (
+        "limits.max_omega_rad_s",
+        "Largest |ω| command, rad/s (table 4.1: 2.5).",
+    ),
+    ("limits.max_accel_m_s2", "Largest |dv/dt|, m/s²."),
+    ("limits.max_yaw_accel_rad_s2", "Largest |dω/dt|, rad/s²."),
+    // ---- controller
+    (
+        "controller",
+        "Per-controller settings (rmp-control); defaults are the thesis' gains. Only [controller.<run.controller>] is used.",
+    ),
+    // ---- robot
+    (
+        "robot",
+        "The robot (rmp-model): thesis tables 4.1 and 4.2 for the RMP-100.",
+    ),
+    ("robot.gravity_m_s2", "Gravitational acceleration, m/s²."),
+    ("robot.wheel_radius_m", "r, wheel radius, m (table 4.2)."),
+    (
+        "robot.half_track_m",
+        "L, half the distance between the wheels' contact points, m (table 4.2).",
+    ),
+    (
+        "robot.pendulum",
+        "The pendulum body (everything above the wheel axle).",
+    ),
+    ("robot.left_wheel", "The left wheel (at +L)."),
+    ("robot.right_wheel", "The right wheel (at -L)."),
+    ("robot.limits", "Command and actuator limits (table 4.1)."),
+    (
+        "robot.friction",
+        "Optional wheel friction (off by default).",
+    ),
+    // ---- platform
+    (
+        "platform",
+        "CAN scale table (rmp-can): base = \"rmp100\" | \"rmp200\", plus any override, e.g.\n  displacement_counts_per_m = 80362.0   # firmware reporting odometry 2x off\n  wire_yaw = \"counter_clockwise\"\nOverridable fields: angle_counts_per_deg, angular_rate_counts_per_deg_s, wheel_velocity_counts_per_m_s, displacement_counts_per_m, yaw_displacement_counts_per_rev, motor_torque_counts_per_nm, servo_frame_s, powerbase_battery_counts_per_v, ui_battery_offset_v, ui_battery_v_per_count, velocity_command_counts_per_m_s, turn_command_counts_per_rad_s, velocity_command_limit_counts, turn_command_limit_counts, wire_yaw, signs.",
+    ),
+    (
+        "platform.base",
+        "Base profile: \"rmp100\" (thesis table 5.3) or \"rmp200\" (open drivers).",
+    ),
+    // ---- sim
+    (
+        "sim",
+        "The simulated robot (rmp-sim), used by `rmp run --sim` (the default) and `rmp sim --bus`.\n[sim.robot] and [sim.platform] default to [robot] and [platform]; give them to simulate a robot that differs from the one the controllers assume. The initial pose and pitch come from run.x0.",
+    ),
+    (
+        "sim.physics_dt_s",
+        "RK4 and firmware step, s; divides status_period_s.",
+    ),
+    ("sim.status_period_s", "Period of the status set, s."),
+    (
+        "sim.frame_spacing_s",
+        "Time between the frames of one status set, s (0.00023 mimics 8-byte frames at 500 kbit/s).",
+    ),
+    (
+        "sim.sensor_delay_cycles",
+        "Whole status cycles by which the reported values lag the truth.",
+    ),
+    ("sim.build_id", "Value of 0x400 slot 0."),
+    ("sim.input_map", "How wheel torques act on the body."),
+    (
+        "sim.faults",
+        "Faults, rmp-sim's grammar (also --fault): kind[:target]@start[+duration][=value], e.g. \"drop-status@5+0.2\", \"bus-off@7+0.3\", \"impulse@3=20\", \"estop@10\".",
+    ),
+    ("sim.firmware", "Firmware behaviour of the virtual CU."),
+    ("sim.balance", "The virtual CU's balance controller design."),
+    ("sim.support", "Tractor-mode support and floor."),
+    (
+        "sim.noise",
+        "Sensor noise (std_dev) and bias per sensor, SI units (--noise scales a nominal profile).",
+    ),
+    (
+        "sim.initial",
+        "Power-up state (x_m, y_m, heading_rad, pitch_rad are taken from run.x0).",
+    ),
+    (
+        "sim.battery",
+        "Battery voltages reported in 0x406 and the battery status thresholds.",
+    ),
+];
+
+fn doc(path: &str) -> Option<&'static str> {
+    DOCS.iter().find(|(p, _)| *p == path).map(|(_, d)| *d)
+}
+
+fn doc_or_empty(path: &str) -> &'static str {
+    doc(path).unwrap_or("")
+}
+
+fn comment_block(text: &str) -> String {
+    let mut s = String::new();
+    for line in text.lines() {
+        s.push_str("# ");
+        s.push_str(line);
+        s.push('\n');
+    }
+    s
+}
+
+fn decorate(table: &mut Table, prefix: &str) {
+    let keys: Vec<String> = table.iter().map(|(k, _)| k.to_string()).collect();
+    for k in keys {
+        let path = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        let Some((mut key, item)) = table.get_key_value_mut(&k) else {
+            continue;
+        };
+        match item {
+            Item::Table(t) => {
+                let block = doc(&path).map(comment_block).unwrap_or_default();
+                t.decor_mut().set_prefix(format!("\n{block}"));
+                decorate(t, &path);
+            }
+            Item::Value(_) => {
+                if let Some(d) = doc(&path) {
+                    key.leaf_decor_mut().set_prefix(comment_block(d));
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Turns every inline table into a standard `[table]` (arrays stay inline).
+fn expand(table: &mut Table) {
+    let keys: Vec<String> = table.iter().map(|(k, _)| k.to_string()).collect();
+    for k in keys {
+        let Some(item) = table.get_mut(&k) else {
+            continue;
+        };
+        if matches!(item, Item::Value(toml_edit::Value::InlineTable(_))) {
+            let taken = std::mem::take(item);
+            if let Item::Value(toml_edit::Value::InlineTable(it)) = taken {
+                *item = Item::Table(it.into_table());
+            }
+        }
+        if let Item::Table(t) = item {
+            expand(t);
+        }
+    }
+}
+
+/// The default controller settings of `name`, as a TOML table.
+pub fn default_controller_table(name: &str) -> Option<toml::Table> {
+    use rmp_control::unicycle::oriolo::{OrioloRegulatorConfig, OrioloTrackerConfig};
+    use rmp_control::unicycle::tanner::TannerRegulatorConfig;
+    let v = match name {
+        "oriolo-regulator" => toml::Table::try_from(OrioloRegulatorConfig::default()),
+        "tanner-regulator" => toml::Table::try_from(TannerRegulatorConfig::default()),
+        "oriolo-tracker" => toml::Table::try_from(OrioloTrackerConfig::default()),
+        _ => return None,
+    };
+    v.ok()
+}
+
+/// The complete default configuration, commented.
+pub fn print_default() -> String {
+    let mut cfg = Config::default();
+    for name in rmp_control::factory::CONTROLLER_NAMES {
+        if let Some(t) = default_controller_table(name) {
+            cfg.controller.insert((*name).to_string(), t);
+        }
+    }
+    let mut doc: DocumentMut = match toml_edit::ser::to_document(&cfg) {
+        Ok(d) => d,
+        Err(e) => return format!("# cannot render the default configuration: {e}\n"),
+    };
+    expand(doc.as_table_mut());
+    if let Some(sim) = doc.get_mut("sim").and_then(Item::as_table_mut) {
+        sim.remove("robot");
+        sim.remove("platform");
+        sim.remove("initial");
+    }
+    decorate(doc.as_table_mut(), "");
+    if let Some(ctrl) = doc.get_mut("controller").and_then(Item::as_table_mut) {
+        ctrl.set_implicit(true);
+        let mut first = true;
+        for (name, item) in ctrl.iter_mut() {
+            if let Item::Table(t) = item {
+                let head = if first {
+                    comment_block(doc_or_empty("controller"))
+                } else {
+                    String::new()
+                };
+                first = false;
+                t.decor_mut().set_prefix(format!(
+                    "\n{head}# Settings of the {} controller (used when run.controller = \"{}\").\n",
+                    name.get(),
+                    name.get()
+                ));
+            }
+        }
+    }
+    let mut out = String::from(
+        "# rmp configuration: every setting with its default.\n\
+         # Use with `rmp run --config FILE`; any table or field may be left out.\n",
+    );
+    out.push_str(&doc.to_string());
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_config_round_trips_through_its_printed_form() {
+        let text = print_default();
+        let cfg = Config::from_toml_str(&text, None).unwrap_or_else(|e| panic!("{e}\n{text}"));
+        let mut want = Config::default();
+        for name in rmp_control::factory::CONTROLLER_NAMES {
+            if let Some(t) = default_controller_table(name) {
+                want.controller.insert((*name).to_string(), t);
+            }
+        }
+        assert_eq!(cfg.run, want.run);
+        assert_eq!(cfg.executor, want.executor);
+        assert_eq!(cfg.supervisor, want.supervisor);
+        assert_eq!(cfg.robot, want.robot);
+        assert_eq!(cfg.sim_config(), want.sim_config());
+    }
+
+    #[test]
+    fn every_own_field_is_commented() {
+        let text = print_default();
+        let doc: DocumentMut = text.parse().unwrap();
+        for table in ["run", "executor", "supervisor", "limits"] {
+            fn walk(t: &Table, prefix: &str, missing: &mut Vec<String>) {
+                for (k, item) in t.iter() {
+                    let p = format!("{prefix}.{k}");
+                    match item {
+                        Item::Table(sub) => walk(sub, &p, missing),
+                        _ => {
+                            if super::doc(&p).is_none() {
+                                missing.push(p)
+                            }
+                        }
+                    }
+                }
+            }
+            let mut missing = Vec::new();
+            walk(doc[table].as_table().unwrap(), table, &mut missing);
+            assert!(missing.is_empty(), "uncommented: {missing:?}");
+        }
+        assert!(text.contains("# Control period, s."));
+        assert!(text.contains("[controller.oriolo-tracker]"));
+    }
+}

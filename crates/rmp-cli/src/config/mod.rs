@@ -1,0 +1,470 @@
+//! One TOML configuration of every setting: the run, the executor, the supervisor, the
+//! command limits, the controllers (rmp-control), the robot (rmp-model), the platform scale
+//! table (rmp-can) and the simulator (rmp-sim).
+//!
+//! Every table is optional and every field has a default (`rmp config print-default` writes
+//! them all, commented). Unknown keys are errors. A bad config fails with the file, line and
+//! dotted field: `robot.toml:14:1: field `executor.period_s`: invalid type: string "x",
+//! expected f64`.
+
+pub mod comments;
+pub mod locate;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use rmp_can::{Platform, PlatformConfig};
+use rmp_control::CommandLimits;
+use rmp_model::{Parameters, Pose};
+use rmp_sim::SimConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::executor::ExecutorSettings;
+use crate::supervisor::{DriveMode, SupervisorConfig};
+
+/// The default controller: the Oriolo tracker on the thesis' 1 m circle.
+pub const DEFAULT_CONTROLLER: &str = "oriolo-tracker";
+
+/// What to run (the `[run]` table; the command line overrides it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunSettings {
+    /// Operational mode: `balance` (the robot balances itself) or `tractor`.
+    pub mode: DriveMode,
+    /// Controller, by its kebab-case name in rmp-control.
+    pub controller: String,
+    /// Robot time to run, s (then a controlled stop). 0 = until SIGINT.
+    pub duration_s: f64,
+    /// Initial pose and pitch `[x_m, y_m, theta_rad, pitch_rad]`: the odometry's start and,
+    /// in simulation, the simulated robot's.
+    pub x0: [f64; 4],
+    /// Seed of every random stream of the simulator.
+    pub seed: u64,
+    /// Directory of `runs/<timestamp>.mcap` logs.
+    pub log_dir: PathBuf,
+}
+
+impl Default for RunSettings {
+    fn default() -> Self {
+        Self {
+            mode: DriveMode::Balance,
+            controller: DEFAULT_CONTROLLER.to_string(),
+            duration_s: 60.0,
+            x0: [0.0; 4],
+            seed: 1,
+            log_dir: PathBuf::from("runs"),
+        }
+    }
+}
+
+impl RunSettings {
+    /// The initial pose (x, y, θ).
+    pub fn initial_pose(&self) -> Pose {
+        Pose::new(self.x0[0], self.x0[1], self.x0[2])
+    }
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// What to run.
+    pub run: RunSettings,
+    /// The loop.
+    pub executor: ExecutorSettings,
+    /// Safety rules.
+    pub supervisor: SupervisorConfig,
+    /// Limits of the safety filter every command passes through.
+    pub limits: CommandLimits,
+    /// Per-controller settings: `[controller.<name>]` holds the fields of that controller's
+    /// config (rmp-control); absent fields take the thesis' defaults.
+    pub controller: BTreeMap<String, toml::Table>,
+    /// The robot (rmp-model).
+    pub robot: Parameters,
+    /// The CAN scale table (rmp-can): a base profile plus overrides.
+    pub platform: PlatformConfig,
+    /// The simulated robot (rmp-sim). Its `robot` and `platform` default to the top-level
+    /// `[robot]` and `[platform]`; its initial pose comes from `run.x0`.
+    pub sim: SimConfig,
+    /// Which optional tables the file gave explicitly.
+    #[serde(skip)]
+    pub explicit: Explicit,
+}
+
+/// Tables given explicitly in the file (they then win over the shared defaults).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Explicit {
+    /// `[sim.robot]` was given: the simulated robot differs from `[robot]`.
+    pub sim_robot: bool,
+    /// `[sim.platform]` was given.
+    pub sim_platform: bool,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            run: RunSettings::default(),
+            executor: ExecutorSettings::default(),
+            supervisor: SupervisorConfig::default(),
+            limits: CommandLimits::default(),
+            controller: BTreeMap::new(),
+            robot: Parameters::default(),
+            platform: PlatformConfig::default(),
+            sim: SimConfig::default(),
+            explicit: Explicit::default(),
+        }
+    }
+}
+
+/// A configuration that cannot be used: where and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}", self.render())]
+pub struct ConfigError {
+    /// The file (None for the built-in defaults and command-line values).
+    pub file: Option<PathBuf>,
+    /// Line, 1-based, when known.
+    pub line: Option<usize>,
+    /// Column, 1-based, when known.
+    pub column: Option<usize>,
+    /// Dotted field, when known.
+    pub field: Option<String>,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl ConfigError {
+    fn render(&self) -> String {
+        let mut s = String::new();
+        match &self.file {
+            Some(f) => s.push_str(&f.display().to_string()),
+            None => s.push_str("config"),
+        }
+        if let Some(l) = self.line {
+            s.push_str(&format!(":{l}"));
+            if let Some(c) = self.column {
+                s.push_str(&format!(":{c}"));
+            }
+        }
+        s.push_str(": ");
+        if let Some(f) = &self.field {
+            s.push_str(&format!("field `{f}`: "));
+        }
+        s.push_str(&self.message);
+        s
+    }
+
+    /// An error about `field`, located in `text` if it appears there.
+    pub fn at_field(file: Option<&Path>, text: Option<&str>, field: &str, message: String) -> Self {
+        let loc = text.and_then(|t| locate::find_field(t, field));
+        Self {
+            file: file.map(Path::to_path_buf),
+            line: loc.as_ref().map(|l| l.line),
+            column: loc.as_ref().map(|l| l.column),
+            field: Some(field.to_string()),
+            message,
+        }
+    }
+}
+
+/// Why reading a config file failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not a valid configuration.
+    #[error(transparent)]
+    Invalid(#[from] ConfigError),
+}
+
+/// First backtick-quoted word of a message (serde names unknown/missing fields that way).
+fn quoted_word(msg: &str) -> Option<&str> {
+    let start = msg.find('`')? + 1;
+    let len = msg[start..].find('`')?;
+    Some(&msg[start..start + len])
+}
+
+impl Config {
+    /// Parses and validates a TOML text (`file` names it in errors).
+    pub fn from_toml_str(text: &str, file: Option<&Path>) -> Result<Self, ConfigError> {
+        let mut cfg: Config = toml::from_str(text).map_err(|e| {
+            let message = e.message().trim_end().to_string();
+            let (line, column, mut field) = match e.span() {
+                Some(span) => {
+                    let l = locate::at_offset(text, span.start);
+                    (Some(l.line), Some(l.column), l.field)
+                }
+                None => (None, None, None),
+            };
+            // "unknown field `x`" points at the key; make the field the full dotted path
+            if let (Some(f), Some(word)) = (field.as_ref(), quoted_word(&message))
+                && message.starts_with("unknown field")
+                && !f.ends_with(word)
+            {
+                field = Some(format!("{f}.{word}"));
+            }
+            ConfigError {
+                file: file.map(Path::to_path_buf),
+                line,
+                column,
+                field,
+                message,
+            }
+        })?;
+        if let Ok(table) = text.parse::<toml::Table>()
+            && let Some(sim) = table.get("sim").and_then(|v| v.as_table())
+        {
+            cfg.explicit.sim_robot = sim.contains_key("robot");
+            cfg.explicit.sim_platform = sim.contains_key("platform");
+        }
+        cfg.validate(file, Some(text))?;
+        Ok(cfg)
+    }
+
+    /// Reads, parses and validates a file.
+    pub fn load(path: &Path) -> Result<Self, LoadError> {
+        let text = std::fs::read_to_string(path).map_err(|source| LoadError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(Self::from_toml_str(&text, Some(path))?)
+    }
+
+    /// The platform scale table.
+    pub fn platform(&self) -> Result<Platform, ConfigError> {
+        self.platform
+            .build()
+            .map_err(|e| ConfigError::at_field(None, None, "platform", e.to_string()))
+    }
+
+    /// The TOML text of `[controller.<name>]` for the rmp-control factory (None: defaults).
+    pub fn controller_toml(&self, name: &str) -> Option<String> {
+        self.controller
+            .get(name)
+            .map(|t| toml::to_string(t).unwrap_or_default())
+    }
+
+    /// Builds the configured controller (`run.controller`).
+    pub fn build_controller(&self) -> Result<Box<dyn rmp_control::Controller>, ConfigError> {
+        self.build_controller_located(None, None)
+    }
+
+    fn build_controller_located(
+        &self,
+        file: Option<&Path>,
+        text: Option<&str>,
+    ) -> Result<Box<dyn rmp_control::Controller>, ConfigError> {
+        let name = self.run.controller.as_str();
+        let body = self.controller_toml(name);
+        rmp_control::factory::build(name, body.as_deref(), &self.robot).map_err(|e| {
+            use rmp_control::ConfigError as CE;
+            match &e {
+                CE::UnknownController(_) => {
+                    ConfigError::at_field(file, text, "run.controller", e.to_string())
+                }
+                CE::Invalid { field, .. } => {
+                    ConfigError::at_field(file, text, &format!("controller.{field}"), e.to_string())
+                }
+                CE::Parse { message, .. } => {
+                    let f = match quoted_word(message) {
+                        Some(w) => format!("controller.{name}.{w}"),
+                        None => format!("controller.{name}"),
+                    };
+                    ConfigError::at_field(file, text, &f, e.to_string())
+                }
+                _ => {
+                    ConfigError::at_field(file, text, &format!("controller.{name}"), e.to_string())
+                }
+            }
+        })
+    }
+
+    /// The simulator configuration: `[sim]` with the robot, platform and initial state taken
+    /// from `[robot]`, `[platform]` and `run.x0` unless `[sim.robot]` / `[sim.platform]` were
+    /// given explicitly (`explicit_sim_robot` / `explicit_sim_platform`).
+    pub fn sim_config(&self) -> SimConfig {
+        let mut s = self.sim.clone();
+        if !self.explicit.sim_robot {
+            s.robot = self.robot;
+        }
+        if !self.explicit.sim_platform {
+            s.platform = self.platform;
+        }
+        s.initial.x_m = self.run.x0[0];
+        s.initial.y_m = self.run.x0[1];
+        s.initial.heading_rad = self.run.x0[2];
+        s.initial.pitch_rad = self.run.x0[3];
+        s
+    }
+
+    /// Checks every part (the controller is built once to validate its config).
+    pub fn validate(&self, file: Option<&Path>, text: Option<&str>) -> Result<(), ConfigError> {
+        let e = ConfigError::at_field;
+        let ex = &self.executor;
+        if !(ex.period_s.is_finite() && ex.period_s >= 0.001 && ex.period_s <= 1.0) {
+            return Err(e(
+                file,
+                text,
+                "executor.period_s",
+                format!("must be within 0.001..=1.0 s, got {}", ex.period_s),
+            ));
+        }
+        if ex.spin_us as f64 * 1e-6 >= ex.period_s {
+            return Err(e(
+                file,
+                text,
+                "executor.spin_us",
+                format!("must be shorter than the period, got {} µs", ex.spin_us),
+            ));
+        }
+        if ex.max_frames_per_cycle == 0 {
+            return Err(e(
+                file,
+                text,
+                "executor.max_frames_per_cycle",
+                "must be >= 1".into(),
+            ));
+        }
+        if ex.log_queue_capacity < 64 {
+            return Err(e(
+                file,
+                text,
+                "executor.log_queue_capacity",
+                "must be >= 64".into(),
+            ));
+        }
+        if let Some(p) = ex.rt.fifo_priority
+            && !(1..=99).contains(&p)
+        {
+            return Err(e(
+                file,
+                text,
+                "executor.rt.fifo_priority",
+                format!("must be within 1..=99, got {p}"),
+            ));
+        }
+        let s = &self.supervisor;
+        let pos = [
+            ("supervisor.startup_timeout_s", s.startup_timeout_s),
+            ("supervisor.step_timeout_s", s.step_timeout_s),
+            (
+                "supervisor.integrator_tolerance_m",
+                s.integrator_tolerance_m,
+            ),
+            (
+                "supervisor.integrator_tolerance_rad",
+                s.integrator_tolerance_rad,
+            ),
+            (
+                "supervisor.tractor_pitch_limit_rad",
+                s.tractor_pitch_limit_rad,
+            ),
+            ("supervisor.stop_decel_m_s2", s.stop_decel_m_s2),
+            (
+                "supervisor.stop_turn_decel_rad_s2",
+                s.stop_turn_decel_rad_s2,
+            ),
+        ];
+        for (f, v) in pos {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(e(file, text, f, format!("must be finite and > 0, got {v}")));
+            }
+        }
+        if !(s.stop_hold_s.is_finite() && s.stop_hold_s >= 0.0) {
+            return Err(e(
+                file,
+                text,
+                "supervisor.stop_hold_s",
+                format!("must be finite and >= 0, got {}", s.stop_hold_s),
+            ));
+        }
+        if s.safe_stop_after_cycles < 1 || s.degraded_after_cycles < 1 {
+            return Err(e(
+                file,
+                text,
+                "supervisor.safe_stop_after_cycles",
+                "degraded_after_cycles and safe_stop_after_cycles must be >= 1".into(),
+            ));
+        }
+        for (f, v, max) in [
+            ("supervisor.scales.max_velocity", s.scales.max_velocity, 16),
+            (
+                "supervisor.scales.max_acceleration",
+                s.scales.max_acceleration,
+                16,
+            ),
+            (
+                "supervisor.scales.max_turn_rate",
+                s.scales.max_turn_rate,
+                16,
+            ),
+            ("supervisor.scales.gain_schedule", s.scales.gain_schedule, 2),
+            (
+                "supervisor.scales.current_limit",
+                s.scales.current_limit,
+                256,
+            ),
+        ] {
+            if v > max {
+                return Err(e(
+                    file,
+                    text,
+                    f,
+                    format!("must be within 0..={max}, got {v}"),
+                ));
+            }
+        }
+        if let Err(err) = self.limits.validate() {
+            let msg = err.to_string();
+            let f = match &err {
+                rmp_control::ConfigError::Invalid { field, .. } => format!("limits.{field}"),
+                _ => "limits".to_string(),
+            };
+            return Err(e(file, text, &f, msg));
+        }
+        if !(self.run.duration_s.is_finite() && self.run.duration_s >= 0.0) {
+            return Err(e(
+                file,
+                text,
+                "run.duration_s",
+                format!("must be finite and >= 0, got {}", self.run.duration_s),
+            ));
+        }
+        if let Some(i) = self.run.x0.iter().position(|v| !v.is_finite()) {
+            return Err(e(
+                file,
+                text,
+                "run.x0",
+                format!("element {i} is not finite"),
+            ));
+        }
+        if let Err(err) = self.robot.validate() {
+            let f = match &err {
+                rmp_model::ParameterError::Invalid { field, .. } => format!("robot.{field}"),
+                _ => "robot".to_string(),
+            };
+            return Err(e(file, text, &f, err.to_string()));
+        }
+        if let Err(err) = self.platform.build() {
+            return Err(e(file, text, "platform", err.to_string()));
+        }
+        if let Err(rmp_sim::SimError::Config(err)) =
+            rmp_sim::Simulator::new(self.sim_config(), self.run.seed)
+        {
+            let f = match &err {
+                rmp_sim::ConfigError::Invalid { field, .. } => format!("sim.{field}"),
+                rmp_sim::ConfigError::Fault { .. } => "sim.faults".to_string(),
+                rmp_sim::ConfigError::Balance { .. } => "sim.balance".to_string(),
+                _ => "sim".to_string(),
+            };
+            return Err(e(file, text, &f, err.to_string()));
+        }
+        self.build_controller_located(file, text)?;
+        Ok(())
+    }
+}

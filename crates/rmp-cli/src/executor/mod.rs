@@ -1,0 +1,1000 @@
+//! The executor: the deterministic 100 Hz read → update → write loop.
+//!
+//! Lifecycle: [`Executor::new`] (configure: everything allocated here), [`Executor::run`]
+//! (start-up handshake, arm, run, stop — the supervisor's states), then the report. One cycle:
+//!
+//! ```text
+//! wait for deadline k → bus.sync(t) → read every pending frame → StatusAssembler → Estimator
+//!   → Supervisor.step(monitors) → Controller → SafetyFilter → encode one 0x413 → bus.send
+//!   → log records (non-blocking) → next deadline (late: count the overrun, skip missed cycles)
+//! ```
+//!
+//! Time inside the loop is the cycle's nominal time `k · period` (deterministic in virtual time);
+//! the clock only decides when the cycle runs. After [`Executor::new`] the cycle allocates
+//! nothing (see `tests/no_alloc.rs`).
+
+pub mod control_path;
+pub mod signals;
+pub mod timing;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+
+use rmp_can::{
+    Command, ConfigCommand, CuStatus, OperationalMode, Platform, RawFrame, RmpStatus,
+    StatusAssembler,
+};
+use rmp_control::VelocityCommand;
+use serde::{Deserialize, Serialize};
+
+use crate::bus::{Bus, BusEvent, SendError};
+use crate::clock::{Clock, Nanos, Schedule, monotonic_now_ns};
+use crate::log::{
+    CanFrameRecord, CommandRecord, CommandSource, EventLevel, EventRecord, LogRecord, LogSender,
+    PoseRecord, SignalList, SignalsRecord, SimTruthRecord, StatusRecord, TimingRecord,
+};
+use crate::supervisor::{
+    Action, BusFault, DriveMode, HandshakeCommand, Inputs, SafeStopReason, StartupError,
+    StatusView, Supervisor, Transition,
+};
+
+pub use control_path::{ControlError, ControlOutput, ControlPath};
+pub use timing::{TimingStats, TimingSummary};
+
+/// Executor settings (the `[executor]` table of the config).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExecutorSettings {
+    /// Control period, s (the RMP sends a status set every 10 ms).
+    pub period_s: f64,
+    /// Busy-wait this long before each deadline (real time only), µs; 0 = sleep all the way.
+    pub spin_us: u64,
+    /// Most bus events read in one cycle (a flood cannot starve the cycle).
+    pub max_frames_per_cycle: usize,
+    /// Capacity of the log queue, records.
+    pub log_queue_capacity: usize,
+    /// Real-time treatment of the control thread.
+    pub rt: crate::rt::RtOptions,
+}
+
+impl Default for ExecutorSettings {
+    fn default() -> Self {
+        Self {
+            period_s: 0.01,
+            spin_us: 0,
+            max_frames_per_cycle: 256,
+            log_queue_capacity: crate::log::DEFAULT_QUEUE_CAPACITY,
+            rt: crate::rt::RtOptions::default(),
+        }
+    }
+}
+
+/// Requests from outside the loop (signal handlers, the operator): lock-free flags.
+#[derive(Debug, Default)]
+pub struct RunSignals {
+    /// SIGINT/SIGTERM count: 1 = controlled stop, 2 or more = exit at once.
+    pub stops: AtomicUsize,
+    /// Re-arm request after a safe stop (SIGUSR1).
+    pub rearm: AtomicBool,
+    /// Cycles run so far (for a progress display).
+    pub cycles: AtomicU64,
+}
+
+impl RunSignals {
+    /// Fresh flags.
+    pub fn new() -> Arc<Self> {
+        Arc::new(Self::default())
+    }
+
+    /// Asks for a controlled stop (what the first SIGINT does).
+    pub fn request_stop(&self) {
+        self.stops.fetch_add(1, Ordering::SeqCst);
+    }
+
+    /// Asks for a re-arm.
+    pub fn request_rearm(&self) {
+        self.rearm.store(true, Ordering::SeqCst);
+    }
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RunEnd {
+    /// Duration reached or signal: ramped to zero, held zero, finished.
+    Completed,
+    /// Second signal: left at once after one zero command.
+    Aborted,
+    /// Start-up refused (the robot was never armed).
+    StartupFailed(StartupError),
+}
+
+/// Counters of everything unusual the loop saw.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct RunCounters {
+    /// Frames read.
+    pub rx_frames: u64,
+    /// Frames written.
+    pub tx_frames: u64,
+    /// Complete status sets.
+    pub status_sets: u64,
+    /// Assembler events (malformed, out of order, incomplete, …).
+    pub assembly_events: u64,
+    /// CAN error frames.
+    pub error_frames: u64,
+    /// 29-bit or remote frames (not part of the protocol).
+    pub foreign_frames: u64,
+    /// Writes refused because the transmit queue was full.
+    pub tx_queue_full: u64,
+    /// Bus read/write failures.
+    pub bus_failures: u64,
+    /// Cycles spent degraded.
+    pub degraded_cycles: u64,
+    /// Safe stops.
+    pub safe_stops: u64,
+    /// Controller / estimator / safety-filter faults.
+    pub control_faults: u64,
+    /// Cycles in which the command was quantised out of range (saturated in counts).
+    pub command_saturations: u64,
+    /// Cycles that hit `max_frames_per_cycle`.
+    pub read_limit_hits: u64,
+}
+
+/// Tracking and attitude numbers for the run summary.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct MotionSummary {
+    /// Controlled cycles with a reference.
+    pub tracked_cycles: u64,
+    /// RMS position error to the reference, estimate vs reference, m.
+    pub tracking_rms_m: f64,
+    /// Max position error, m.
+    pub tracking_max_m: f64,
+    /// Max position error over the second half of the run, m.
+    pub tracking_max_second_half_m: f64,
+    /// Final position error, m.
+    pub tracking_final_m: f64,
+    /// Max |pitch| reported by the robot after arming, rad.
+    pub max_abs_pitch_rad: f64,
+    /// RMS distance between the estimate and the simulator's truth, m (0 without truth).
+    pub estimate_error_rms_m: f64,
+}
+
+/// What a run produced.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    /// How it ended.
+    pub end: RunEnd,
+    /// Cycles run.
+    pub cycles: u64,
+    /// Robot time covered, s.
+    pub duration_s: f64,
+    /// Time the robot was armed, s.
+    pub armed_at_s: Option<f64>,
+    /// The first safe stop: when and why.
+    pub first_safe_stop: Option<(f64, SafeStopReason)>,
+    /// Timing.
+    pub timing: TimingSummary,
+    /// Counters.
+    pub counters: RunCounters,
+    /// Tracking and attitude.
+    pub motion: MotionSummary,
+    /// Log records dropped because the queue was full.
+    pub log_dropped: u64,
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+struct MotionAcc {
+    n: u64,
+    sum_sq: f64,
+    max: f64,
+    max_late: f64,
+    last: f64,
+    max_pitch: f64,
+    est_n: u64,
+    est_sum_sq: f64,
+}
+
+/// The executor. See the module doc.
+pub struct Executor<B: Bus, C: Clock> {
+    bus: B,
+    clock: C,
+    platform: Platform,
+    assembler: StatusAssembler,
+    control: ControlPath,
+    supervisor: Supervisor,
+    log: Option<LogSender>,
+    settings: ExecutorSettings,
+    signals: Arc<RunSignals>,
+    period_s: f64,
+    period_ns: Nanos,
+    start_ns: Nanos,
+    stats: TimingStats,
+    counters: RunCounters,
+    tx_full_last: bool,
+    pending_fault: Option<BusFault>,
+    last_status_rx_s: Option<f64>,
+    last_command: (f64, f64),
+    prev_wake_ns: Option<Nanos>,
+    armed_at_s: Option<f64>,
+    first_safe_stop: Option<(f64, SafeStopReason)>,
+    startup_error: Option<StartupError>,
+    motion: MotionAcc,
+    late_after_s: f64,
+}
+
+fn drive_mode_of(m: Option<OperationalMode>) -> Option<DriveMode> {
+    match m {
+        Some(OperationalMode::Balance) => Some(DriveMode::Balance),
+        Some(OperationalMode::Tractor) => Some(DriveMode::Tractor),
+        _ => None,
+    }
+}
+
+/// The controller mode of 0x680 slot 0 (low bits, same values as 0x406: 1 tractor,
+/// 2 balance). The mask is undocumented; the low two bits are taken.
+pub fn cu_mode(cu: &CuStatus) -> Option<DriveMode> {
+    drive_mode_of(OperationalMode::from_value(cu.controller_mode_raw & 0x0003))
+}
+
+/// The supervisor's view of a status set and the latest 0x680.
+pub fn status_view(s: &RmpStatus, cu: Option<&CuStatus>) -> StatusView {
+    StatusView {
+        mode_406: drive_mode_of(s.operational_mode),
+        mode_680: cu.and_then(cu_mode),
+        safety_shutdown: cu.is_some_and(|c| c.safety_shutdown()),
+        integrity_fault: cu.is_some_and(|c| {
+            c.status_word1
+                .contains(rmp_can::StatusWord1::SYSTEM_INTEGRITY_FAULT)
+        }),
+        estop: cu.is_some_and(|c| c.estop_open()),
+        pitch_rad: s.pitch_rad,
+        left_wheel_m: s.left_wheel_displacement_m,
+        right_wheel_m: s.right_wheel_displacement_m,
+        fore_aft_m: s.fore_aft_displacement_m,
+        yaw_rad: s.yaw_displacement_rad,
+    }
+}
+
+/// The rmp-can configuration command for a handshake step.
+pub fn config_command(h: HandshakeCommand) -> ConfigCommand {
+    use rmp_can::{BalanceLockout, GainSchedule, ModeRequest, ResetIntegrators, Scale16, Scale256};
+    let s16 = |v: u16| Scale16::new(v.min(16)).unwrap_or(Scale16::FULL);
+    match h {
+        HandshakeCommand::ResetIntegrators(mask) => {
+            ConfigCommand::ResetIntegrators(ResetIntegrators::from_bits_truncate(mask))
+        }
+        HandshakeCommand::MaxVelocityScale(v) => ConfigCommand::MaxVelocityScale(s16(v)),
+        HandshakeCommand::MaxAccelerationScale(v) => ConfigCommand::MaxAccelerationScale(s16(v)),
+        HandshakeCommand::MaxTurnRateScale(v) => ConfigCommand::MaxTurnRateScale(s16(v)),
+        HandshakeCommand::GainSchedule(v) => {
+            ConfigCommand::GainSchedule(GainSchedule::from_value(v).unwrap_or(GainSchedule::Light))
+        }
+        HandshakeCommand::CurrentLimitScale(v) => {
+            ConfigCommand::CurrentLimitScale(Scale256::new(v.min(256)).unwrap_or(Scale256::FULL))
+        }
+        HandshakeCommand::BalanceLockout(locked) => ConfigCommand::BalanceLockout(if locked {
+            BalanceLockout::LockedOut
+        } else {
+            BalanceLockout::Allowed
+        }),
+        HandshakeCommand::OperationalMode(m) => ConfigCommand::OperationalMode(match m {
+            DriveMode::Balance => ModeRequest::Balance,
+            DriveMode::Tractor => ModeRequest::Tractor,
+        }),
+    }
+}
+
+fn status_record(cycle: u64, t_ns: u64, s: &RmpStatus, cu: Option<&CuStatus>) -> StatusRecord {
+    let mut r = StatusRecord::zeroed(cycle, t_ns);
+    r.pitch_rad = s.pitch_rad;
+    r.pitch_rate_rad_s = s.pitch_rate_rad_s;
+    r.roll_rad = s.roll_rad;
+    r.roll_rate_rad_s = s.roll_rate_rad_s;
+    r.left_wheel_m_s = s.left_wheel_velocity_m_s;
+    r.right_wheel_m_s = s.right_wheel_velocity_m_s;
+    r.yaw_rate_rad_s = s.yaw_rate_rad_s;
+    r.servo_frames = s.servo_frames;
+    r.left_wheel_m = s.left_wheel_displacement_m;
+    r.right_wheel_m = s.right_wheel_displacement_m;
+    r.fore_aft_m = s.fore_aft_displacement_m;
+    r.yaw_rad = s.yaw_displacement_rad;
+    r.left_torque_nm = s.left_motor_torque_nm;
+    r.right_torque_nm = s.right_motor_torque_nm;
+    r.operational_mode = s.raw.mode_battery.operational_mode_raw;
+    r.gain_schedule = s.gain_schedule.map_or(u16::MAX, |g| g.value());
+    r.ui_battery_v = s.ui_battery_v;
+    r.base_battery_v = s.powerbase_battery_v;
+    r.velocity_echo_m_s = s.velocity_command_m_s;
+    r.turn_echo_rad_s = s.turn_command_rad_s;
+    if let Some(cu) = cu {
+        r.cu_mode = cu.controller_mode_raw;
+        r.status_word1 = cu.status_word1.bits();
+        r.status_word2 = cu.status_word2.bits();
+    }
+    r
+}
+
+impl<B: Bus, C: Clock> Executor<B, C> {
+    /// Configures an executor (all allocation happens here). `late_after_s` is where the
+    /// "second half" of the tracking statistics starts.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        bus: B,
+        clock: C,
+        platform: Platform,
+        control: ControlPath,
+        supervisor: Supervisor,
+        log: Option<LogSender>,
+        settings: ExecutorSettings,
+        signals: Arc<RunSignals>,
+    ) -> Self {
+        let period_s = settings.period_s;
+        let period_ns = (period_s * 1e9).round().max(1.0) as Nanos;
+        Self {
+            bus,
+            clock,
+            assembler: StatusAssembler::new(platform),
+            platform,
+            control,
+            supervisor,
+            log,
+            settings,
+            signals,
+            period_s,
+            period_ns,
+            start_ns: 0,
+            stats: TimingStats::new(),
+            counters: RunCounters::default(),
+            tx_full_last: false,
+            pending_fault: None,
+            last_status_rx_s: None,
+            last_command: (0.0, 0.0),
+            prev_wake_ns: None,
+            armed_at_s: None,
+            first_safe_stop: None,
+            startup_error: None,
+            motion: MotionAcc::default(),
+            late_after_s: f64::INFINITY,
+        }
+    }
+
+    /// The bus.
+    pub fn bus(&self) -> &B {
+        &self.bus
+    }
+
+    /// The bus, mutably.
+    pub fn bus_mut(&mut self) -> &mut B {
+        &mut self.bus
+    }
+
+    /// The supervisor.
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.supervisor
+    }
+
+    /// The control path.
+    pub fn control(&self) -> &ControlPath {
+        &self.control
+    }
+
+    /// Counters so far.
+    pub fn counters(&self) -> &RunCounters {
+        &self.counters
+    }
+
+    /// Timing so far.
+    pub fn timing(&self) -> &TimingStats {
+        &self.stats
+    }
+
+    /// Takes the log sender out (dropping it tells the writer to finish).
+    pub fn take_log(&mut self) -> Option<LogSender> {
+        self.log.take()
+    }
+
+    #[inline]
+    fn log(&mut self, r: impl Into<LogRecord>) {
+        if let Some(l) = self.log.as_mut() {
+            if self.clock.is_virtual() {
+                l.send_or_wait(r);
+            } else {
+                l.try_send(r);
+            }
+        }
+    }
+
+    #[inline]
+    fn event(&mut self, e: EventRecord) {
+        self.log(e);
+    }
+
+    fn rx_time_s(&mut self, t_s: f64) -> f64 {
+        if self.clock.is_virtual() {
+            t_s
+        } else {
+            (self.clock.now_ns().saturating_sub(self.start_ns)) as f64 * 1e-9
+        }
+    }
+
+    /// Runs until the supervisor finishes: `duration_s` of robot time (then a controlled stop),
+    /// or until a signal. Returns the report.
+    pub fn run(&mut self, duration_s: Option<f64>) -> RunReport {
+        self.late_after_s = duration_s.map_or(f64::INFINITY, |d| 0.5 * d);
+        self.start_ns = self.clock.now_ns();
+        let schedule = Schedule::new(self.start_ns, self.period_ns);
+        let mut k: u64 = 0;
+        let mut aborted = false;
+        loop {
+            let deadline = schedule.deadline(k);
+            let woke = self.clock.wait_until(deadline);
+            if self.signals.stops.load(Ordering::Relaxed) >= 2 {
+                self.abort_cycle(k);
+                aborted = true;
+                break;
+            }
+            let t_s = k as f64 * self.period_s;
+            let keep_going = self.cycle(k, t_s, deadline, woke, duration_s);
+            self.signals
+                .cycles
+                .store(self.stats.cycles, Ordering::Relaxed);
+            if !keep_going {
+                break;
+            }
+            let done = self.clock.now_ns();
+            let next = schedule.next_after(k, done);
+            if next.skipped > 0 {
+                self.stats.overruns += 1;
+                self.stats.skipped_cycles += next.skipped;
+                let e = EventRecord::new(
+                    k,
+                    t_s_ns(t_s),
+                    EventLevel::Warning,
+                    "overrun",
+                    "cycle finished after the next deadline; missed cycles skipped",
+                )
+                .with_value(next.skipped as f64)
+                .with_value((done - deadline) as f64 * 1e-9);
+                self.event(e);
+            }
+            k = next.cycle;
+        }
+        let end = if aborted {
+            RunEnd::Aborted
+        } else if let Some(e) = self.startup_error {
+            RunEnd::StartupFailed(e)
+        } else {
+            RunEnd::Completed
+        };
+        self.report(end, k)
+    }
+
+    fn abort_cycle(&mut self, k: u64) {
+        let t_ns = k * self.period_ns;
+        let enc = Command::STOP.encode(&self.platform);
+        let raw = enc.to_raw();
+        let _ = self.bus.try_send(&raw);
+        self.log(LogRecord::CanTx(CanFrameRecord::new(
+            k,
+            t_ns,
+            raw.id(),
+            raw.dlc(),
+            raw.data(),
+        )));
+        let e = EventRecord::new(
+            k,
+            t_ns,
+            EventLevel::Warning,
+            "abort",
+            "second stop signal: one zero command sent, exiting at once",
+        );
+        self.event(e);
+    }
+
+    fn report(&self, end: RunEnd, k: u64) -> RunReport {
+        let m = &self.motion;
+        RunReport {
+            end,
+            cycles: self.stats.cycles,
+            duration_s: k as f64 * self.period_s,
+            armed_at_s: self.armed_at_s,
+            first_safe_stop: self.first_safe_stop,
+            timing: self.stats.summary(),
+            counters: self.counters,
+            motion: MotionSummary {
+                tracked_cycles: m.n,
+                tracking_rms_m: if m.n > 0 {
+                    (m.sum_sq / m.n as f64).sqrt()
+                } else {
+                    0.0
+                },
+                tracking_max_m: m.max,
+                tracking_max_second_half_m: m.max_late,
+                tracking_final_m: m.last,
+                max_abs_pitch_rad: m.max_pitch,
+                estimate_error_rms_m: if m.est_n > 0 {
+                    (m.est_sum_sq / m.est_n as f64).sqrt()
+                } else {
+                    0.0
+                },
+            },
+            log_dropped: self.log.as_ref().map_or(0, |l| l.dropped()),
+        }
+    }
+
+    fn on_transition(&mut self, k: u64, t_s: f64, tr: Transition) {
+        let t_ns = t_s_ns(t_s);
+        let e = match tr {
+            Transition::Step(step) => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Info,
+                "startup",
+                "start-up handshake step",
+            )
+            .with_detail(format_args!("{step:?}")),
+            Transition::Armed => {
+                self.armed_at_s = Some(t_s);
+                self.control.arm();
+                EventRecord::new(
+                    k,
+                    t_ns,
+                    EventLevel::Info,
+                    "armed",
+                    "handshake complete: integrators reset, mode confirmed, armed",
+                )
+                .with_detail(format_args!("mode {}", self.supervisor.mode().as_str()))
+            }
+            Transition::Degraded => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Warning,
+                "degraded",
+                "no complete status set for 2 cycles: repeating the last command",
+            ),
+            Transition::Recovered => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Info,
+                "recovered",
+                "complete status sets again: control resumed",
+            ),
+            Transition::SafeStop(reason) => {
+                self.counters.safe_stops += 1;
+                if self.first_safe_stop.is_none() {
+                    self.first_safe_stop = Some((t_s, reason));
+                }
+                let (msg, v) = safe_stop_text(&reason);
+                EventRecord::new(k, t_ns, EventLevel::Error, "safe-stop", msg)
+                    .with_detail(format_args!("{reason:?}"))
+                    .with_value(v)
+            }
+            Transition::TxQueueFull(n) => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Warning,
+                "tx-queue-full",
+                "transmit queue full (ENOBUFS/EAGAIN): command dropped",
+            )
+            .with_value(f64::from(n)),
+            Transition::Rearmed => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Info,
+                "rearm",
+                "re-armed by the operator: start-up handshake again",
+            ),
+            Transition::Stopping => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Info,
+                "stopping",
+                "controlled stop: ramping to zero, then zero for the hold time",
+            ),
+            Transition::Failed(e) => {
+                self.startup_error = Some(e);
+                EventRecord::new(
+                    k,
+                    t_ns,
+                    EventLevel::Fatal,
+                    "startup-failed",
+                    "start-up refused: the robot was not armed",
+                )
+                .with_detail(format_args!("{e}"))
+            }
+            Transition::Finished => {
+                EventRecord::new(k, t_ns, EventLevel::Info, "finished", "run finished")
+            }
+        };
+        self.event(e);
+    }
+
+    /// One cycle at nominal time `t_s` (deadline `deadline_ns`, woken at `woke_ns`). Returns
+    /// `false` when the run is over. Allocation-free.
+    pub fn cycle(
+        &mut self,
+        k: u64,
+        t_s: f64,
+        deadline_ns: Nanos,
+        woke_ns: Nanos,
+        duration_s: Option<f64>,
+    ) -> bool {
+        let sw_start = monotonic_now_ns();
+        let t_ns = t_s_ns(t_s);
+        self.stats.cycles += 1;
+        self.bus.sync(t_s);
+
+        // ---- read
+        let mut fresh: Option<RmpStatus> = None;
+        let mut complete_sw = 0;
+        let mut bus_fault = self.pending_fault.take();
+        let mut n = 0usize;
+        loop {
+            if n >= self.settings.max_frames_per_cycle {
+                self.counters.read_limit_hits += 1;
+                break;
+            }
+            match self.bus.try_recv() {
+                Ok(None) => break,
+                Ok(Some(ev)) => {
+                    n += 1;
+                    match ev {
+                        BusEvent::Frame(f) => {
+                            self.on_frame(k, t_s, &f, &mut fresh, &mut complete_sw)
+                        }
+                        BusEvent::Error { class, data } => {
+                            self.counters.error_frames += 1;
+                            bus_fault = Some(BusFault::ErrorFrame(class));
+                            let e = EventRecord::new(
+                                k,
+                                t_ns,
+                                EventLevel::Error,
+                                "can-error",
+                                "CAN error frame",
+                            )
+                            .with_detail(format_args!("class 0x{class:03X} data {:02X?}", data))
+                            .with_value(f64::from(class));
+                            self.event(e);
+                        }
+                        BusEvent::Foreign { id, .. } => {
+                            self.counters.foreign_frames += 1;
+                            let e = EventRecord::new(
+                                k,
+                                t_ns,
+                                EventLevel::Warning,
+                                "foreign-frame",
+                                "extended or remote frame ignored",
+                            )
+                            .with_value(f64::from(id));
+                            self.event(e);
+                        }
+                    }
+                }
+                Err(err) => {
+                    self.counters.bus_failures += 1;
+                    bus_fault = Some(BusFault::Down);
+                    let e =
+                        EventRecord::new(k, t_ns, EventLevel::Error, "bus-down", "bus read failed")
+                            .with_detail(format_args!("{err}"));
+                    self.event(e);
+                    break;
+                }
+            }
+        }
+
+        // ---- estimate
+        let cu = self.assembler.latest_cu_status().copied();
+        let mut obs = None;
+        let mut estimate_fault = None;
+        if let Some(s) = fresh.as_ref() {
+            self.log(status_record(k, t_ns, s, cu.as_ref()));
+            match self.control.observe(t_s, s) {
+                Ok(o) => {
+                    obs = Some(o);
+                    self.log(PoseRecord {
+                        cycle: k,
+                        t_ns,
+                        x_m: o.pose.x_m,
+                        y_m: o.pose.y_m,
+                        theta_rad: o.pose.theta_rad,
+                        pitch_rad: o.pitch_rad,
+                        pitch_rate_rad_s: o.pitch_rate_rad_s,
+                        v_m_s: o.forward_velocity_m_s,
+                        omega_rad_s: o.yaw_rate_rad_s,
+                    });
+                }
+                Err(e) => estimate_fault = Some(e),
+            }
+            if self.armed_at_s.is_some() {
+                self.motion.max_pitch = self.motion.max_pitch.max(s.pitch_rad.abs());
+            }
+        }
+
+        // ---- supervise
+        let stops = self.signals.stops.load(Ordering::Relaxed);
+        let duration_over = duration_s.is_some_and(|d| t_s >= d - 1e-9);
+        let inputs = Inputs {
+            t_s,
+            status: fresh.as_ref().map(|s| status_view(s, cu.as_ref())),
+            last_status_rx_s: self.last_status_rx_s,
+            bus_fault,
+            tx_full: self.tx_full_last,
+            controller_fault: estimate_fault.is_some() && self.armed_at_s.is_some(),
+            stop_requested: stops >= 1 || duration_over,
+            rearm_requested: self.signals.rearm.swap(false, Ordering::Relaxed),
+        };
+        let decision = self.supervisor.step(&inputs);
+        if let Some(tr) = decision.transition {
+            self.on_transition(k, t_s, tr);
+        }
+        if let Some(e) = estimate_fault {
+            self.counters.control_faults += 1;
+            let ev = EventRecord::new(k, t_ns, EventLevel::Error, "fault", "estimator fault")
+                .with_detail(format_args!("{e}"));
+            self.event(ev);
+        }
+
+        // ---- act
+        let (cmd, source, requested) = match decision.action {
+            Action::Exit => return false,
+            Action::Control => match obs {
+                Some(o) => match self.control.control(&o) {
+                    Ok(out) => {
+                        self.log_signals(k, t_ns, &o);
+                        (
+                            Command::new(
+                                out.filtered.command.v_m_s,
+                                out.filtered.command.omega_rad_s,
+                            ),
+                            CommandSource::Controller,
+                            Some(out.requested),
+                        )
+                    }
+                    Err(e) => {
+                        self.counters.control_faults += 1;
+                        let ev =
+                            EventRecord::new(k, t_ns, EventLevel::Error, "fault", "control fault")
+                                .with_detail(format_args!("{e}"));
+                        self.event(ev);
+                        let tr = self.supervisor.controller_fault();
+                        self.on_transition(k, t_s, tr);
+                        (Command::STOP, CommandSource::Zero, None)
+                    }
+                },
+                None => {
+                    let tr = self.supervisor.controller_fault();
+                    self.on_transition(k, t_s, tr);
+                    (Command::STOP, CommandSource::Zero, None)
+                }
+            },
+            Action::RepeatLast => {
+                self.counters.degraded_cycles += 1;
+                (
+                    Command::new(self.last_command.0, self.last_command.1),
+                    CommandSource::Hold,
+                    None,
+                )
+            }
+            Action::Zero => (Command::STOP, CommandSource::Zero, None),
+            Action::Configure(h) => {
+                if let HandshakeCommand::ResetIntegrators(mask) = h {
+                    self.assembler
+                        .rebase_integrators(rmp_can::ResetIntegrators::from_bits_truncate(mask));
+                }
+                (
+                    Command::STOP.with_config(config_command(h)),
+                    CommandSource::Zero,
+                    None,
+                )
+            }
+            Action::Send { v_m_s, omega_rad_s } => {
+                (Command::new(v_m_s, omega_rad_s), CommandSource::Ramp, None)
+            }
+        };
+
+        // ---- write
+        let enc = cmd.encode(&self.platform);
+        if !enc.is_in_range() {
+            self.counters.command_saturations += 1;
+        }
+        let raw = enc.to_raw();
+        self.tx_full_last = false;
+        match self.bus.try_send(&raw) {
+            Ok(()) => {
+                self.counters.tx_frames += 1;
+                self.log(LogRecord::CanTx(CanFrameRecord::new(
+                    k,
+                    t_ns,
+                    raw.id(),
+                    raw.dlc(),
+                    raw.data(),
+                )));
+            }
+            Err(SendError::QueueFull(_)) => {
+                self.counters.tx_queue_full += 1;
+                self.tx_full_last = true;
+            }
+            Err(SendError::Io(err)) => {
+                self.counters.bus_failures += 1;
+                self.pending_fault = Some(BusFault::Down);
+                let e =
+                    EventRecord::new(k, t_ns, EventLevel::Error, "bus-down", "bus write failed")
+                        .with_detail(format_args!("{err}"));
+                self.event(e);
+            }
+        }
+        let written_sw = monotonic_now_ns();
+        self.last_command = (cmd.velocity_m_s, cmd.turn_rad_s);
+        self.supervisor.note_sent(cmd.velocity_m_s, cmd.turn_rad_s);
+
+        // ---- record
+        let (v_ctrl, w_ctrl) = requested.map_or((f64::NAN, f64::NAN), |r: VelocityCommand| {
+            (r.v_m_s, r.omega_rad_s)
+        });
+        self.log(CommandRecord {
+            cycle: k,
+            t_ns,
+            v_cmd_m_s: cmd.velocity_m_s,
+            omega_cmd_rad_s: cmd.turn_rad_s,
+            v_ctrl_m_s: v_ctrl,
+            omega_ctrl_rad_s: w_ctrl,
+            velocity_counts: enc.frame.velocity_counts,
+            turn_counts: enc.frame.turn_counts,
+            config_id: enc.frame.config.id(),
+            config_value: enc.frame.config.value(),
+            source,
+        });
+        if let Some(truth) = self.bus.truth() {
+            self.log(SimTruthRecord {
+                cycle: k,
+                t_ns,
+                x_m: truth.x_m,
+                y_m: truth.y_m,
+                theta_rad: truth.theta_rad,
+                pitch_rad: truth.pitch_rad,
+                pitch_rate_rad_s: truth.pitch_rate_rad_s,
+                v_m_s: truth.v_m_s,
+                omega_rad_s: truth.omega_rad_s,
+            });
+            if let (Some(o), true) = (obs, self.armed_at_s.is_some()) {
+                let d = (o.pose.x_m - truth.x_m).hypot(o.pose.y_m - truth.y_m);
+                self.motion.est_n += 1;
+                self.motion.est_sum_sq += d * d;
+            }
+        }
+        let jitter_s = woke_ns.saturating_sub(deadline_ns) as f64 * 1e-9;
+        let period_s = self
+            .prev_wake_ns
+            .map_or(self.period_s, |p| woke_ns.saturating_sub(p) as f64 * 1e-9);
+        self.prev_wake_ns = Some(woke_ns);
+        let compute_s = written_sw.saturating_sub(sw_start) as f64 * 1e-9;
+        let latency_s = if fresh.is_some() {
+            written_sw.saturating_sub(complete_sw) as f64 * 1e-9
+        } else {
+            f64::NAN
+        };
+        self.stats.wake_jitter.record(jitter_s);
+        if self.stats.cycles > 1 {
+            self.stats.period.record(period_s);
+        }
+        self.stats.compute.record(compute_s);
+        if fresh.is_some() {
+            self.stats.status_to_command.record(latency_s);
+        }
+        self.log(TimingRecord {
+            cycle: k,
+            t_ns,
+            period_s,
+            wake_jitter_s: jitter_s,
+            compute_s,
+            latency_s,
+            overruns: self.stats.overruns,
+            missed_cycles: self.stats.skipped_cycles,
+        });
+        true
+    }
+
+    fn on_frame(
+        &mut self,
+        k: u64,
+        t_s: f64,
+        f: &RawFrame,
+        fresh: &mut Option<RmpStatus>,
+        complete_sw: &mut Nanos,
+    ) {
+        let t_ns = t_s_ns(t_s);
+        self.counters.rx_frames += 1;
+        self.log(LogRecord::CanRx(CanFrameRecord::new(
+            k,
+            t_ns,
+            f.id(),
+            f.dlc(),
+            f.data(),
+        )));
+        let p = self.assembler.push(f);
+        if let Some(ev) = p.event {
+            self.counters.assembly_events += 1;
+            let e = EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Warning,
+                "frame",
+                "status assembly: frame rejected or set incomplete",
+            )
+            .with_detail(format_args!("{ev:?}"))
+            .with_value(f64::from(f.id()));
+            self.event(e);
+        }
+        if let Some(s) = p.status {
+            self.counters.status_sets += 1;
+            *complete_sw = monotonic_now_ns();
+            self.last_status_rx_s = Some(self.rx_time_s(t_s));
+            *fresh = Some(s);
+        }
+    }
+
+    fn log_signals(&mut self, k: u64, t_ns: u64, o: &rmp_control::Observation) {
+        let sig = self.control.controller().signals();
+        let mut xr = None;
+        let mut yr = None;
+        for &(name, v) in sig {
+            match name {
+                "x_ref_m" => xr = Some(v),
+                "y_ref_m" => yr = Some(v),
+                _ => {}
+            }
+        }
+        let list = SignalList::from_pairs(sig);
+        let name = self.control.controller().name();
+        self.log(SignalsRecord {
+            cycle: k,
+            t_ns,
+            controller: name,
+            signals: list,
+        });
+        if let (Some(xr), Some(yr)) = (xr, yr) {
+            let e = (o.pose.x_m - xr).hypot(o.pose.y_m - yr);
+            let m = &mut self.motion;
+            m.n += 1;
+            m.sum_sq += e * e;
+            m.max = m.max.max(e);
+            m.last = e;
+            if o.time_s >= self.late_after_s {
+                m.max_late = m.max_late.max(e);
+            }
+        }
+    }
+}
+
+fn t_s_ns(t_s: f64) -> u64 {
+    (t_s * 1e9).round().max(0.0) as u64
+}
+
+fn safe_stop_text(r: &SafeStopReason) -> (&'static str, f64) {
+    match r {
+        SafeStopReason::StatusLost { age_s } => {
+            ("no complete status set: safe stop (latched)", *age_s)
+        }
+        SafeStopReason::Bus(BusFault::ErrorFrame(c)) => (
+            "CAN error frame / bus-off: safe stop (latched)",
+            f64::from(*c),
+        ),
+        SafeStopReason::Bus(BusFault::Down) => ("bus down: safe stop (latched)", 0.0),
+        SafeStopReason::TxQueueFull { cycles } => (
+            "transmit queue full for too long: safe stop (latched)",
+            f64::from(*cycles),
+        ),
+        SafeStopReason::PitchLimit { pitch_rad } => (
+            "pitch beyond the tractor-mode limit: safe stop (latched)",
+            *pitch_rad,
+        ),
+        SafeStopReason::ControllerFault => ("controller fault: safe stop (latched)", 0.0),
+        SafeStopReason::RobotFault { .. } => (
+            "robot reports e-stop / safety shutdown / integrity fault: safe stop (latched)",
+            0.0,
+        ),
+        SafeStopReason::ModeLost { .. } => (
+            "robot left the commanded operational mode: safe stop (latched)",
+            0.0,
+        ),
+    }
+}
