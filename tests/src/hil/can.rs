@@ -153,3 +153,76 @@ pub fn read_within(sock: &CanSocket, timeout: Duration) -> io::Result<Option<Can
         Err(e) => Err(e),
     }
 }
+
+/// A background recorder of every frame on the bus (error frames included), with receive times
+/// relative to its own start: the independent witness of what the processes under test sent.
+pub struct Monitor {
+    start: Instant,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<io::Result<Vec<Seen>>>>,
+}
+
+impl Monitor {
+    /// Starts recording on `bus`. The socket is bound before this returns, so no frame sent
+    /// afterwards is missed (receive buffer permitting: it is enlarged to 4 MiB).
+    pub fn start(bus: &str) -> io::Result<Monitor> {
+        let sock = open(bus, true)?;
+        let _ = sock.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUF, 4 << 20);
+        let start = Instant::now();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let mut seen = Vec::with_capacity(1 << 16);
+            while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+                match sock.read_frame_timeout(Duration::from_millis(20)) {
+                    Ok(frame) => seen.push(Seen {
+                        t: start.elapsed(),
+                        frame,
+                    }),
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                        ) => {}
+                    Err(e) => return Err(e),
+                }
+            }
+            Ok(seen)
+        });
+        Ok(Monitor {
+            start,
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    /// The instant the recording's time base starts at.
+    pub fn start_instant(&self) -> Instant {
+        self.start
+    }
+
+    /// Time since the recording started (on the same base as [`Seen::t`]).
+    pub fn now(&self) -> Duration {
+        self.start.elapsed()
+    }
+
+    /// Stops and returns everything seen.
+    pub fn finish(mut self) -> Vec<Seen> {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        match self.thread.take().map(|t| t.join()) {
+            Some(Ok(Ok(seen))) => seen,
+            Some(Ok(Err(e))) => panic!("bus monitor failed: {e}"),
+            Some(Err(_)) => panic!("bus monitor panicked"),
+            None => Vec::new(),
+        }
+    }
+}
+
+impl Drop for Monitor {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
