@@ -292,7 +292,8 @@ impl Platform {
     /// Raw counts of `q` to its SI value (m, m/s, rad, rad/s, N·m).
     #[inline]
     pub fn to_si(&self, q: Quantity, counts: i64) -> f64 {
-        counts as f64 / self.counts_per_unit(q)
+        // `+ 0.0` turns the -0.0 of a zero count with a negated sign into +0.0.
+        counts as f64 / self.counts_per_unit(q) + 0.0
     }
 
     /// An SI value of `q` to 16-bit counts: round to nearest (ties away from zero), saturate to

@@ -1,0 +1,57 @@
+//! One module per `rmp` subcommand: each has its clap `Args` and a `run` function.
+
+pub mod decode;
+pub mod encode;
+
+use rmp_can::{Platform, PlatformBase, PlatformConfig};
+use std::path::PathBuf;
+
+/// Why a `--platform` argument could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum PlatformArgError {
+    /// The file could not be read.
+    #[error("--platform {path}: cannot read: {source}")]
+    Read {
+        /// The file named.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not a valid platform table.
+    #[error("--platform {path}: {source}")]
+    Toml {
+        /// The file named.
+        path: PathBuf,
+        /// What the TOML parser said (with line and column).
+        source: Box<toml::de::Error>,
+    },
+    /// The table has an unusable value.
+    #[error("--platform {path}: {source}")]
+    Invalid {
+        /// The file named.
+        path: PathBuf,
+        /// The field and what is wrong with it.
+        source: rmp_can::Error,
+    },
+}
+
+/// Resolves `--platform rmp100|rmp200|FILE.toml` to a scale table. A file holds a
+/// [`PlatformConfig`]: `base = "rmp100"` plus any field overrides.
+pub fn load_platform(arg: &str) -> Result<Platform, PlatformArgError> {
+    if let Ok(base) = arg.parse::<PlatformBase>() {
+        return Ok(base.platform());
+    }
+    let path = PathBuf::from(arg);
+    let text = std::fs::read_to_string(&path).map_err(|source| PlatformArgError::Read {
+        path: path.clone(),
+        source,
+    })?;
+    let config: PlatformConfig =
+        toml::from_str(&text).map_err(|source| PlatformArgError::Toml {
+            path: path.clone(),
+            source: Box::new(source),
+        })?;
+    config
+        .build()
+        .map_err(|source| PlatformArgError::Invalid { path, source })
+}

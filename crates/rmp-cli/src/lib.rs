@@ -1,0 +1,7 @@
+//! rmp-cli: the library behind the `rmp` binary — everything that touches sockets, clocks,
+//! threads and files (the codec, model, controllers and simulator it drives are sans-IO crates).
+//!
+//! Each subcommand lives in [`cmd`]`::<name>` with its clap `Args` and a `run` function;
+//! `main.rs` only parses the command line and dispatches.
+pub mod candump;
+pub mod cmd;
