@@ -99,18 +99,25 @@ pub struct BalanceController {
     position_clip_m: f64,
     heading_clip_rad: f64,
     position_error_m: f64,
+    leak_per_s: f64,
 }
 
 impl BalanceController {
     /// A controller whose feedback clips the position error at `±position_clip_m` and the
     /// heading error at `±heading_clip_rad`.
-    pub fn new(position_clip_m: f64, heading_clip_rad: f64) -> Self {
+    ///
+    /// `leak_per_s` lets the position and heading references drift toward the measured ones at
+    /// that rate (1/s): the controller then regulates velocity with a decaying memory of position
+    /// error, like a ridden Segway, instead of holding a position forever (0 = exact position
+    /// hold).
+    pub fn new(position_clip_m: f64, heading_clip_rad: f64, leak_per_s: f64) -> Self {
         Self {
             x_ref_m: 0.0,
             theta_ref_rad: 0.0,
             position_clip_m,
             heading_clip_rad,
             position_error_m: 0.0,
+            leak_per_s,
         }
     }
 
@@ -136,8 +143,10 @@ impl BalanceController {
         yaw_rate_sp_rad_s: f64,
         dt_s: f64,
     ) -> [f64; 2] {
-        self.x_ref_m += velocity_sp_m_s * dt_s;
-        self.theta_ref_rad += yaw_rate_sp_rad_s * dt_s;
+        let leak = (self.leak_per_s * dt_s).min(1.0);
+        self.x_ref_m += velocity_sp_m_s * dt_s + leak * (input.x_m - self.x_ref_m);
+        self.theta_ref_rad +=
+            yaw_rate_sp_rad_s * dt_s + leak * (input.theta_rad - self.theta_ref_rad);
         let ex = input.x_m - self.x_ref_m;
         self.position_error_m = ex;
         let etheta = input.theta_rad - self.theta_ref_rad;

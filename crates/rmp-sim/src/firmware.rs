@@ -121,6 +121,9 @@ pub struct FirmwareConfig {
     pub position_error_clip_m: f64,
     /// The balance feedback clips the heading error at this, rad.
     pub heading_error_clip_rad: f64,
+    /// Rate at which the balance controller forgets position and heading error, 1/s (0 = hold
+    /// position exactly; see [`BalanceController::new`]).
+    pub position_leak_per_s: f64,
     /// Wheel speed above which status word 2 reports "maximum velocity exceeded", m/s
     /// (table 4.1: 10 km/h).
     pub max_speed_m_s: f64,
@@ -151,11 +154,12 @@ impl Default for FirmwareConfig {
             roll_trip_rad: 60f64.to_radians(),
             max_acceleration_m_s2: 2.0,
             max_yaw_acceleration_rad_s2: 6.0,
-            servo_kp_nm_s_per_m: 120.0,
-            servo_ki_nm_per_m: 600.0,
+            servo_kp_nm_s_per_m: 400.0,
+            servo_ki_nm_per_m: 1600.0,
             position_error_limit_m: 1.0,
             position_error_clip_m: 0.3,
             heading_error_clip_rad: 0.5,
+            position_leak_per_s: 1.0,
             max_speed_m_s: 10.0 / 3.6,
             initial_mode: OperationalMode::Tractor,
             motors_enabled: true,
@@ -254,7 +258,11 @@ impl Firmware {
                 crate::servo::WheelServo::new(cfg.servo_kp_nm_s_per_m, cfg.servo_ki_nm_per_m),
                 crate::servo::WheelServo::new(cfg.servo_kp_nm_s_per_m, cfg.servo_ki_nm_per_m),
             ],
-            balance: BalanceController::new(cfg.position_error_clip_m, cfg.heading_error_clip_rad),
+            balance: BalanceController::new(
+                cfg.position_error_clip_m,
+                cfg.heading_error_clip_rad,
+                cfg.position_leak_per_s,
+            ),
             position_error_latched: false,
             last_torque_nm: [0.0; 2],
             last_sensors: FirmwareSensors::default(),
