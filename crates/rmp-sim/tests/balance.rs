@@ -1,5 +1,7 @@
 //! Balance mode at the CAN boundary: standing still, following a 0.5 m/s step, and the
 //! non-minimum-phase coupling that perturbs the unicycle motion (thesis chapter 6).
+// Tests build configs by mutating the documented defaults, which reads best here.
+#![allow(clippy::field_reassign_with_default)]
 
 mod common;
 use common::Host;

@@ -1,5 +1,7 @@
 //! Every firmware rule at the CAN boundary: frames in (0x413, 0x412), frames out (0x400–0x407,
 //! 0x680), decoded with rmp-can.
+// Tests build configs by mutating the documented defaults, which reads best here.
+#![allow(clippy::field_reassign_with_default)]
 
 mod common;
 use common::{CYCLE_NS, Host};
