@@ -8,12 +8,13 @@
 //! `physics_dt_s`; a status set is sampled and queued at every multiple of `status_period_s`
 //! (the first at t = 0, on construction). A frame received by [`Simulator::receive`] acts at the
 //! simulator's present time, i.e. from the next physics step on. A fault scheduled at `T` takes
-//! effect at the first step boundary at or after `T`.
+//! effect at the first step boundary at or after `T`, before that boundary's sample.
 //!
 //! # Order within one step `[t, t + dt)`
-//! faults due at `t` → firmware step on the sample taken at `t` (watchdog, trips, ramps, control)
-//! → RK4 step of the plant → sample the sensors at `t + dt` → if `t + dt` is a status instant,
-//! build, delay, freeze, corrupt and queue the status set.
+//! firmware step on the sample taken at `t` (watchdog, trips, ramps, control) → RK4 step of the
+//! plant → faults due at `t + dt` (an impulse or a bias at `T` shows in the status set at `T`) →
+//! sample the sensors at `t + dt` → if `t + dt` is a status instant, build, delay, freeze,
+//! corrupt and queue the status set.
 //!
 //! # Determinism
 //! Every random draw (sensor noise, corrupted payloads) comes from ChaCha8 streams fixed by the
@@ -352,16 +353,15 @@ impl Simulator {
         };
         let plant = Plant::new(dynamics, &config.support, planar);
         let limits = config.robot.limits;
-        let mut firmware = Firmware::new(
+        let firmware = Firmware::new(
             config.firmware.clone(),
             config.robot.half_track_m,
             limits.peak_wheel_torque_nm(),
             gains,
         );
-        let mut sensors = SensorModel::new(config.noise.clone(), seed);
+        let sensors = SensorModel::new(config.noise.clone(), seed);
         let bias = InjectedBias::default();
-        let meas = sensors.sample(&plant.signals(), &bias);
-        firmware.observe(&Self::firmware_view(&meas));
+        let meas = Measurement::default();
         let mut faults: Vec<Scheduled> = plan
             .faults
             .into_iter()
@@ -395,6 +395,9 @@ impl Simulator {
             stats: SimStats::default(),
             config,
         };
+        sim.process_faults(0);
+        sim.meas = sim.sensors.sample(&sim.plant.signals(), &sim.bias);
+        sim.firmware.observe(&Self::firmware_view(&sim.meas));
         // Offsets start at the initial displacements so the integrators read zero at power-up.
         sim.offsets = [
             sim.meas.wheel_displacement_m[0],
@@ -722,9 +725,6 @@ impl Simulator {
     fn step(&mut self) {
         let t = self.phys_ns;
         let dt = self.timing.dt_ns;
-        if !self.faults.is_empty() {
-            self.process_faults(t);
-        }
         let watchdog_stopped =
             !self.faults.is_empty() && self.active(t, |k| matches!(k, FaultKind::WatchdogStop));
         let view = Self::firmware_view(&self.meas);
@@ -732,6 +732,9 @@ impl Simulator {
         self.drain_firmware_events(t);
         self.plant.step(torque, dt as f64 * 1e-9);
         self.phys_ns = t + dt;
+        if !self.faults.is_empty() {
+            self.process_faults(self.phys_ns);
+        }
         self.meas = self.sensors.sample(&self.plant.signals(), &self.bias);
         if self.phys_ns.is_multiple_of(self.timing.period_ns) {
             self.emit_status(self.phys_ns);
