@@ -1,0 +1,41 @@
+//! The MCAP run log: what the 100 Hz loop records, how it reaches the disk without ever
+//! blocking the loop, and how the tools read it back.
+//!
+//! ```text
+//!  control loop ──try_send(LogRecord)──▶ rtrb SPSC queue ──▶ "rmp-log" thread ──▶ run.mcap
+//!  (no alloc, no syscall, drops counted)                     (JSON, zstd chunks, flush ≤ 0.5 s)
+//! ```
+//!
+//! The file opens in Foxglove without plugins: every channel is JSON with a `jsonschema`
+//! schema; `/rmp/pose` is a `foxglove.PoseInFrame` and `/events` a `foxglove.Log`. Channels:
+//! `/can/rx`, `/can/tx`, `/rmp/status`, `/rmp/pose`, `/rmp/command`, `/control/<controller>`,
+//! `/executor/timing`, `/events`, `/sim/truth`, and the writer's own `/log/stats`. The run's
+//! metadata (version, commit, full config, platform profile) is the MCAP metadata record
+//! `rmp.run`.
+//!
+//! Every record carries the executor `cycle`, so one cycle's records join by cycle index.
+//!
+//! This module never touches the bus or the clock of the loop; it owns the file only.
+
+mod error;
+pub mod export;
+mod meta;
+mod queue;
+mod reader;
+mod record;
+pub mod schema;
+pub mod summary;
+mod writer;
+
+pub use error::LogError;
+pub use meta::{GIT_COMMIT, LOG_STATS_METADATA_NAME, RMP_VERSION, RUN_METADATA_NAME, RunMetadata};
+pub use queue::{DEFAULT_QUEUE_CAPACITY, LogSender};
+pub use reader::{
+    EventEntry, LogData, LogEntry, LogReader, SignalsEntry, WriterCounters, read_log,
+};
+pub use record::{
+    CanFrameRecord, CommandRecord, CommandSource, EVENT_DETAIL_CAPACITY, EVENT_VALUE_CAPACITY,
+    EventLevel, EventRecord, LogRecord, NS_PER_S, PoseRecord, SIGNAL_CAPACITY, SignalList,
+    SignalsRecord, SimTruthRecord, StatusRecord, TimingRecord, ns_to_s,
+};
+pub use writer::{LogCompression, LogHandle, LogOptions, LogStats, LogWriter};

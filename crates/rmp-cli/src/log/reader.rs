@@ -1,0 +1,528 @@
+//! Reading rmp logs back, leniently: a file without its summary and footer (a run cut short by
+//! `kill -9` or power loss) reads up to the last complete chunk, and the reader says where and
+//! why it stopped instead of failing.
+//!
+//! Built on the mcap crate's sans-IO `LinearReader` (streaming, bounded memory, end magic not
+//! required, chunk CRCs checked before any message of the chunk is used).
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use mcap::records::Record;
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use serde::Deserialize;
+
+use super::error::LogError;
+use super::meta::{LOG_STATS_METADATA_NAME, RUN_METADATA_NAME, RunMetadata};
+use super::record::{
+    CanFrameRecord, CommandRecord, EventLevel, PoseRecord, SimTruthRecord, StatusRecord,
+    TimingRecord, de_f64,
+};
+use super::schema;
+
+/// Longest record the reader accepts (a damaged length field must not make it allocate
+/// gigabytes); far above the writer's 1 MiB chunks.
+const RECORD_LENGTH_LIMIT: usize = 256 * 1024 * 1024;
+
+/// Controller signals read back from `/control/<controller>`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SignalsEntry {
+    /// Executor cycle.
+    pub cycle: u64,
+    /// Log time, ns since the start of the run.
+    pub t_ns: u64,
+    /// Controller name (from the topic).
+    pub controller: String,
+    /// Signals, sorted by name.
+    pub signals: Vec<(String, f64)>,
+}
+
+impl SignalsEntry {
+    /// The value of signal `name`.
+    pub fn get(&self, name: &str) -> Option<f64> {
+        self.signals
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| *v)
+    }
+
+    /// The tracked reference `(x, y, theta)` of this cycle, from the signals named
+    /// `x_ref_m`/`y_ref_m`/`theta_ref_rad` or, failing those, `x_d_m`/`y_d_m`/`theta_d_rad`
+    /// (the trackers' desired posture).
+    pub fn reference(&self) -> (Option<f64>, Option<f64>, Option<f64>) {
+        let pick = |a: &str, b: &str| self.get(a).or_else(|| self.get(b));
+        (
+            pick("x_ref_m", "x_d_m"),
+            pick("y_ref_m", "y_d_m"),
+            pick("theta_ref_rad", "theta_d_rad"),
+        )
+    }
+}
+
+/// An event read back from `/events`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EventEntry {
+    /// Executor cycle.
+    pub cycle: u64,
+    /// Log time, ns since the start of the run.
+    pub t_ns: u64,
+    /// Severity.
+    pub level: EventLevel,
+    /// Kind (e.g. `safe-stop`).
+    pub kind: String,
+    /// Message, with the detail appended after `": "` when there is one.
+    pub message: String,
+    /// Detail text.
+    pub detail: String,
+    /// Numeric values.
+    pub values: Vec<f64>,
+}
+
+/// The writer's counters read back from `/log/stats` or the final `rmp.log` metadata.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct WriterCounters {
+    /// Records queued by the loop.
+    pub sent: u64,
+    /// Records dropped because the queue was full.
+    pub dropped: u64,
+    /// Records written.
+    pub written: u64,
+}
+
+/// One decoded item of a log, in file order.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LogEntry {
+    /// `/can/rx`.
+    CanRx(CanFrameRecord),
+    /// `/can/tx`.
+    CanTx(CanFrameRecord),
+    /// `/rmp/status`.
+    Status(StatusRecord),
+    /// `/rmp/pose`.
+    Pose(PoseRecord),
+    /// `/rmp/command`.
+    Command(CommandRecord),
+    /// `/control/<name>`.
+    Signals(SignalsEntry),
+    /// `/executor/timing`.
+    Timing(TimingRecord),
+    /// `/events`.
+    Event(EventEntry),
+    /// `/sim/truth`.
+    SimTruth(SimTruthRecord),
+    /// `/log/stats`.
+    LogStats(WriterCounters),
+    /// An MCAP metadata record.
+    Metadata {
+        /// Record name (`rmp.run`, `rmp.log`, …).
+        name: String,
+        /// Its key/value pairs.
+        entries: BTreeMap<String, String>,
+    },
+    /// A message on a channel this reader does not know (kept countable, not decoded).
+    Other {
+        /// Channel topic.
+        topic: String,
+    },
+}
+
+#[derive(Deserialize)]
+struct CanIn {
+    cycle: u64,
+    id: u16,
+    dlc: u8,
+    data: Vec<u8>,
+}
+
+#[derive(Deserialize)]
+struct EventIn {
+    #[serde(default)]
+    cycle: u64,
+    level: u8,
+    #[serde(default)]
+    message: String,
+    #[serde(default)]
+    kind: String,
+    #[serde(default)]
+    detail: String,
+    #[serde(default)]
+    values: Vec<Option<f64>>,
+}
+
+#[derive(Deserialize)]
+struct StatsIn {
+    sent: u64,
+    dropped: u64,
+    written: u64,
+}
+
+#[derive(Deserialize)]
+struct SignalsIn {
+    #[serde(default)]
+    cycle: u64,
+    #[serde(flatten)]
+    rest: serde_json::Map<String, serde_json::Value>,
+}
+
+/// A streaming, lenient reader of an rmp log.
+pub struct LogReader<R> {
+    path: PathBuf,
+    source: R,
+    reader: LinearReader,
+    topics: HashMap<u16, String>,
+    /// Per-topic message counts.
+    counts: BTreeMap<String, u64>,
+    header_seen: bool,
+    data_end_seen: bool,
+    done: bool,
+    stop_reason: Option<String>,
+    bytes_read: u64,
+}
+
+impl LogReader<File> {
+    /// Opens a log file for reading.
+    pub fn open(path: impl AsRef<Path>) -> Result<Self, LogError> {
+        let path = path.as_ref().to_path_buf();
+        let file = File::open(&path).map_err(|source| LogError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        Ok(Self::new(path, file))
+    }
+}
+
+impl<R: Read> LogReader<R> {
+    /// Reads a log from any byte source; `path` only names it in errors.
+    pub fn new(path: impl Into<PathBuf>, source: R) -> Self {
+        let options = LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(RECORD_LENGTH_LIMIT);
+        Self {
+            path: path.into(),
+            source,
+            reader: LinearReader::new_with_options(options),
+            topics: HashMap::new(),
+            counts: BTreeMap::new(),
+            header_seen: false,
+            data_end_seen: false,
+            done: false,
+            stop_reason: None,
+            bytes_read: 0,
+        }
+    }
+
+    /// True when the data section ended properly (the writer finished the file).
+    pub fn finished(&self) -> bool {
+        self.data_end_seen
+    }
+
+    /// Why reading stopped before the end of the data section, if it did (e.g. a truncated
+    /// chunk after `kill -9`). Everything before that point was read.
+    pub fn stop_reason(&self) -> Option<&str> {
+        self.stop_reason.as_deref()
+    }
+
+    /// Messages read per topic so far.
+    pub fn channel_counts(&self) -> &BTreeMap<String, u64> {
+        &self.counts
+    }
+
+    /// Bytes consumed from the source so far.
+    pub fn bytes_read(&self) -> u64 {
+        self.bytes_read
+    }
+
+    fn bad(&self, topic: &str, log_time_ns: u64, source: serde_json::Error) -> LogError {
+        LogError::BadMessage {
+            path: self.path.clone(),
+            topic: topic.to_string(),
+            log_time_ns,
+            source,
+        }
+    }
+
+    fn decode(&self, topic: &str, t_ns: u64, data: &[u8]) -> Result<LogEntry, LogError> {
+        let bad = |e| self.bad(topic, t_ns, e);
+        Ok(match topic {
+            schema::TOPIC_CAN_RX | schema::TOPIC_CAN_TX => {
+                let c: CanIn = serde_json::from_slice(data).map_err(bad)?;
+                let rec = CanFrameRecord::new(c.cycle, t_ns, c.id, c.dlc, &c.data);
+                if topic == schema::TOPIC_CAN_RX {
+                    LogEntry::CanRx(rec)
+                } else {
+                    LogEntry::CanTx(rec)
+                }
+            }
+            schema::TOPIC_STATUS => {
+                let mut r: StatusRecord = serde_json::from_slice(data).map_err(bad)?;
+                r.t_ns = t_ns;
+                LogEntry::Status(r)
+            }
+            schema::TOPIC_POSE => {
+                let mut r: PoseRecord = serde_json::from_slice(data).map_err(bad)?;
+                r.t_ns = t_ns;
+                LogEntry::Pose(r)
+            }
+            schema::TOPIC_COMMAND => {
+                let mut r: CommandRecord = serde_json::from_slice(data).map_err(bad)?;
+                r.t_ns = t_ns;
+                LogEntry::Command(r)
+            }
+            schema::TOPIC_TIMING => {
+                let mut r: TimingRecord = serde_json::from_slice(data).map_err(bad)?;
+                r.t_ns = t_ns;
+                LogEntry::Timing(r)
+            }
+            schema::TOPIC_SIM_TRUTH => {
+                let mut r: SimTruthRecord = serde_json::from_slice(data).map_err(bad)?;
+                r.t_ns = t_ns;
+                LogEntry::SimTruth(r)
+            }
+            schema::TOPIC_EVENTS => {
+                let e: EventIn = serde_json::from_slice(data).map_err(bad)?;
+                LogEntry::Event(EventEntry {
+                    cycle: e.cycle,
+                    t_ns,
+                    level: EventLevel::from_foxglove(e.level),
+                    kind: e.kind,
+                    message: e.message,
+                    detail: e.detail,
+                    values: e
+                        .values
+                        .into_iter()
+                        .map(|v| v.unwrap_or(f64::NAN))
+                        .collect(),
+                })
+            }
+            schema::TOPIC_LOG_STATS => {
+                let s: StatsIn = serde_json::from_slice(data).map_err(bad)?;
+                LogEntry::LogStats(WriterCounters {
+                    sent: s.sent,
+                    dropped: s.dropped,
+                    written: s.written,
+                })
+            }
+            t if t.starts_with(schema::TOPIC_CONTROL_PREFIX) => {
+                let s: SignalsIn = serde_json::from_slice(data).map_err(bad)?;
+                let mut signals = Vec::with_capacity(s.rest.len());
+                for (k, v) in s.rest {
+                    if k == "t_s" {
+                        continue;
+                    }
+                    let value = match v {
+                        serde_json::Value::Null => f64::NAN,
+                        other => f64_of(other).map_err(bad)?,
+                    };
+                    signals.push((k, value));
+                }
+                LogEntry::Signals(SignalsEntry {
+                    cycle: s.cycle,
+                    t_ns,
+                    controller: t[schema::TOPIC_CONTROL_PREFIX.len()..].to_string(),
+                    signals,
+                })
+            }
+            other => LogEntry::Other {
+                topic: other.to_string(),
+            },
+        })
+    }
+
+    /// Notes why reading ended early and stops.
+    fn stop(&mut self, reason: String) -> Option<Result<LogEntry, LogError>> {
+        self.done = true;
+        if !self.header_seen {
+            return Some(Err(LogError::NotMcap {
+                path: self.path.clone(),
+                reason,
+            }));
+        }
+        self.stop_reason = Some(reason);
+        None
+    }
+}
+
+fn f64_of(v: serde_json::Value) -> Result<f64, serde_json::Error> {
+    #[derive(Deserialize)]
+    struct W(#[serde(deserialize_with = "de_f64")] f64);
+    serde_json::from_value::<W>(v).map(|w| w.0)
+}
+
+impl<R: Read> Iterator for LogReader<R> {
+    type Item = Result<LogEntry, LogError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if self.done {
+                return None;
+            }
+            let event = match self.reader.next_event() {
+                None => {
+                    self.done = true;
+                    if !self.data_end_seen {
+                        return self.stop("file ends before its data-end record".into());
+                    }
+                    return None;
+                }
+                Some(Err(e)) => {
+                    let reason = match e {
+                        mcap::McapError::UnexpectedEof => {
+                            "file ends inside a record (cut short)".to_string()
+                        }
+                        other => other.to_string(),
+                    };
+                    return self.stop(reason);
+                }
+                Some(Ok(ev)) => ev,
+            };
+            let (opcode, data) = match event {
+                LinearReadEvent::ReadRequest(need) => {
+                    let buf = self.reader.insert(need);
+                    let n = loop {
+                        match self.source.read(buf) {
+                            Ok(n) => break n,
+                            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                            Err(source) => {
+                                self.done = true;
+                                return Some(Err(LogError::Io {
+                                    path: self.path.clone(),
+                                    source,
+                                }));
+                            }
+                        }
+                    };
+                    self.bytes_read += n as u64;
+                    self.reader.notify_read(n);
+                    continue;
+                }
+                LinearReadEvent::Record { opcode, data } => (opcode, data),
+            };
+            let record = match mcap::parse_record(opcode, data) {
+                Ok(r) => r.into_owned(),
+                Err(e) => return self.stop(format!("bad record (opcode {opcode:#04x}): {e}")),
+            };
+            match record {
+                Record::Header(_) => self.header_seen = true,
+                Record::Channel(ch) => {
+                    self.topics.insert(ch.id, ch.topic);
+                }
+                Record::Message { header, data } => {
+                    let Some(topic) = self.topics.get(&header.channel_id).cloned() else {
+                        return self.stop(format!(
+                            "message on unknown channel {} at log time {} ns",
+                            header.channel_id, header.log_time
+                        ));
+                    };
+                    *self.counts.entry(topic.clone()).or_insert(0) += 1;
+                    let entry = self.decode(&topic, header.log_time, &data);
+                    if entry.is_err() {
+                        self.done = true;
+                    }
+                    return Some(entry);
+                }
+                Record::Metadata(m) => {
+                    return Some(Ok(LogEntry::Metadata {
+                        name: m.name,
+                        entries: m.metadata,
+                    }));
+                }
+                Record::DataEnd(_) | Record::Footer(_) => {
+                    self.data_end_seen = true;
+                    self.done = true;
+                    return None;
+                }
+                _ => {}
+            }
+        }
+    }
+}
+
+/// Everything in a log, collected by kind (the tools' view of a run).
+#[derive(Clone, Debug, Default)]
+pub struct LogData {
+    /// The file.
+    pub path: PathBuf,
+    /// File size in bytes.
+    pub bytes: u64,
+    /// Run metadata (`rmp.run`), if present.
+    pub run: Option<RunMetadata>,
+    /// Writer counters: from the final `rmp.log` metadata when the file was finished,
+    /// otherwise the last `/log/stats` message.
+    pub writer: Option<WriterCounters>,
+    /// The data section ended properly.
+    pub finished: bool,
+    /// Why reading stopped early, if it did.
+    pub stop_reason: Option<String>,
+    /// Messages per topic.
+    pub channel_counts: BTreeMap<String, u64>,
+    /// `/can/rx`.
+    pub can_rx: Vec<CanFrameRecord>,
+    /// `/can/tx`.
+    pub can_tx: Vec<CanFrameRecord>,
+    /// `/rmp/status`.
+    pub status: Vec<StatusRecord>,
+    /// `/rmp/pose`.
+    pub pose: Vec<PoseRecord>,
+    /// `/rmp/command`.
+    pub command: Vec<CommandRecord>,
+    /// `/control/*`.
+    pub signals: Vec<SignalsEntry>,
+    /// `/executor/timing`.
+    pub timing: Vec<TimingRecord>,
+    /// `/events`.
+    pub events: Vec<EventEntry>,
+    /// `/sim/truth`.
+    pub sim_truth: Vec<SimTruthRecord>,
+}
+
+fn counters_from_map(m: &BTreeMap<String, String>) -> WriterCounters {
+    let get = |k: &str| m.get(k).and_then(|v| v.parse().ok()).unwrap_or(0);
+    WriterCounters {
+        sent: get("sent"),
+        dropped: get("dropped"),
+        written: get("written"),
+    }
+}
+
+/// Reads a whole log into memory, leniently (see [`LogReader`]).
+pub fn read_log(path: impl AsRef<Path>) -> Result<LogData, LogError> {
+    let path = path.as_ref();
+    let mut reader = LogReader::open(path)?;
+    let mut data = LogData {
+        path: path.to_path_buf(),
+        bytes: std::fs::metadata(path).map(|m| m.len()).unwrap_or(0),
+        ..LogData::default()
+    };
+    let mut final_counters = None;
+    let mut last_stats = None;
+    for entry in reader.by_ref() {
+        match entry? {
+            LogEntry::CanRx(r) => data.can_rx.push(r),
+            LogEntry::CanTx(r) => data.can_tx.push(r),
+            LogEntry::Status(r) => data.status.push(r),
+            LogEntry::Pose(r) => data.pose.push(r),
+            LogEntry::Command(r) => data.command.push(r),
+            LogEntry::Signals(r) => data.signals.push(r),
+            LogEntry::Timing(r) => data.timing.push(r),
+            LogEntry::Event(r) => data.events.push(r),
+            LogEntry::SimTruth(r) => data.sim_truth.push(r),
+            LogEntry::LogStats(c) => last_stats = Some(c),
+            LogEntry::Metadata { name, entries } => {
+                if name == RUN_METADATA_NAME {
+                    data.run = Some(RunMetadata::from_map(&entries));
+                } else if name == LOG_STATS_METADATA_NAME {
+                    final_counters = Some(counters_from_map(&entries));
+                }
+            }
+            LogEntry::Other { .. } => {}
+        }
+    }
+    data.finished = reader.finished();
+    data.stop_reason = reader.stop_reason().map(str::to_string);
+    data.channel_counts = reader.channel_counts().clone();
+    data.writer = final_counters.or(last_stats);
+    Ok(data)
+}

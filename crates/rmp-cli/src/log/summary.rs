@@ -1,0 +1,341 @@
+//! `rmp log summary`: the numbers that say whether a run went well.
+
+use std::collections::BTreeMap;
+use std::fmt;
+
+use serde::Serialize;
+
+use super::reader::LogData;
+use super::record::{EventLevel, ns_to_s};
+
+/// Median, 99th percentile and maximum of a sample (nearest-rank percentiles).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Spread {
+    /// Number of finite samples.
+    pub count: usize,
+    /// Median.
+    pub median: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+impl Spread {
+    /// The spread of the finite values of `samples` (NaN fields when there are none).
+    pub fn of(samples: impl IntoIterator<Item = f64>) -> Self {
+        let mut v: Vec<f64> = samples.into_iter().filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return Self {
+                count: 0,
+                median: f64::NAN,
+                p99: f64::NAN,
+                max: f64::NAN,
+            };
+        }
+        v.sort_by(f64::total_cmp);
+        Self {
+            count: v.len(),
+            median: percentile(&v, 0.5),
+            p99: percentile(&v, 0.99),
+            max: v[v.len() - 1],
+        }
+    }
+}
+
+/// Nearest-rank percentile of sorted, non-empty `v`.
+fn percentile(v: &[f64], q: f64) -> f64 {
+    let rank = (q * v.len() as f64).ceil() as usize;
+    v[rank.clamp(1, v.len()) - 1]
+}
+
+/// One fault or warning event, for the summary's list.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EventLine {
+    /// Time since the start of the run, s.
+    pub t_s: f64,
+    /// Executor cycle.
+    pub cycle: u64,
+    /// Level name.
+    pub level: &'static str,
+    /// Event kind.
+    pub kind: String,
+    /// Message (with detail).
+    pub message: String,
+}
+
+/// Tracking quality against the controller's logged planar reference (see
+/// [`SignalsEntry::reference`](super::SignalsEntry::reference)).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Tracking {
+    /// RMS position error over the run, m.
+    pub rms_m: f64,
+    /// RMS position error over the last half of the run, m.
+    pub rms_last_half_m: f64,
+    /// Largest position error, m.
+    pub max_m: f64,
+}
+
+/// Everything `rmp log summary` reports.
+#[derive(Clone, Debug, Serialize)]
+pub struct LogSummary {
+    /// The log file.
+    pub file: String,
+    /// File size in bytes.
+    pub bytes: u64,
+    /// The writer finished the file (summary and footer present).
+    pub finished: bool,
+    /// Why reading stopped early, when it did (e.g. cut short by `kill -9`).
+    pub stop_reason: Option<String>,
+    /// rmp version that wrote it.
+    pub rmp_version: Option<String>,
+    /// Git commit that wrote it.
+    pub git_commit: Option<String>,
+    /// Controller.
+    pub controller: Option<String>,
+    /// Bus (`sim` or interface).
+    pub bus: Option<String>,
+    /// Cycles (timing records).
+    pub cycles: u64,
+    /// Time from the first to the last cycle, s.
+    pub duration_s: f64,
+    /// Cycle period, s.
+    pub period_s: Spread,
+    /// Wake-up jitter (lateness), s.
+    pub jitter_s: Spread,
+    /// Compute time (wake-up to command written), s.
+    pub compute_s: Spread,
+    /// Status-set-complete to command-written latency, s.
+    pub latency_s: Spread,
+    /// Late cycles.
+    pub overruns: u64,
+    /// Skipped cycles.
+    pub missed_cycles: u64,
+    /// Records dropped by the log queue (None when the log says nothing about it).
+    pub dropped_records: Option<u64>,
+    /// Events at error level or worse.
+    pub faults: u64,
+    /// Events at warning level.
+    pub warnings: u64,
+    /// Faults and warnings, first 20.
+    pub fault_events: Vec<EventLine>,
+    /// Largest |pitch| of the pose estimate, rad.
+    pub max_abs_pitch_rad: Option<f64>,
+    /// Tracking error when a reference was logged.
+    pub tracking: Option<Tracking>,
+    /// Messages per channel.
+    pub channels: BTreeMap<String, u64>,
+}
+
+const MAX_EVENT_LINES: usize = 20;
+
+/// Position error between the pose estimate and the reference signals of the same cycle.
+pub fn tracking_errors(data: &LogData) -> Vec<(u64, f64)> {
+    let refs: BTreeMap<u64, (f64, f64)> = data
+        .signals
+        .iter()
+        .filter_map(|s| match s.reference() {
+            (Some(x), Some(y), _) => Some((s.cycle, (x, y))),
+            _ => None,
+        })
+        .collect();
+    data.pose
+        .iter()
+        .filter_map(|p| {
+            let (xr, yr) = refs.get(&p.cycle)?;
+            let e = (p.x_m - xr).hypot(p.y_m - yr);
+            e.is_finite().then_some((p.cycle, e))
+        })
+        .collect()
+}
+
+fn rms(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+impl LogSummary {
+    /// Computes the summary of a log read with [`read_log`](super::read_log).
+    pub fn of(data: &LogData) -> Self {
+        let run = data.run.as_ref();
+        let non_empty = |s: &str| (!s.is_empty()).then(|| s.to_string());
+        let timing = &data.timing;
+        let duration_s = match (timing.first(), timing.last()) {
+            (Some(a), Some(b)) => ns_to_s(b.t_ns.saturating_sub(a.t_ns)),
+            _ => match (data.pose.first(), data.pose.last()) {
+                (Some(a), Some(b)) => ns_to_s(b.t_ns.saturating_sub(a.t_ns)),
+                _ => 0.0,
+            },
+        };
+        // The first cycle's period is measured from start-up, not from a previous cycle.
+        let period_s = Spread::of(timing.iter().skip(1).map(|t| t.period_s));
+        let faults = data
+            .events
+            .iter()
+            .filter(|e| e.level >= EventLevel::Error)
+            .count() as u64;
+        let warnings = data
+            .events
+            .iter()
+            .filter(|e| e.level == EventLevel::Warning)
+            .count() as u64;
+        let fault_events = data
+            .events
+            .iter()
+            .filter(|e| e.level >= EventLevel::Warning)
+            .take(MAX_EVENT_LINES)
+            .map(|e| EventLine {
+                t_s: ns_to_s(e.t_ns),
+                cycle: e.cycle,
+                level: e.level.as_str(),
+                kind: e.kind.clone(),
+                message: e.message.clone(),
+            })
+            .collect();
+        let max_abs_pitch_rad = data
+            .pose
+            .iter()
+            .map(|p| p.pitch_rad.abs())
+            .filter(|p| p.is_finite())
+            .reduce(f64::max);
+        let errors: Vec<f64> = tracking_errors(data).into_iter().map(|(_, e)| e).collect();
+        let tracking = (!errors.is_empty()).then(|| Tracking {
+            rms_m: rms(&errors),
+            rms_last_half_m: rms(&errors[errors.len() / 2..]),
+            max_m: errors.iter().copied().fold(0.0, f64::max),
+        });
+        Self {
+            file: data.path.display().to_string(),
+            bytes: data.bytes,
+            finished: data.finished,
+            stop_reason: data.stop_reason.clone(),
+            rmp_version: run.and_then(|r| non_empty(&r.rmp_version)),
+            git_commit: run.and_then(|r| non_empty(&r.git_commit)),
+            controller: run.and_then(|r| non_empty(&r.controller)),
+            bus: run.and_then(|r| non_empty(&r.bus)),
+            cycles: timing.len() as u64,
+            duration_s,
+            period_s,
+            jitter_s: Spread::of(timing.iter().map(|t| t.wake_jitter_s)),
+            compute_s: Spread::of(timing.iter().map(|t| t.compute_s)),
+            latency_s: Spread::of(timing.iter().map(|t| t.latency_s)),
+            overruns: timing.iter().map(|t| t.overruns).max().unwrap_or(0),
+            missed_cycles: timing.iter().map(|t| t.missed_cycles).max().unwrap_or(0),
+            dropped_records: data.writer.map(|w| w.dropped),
+            faults,
+            warnings,
+            fault_events,
+            max_abs_pitch_rad,
+            tracking,
+            channels: data.channel_counts.clone(),
+        }
+    }
+}
+
+struct Us(f64);
+
+impl fmt::Display for Us {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.0.is_finite() {
+            write!(f, "{:.1} µs", self.0 * 1e6)
+        } else {
+            f.write_str("-")
+        }
+    }
+}
+
+fn spread_line(f: &mut fmt::Formatter<'_>, name: &str, s: &Spread) -> fmt::Result {
+    writeln!(
+        f,
+        "  {name:<10} median {:>10}   p99 {:>10}   max {:>10}",
+        Us(s.median).to_string(),
+        Us(s.p99).to_string(),
+        Us(s.max).to_string()
+    )
+}
+
+impl fmt::Display for LogSummary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "log       {} ({} bytes)", self.file, self.bytes)?;
+        match (&self.finished, &self.stop_reason) {
+            (true, _) => writeln!(f, "state     finished cleanly")?,
+            (false, Some(r)) => writeln!(f, "state     cut short: {r} (read up to there)")?,
+            (false, None) => writeln!(f, "state     not finished")?,
+        }
+        if let Some(v) = &self.rmp_version {
+            writeln!(
+                f,
+                "written   rmp {v}, commit {}",
+                self.git_commit.as_deref().unwrap_or("unknown")
+            )?;
+        }
+        if let Some(c) = &self.controller {
+            writeln!(
+                f,
+                "run       controller {c}, bus {}",
+                self.bus.as_deref().unwrap_or("?")
+            )?;
+        }
+        writeln!(f, "cycles    {} over {:.3} s", self.cycles, self.duration_s)?;
+        writeln!(f, "timing")?;
+        spread_line(f, "period", &self.period_s)?;
+        spread_line(f, "jitter", &self.jitter_s)?;
+        spread_line(f, "compute", &self.compute_s)?;
+        spread_line(f, "latency", &self.latency_s)?;
+        writeln!(
+            f,
+            "  overruns {}, missed cycles {}",
+            self.overruns, self.missed_cycles
+        )?;
+        match self.dropped_records {
+            Some(d) => writeln!(f, "log queue {d} records dropped")?,
+            None => writeln!(f, "log queue drop count not recorded")?,
+        }
+        if let Some(p) = self.max_abs_pitch_rad {
+            writeln!(
+                f,
+                "pitch     max |pitch| {:.4} rad ({:.2}°)",
+                p,
+                p.to_degrees()
+            )?;
+        }
+        if let Some(t) = &self.tracking {
+            writeln!(
+                f,
+                "tracking  RMS {:.4} m (last half {:.4} m), max {:.4} m",
+                t.rms_m, t.rms_last_half_m, t.max_m
+            )?;
+        }
+        writeln!(f, "faults    {} (warnings {})", self.faults, self.warnings)?;
+        for e in &self.fault_events {
+            writeln!(
+                f,
+                "  {:>9.3} s  cycle {:>6}  {:<7} {}: {}",
+                e.t_s, e.cycle, e.level, e.kind, e.message
+            )?;
+        }
+        writeln!(f, "channels")?;
+        for (topic, n) in &self.channels {
+            writeln!(f, "  {topic:<24} {n}")?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nearest_rank_percentiles() {
+        let s = Spread::of((1..=100).map(f64::from));
+        assert_eq!((s.count, s.median, s.p99, s.max), (100, 50.0, 99.0, 100.0));
+        let s = Spread::of([3.0, f64::NAN, 1.0, 2.0]);
+        assert_eq!((s.count, s.median, s.max), (3, 2.0, 3.0));
+        let s = Spread::of(std::iter::empty());
+        assert_eq!(s.count, 0);
+        assert!(s.median.is_nan());
+    }
+}

@@ -1,0 +1,819 @@
+//! The log writer thread: records from the queue → JSON messages → chunked MCAP file.
+//!
+//! The file is chunked and flushed (chunk closed, written through, and by default
+//! `fdatasync`ed) at least every [`LogOptions::flush_interval`] (default 0.5 s), so a run cut
+//! short by `kill -9` or power loss loses at most that much, and what was written reads back
+//! with [`LogReader`](super::LogReader) even without the MCAP footer.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Write as _};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use mcap::records::{MessageHeader, Metadata};
+use serde::Serialize;
+use serde::ser::{SerializeMap, Serializer as _};
+
+use super::error::LogError;
+use super::meta::{LOG_STATS_METADATA_NAME, RUN_METADATA_NAME, RunMetadata};
+use super::queue::{DEFAULT_QUEUE_CAPACITY, LogReceiver, LogSender, log_queue};
+use super::record::{
+    CanFrameRecord, EventRecord, LogRecord, NS_PER_S, PoseRecord, SignalsRecord, ns_to_s,
+};
+use super::schema;
+
+/// Chunk compression of the log file.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LogCompression {
+    /// No compression (largest files, least CPU).
+    None,
+    /// LZ4 (fast).
+    Lz4,
+    /// Zstandard (smallest files; the default).
+    #[default]
+    Zstd,
+}
+
+/// How the log is written. Build with [`LogOptions::new`] and the `with_*` methods.
+#[derive(Clone, Debug)]
+pub struct LogOptions {
+    /// Queue capacity in records between the loop and the writer thread.
+    pub queue_capacity: usize,
+    /// Longest time between two flushes of the file (at most 1 s is what the log promises).
+    pub flush_interval: Duration,
+    /// Also `fdatasync` the file at every flush, so a power loss keeps what was flushed.
+    pub sync_on_flush: bool,
+    /// Target uncompressed chunk size in bytes (chunks also close at every flush).
+    pub chunk_size: u64,
+    /// Chunk compression.
+    pub compression: LogCompression,
+    /// How long the writer thread sleeps when the queue is empty.
+    pub poll_interval: Duration,
+    /// What produced the run.
+    pub metadata: RunMetadata,
+}
+
+impl Default for LogOptions {
+    fn default() -> Self {
+        Self {
+            queue_capacity: DEFAULT_QUEUE_CAPACITY,
+            flush_interval: Duration::from_millis(500),
+            sync_on_flush: true,
+            chunk_size: 1024 * 1024,
+            compression: LogCompression::default(),
+            poll_interval: Duration::from_millis(1),
+            metadata: RunMetadata::for_this_build(),
+        }
+    }
+}
+
+impl LogOptions {
+    /// Defaults: 8192-record queue, flush every 0.5 s with `fdatasync`, 1 MiB zstd chunks,
+    /// metadata with this build's version and commit.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Sets the queue capacity (records).
+    pub fn with_queue_capacity(mut self, capacity: usize) -> Self {
+        self.queue_capacity = capacity.max(1);
+        self
+    }
+
+    /// Sets the flush interval (clamped to 1 ms ..= 1 s).
+    pub fn with_flush_interval(mut self, interval: Duration) -> Self {
+        self.flush_interval = interval.clamp(Duration::from_millis(1), Duration::from_secs(1));
+        self
+    }
+
+    /// Turns the `fdatasync` at every flush on or off.
+    pub fn with_sync_on_flush(mut self, sync: bool) -> Self {
+        self.sync_on_flush = sync;
+        self
+    }
+
+    /// Sets the chunk compression.
+    pub fn with_compression(mut self, compression: LogCompression) -> Self {
+        self.compression = compression;
+        self
+    }
+
+    /// Sets the target chunk size in bytes.
+    pub fn with_chunk_size(mut self, bytes: u64) -> Self {
+        self.chunk_size = bytes.max(1024);
+        self
+    }
+
+    /// Sets the run metadata (version and commit are kept from this build when left empty).
+    pub fn with_metadata(mut self, metadata: RunMetadata) -> Self {
+        let build = RunMetadata::for_this_build();
+        self.metadata = RunMetadata {
+            rmp_version: if metadata.rmp_version.is_empty() {
+                build.rmp_version
+            } else {
+                metadata.rmp_version.clone()
+            },
+            git_commit: if metadata.git_commit.is_empty() {
+                build.git_commit
+            } else {
+                metadata.git_commit.clone()
+            },
+            ..metadata
+        };
+        self
+    }
+}
+
+/// Counters of a finished log.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct LogStats {
+    /// Records the loop queued.
+    pub sent: u64,
+    /// Records the loop dropped because the queue was full.
+    pub dropped: u64,
+    /// Records written to the file.
+    pub written: u64,
+    /// MCAP messages written (a record is one message).
+    pub messages: u64,
+    /// Flushes done.
+    pub flushes: u64,
+    /// File size in bytes.
+    pub bytes: u64,
+}
+
+/// Entry point: creates a log file and its writer thread.
+pub struct LogWriter;
+
+impl LogWriter {
+    /// Creates `path` (and its parent directories), writes the header and the run metadata,
+    /// and starts the writer thread. Returns the loop's sender and the handle that finishes
+    /// the file.
+    pub fn create(
+        path: impl AsRef<Path>,
+        options: LogOptions,
+    ) -> Result<(LogSender, LogHandle), LogError> {
+        let path = path.as_ref().to_path_buf();
+        let io_err = |source| LogError::Io {
+            path: path.clone(),
+            source,
+        };
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(io_err)?;
+        }
+        let file = File::create(&path).map_err(io_err)?;
+        let sync_file = if options.sync_on_flush {
+            Some(file.try_clone().map_err(io_err)?)
+        } else {
+            None
+        };
+        let mut encoder = Encoder::new(path.clone(), BufWriter::new(file), sync_file, &options)?;
+        encoder.write_run_metadata(&options.metadata)?;
+        encoder.flush()?;
+
+        let (sender, receiver) = log_queue(options.queue_capacity);
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread_stop = Arc::clone(&stop);
+        let flush_interval = options.flush_interval;
+        let poll = options.poll_interval;
+        let thread = std::thread::Builder::new()
+            .name("rmp-log".into())
+            .spawn(move || encoder.run(receiver, &thread_stop, flush_interval, poll))
+            .map_err(io_err)?;
+        Ok((
+            sender,
+            LogHandle {
+                thread: Some(thread),
+                stop,
+                path,
+            },
+        ))
+    }
+}
+
+/// Owns the writer thread. [`LogHandle::finish`] (or dropping the handle) drains the queue,
+/// writes the summary and footer, and closes the file.
+pub struct LogHandle {
+    thread: Option<JoinHandle<Result<LogStats, LogError>>>,
+    stop: Arc<AtomicBool>,
+    path: PathBuf,
+}
+
+impl std::fmt::Debug for LogHandle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LogHandle")
+            .field("path", &self.path)
+            .finish()
+    }
+}
+
+impl LogHandle {
+    /// The log file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// True once the writer thread has ended (finished, or failed on an I/O error).
+    pub fn is_finished(&self) -> bool {
+        self.thread.as_ref().is_none_or(JoinHandle::is_finished)
+    }
+
+    /// Writes what is queued, then the summary and footer, and waits for the file to be
+    /// closed. Records sent after this call are dropped and counted.
+    pub fn finish(mut self) -> Result<LogStats, LogError> {
+        self.join()
+    }
+
+    fn join(&mut self) -> Result<LogStats, LogError> {
+        self.stop.store(true, Ordering::Release);
+        match self.thread.take() {
+            Some(t) => t.join().map_err(|_| LogError::WriterPanicked {
+                path: self.path.clone(),
+            })?,
+            None => Ok(LogStats::default()),
+        }
+    }
+}
+
+impl Drop for LogHandle {
+    fn drop(&mut self) {
+        let _ = self.join();
+    }
+}
+
+type McapWriter = mcap::Writer<BufWriter<File>>;
+
+/// Lazily registered channel ids.
+#[derive(Default)]
+struct Channels {
+    can_rx: Option<u16>,
+    can_tx: Option<u16>,
+    status: Option<u16>,
+    pose: Option<u16>,
+    command: Option<u16>,
+    timing: Option<u16>,
+    events: Option<u16>,
+    sim_truth: Option<u16>,
+    log_stats: Option<u16>,
+    control: Vec<(&'static str, u16)>,
+}
+
+/// Turns records into MCAP messages. Lives in the writer thread.
+struct Encoder {
+    path: PathBuf,
+    writer: Option<McapWriter>,
+    sync_file: Option<File>,
+    channels: Channels,
+    sequences: BTreeMap<u16, u32>,
+    buf: Vec<u8>,
+    scratch: Vec<u8>,
+    text: String,
+    stats: LogStats,
+    last_t_ns: u64,
+}
+
+#[derive(Serialize)]
+struct Time {
+    sec: u64,
+    nsec: u64,
+}
+
+impl Time {
+    fn of(t_ns: u64) -> Self {
+        Self {
+            sec: t_ns / NS_PER_S,
+            nsec: t_ns % NS_PER_S,
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct CanWire<'a> {
+    t_s: f64,
+    cycle: u64,
+    id: u16,
+    dlc: u8,
+    data: &'a [u8],
+}
+
+#[derive(Serialize)]
+struct Vec3 {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+#[derive(Serialize)]
+struct Quat {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64,
+}
+
+#[derive(Serialize)]
+struct FgPose {
+    position: Vec3,
+    orientation: Quat,
+}
+
+#[derive(Serialize)]
+struct PoseWire<'a> {
+    t_s: f64,
+    cycle: u64,
+    timestamp: Time,
+    frame_id: &'a str,
+    pose: FgPose,
+    x_m: f64,
+    y_m: f64,
+    theta_rad: f64,
+    pitch_rad: f64,
+    pitch_rate_rad_s: f64,
+    v_m_s: f64,
+    omega_rad_s: f64,
+}
+
+#[derive(Serialize)]
+struct LogWire<'a> {
+    t_s: f64,
+    cycle: u64,
+    timestamp: Time,
+    level: u8,
+    message: &'a str,
+    name: &'a str,
+    file: &'a str,
+    line: u32,
+    kind: &'a str,
+    detail: &'a str,
+    values: &'a [f64],
+}
+
+#[derive(Serialize)]
+struct StatsWire {
+    t_s: f64,
+    sent: u64,
+    dropped: u64,
+    written: u64,
+    flushes: u64,
+}
+
+/// Orientation of a body with heading `theta` (about z) and pitch `alpha` (about the body y
+/// axis): q = q_z(theta) · q_y(alpha).
+fn body_quaternion(theta_rad: f64, pitch_rad: f64) -> Quat {
+    let (sz, cz) = (0.5 * theta_rad).sin_cos();
+    let (sy, cy) = (0.5 * pitch_rad).sin_cos();
+    Quat {
+        x: -sz * sy,
+        y: cz * sy,
+        z: sz * cy,
+        w: cz * cy,
+    }
+}
+
+impl Encoder {
+    fn new(
+        path: PathBuf,
+        out: BufWriter<File>,
+        sync_file: Option<File>,
+        options: &LogOptions,
+    ) -> Result<Self, LogError> {
+        let compression = match options.compression {
+            LogCompression::None => None,
+            LogCompression::Lz4 => Some(mcap::Compression::Lz4),
+            LogCompression::Zstd => Some(mcap::Compression::Zstd),
+        };
+        let writer = mcap::WriteOptions::new()
+            .compression(compression)
+            .chunk_size(Some(options.chunk_size))
+            // Compress in the writer thread itself: no extra threads competing with the loop.
+            .compression_threads(0)
+            .library(format!("rmp {}", super::meta::RMP_VERSION))
+            .create(out)
+            .map_err(|source| LogError::Mcap {
+                path: path.clone(),
+                source,
+            })?;
+        Ok(Self {
+            path,
+            writer: Some(writer),
+            sync_file,
+            channels: Channels::default(),
+            sequences: BTreeMap::new(),
+            buf: Vec::with_capacity(4096),
+            scratch: Vec::with_capacity(4096),
+            text: String::with_capacity(256),
+            stats: LogStats::default(),
+            last_t_ns: 0,
+        })
+    }
+
+    fn mcap_err(&self, source: mcap::McapError) -> LogError {
+        LogError::Mcap {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    fn writer(&mut self) -> Result<&mut McapWriter, LogError> {
+        match self.writer.as_mut() {
+            Some(w) => Ok(w),
+            None => Err(LogError::Io {
+                path: self.path.clone(),
+                source: std::io::Error::other("log already finished"),
+            }),
+        }
+    }
+
+    fn write_run_metadata(&mut self, meta: &RunMetadata) -> Result<(), LogError> {
+        let record = Metadata {
+            name: RUN_METADATA_NAME.to_string(),
+            metadata: meta.to_map(),
+        };
+        let r = self.writer()?.write_metadata(&record);
+        r.map_err(|e| self.mcap_err(e))
+    }
+
+    fn add_channel(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema: &serde_json::Value,
+    ) -> Result<u16, LogError> {
+        let data = serde_json::to_vec(schema).map_err(|e| LogError::Io {
+            path: self.path.clone(),
+            source: std::io::Error::other(e),
+        })?;
+        let w = self.writer()?;
+        let r = w
+            .add_schema(schema_name, schema::SCHEMA_ENCODING, &data)
+            .and_then(|sid| w.add_channel(sid, topic, schema::MESSAGE_ENCODING, &BTreeMap::new()));
+        r.map_err(|e| self.mcap_err(e))
+    }
+
+    /// Writes `self.buf` as one message on `channel`.
+    fn emit(&mut self, channel: u16, t_ns: u64) -> Result<(), LogError> {
+        let seq = self.sequences.entry(channel).or_insert(0);
+        *seq = seq.wrapping_add(1);
+        let header = MessageHeader {
+            channel_id: channel,
+            sequence: *seq,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        let Self { writer, buf, .. } = self;
+        let r = match writer.as_mut() {
+            Some(w) => w.write_to_known_channel(&header, buf),
+            None => return Ok(()),
+        };
+        r.map_err(|e| self.mcap_err(e))?;
+        self.stats.messages += 1;
+        self.last_t_ns = self.last_t_ns.max(t_ns);
+        Ok(())
+    }
+
+    /// Serialises `value` into `buf` with `"t_s"` spliced in as the first field.
+    fn encode_stamped<T: Serialize>(&mut self, t_ns: u64, value: &T) -> Result<(), LogError> {
+        self.scratch.clear();
+        self.buf.clear();
+        let r = serde_json::to_writer(&mut self.scratch, value).and_then(|()| {
+            self.buf.extend_from_slice(b"{\"t_s\":");
+            serde_json::to_writer(&mut self.buf, &ns_to_s(t_ns))
+        });
+        r.map_err(|e| LogError::Io {
+            path: self.path.clone(),
+            source: std::io::Error::other(e),
+        })?;
+        match self.scratch.split_first() {
+            Some((b'{', rest)) if rest != b"}" => {
+                self.buf.push(b',');
+                self.buf.extend_from_slice(rest);
+            }
+            _ => self.buf.push(b'}'),
+        }
+        Ok(())
+    }
+
+    fn encode_plain<T: Serialize>(&mut self, value: &T) -> Result<(), LogError> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, value).map_err(|e| LogError::Io {
+            path: self.path.clone(),
+            source: std::io::Error::other(e),
+        })
+    }
+
+    fn channel(
+        &mut self,
+        pick: fn(&mut Channels) -> &mut Option<u16>,
+        topic: &str,
+        make: fn() -> (&'static str, serde_json::Value),
+    ) -> Result<u16, LogError> {
+        if let Some(id) = *pick(&mut self.channels) {
+            return Ok(id);
+        }
+        let (name, schema) = make();
+        let id = self.add_channel(topic, name, &schema)?;
+        *pick(&mut self.channels) = Some(id);
+        Ok(id)
+    }
+
+    fn write_record(&mut self, record: &LogRecord) -> Result<(), LogError> {
+        let t_ns = record.t_ns();
+        match record {
+            LogRecord::CanRx(f) => {
+                let ch =
+                    self.channel(|c| &mut c.can_rx, schema::TOPIC_CAN_RX, schema::can_frame)?;
+                self.encode_can(f)?;
+                self.emit(ch, t_ns)?;
+            }
+            LogRecord::CanTx(f) => {
+                let ch =
+                    self.channel(|c| &mut c.can_tx, schema::TOPIC_CAN_TX, schema::can_frame)?;
+                self.encode_can(f)?;
+                self.emit(ch, t_ns)?;
+            }
+            LogRecord::Status(s) => {
+                let ch = self.channel(|c| &mut c.status, schema::TOPIC_STATUS, schema::status)?;
+                self.encode_stamped(t_ns, s)?;
+                self.emit(ch, t_ns)?;
+            }
+            LogRecord::Pose(p) => {
+                let ch = self.channel(|c| &mut c.pose, schema::TOPIC_POSE, schema::pose)?;
+                self.encode_pose(p)?;
+                self.emit(ch, t_ns)?;
+            }
+            LogRecord::Command(c) => {
+                let ch =
+                    self.channel(|c| &mut c.command, schema::TOPIC_COMMAND, schema::command)?;
+                self.encode_stamped(t_ns, c)?;
+                self.emit(ch, t_ns)?;
+            }
+            LogRecord::Signals(s) => {
+                let ch = self.control_channel(s)?;
+                self.encode_signals(s)?;
+                self.emit(ch, t_ns)?;
+            }
+            LogRecord::Timing(t) => {
+                let ch = self.channel(|c| &mut c.timing, schema::TOPIC_TIMING, schema::timing)?;
+                self.encode_stamped(t_ns, t)?;
+                self.emit(ch, t_ns)?;
+            }
+            LogRecord::Event(e) => {
+                let ch = self.channel(|c| &mut c.events, schema::TOPIC_EVENTS, schema::events)?;
+                self.encode_event(e)?;
+                self.emit(ch, t_ns)?;
+            }
+            LogRecord::SimTruth(s) => {
+                let ch = self.channel(
+                    |c| &mut c.sim_truth,
+                    schema::TOPIC_SIM_TRUTH,
+                    schema::sim_truth,
+                )?;
+                self.encode_stamped(t_ns, s)?;
+                self.emit(ch, t_ns)?;
+            }
+        }
+        self.stats.written += 1;
+        Ok(())
+    }
+
+    fn control_channel(&mut self, s: &SignalsRecord) -> Result<u16, LogError> {
+        if let Some(&(_, id)) = self
+            .channels
+            .control
+            .iter()
+            .find(|(n, _)| *n == s.controller)
+        {
+            return Ok(id);
+        }
+        let topic = format!("{}{}", schema::TOPIC_CONTROL_PREFIX, s.controller);
+        let (name, sch) = schema::control(s.controller, s.signals.iter().map(|(n, _)| n));
+        let id = self.add_channel(&topic, &name, &sch)?;
+        self.channels.control.push((s.controller, id));
+        Ok(id)
+    }
+
+    fn json_err(&self, e: serde_json::Error) -> LogError {
+        LogError::Io {
+            path: self.path.clone(),
+            source: std::io::Error::other(e),
+        }
+    }
+
+    fn encode_can(&mut self, f: &CanFrameRecord) -> Result<(), LogError> {
+        let wire = CanWire {
+            t_s: ns_to_s(f.t_ns),
+            cycle: f.cycle,
+            id: f.id,
+            dlc: f.dlc,
+            data: f.payload(),
+        };
+        self.encode_plain(&wire)
+    }
+
+    fn encode_pose(&mut self, p: &PoseRecord) -> Result<(), LogError> {
+        let wire = PoseWire {
+            t_s: ns_to_s(p.t_ns),
+            cycle: p.cycle,
+            timestamp: Time::of(p.t_ns),
+            frame_id: schema::ODOM_FRAME_ID,
+            pose: FgPose {
+                position: Vec3 {
+                    x: p.x_m,
+                    y: p.y_m,
+                    z: 0.0,
+                },
+                orientation: body_quaternion(p.theta_rad, p.pitch_rad),
+            },
+            x_m: p.x_m,
+            y_m: p.y_m,
+            theta_rad: p.theta_rad,
+            pitch_rad: p.pitch_rad,
+            pitch_rate_rad_s: p.pitch_rate_rad_s,
+            v_m_s: p.v_m_s,
+            omega_rad_s: p.omega_rad_s,
+        };
+        self.encode_plain(&wire)
+    }
+
+    fn encode_signals(&mut self, s: &SignalsRecord) -> Result<(), LogError> {
+        self.buf.clear();
+        let mut ser = serde_json::Serializer::new(&mut self.buf);
+        let r = (|| {
+            let mut map = ser.serialize_map(Some(s.signals.len() + 2))?;
+            map.serialize_entry("t_s", &ns_to_s(s.t_ns))?;
+            map.serialize_entry("cycle", &s.cycle)?;
+            for (name, value) in s.signals.iter() {
+                map.serialize_entry(name, &value)?;
+            }
+            map.end()
+        })();
+        r.map_err(|e| self.json_err(e))
+    }
+
+    fn encode_event(&mut self, e: &EventRecord) -> Result<(), LogError> {
+        use std::fmt::Write as _;
+        let mut text = std::mem::take(&mut self.text);
+        text.clear();
+        text.push_str(e.message);
+        if !e.detail.is_empty() {
+            text.push_str(": ");
+            text.push_str(&e.detail);
+        }
+        let split = text.len();
+        let _ = write!(text, "rmp.{}", e.kind);
+        let (message, name) = text.split_at(split);
+        let wire = LogWire {
+            t_s: ns_to_s(e.t_ns),
+            cycle: e.cycle,
+            timestamp: Time::of(e.t_ns),
+            level: e.level.foxglove_level(),
+            message,
+            name,
+            file: "",
+            line: 0,
+            kind: e.kind,
+            detail: &e.detail,
+            values: e.values(),
+        };
+        let r = self.encode_plain(&wire);
+        self.text = text;
+        r
+    }
+
+    fn write_log_stats(&mut self) -> Result<(), LogError> {
+        let ch = self.channel(
+            |c| &mut c.log_stats,
+            schema::TOPIC_LOG_STATS,
+            schema::log_stats,
+        )?;
+        let wire = StatsWire {
+            t_s: ns_to_s(self.last_t_ns),
+            sent: self.stats.sent,
+            dropped: self.stats.dropped,
+            written: self.stats.written,
+            flushes: self.stats.flushes + 1,
+        };
+        self.encode_plain(&wire)?;
+        let t = self.last_t_ns;
+        self.emit(ch, t)
+    }
+
+    fn flush(&mut self) -> Result<(), LogError> {
+        let r = self.writer()?.flush();
+        r.map_err(|e| self.mcap_err(e))?;
+        if let Some(f) = &self.sync_file {
+            f.sync_data().map_err(|source| LogError::Io {
+                path: self.path.clone(),
+                source,
+            })?;
+        }
+        self.stats.flushes += 1;
+        Ok(())
+    }
+
+    fn update_counters(&mut self, rx: &LogReceiver) {
+        self.stats.sent = rx.counters.sent.load(Ordering::Relaxed);
+        self.stats.dropped = rx.counters.dropped.load(Ordering::Relaxed);
+    }
+
+    fn run(
+        mut self,
+        mut rx: LogReceiver,
+        stop: &AtomicBool,
+        flush_interval: Duration,
+        poll: Duration,
+    ) -> Result<LogStats, LogError> {
+        let mut last_flush = Instant::now();
+        loop {
+            let mut n = 0usize;
+            while n < 4096 {
+                match rx.consumer.pop() {
+                    Ok(record) => {
+                        self.write_record(&record)?;
+                        n += 1;
+                    }
+                    Err(_) => break,
+                }
+            }
+            if last_flush.elapsed() >= flush_interval {
+                self.update_counters(&rx);
+                self.write_log_stats()?;
+                self.flush()?;
+                last_flush = Instant::now();
+            }
+            if n == 0 {
+                // Check for the end before the last drain, so a record pushed just before the
+                // sender went away is still written.
+                let ending = rx.consumer.is_abandoned() || stop.load(Ordering::Acquire);
+                while let Ok(record) = rx.consumer.pop() {
+                    self.write_record(&record)?;
+                }
+                if ending {
+                    break;
+                }
+                std::thread::sleep(poll);
+            }
+        }
+        // Stop accepting records: later sends are counted as dropped by the sender.
+        self.update_counters(&rx);
+        drop(rx);
+        self.finish()
+    }
+
+    fn finish(mut self) -> Result<LogStats, LogError> {
+        self.write_log_stats()?;
+        let mut meta = BTreeMap::new();
+        let s = self.stats;
+        for (k, v) in [
+            ("sent", s.sent),
+            ("dropped", s.dropped),
+            ("written", s.written),
+            ("messages", s.messages),
+            ("flushes", s.flushes + 1),
+        ] {
+            meta.insert(k.to_string(), v.to_string());
+        }
+        let record = Metadata {
+            name: LOG_STATS_METADATA_NAME.to_string(),
+            metadata: meta,
+        };
+        let mut writer = match self.writer.take() {
+            Some(w) => w,
+            None => return Ok(self.stats),
+        };
+        writer
+            .write_metadata(&record)
+            .and_then(|()| writer.finish().map(|_| ()))
+            .map_err(|e| self.mcap_err(e))?;
+        let mut out = writer.into_inner();
+        let io = |source| LogError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        out.flush().map_err(io)?;
+        let file = out.into_inner().map_err(|e| io(e.into_error()))?;
+        if self.sync_file.is_some() {
+            file.sync_all().map_err(io)?;
+        }
+        self.stats.flushes += 1;
+        self.stats.bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
+        Ok(self.stats)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quaternion_is_unit_and_matches_heading() {
+        let q = body_quaternion(1.0, 0.0);
+        assert!((q.z - 0.5f64.sin()).abs() < 1e-15 && (q.w - 0.5f64.cos()).abs() < 1e-15);
+        let q = body_quaternion(0.7, -0.2);
+        let n = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w;
+        assert!((n - 1.0).abs() < 1e-12);
+    }
+}

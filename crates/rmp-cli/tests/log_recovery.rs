@@ -1,0 +1,193 @@
+//! A log cut short (kill -9, power loss, a copy taken mid-run) still reads back up to its
+//! last flush, and the reader never panics on a truncated file.
+
+mod log_common;
+
+use std::io::{BufRead, BufReader, Cursor};
+use std::process::{Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use log_common::*;
+use rmp_cli::log::{LogEntry, LogError, LogOptions, LogReader, LogWriter, read_log};
+
+fn count_messages(bytes: &[u8]) -> Result<(usize, bool, Option<String>), LogError> {
+    let mut reader = LogReader::new("cut.mcap", Cursor::new(bytes));
+    let mut n = 0;
+    for entry in reader.by_ref() {
+        if !matches!(entry?, LogEntry::Metadata { .. }) {
+            n += 1;
+        }
+    }
+    Ok((
+        n,
+        reader.finished(),
+        reader.stop_reason().map(str::to_string),
+    ))
+}
+
+#[test]
+fn truncated_at_any_length_reads_a_prefix() {
+    let dir = scratch_dir("truncate");
+    let path = dir.join("run.mcap");
+    // Small chunks: many chunk boundaries to cut at.
+    let opts = LogOptions::new()
+        .with_chunk_size(4096)
+        .with_sync_on_flush(false);
+    let (mut tx, handle) = LogWriter::create(&path, opts).expect("create");
+    send_run(&mut tx, 20);
+    drop(tx);
+    handle.finish().expect("finish");
+    let bytes = std::fs::read(&path).expect("read");
+    let (full, finished, reason) = count_messages(&bytes).expect("full file");
+    assert!(finished && reason.is_none());
+
+    let mut previous = 0;
+    // Every byte of the first 200 (magic, header, metadata), then a prime stride, then every
+    // byte of the tail (data end, summary, footer).
+    let mut cut_points: Vec<usize> = (0..200.min(bytes.len())).collect();
+    cut_points.extend((200..bytes.len()).step_by(211));
+    cut_points.extend(bytes.len().saturating_sub(200)..bytes.len());
+    cut_points.sort_unstable();
+    for len in cut_points {
+        match count_messages(&bytes[..len]) {
+            Ok((n, finished, reason)) => {
+                assert!(n >= previous, "cut at {len}: {n} < {previous}");
+                assert!(n <= full);
+                assert!(finished || reason.is_some(), "cut at {len}: no stop reason");
+                previous = n;
+            }
+            // Only a cut inside the 8-byte magic or the header is "not an MCAP file".
+            Err(LogError::NotMcap { .. }) => assert!(len < 64, "cut at {len} rejected"),
+            Err(e) => panic!("cut at {len}: {e}"),
+        }
+    }
+    // Everything but the summary section is in the data section: a cut right after the data
+    // end loses nothing.
+    assert_eq!(previous, full);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_copy_taken_mid_run_reads_up_to_the_last_flush() {
+    let dir = scratch_dir("midrun");
+    let path = dir.join("run.mcap");
+    let opts = LogOptions::new()
+        .with_flush_interval(Duration::from_millis(200))
+        .with_metadata(metadata());
+    let (mut tx, handle) = LogWriter::create(&path, opts).expect("create");
+    send_run(&mut tx, 400);
+    // Past one flush interval (with margin for a loaded machine), the records are on disk.
+    let data_path = dir.join("snapshot.mcap");
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let (snapshot, data) = loop {
+        std::thread::sleep(Duration::from_millis(300));
+        let bytes = std::fs::read(&path).expect("read");
+        std::fs::write(&data_path, &bytes).expect("write snapshot");
+        let data = read_log(&data_path).expect("lenient read mid-run");
+        if data.pose.len() >= 400 || Instant::now() > deadline {
+            break (bytes, data);
+        }
+    };
+    // The writer is still running: no summary, no footer.
+    assert!(mcap::read::footer(&snapshot).is_err());
+    assert!(!data.finished);
+    assert!(data.stop_reason.is_some());
+    assert_eq!(data.pose.len(), 400, "all records flushed before the copy");
+    assert_eq!(
+        data.run.as_ref().map(|r| r.controller.as_str()),
+        Some("oriolo-tracker")
+    );
+    assert_eq!(
+        data.writer.map(|w| w.dropped),
+        Some(0),
+        "/log/stats is flushed too"
+    );
+    drop(tx);
+    handle.finish().expect("finish");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+const CHILD_ENV: &str = "RMP_LOG_TEST_KILL_CHILD";
+const CHILD_CYCLES_PER_S: u64 = 1000;
+
+/// The child half of `kill_minus_nine_loses_at_most_the_last_second`: only does something
+/// when started by it (with the log path in the environment); writes cycles at a steady wall
+/// rate forever and reports progress on stdout.
+#[test]
+fn kill_child_writer() {
+    let Some(path) = std::env::var_os(CHILD_ENV) else {
+        return;
+    };
+    let (mut tx, _handle) = LogWriter::create(&path, LogOptions::new()).expect("create");
+    let start = Instant::now();
+    for cycle in 0u64.. {
+        for r in cycle_records(cycle) {
+            tx.send_or_wait(r);
+        }
+        if cycle % 50 == 0 {
+            println!("sent {}", cycle + 1);
+        }
+        let next = start + Duration::from_micros((cycle + 1) * 1_000_000 / CHILD_CYCLES_PER_S);
+        if let Some(d) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(d);
+        }
+    }
+}
+
+#[test]
+fn kill_minus_nine_loses_at_most_the_last_second() {
+    let dir = scratch_dir("kill9");
+    let path = dir.join("killed.mcap");
+    let exe = std::env::current_exe().expect("test binary");
+    let mut child = Command::new(exe)
+        .args([
+            "--exact",
+            "kill_child_writer",
+            "--nocapture",
+            "--test-threads",
+            "1",
+        ])
+        .env(CHILD_ENV, &path)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn child");
+    let sent = Arc::new(Mutex::new(0u64));
+    let stdout = child.stdout.take().expect("stdout");
+    let progress = Arc::clone(&sent);
+    let reader = std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if let Some(n) = line.strip_prefix("sent ").and_then(|n| n.parse().ok()) {
+                *progress.lock().expect("lock") = n;
+            }
+        }
+    });
+    // Let it run for a while (well past several flushes), then SIGKILL it.
+    let started = Instant::now();
+    while *sent.lock().expect("lock") < 2 * CHILD_CYCLES_PER_S
+        && started.elapsed() < Duration::from_secs(30)
+    {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.kill().expect("SIGKILL");
+    let sent_before_kill = *sent.lock().expect("lock");
+    child.wait().expect("reap");
+    reader.join().expect("reader");
+    assert!(sent_before_kill >= 2 * CHILD_CYCLES_PER_S, "child too slow");
+
+    let data = read_log(&path).expect("killed log reads");
+    assert!(!data.finished);
+    let recovered = data.pose.len() as u64;
+    // At most one second of wall time lost (the writer flushes every 0.5 s).
+    assert!(
+        recovered + CHILD_CYCLES_PER_S >= sent_before_kill,
+        "recovered {recovered} cycles of {sent_before_kill} sent"
+    );
+    assert!(data.run.is_some());
+    // Recovered cycles are a gap-free prefix.
+    for (i, p) in data.pose.iter().enumerate() {
+        assert_eq!(p.cycle, i as u64);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
