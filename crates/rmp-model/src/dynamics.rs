@@ -142,7 +142,10 @@ impl Constants {
             m11: pe.mass_kg + eff_l + eff_r,
             m12: l * (eff_r - eff_l),
             m13: mpl,
-            m22_0: wl.inertia_diametral_kg_m2 + wr.inertia_diametral_kg_m2 + pe.inertia_z_kg_m2 + l * l * (eff_l + eff_r),
+            m22_0: wl.inertia_diametral_kg_m2
+                + wr.inertia_diametral_kg_m2
+                + pe.inertia_z_kg_m2
+                + l * l * (eff_l + eff_r),
             m22_sin2: mpl * pe.com_distance_m + pe.inertia_x_kg_m2 - pe.inertia_z_kg_m2,
             m33: mpl * pe.com_distance_m + pe.inertia_y_kg_m2,
             mgl: mpl * p.gravity_m_s2,
@@ -245,7 +248,17 @@ impl Dynamics {
         let (w, ad) = (qd[1], qd[2]);
         let ksc = c.m22_sin2 * s * co;
         let nh = c.m13 * s * w;
-        Matrix3::new(0.0, -nh, -c.m13 * s * ad, nh, ksc * ad, ksc * w, 0.0, -ksc * w, 0.0)
+        Matrix3::new(
+            0.0,
+            -nh,
+            -c.m13 * s * ad,
+            nh,
+            ksc * ad,
+            ksc * w,
+            0.0,
+            -ksc * w,
+            0.0,
+        )
     }
 
     /// Gravity vector `g(q) = ∂U/∂q = [0, 0, −m_p g l_p sin α]` of (4.4).
@@ -305,7 +318,11 @@ impl Dynamics {
     pub fn accelerations(&self, state: &State, tau: &Input) -> Vector3<f64> {
         let c = &self.c;
         let (s, co) = math::sin_cos(state[index::ALPHA]);
-        let (v, w, ad) = (state[index::X_DOT], state[index::THETA_DOT], state[index::ALPHA_DOT]);
+        let (v, w, ad) = (
+            state[index::X_DOT],
+            state[index::THETA_DOT],
+            state[index::ALPHA_DOT],
+        );
         let tau = if self.params.friction.is_active() {
             tau + self.friction_torques(state)
         } else {
@@ -324,7 +341,13 @@ impl Dynamics {
         let r2 = (tr - tl) * c.l_over_r - mpls * v * w - 2.0 * ksc * ad * w;
         let r3 = react + ksc * w * w + c.mgl * s;
         // M = [[a, b, d], [b, e, 0], [d, 0, f]].
-        let (a, b, d, e, f) = (c.m11, c.m12, c.m13 * co, c.m22_0 + c.m22_sin2 * s * s, c.m33);
+        let (a, b, d, e, f) = (
+            c.m11,
+            c.m12,
+            c.m13 * co,
+            c.m22_0 + c.m22_sin2 * s * s,
+            c.m33,
+        );
         let af_dd = a * f - d * d;
         let inv_det = 1.0 / (e * af_dd - b * b * f);
         let i11 = e * f;

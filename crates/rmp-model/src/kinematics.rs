@@ -146,7 +146,12 @@ impl DiffDrive {
     }
 
     /// The full configuration kinematic model (4.3) at heading `pose.theta_rad`.
-    pub fn configuration_rates(&self, pose: &Pose, t: Twist, pitch_rate_rad_s: f64) -> ConfigurationRates {
+    pub fn configuration_rates(
+        &self,
+        pose: &Pose,
+        t: Twist,
+        pitch_rate_rad_s: f64,
+    ) -> ConfigurationRates {
         let pr = pose.rate(t.v_m_s, t.omega_rad_s);
         let w = self.wheel_rates(t);
         ConfigurationRates {
@@ -163,6 +168,9 @@ impl DiffDrive {
     /// rolled by the two contact points (the integral of the inverse of (4.3)).
     #[inline]
     pub fn arc(&self, left_m: f64, right_m: f64) -> (f64, f64) {
-        (0.5 * (left_m + right_m), (right_m - left_m) / (2.0 * self.half_track_m))
+        (
+            0.5 * (left_m + right_m),
+            (right_m - left_m) / (2.0 * self.half_track_m),
+        )
     }
 }

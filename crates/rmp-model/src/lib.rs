@@ -16,6 +16,22 @@
 //! wheel forward). Heading `θ` counter-clockwise positive; **pitch `α` positive when the body
 //! leans forward**. The left wheel is at `+L` (left of the heading). SI units everywhere.
 //!
+//! ## Example
+//! ```
+//! use rmp_model::{Dynamics, Input, State};
+//! let model = Dynamics::rmp100();
+//! // Released from a 0.05 rad forward lean with 1 N·m on each wheel, for 10 ms at 1 kHz.
+//! let mut z = State::new(0.0, 0.0, 0.05, 0.0, 0.0, 0.0);
+//! for _ in 0..10 {
+//!     z = model.rk4_step(&z, &Input::new(1.0, 1.0), 1e-3);
+//! }
+//! assert!(z[2] > 0.05); // still falling forward
+//! let lin = model.linearize_upright();
+//! assert!((lin.eigenvalues()[0].re - 4.6146).abs() < 1e-4); // the unstable pole, 1/s
+//! let d = lin.discretize_zoh(0.01).expect("valid period");
+//! assert_eq!(d.ad[(0, 3)] > 0.0, true);
+//! ```
+//!
 //! ## Room
 //! This crate owns the physics: parameters, kinematics, odometry, dynamics, linearisation. It
 //! never does I/O, reads clocks, allocates on the hot path, or knows about CAN frames, firmware
@@ -36,11 +52,16 @@ pub mod odometry;
 pub mod params;
 pub mod pose;
 
+/// The linear algebra crate of every matrix and vector in this API.
+pub use nalgebra;
+
 pub use dynamics::{Dynamics, INPUT_NAMES, Input, InputMap, PlanarState, STATE_NAMES, State};
 pub use kinematics::{ConfigurationRates, DiffDrive, Twist, WheelRates, WheelSpeeds};
-pub use linear::{DiscreteLinearization, LinearizeError, Linearization, ThesisCoefficients};
+pub use linear::{DiscreteLinearization, Linearization, LinearizeError, ThesisCoefficients};
 pub use odometry::{CounterOdometry, Odometry, OdometryError, WrappingCounter};
-pub use params::{Limits, ParameterError, Parameters, PendulumParameters, WheelFriction, WheelParameters};
+pub use params::{
+    Limits, ParameterError, Parameters, PendulumParameters, WheelFriction, WheelParameters,
+};
 pub use pose::{Pose, PoseRate};
 
 /// Wraps an angle to `(-π, π]`, rad.

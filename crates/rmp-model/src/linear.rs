@@ -141,7 +141,12 @@ impl ThesisCoefficients {
     /// The closed forms as printed in chapter 7 (positive `a1`, no-reaction `b1`, `b3`; `b2` as
     /// read in the module docs), with `m_b = 0` and `g = gravity_m_s2`.
     pub fn printed(p: &Parameters) -> Self {
-        let (mp, lp, ipy, r) = (p.pendulum.mass_kg, p.pendulum.com_distance_m, p.pendulum.inertia_y_kg_m2, p.wheel_radius_m);
+        let (mp, lp, ipy, r) = (
+            p.pendulum.mass_kg,
+            p.pendulum.com_distance_m,
+            p.pendulum.inertia_y_kg_m2,
+            p.wheel_radius_m,
+        );
         let g = p.gravity_m_s2;
         let (h, d) = h_and_d(p);
         let m33 = mp * lp * lp + ipy;
@@ -156,7 +161,12 @@ impl ThesisCoefficients {
 
     /// The closed forms of this crate's model (module docs) for identical wheels and no friction.
     pub fn derived(p: &Parameters, input_map: InputMap) -> Self {
-        let (mp, lp, ipy, r) = (p.pendulum.mass_kg, p.pendulum.com_distance_m, p.pendulum.inertia_y_kg_m2, p.wheel_radius_m);
+        let (mp, lp, ipy, r) = (
+            p.pendulum.mass_kg,
+            p.pendulum.com_distance_m,
+            p.pendulum.inertia_y_kg_m2,
+            p.wheel_radius_m,
+        );
         let g = p.gravity_m_s2;
         let (h, d) = h_and_d(p);
         let m33 = mp * lp * lp + ipy;
@@ -175,8 +185,16 @@ impl ThesisCoefficients {
 }
 
 fn h_and_d(p: &Parameters) -> (f64, f64) {
-    let (mp, lp, ipy, r) = (p.pendulum.mass_kg, p.pendulum.com_distance_m, p.pendulum.inertia_y_kg_m2, p.wheel_radius_m);
-    let h = mp + p.left_wheel.mass_kg + p.right_wheel.mass_kg + (p.left_wheel.inertia_spin_kg_m2 + p.right_wheel.inertia_spin_kg_m2) / (r * r);
+    let (mp, lp, ipy, r) = (
+        p.pendulum.mass_kg,
+        p.pendulum.com_distance_m,
+        p.pendulum.inertia_y_kg_m2,
+        p.wheel_radius_m,
+    );
+    let h = mp
+        + p.left_wheel.mass_kg
+        + p.right_wheel.mass_kg
+        + (p.left_wheel.inertia_spin_kg_m2 + p.right_wheel.inertia_spin_kg_m2) / (r * r);
     let d = (mp * lp * lp + ipy) * h - mp * mp * lp * lp;
     (h, d)
 }
@@ -187,7 +205,10 @@ fn m22_upright(p: &Parameters) -> f64 {
     p.left_wheel.inertia_diametral_kg_m2
         + p.right_wheel.inertia_diametral_kg_m2
         + p.pendulum.inertia_z_kg_m2
-        + l * l * (p.left_wheel.mass_kg + p.right_wheel.mass_kg + (p.left_wheel.inertia_spin_kg_m2 + p.right_wheel.inertia_spin_kg_m2) / (r * r))
+        + l * l
+            * (p.left_wheel.mass_kg
+                + p.right_wheel.mass_kg
+                + (p.left_wheel.inertia_spin_kg_m2 + p.right_wheel.inertia_spin_kg_m2) / (r * r))
 }
 
 impl Dynamics {
@@ -199,7 +220,8 @@ impl Dynamics {
         let m0_inv = m0.try_inverse().unwrap_or_else(Matrix3::zeros);
         let bq = self.input_matrix();
         let mut a = Matrix6::zeros();
-        a.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
+        a.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&Matrix3::identity());
         // −M₀⁻¹ ∂g/∂q: only the α column, ∂g₃/∂α = −m_p g l_p.
         let ga = m0_inv * Vector3::new(0.0, 0.0, c.mgl);
         a.fixed_view_mut::<3, 1>(3, index::ALPHA).copy_from(&ga);
@@ -210,7 +232,8 @@ impl Dynamics {
                 InputMap::BodyReaction => -1.0,
                 InputMap::ThesisPrinted => 0.0,
             };
-            let w = SMatrix::<f64, 2, 3>::new(c.inv_r, -c.l_over_r, react, c.inv_r, c.l_over_r, react);
+            let w =
+                SMatrix::<f64, 2, 3>::new(c.inv_r, -c.l_over_r, react, c.inv_r, c.l_over_r, react);
             let damp = m0_inv * bq * w * f.slope_at_rest();
             a.fixed_view_mut::<3, 3>(3, 3).copy_from(&damp);
         }
@@ -222,7 +245,11 @@ impl Dynamics {
     /// Linearisation at any operating point by central differences of [`Dynamics::derivative`]
     /// (step `1e-6·max(1, |value|)` per component). Used to cross-check
     /// [`Dynamics::linearize_upright`] and to linearise along trajectories.
-    pub fn linearize_numeric(&self, state: &State, tau: &Input) -> Result<Linearization, LinearizeError> {
+    pub fn linearize_numeric(
+        &self,
+        state: &State,
+        tau: &Input,
+    ) -> Result<Linearization, LinearizeError> {
         if state.iter().chain(tau.iter()).any(|v| !v.is_finite()) {
             return Err(LinearizeError::NonFinite);
         }

@@ -1,7 +1,9 @@
 //! Scalar maths that works with `std` or, on `no_std` targets, with `libm`.
 
 #[cfg(not(any(feature = "std", feature = "libm")))]
-compile_error!("rmp-model needs either the `std` or the `libm` feature for its floating-point maths");
+compile_error!(
+    "rmp-model needs either the `std` or the `libm` feature for its floating-point maths"
+);
 
 macro_rules! unary {
     ($($name:ident),*) => {$(

@@ -28,7 +28,9 @@ pub enum OdometryError {
     },
     /// One step moved a wheel further than the configured plausibility bound: usually a missed
     /// integrator reset or a corrupted counter. Call `rebase` after a deliberate reset.
-    #[error("wheel step of {step_m} m exceeds the plausible {max_step_m} m (missed integrator reset?)")]
+    #[error(
+        "wheel step of {step_m} m exceeds the plausible {max_step_m} m (missed integrator reset?)"
+    )]
     ImplausibleStep {
         /// The larger of the two increments, m.
         step_m: f64,
@@ -63,7 +65,7 @@ impl Odometry {
 
     /// Refuse single steps larger than `max_step_m` (e.g. 3 m/s × 10 ms × 10 margin = 0.3 m).
     pub fn with_max_step_m(mut self, max_step_m: f64) -> Result<Self, ParameterError> {
-        if !(max_step_m > 0.0) {
+        if max_step_m.is_nan() || max_step_m <= 0.0 {
             return Err(ParameterError::Invalid {
                 field: "max_step_m",
                 value: max_step_m,
@@ -137,7 +139,11 @@ impl Odometry {
     /// Advances from integrated wheel displacements (totals since some origin), m. The first call
     /// (and the first after [`Odometry::rebase`]) only records the baseline. With a wrap period,
     /// increments are taken modulo the period into `[-period/2, period/2)`.
-    pub fn update_totals(&mut self, left_total_m: f64, right_total_m: f64) -> Result<Pose, OdometryError> {
+    pub fn update_totals(
+        &mut self,
+        left_total_m: f64,
+        right_total_m: f64,
+    ) -> Result<Pose, OdometryError> {
         if !(left_total_m.is_finite() && right_total_m.is_finite()) {
             return Err(OdometryError::NonFinite {
                 left_m: left_total_m,
@@ -206,8 +212,15 @@ pub struct CounterOdometry {
 impl CounterOdometry {
     /// Odometry with the given counts-per-metre scale of each wheel's displacement counter
     /// (separate so that a platform with a mirrored wheel can give a negative scale).
-    pub fn new(odometry: Odometry, left_counts_per_m: f64, right_counts_per_m: f64) -> Result<Self, ParameterError> {
-        for (field, v) in [("left_counts_per_m", left_counts_per_m), ("right_counts_per_m", right_counts_per_m)] {
+    pub fn new(
+        odometry: Odometry,
+        left_counts_per_m: f64,
+        right_counts_per_m: f64,
+    ) -> Result<Self, ParameterError> {
+        for (field, v) in [
+            ("left_counts_per_m", left_counts_per_m),
+            ("right_counts_per_m", right_counts_per_m),
+        ] {
             if !(v.is_finite() && v != 0.0) {
                 return Err(ParameterError::Invalid {
                     field,
@@ -231,9 +244,10 @@ impl CounterOdometry {
         let (l0, r0) = (self.left, self.right);
         let dl = self.left.step(left_count);
         let dr = self.right.step(right_count);
-        let res = self
-            .odometry
-            .update_increments(f64::from(dl) * self.left_m_per_count, f64::from(dr) * self.right_m_per_count);
+        let res = self.odometry.update_increments(
+            f64::from(dl) * self.left_m_per_count,
+            f64::from(dr) * self.right_m_per_count,
+        );
         if res.is_err() {
             // Keep the old baseline so that a refused sample does not silently swallow motion.
             self.left = l0;

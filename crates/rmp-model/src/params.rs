@@ -158,7 +158,8 @@ impl WheelFriction {
     pub fn torque_nm(&self, relative_rate_rad_s: f64) -> f64 {
         let mut t = -self.viscous_nm_s_rad * relative_rate_rad_s;
         if self.coulomb_nm != 0.0 {
-            t -= self.coulomb_nm * crate::math::tanh(relative_rate_rad_s / self.coulomb_smoothing_rad_s);
+            t -= self.coulomb_nm
+                * crate::math::tanh(relative_rate_rad_s / self.coulomb_smoothing_rad_s);
         }
         t
     }
@@ -208,20 +209,39 @@ impl Default for Parameters {
     }
 }
 
-fn check(field: &'static str, value: f64, ok: bool, reason: &'static str) -> Result<(), ParameterError> {
+fn check(
+    field: &'static str,
+    value: f64,
+    ok: bool,
+    reason: &'static str,
+) -> Result<(), ParameterError> {
     if ok {
         Ok(())
     } else {
-        Err(ParameterError::Invalid { field, value, reason })
+        Err(ParameterError::Invalid {
+            field,
+            value,
+            reason,
+        })
     }
 }
 
 fn positive(field: &'static str, value: f64) -> Result<(), ParameterError> {
-    check(field, value, value.is_finite() && value > 0.0, "must be finite and > 0")
+    check(
+        field,
+        value,
+        value.is_finite() && value > 0.0,
+        "must be finite and > 0",
+    )
 }
 
 fn non_negative(field: &'static str, value: f64) -> Result<(), ParameterError> {
-    check(field, value, value.is_finite() && value >= 0.0, "must be finite and >= 0")
+    check(
+        field,
+        value,
+        value.is_finite() && value >= 0.0,
+        "must be finite and >= 0",
+    )
 }
 
 impl Parameters {
@@ -295,11 +315,19 @@ impl Parameters {
         for (w, names) in [
             (
                 &self.left_wheel,
-                ["left_wheel.mass_kg", "left_wheel.inertia_spin_kg_m2", "left_wheel.inertia_diametral_kg_m2"],
+                [
+                    "left_wheel.mass_kg",
+                    "left_wheel.inertia_spin_kg_m2",
+                    "left_wheel.inertia_diametral_kg_m2",
+                ],
             ),
             (
                 &self.right_wheel,
-                ["right_wheel.mass_kg", "right_wheel.inertia_spin_kg_m2", "right_wheel.inertia_diametral_kg_m2"],
+                [
+                    "right_wheel.mass_kg",
+                    "right_wheel.inertia_spin_kg_m2",
+                    "right_wheel.inertia_diametral_kg_m2",
+                ],
             ),
         ] {
             non_negative(names[0], w.mass_kg)?;
@@ -309,9 +337,15 @@ impl Parameters {
         let l = &self.limits;
         positive("limits.max_velocity_m_s", l.max_velocity_m_s)?;
         positive("limits.max_yaw_rate_rad_s", l.max_yaw_rate_rad_s)?;
-        positive("limits.motor_torque_constant_nm_a", l.motor_torque_constant_nm_a)?;
+        positive(
+            "limits.motor_torque_constant_nm_a",
+            l.motor_torque_constant_nm_a,
+        )?;
         positive("limits.motor_peak_current_a", l.motor_peak_current_a)?;
-        positive("limits.motor_continuous_current_a", l.motor_continuous_current_a)?;
+        positive(
+            "limits.motor_continuous_current_a",
+            l.motor_continuous_current_a,
+        )?;
         check(
             "limits.motor_continuous_current_a",
             l.motor_continuous_current_a,
@@ -322,7 +356,10 @@ impl Parameters {
         let f = &self.friction;
         non_negative("friction.viscous_nm_s_rad", f.viscous_nm_s_rad)?;
         non_negative("friction.coulomb_nm", f.coulomb_nm)?;
-        positive("friction.coulomb_smoothing_rad_s", f.coulomb_smoothing_rad_s)?;
+        positive(
+            "friction.coulomb_smoothing_rad_s",
+            f.coulomb_smoothing_rad_s,
+        )?;
 
         // Positive definiteness of M(α) of (4.4) for every α. M = [[m11, m12, m13 cα],
         // [m12, m22(α), 0], [m13 cα, 0, m33]]. With m22(α) = m22₀ + k sin²α, its leading minors

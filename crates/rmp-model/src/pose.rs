@@ -40,7 +40,11 @@ impl Pose {
 
     /// A pose from its coordinates.
     pub const fn new(x_m: f64, y_m: f64, theta_rad: f64) -> Self {
-        Pose { x_m, y_m, theta_rad }
+        Pose {
+            x_m,
+            y_m,
+            theta_rad,
+        }
     }
 
     /// The pose kinematic model (4.2) of a unicycle: `[ẋ, ẏ, θ̇] = [v cos θ, v sin θ, ω]` for

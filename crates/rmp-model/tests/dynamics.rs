@@ -30,9 +30,15 @@ fn mass_matrix_is_symmetric_positive_definite_over_a_grid() {
         for i in 0..=720 {
             let alpha = -std::f64::consts::PI * 2.0 + i as f64 * std::f64::consts::PI / 180.0;
             let m = model.mass_matrix(alpha);
-            assert!((m - m.transpose()).norm() == 0.0, "M not symmetric at α={alpha}");
+            assert!(
+                (m - m.transpose()).norm() == 0.0,
+                "M not symmetric at α={alpha}"
+            );
             let eig = m.symmetric_eigen().eigenvalues;
-            assert!(eig.min() > 1e-3, "M not positive definite at α={alpha}: {eig}");
+            assert!(
+                eig.min() > 1e-3,
+                "M not positive definite at α={alpha}: {eig}"
+            );
             assert!(m.cholesky().is_some());
         }
     }
@@ -43,14 +49,23 @@ fn mdot_minus_two_c_is_skew_symmetric() {
     for p in parameter_sets() {
         let model = Dynamics::new(p).expect("valid");
         for &alpha in &[-2.5, -1.0, -0.3, 0.0, 0.2, 0.9, 1.6, 3.0] {
-            for &(v, w, ad) in &[(0.0, 0.0, 1.0), (1.0, 0.5, -0.7), (-2.0, 2.5, 3.0), (0.3, -1.2, 0.0)] {
+            for &(v, w, ad) in &[
+                (0.0, 0.0, 1.0),
+                (1.0, 0.5, -0.7),
+                (-2.0, 2.5, 3.0),
+                (0.3, -1.2, 0.0),
+            ] {
                 let qd = Vector3::new(v, w, ad);
                 // Ṁ by central differences of M along the motion (M depends on α only).
                 let h = 1e-6;
-                let mdot = (model.mass_matrix(alpha + h * ad) - model.mass_matrix(alpha - h * ad)) / (2.0 * h);
+                let mdot = (model.mass_matrix(alpha + h * ad) - model.mass_matrix(alpha - h * ad))
+                    / (2.0 * h);
                 let n = mdot - 2.0 * model.coriolis_matrix(alpha, &qd);
                 let sym = n + n.transpose();
-                assert!(sym.norm() < 1e-7, "Ṁ−2C not skew at α={alpha}, q̇={qd}: {sym}");
+                assert!(
+                    sym.norm() < 1e-7,
+                    "Ṁ−2C not skew at α={alpha}, q̇={qd}: {sym}"
+                );
             }
         }
     }
@@ -122,7 +137,10 @@ fn energy_changes_by_the_work_of_the_motors() {
             z = z1;
         }
         let de = model.energy_j(&z) - e0;
-        assert!((de - work).abs() < 1e-6 * work.abs().max(1.0), "{map:?}: ΔE {de} vs work {work}");
+        assert!(
+            (de - work).abs() < 1e-6 * work.abs().max(1.0),
+            "{map:?}: ΔE {de} vs work {work}"
+        );
     }
 }
 
@@ -165,7 +183,10 @@ fn signs_follow_the_pitch_convention() {
     assert!(push[0] > 0.0 && push[2] < 0.0 && push[1] == 0.0, "{push}");
     // More torque on the right wheel turns left (positive yaw).
     let turn = model.accelerations(&State::zeros(), &Input::new(-5.0, 5.0));
-    assert!(turn[1] > 0.0 && turn[0].abs() < 1e-12 && turn[2].abs() < 1e-12, "{turn}");
+    assert!(
+        turn[1] > 0.0 && turn[0].abs() < 1e-12 && turn[2].abs() < 1e-12,
+        "{turn}"
+    );
 }
 
 #[test]
@@ -176,7 +197,9 @@ fn mirror_symmetry() {
     let zm = State::new(0.0, -0.4, 0.2, 0.5, -0.9, -0.3);
     let a = model.accelerations(&z, &Input::new(3.0, -1.0));
     let b = model.accelerations(&zm, &Input::new(-1.0, 3.0));
-    assert!((a[0] - b[0]).abs() < 1e-12 && (a[1] + b[1]).abs() < 1e-12 && (a[2] - b[2]).abs() < 1e-12);
+    assert!(
+        (a[0] - b[0]).abs() < 1e-12 && (a[1] + b[1]).abs() < 1e-12 && (a[2] - b[2]).abs() < 1e-12
+    );
 }
 
 #[test]
@@ -212,7 +235,9 @@ fn planar_pose_follows_the_heading() {
     for _ in 0..1000 {
         s = model.rk4_step_planar(&s, &Input::zeros(), 1e-3);
     }
-    assert!((s.y_m - s.state[0]).abs() < 1e-12 && s.x_m.abs() < 1e-12 && (s.y_m - 0.7).abs() < 1e-12);
+    assert!(
+        (s.y_m - s.state[0]).abs() < 1e-12 && s.x_m.abs() < 1e-12 && (s.y_m - 0.7).abs() < 1e-12
+    );
     let pose = s.pose();
     assert_eq!(pose.theta_rad, std::f64::consts::FRAC_PI_2);
 }
@@ -282,12 +307,24 @@ fn reference_accelerations(p: &Parameters, z: &State, tau: &Input, map: InputMap
     let (r, l) = (p.wheel_radius_m, p.half_track_m);
     let (st, ct) = th.sin_cos();
     let s = SMatrix::<f64, 6, 3>::from_row_slice(&[
-        ct, 0.0, 0.0, //
-        st, 0.0, 0.0, //
-        0.0, 1.0, 0.0, //
-        0.0, 0.0, 1.0, //
-        1.0 / r, -l / r, 0.0, //
-        1.0 / r, l / r, 0.0,
+        ct,
+        0.0,
+        0.0, //
+        st,
+        0.0,
+        0.0, //
+        0.0,
+        1.0,
+        0.0, //
+        0.0,
+        0.0,
+        1.0, //
+        1.0 / r,
+        -l / r,
+        0.0, //
+        1.0 / r,
+        l / r,
+        0.0,
     ]);
     let mut sdot = SMatrix::<f64, 6, 3>::zeros();
     sdot[(0, 0)] = -st * qd[1];
@@ -335,7 +372,10 @@ fn matches_the_constrained_six_coordinate_lagrangian_at_known_states() {
                 let tau = Input::new(7.0, -3.0);
                 let got = model.accelerations(&z, &tau);
                 let want = reference_accelerations(&p, &z, &tau, map);
-                assert!((got - want).norm() < 1e-6 * (1.0 + want.norm()), "{map:?} at {z}: {got} vs {want}");
+                assert!(
+                    (got - want).norm() < 1e-6 * (1.0 + want.norm()),
+                    "{map:?} at {z}: {got} vs {want}"
+                );
             }
         }
     }

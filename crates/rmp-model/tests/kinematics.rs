@@ -2,7 +2,8 @@
 
 use proptest::prelude::*;
 use rmp_model::{
-    CounterOdometry, DiffDrive, Odometry, OdometryError, Pose, Twist, WheelRates, WheelSpeeds, WrappingCounter, wrap_angle_rad,
+    CounterOdometry, DiffDrive, Odometry, OdometryError, Pose, Twist, WheelRates, WheelSpeeds,
+    WrappingCounter, wrap_angle_rad,
 };
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
@@ -16,12 +17,29 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 fn configuration_model_is_4_3() {
     let (r, l) = (0.2, 0.234);
     let pose = Pose::new(1.0, 2.0, 0.7);
-    let t = Twist { v_m_s: 1.1, omega_rad_s: -0.6 };
+    let t = Twist {
+        v_m_s: 1.1,
+        omega_rad_s: -0.6,
+    };
     let c = RMP.configuration_rates(&pose, t, 0.3);
     // The matrix of (4.3) times [v, ω, α̇].
     let (s, co) = 0.7f64.sin_cos();
-    let want = [co * 1.1, s * 1.1, -0.6, 1.1 / r + l / r * 0.6, 1.1 / r - l / r * 0.6, 0.3];
-    let got = [c.x_m_s, c.y_m_s, c.theta_rad_s, c.left_wheel_rad_s, c.right_wheel_rad_s, c.pitch_rad_s];
+    let want = [
+        co * 1.1,
+        s * 1.1,
+        -0.6,
+        1.1 / r + l / r * 0.6,
+        1.1 / r - l / r * 0.6,
+        0.3,
+    ];
+    let got = [
+        c.x_m_s,
+        c.y_m_s,
+        c.theta_rad_s,
+        c.left_wheel_rad_s,
+        c.right_wheel_rad_s,
+        c.pitch_rad_s,
+    ];
     for (g, w) in got.iter().zip(want) {
         assert!(close(*g, w, 1e-12), "{got:?} vs {want:?}");
     }
@@ -29,7 +47,10 @@ fn configuration_model_is_4_3() {
 
 #[test]
 fn turning_left_spins_the_right_wheel_faster() {
-    let w = RMP.wheel_rates(Twist { v_m_s: 0.0, omega_rad_s: 1.0 });
+    let w = RMP.wheel_rates(Twist {
+        v_m_s: 0.0,
+        omega_rad_s: 1.0,
+    });
     assert!(w.right_rad_s > 0.0 && w.left_rad_s < 0.0);
 }
 
@@ -93,7 +114,10 @@ fn odometry_straight_line() {
         odo.update_increments(0.01, 0.01).expect("finite");
     }
     let p = odo.pose();
-    assert!(close(p.x_m, 1.0, 1e-12) && close(p.y_m, 2.0, 1e-12) && p.theta_rad == FRAC_PI_2, "{p:?}");
+    assert!(
+        close(p.x_m, 1.0, 1e-12) && close(p.y_m, 2.0, 1e-12) && p.theta_rad == FRAC_PI_2,
+        "{p:?}"
+    );
     assert!(close(odo.distance_m(), 1.0, 1e-12));
 }
 
@@ -107,7 +131,11 @@ fn odometry_spin_in_place() {
     }
     let p = odo.pose();
     assert!(p.x_m.abs() < 1e-15 && p.y_m.abs() < 1e-15, "{p:?}");
-    assert!(close(p.theta_rad, TAU, 1e-12), "heading stays continuous: {}", p.theta_rad);
+    assert!(
+        close(p.theta_rad, TAU, 1e-12),
+        "heading stays continuous: {}",
+        p.theta_rad
+    );
     assert!(close(p.heading_wrapped_rad(), 0.0, 1e-12));
 }
 
@@ -123,15 +151,26 @@ fn odometry_circle() {
         odo.update_increments(dl, dr).expect("finite");
         if k == n / 2 {
             let p = odo.pose();
-            assert!(close(p.x_m, 0.0, 1e-12) && close(p.y_m, 2.0 * radius, 1e-12) && close(p.theta_rad, PI, 1e-12), "{p:?}");
+            assert!(
+                close(p.x_m, 0.0, 1e-12)
+                    && close(p.y_m, 2.0 * radius, 1e-12)
+                    && close(p.theta_rad, PI, 1e-12),
+                "{p:?}"
+            );
         }
         if k == n / 4 {
             let p = odo.pose();
-            assert!(close(p.x_m, radius, 1e-12) && close(p.y_m, radius, 1e-12), "{p:?}");
+            assert!(
+                close(p.x_m, radius, 1e-12) && close(p.y_m, radius, 1e-12),
+                "{p:?}"
+            );
         }
     }
     let p = odo.pose();
-    assert!(p.x_m.abs() < 1e-12 && p.y_m.abs() < 1e-12 && close(p.theta_rad, TAU, 1e-12), "{p:?}");
+    assert!(
+        p.x_m.abs() < 1e-12 && p.y_m.abs() < 1e-12 && close(p.theta_rad, TAU, 1e-12),
+        "{p:?}"
+    );
 }
 
 /// Raw counters of a run: a forward leg, a turn, an arc; `offset` shifts the counters' origin.
@@ -166,7 +205,10 @@ fn odometry_counter_wrap_mid_run() {
     let offset = i32::MAX - 500_000;
     let a = run_counts(0, k);
     let b = run_counts(offset, k);
-    assert!(b.windows(2).any(|w| w[1].0 < w[0].0 && w[0].0 > 0), "the run must wrap");
+    assert!(
+        b.windows(2).any(|w| w[1].0 < w[0].0 && w[0].0 > 0),
+        "the run must wrap"
+    );
     for (x, y) in a.iter().zip(&b) {
         plain.update(x.0, x.1).expect("plausible");
         wrapped.update(y.0, y.1).expect("plausible");
@@ -180,11 +222,14 @@ fn odometry_counter_wrap_mid_run() {
 #[test]
 fn odometry_totals_with_wrap_period() {
     let period = 2f64.powi(32) / 40_000.0;
-    let mut odo = Odometry::new(RMP, Pose::ORIGIN).with_wrap_period_m(period).expect("valid");
+    let mut odo = Odometry::new(RMP, Pose::ORIGIN)
+        .with_wrap_period_m(period)
+        .expect("valid");
     let start = 0.5 * period - 0.05;
     odo.update_totals(start, start).expect("baseline");
     // +0.1 m crosses the wrap from +period/2 to −period/2.
-    odo.update_totals(start + 0.1 - period, start + 0.1 - period).expect("wrapped step");
+    odo.update_totals(start + 0.1 - period, start + 0.1 - period)
+        .expect("wrapped step");
     assert!(close(odo.pose().x_m, 0.1, 1e-9), "{:?}", odo.pose());
     // After an integrator reset the totals restart at zero: rebase, no jump.
     odo.rebase();
@@ -195,19 +240,36 @@ fn odometry_totals_with_wrap_period() {
 
 #[test]
 fn odometry_refuses_implausible_and_non_finite_steps() {
-    let mut odo = Odometry::new(RMP, Pose::ORIGIN).with_max_step_m(0.3).expect("valid");
-    assert!(matches!(odo.update_increments(f64::NAN, 0.0), Err(OdometryError::NonFinite { .. })));
-    assert!(matches!(odo.update_increments(0.0, 1.0), Err(OdometryError::ImplausibleStep { .. })));
+    let mut odo = Odometry::new(RMP, Pose::ORIGIN)
+        .with_max_step_m(0.3)
+        .expect("valid");
+    assert!(matches!(
+        odo.update_increments(f64::NAN, 0.0),
+        Err(OdometryError::NonFinite { .. })
+    ));
+    assert!(matches!(
+        odo.update_increments(0.0, 1.0),
+        Err(OdometryError::ImplausibleStep { .. })
+    ));
     assert_eq!(odo.pose(), Pose::ORIGIN, "pose unchanged after refusals");
-    assert!(Odometry::new(RMP, Pose::ORIGIN).with_max_step_m(0.0).is_err());
+    assert!(
+        Odometry::new(RMP, Pose::ORIGIN)
+            .with_max_step_m(0.0)
+            .is_err()
+    );
 
     // Counter odometry: a jump (missed reset) is refused and not swallowed; rebase recovers.
-    let inner = Odometry::new(RMP, Pose::ORIGIN).with_max_step_m(0.3).expect("valid");
+    let inner = Odometry::new(RMP, Pose::ORIGIN)
+        .with_max_step_m(0.3)
+        .expect("valid");
     let mut c = CounterOdometry::new(inner, 40_000.0, 40_000.0).expect("valid");
     c.update(1_000, 1_000).expect("baseline");
     c.update(5_000, 5_000).expect("0.1 m");
     assert!(c.update(5_000_000, 5_000_000).is_err());
-    assert!(c.update(5_000_000, 5_000_000).is_err(), "still refused against the old baseline");
+    assert!(
+        c.update(5_000_000, 5_000_000).is_err(),
+        "still refused against the old baseline"
+    );
     c.rebase();
     c.update(5_000_000, 5_000_000).expect("new baseline");
     c.update(5_004_000, 5_004_000).expect("0.1 m");
@@ -229,6 +291,10 @@ fn pose_model_4_2() {
     let p = Pose::new(0.0, 0.0, FRAC_PI_2);
     let r = p.rate(2.0, 0.5);
     assert!(close(r.x_m_s, 0.0, 1e-15) && close(r.y_m_s, 2.0, 1e-15) && r.theta_rad_s == 0.5);
-    assert!(close(Pose::ORIGIN.bearing_to_rad(&Pose::new(0.0, 1.0, 0.0)), FRAC_PI_2, 1e-15));
+    assert!(close(
+        Pose::ORIGIN.bearing_to_rad(&Pose::new(0.0, 1.0, 0.0)),
+        FRAC_PI_2,
+        1e-15
+    ));
     assert!(close(wrap_angle_rad(3.0 * PI), PI, 1e-12) && close(wrap_angle_rad(-PI), PI, 1e-12));
 }

@@ -4,7 +4,10 @@
 use rmp_model::linear::{Matrix6, Matrix6x2};
 use rmp_model::{Dynamics, Input, InputMap, LinearizeError, Parameters, State, ThesisCoefficients};
 
-fn max_abs_diff<const R: usize, const C: usize>(a: &nalgebra::SMatrix<f64, R, C>, b: &nalgebra::SMatrix<f64, R, C>) -> f64 {
+fn max_abs_diff<const R: usize, const C: usize>(
+    a: &nalgebra::SMatrix<f64, R, C>,
+    b: &nalgebra::SMatrix<f64, R, C>,
+) -> f64 {
     (a - b).abs().max()
 }
 
@@ -30,10 +33,16 @@ fn analytic_matches_numerical_jacobian() {
     for model in variants() {
         let analytic = model.linearize_upright();
         for z in [State::zeros(), State::new(2.0, -1.0, 0.0, 0.0, 0.0, 0.0)] {
-            let numeric = model.linearize_numeric(&z, &Input::zeros()).expect("finite");
+            let numeric = model
+                .linearize_numeric(&z, &Input::zeros())
+                .expect("finite");
             let da = max_abs_diff(&analytic.a, &numeric.a);
             let db = max_abs_diff(&analytic.b, &numeric.b);
-            assert!(da < 1e-6 && db < 1e-6, "{:?}: |ΔA| {da:e}, |ΔB| {db:e}", model.input_map());
+            assert!(
+                da < 1e-6 && db < 1e-6,
+                "{:?}: |ΔA| {da:e}, |ΔB| {db:e}",
+                model.input_map()
+            );
         }
     }
 }
@@ -42,7 +51,10 @@ fn analytic_matches_numerical_jacobian() {
 fn numerical_jacobian_rejects_non_finite_points() {
     let model = Dynamics::rmp100();
     let z = State::new(0.0, 0.0, f64::NAN, 0.0, 0.0, 0.0);
-    assert_eq!(model.linearize_numeric(&z, &Input::zeros()), Err(LinearizeError::NonFinite));
+    assert_eq!(
+        model.linearize_numeric(&z, &Input::zeros()),
+        Err(LinearizeError::NonFinite)
+    );
 }
 
 #[test]
@@ -50,13 +62,25 @@ fn upright_is_unstable_with_the_pole_of_a2() {
     let p = Parameters::rmp100();
     let printed = ThesisCoefficients::printed(&p);
     for map in [InputMap::BodyReaction, InputMap::ThesisPrinted] {
-        let ev = Dynamics::rmp100().with_input_map(map).linearize_upright().eigenvalues();
+        let ev = Dynamics::rmp100()
+            .with_input_map(map)
+            .linearize_upright()
+            .eigenvalues();
         let pole = printed.a2.sqrt();
         println!("{map:?} eigenvalues: {ev:?}");
-        assert!((ev[0].re - pole).abs() < 1e-9 * pole && ev[0].im == 0.0, "{ev:?}");
-        assert!((ev[5].re + pole).abs() < 1e-9 * pole && ev[5].im == 0.0, "{ev:?}");
+        assert!(
+            (ev[0].re - pole).abs() < 1e-9 * pole && ev[0].im == 0.0,
+            "{ev:?}"
+        );
+        assert!(
+            (ev[5].re + pole).abs() < 1e-9 * pole && ev[5].im == 0.0,
+            "{ev:?}"
+        );
         for e in &ev[1..5] {
-            assert!(e.norm() < 1e-6, "expected the four integrator poles at 0: {ev:?}");
+            assert!(
+                e.norm() < 1e-6,
+                "expected the four integrator poles at 0: {ev:?}"
+            );
         }
         // Known answer for table 4.2 with g = 9.81: √a2 = 4.6146 rad/s.
         assert!((pole - 4.6146).abs() < 1e-4, "pole {pole}");
@@ -81,12 +105,26 @@ fn coefficients_match_the_chapter_7_closed_forms() {
 
     // The thesis' own model (no motor reaction) reproduces the printed a2, b1, b3 and b2;
     // a1 comes out with the opposite sign of the print (see rmp_model::linear docs).
-    let thesis = Dynamics::rmp100().with_input_map(InputMap::ThesisPrinted).linearize_upright();
+    let thesis = Dynamics::rmp100()
+        .with_input_map(InputMap::ThesisPrinted)
+        .linearize_upright();
     let c = thesis.coefficients();
-    assert!(close(c.a1, -a1_printed), "a1 {} vs printed {}", c.a1, a1_printed);
-    assert!(close(c.a2, a2) && close(c.b1, b1_printed) && close(c.b3, b3_printed) && close(c.b2, b2), "{c:?}");
+    assert!(
+        close(c.a1, -a1_printed),
+        "a1 {} vs printed {}",
+        c.a1,
+        a1_printed
+    );
+    assert!(
+        close(c.a2, a2) && close(c.b1, b1_printed) && close(c.b3, b3_printed) && close(c.b2, b2),
+        "{c:?}"
+    );
     let printed = ThesisCoefficients::printed(&p);
-    assert!(close(printed.a1, a1_printed) && close(printed.b1, b1_printed) && close(printed.b3, b3_printed));
+    assert!(
+        close(printed.a1, a1_printed)
+            && close(printed.b1, b1_printed)
+            && close(printed.b3, b3_printed)
+    );
 
     // The physical model (reaction on the body): b1, b3 of THESIS-NOTES.md.
     let phys = Dynamics::rmp100().linearize_upright().coefficients();
@@ -97,8 +135,17 @@ fn coefficients_match_the_chapter_7_closed_forms() {
     let lin = Dynamics::rmp100().linearize_upright();
     assert!(lin.a[(3, 2)] * lin.b[(5, 0)] > 0.0);
     // Known answers (4 significant digits).
-    for (got, want) in [(phys.a1, -2.829), (phys.a2, 21.29), (phys.b1, 0.1409), (phys.b2, 0.5079), (phys.b3, 0.4448)] {
-        assert!((got - want).abs() < 5e-4 * want.abs().max(1.0), "{got} vs {want}");
+    for (got, want) in [
+        (phys.a1, -2.829),
+        (phys.a2, 21.29),
+        (phys.b1, 0.1409),
+        (phys.b2, 0.5079),
+        (phys.b3, 0.4448),
+    ] {
+        assert!(
+            (got - want).abs() < 5e-4 * want.abs().max(1.0),
+            "{got} vs {want}"
+        );
     }
     println!("printed: {printed:?}\nthesis map: {c:?}\nbody reaction: {phys:?}");
 }
@@ -138,7 +185,10 @@ fn zoh_discretisation_matches_integration() {
 fn zoh_rejects_bad_periods() {
     let lin = Dynamics::rmp100().linearize_upright();
     for dt in [0.0, -0.01, f64::NAN, f64::INFINITY] {
-        assert!(matches!(lin.discretize_zoh(dt), Err(LinearizeError::InvalidStep { .. })));
+        assert!(matches!(
+            lin.discretize_zoh(dt),
+            Err(LinearizeError::InvalidStep { .. })
+        ));
     }
 }
 
@@ -146,7 +196,10 @@ fn zoh_rejects_bad_periods() {
 fn linear_model_predicts_small_nonlinear_motion() {
     // Near upright the nonlinear RK4 and the discrete model agree to second order.
     let model = Dynamics::rmp100();
-    let d = model.linearize_upright().discretize_zoh(0.01).expect("valid");
+    let d = model
+        .linearize_upright()
+        .discretize_zoh(0.01)
+        .expect("valid");
     let z0 = State::new(0.0, 0.0, 1e-3, 0.0, 1e-3, 0.0);
     let u = Input::new(0.1, 0.05);
     let mut z = z0;

@@ -59,7 +59,11 @@ fn invalid_values_name_the_field() {
         ("half_track_m", "nan", "half_track_m"),
         ("inertia_y_kg_m2", "-0.1", "pendulum.inertia_y_kg_m2"),
         ("gear_ratio", "0", "limits.gear_ratio"),
-        ("motor_continuous_current_a", "80.0", "limits.motor_continuous_current_a"),
+        (
+            "motor_continuous_current_a",
+            "80.0",
+            "limits.motor_continuous_current_a",
+        ),
         ("gravity_m_s2", "inf", "gravity_m_s2"),
     ] {
         let err = Parameters::from_toml_str(&with(key, value)).expect_err("must be rejected");
@@ -67,12 +71,21 @@ fn invalid_values_name_the_field() {
             ParameterError::Invalid { field: f, .. } => assert_eq!(*f, field, "{err}"),
             other => panic!("expected Invalid for {field}, got {other}"),
         }
-        assert!(err.to_string().contains(field), "message names the field: {err}");
+        assert!(
+            err.to_string().contains(field),
+            "message names the field: {err}"
+        );
     }
     // The right wheel is reported as the right wheel.
     let mut p = Parameters::rmp100();
     p.right_wheel.inertia_spin_kg_m2 = -1.0;
-    assert!(matches!(p.validate(), Err(ParameterError::Invalid { field: "right_wheel.inertia_spin_kg_m2", .. })));
+    assert!(matches!(
+        p.validate(),
+        Err(ParameterError::Invalid {
+            field: "right_wheel.inertia_spin_kg_m2",
+            ..
+        })
+    ));
     assert!(Dynamics::new(p).is_err());
 }
 
@@ -97,7 +110,11 @@ fn singular_combinations_are_rejected() {
     p.right_wheel.mass_kg = 0.0;
     p.left_wheel.inertia_spin_kg_m2 = 0.0;
     p.right_wheel.inertia_spin_kg_m2 = 0.0;
-    assert!(matches!(p.validate(), Err(ParameterError::Inconsistent { .. })), "{:?}", p.validate());
+    assert!(
+        matches!(p.validate(), Err(ParameterError::Inconsistent { .. })),
+        "{:?}",
+        p.validate()
+    );
     // No yaw inertia at all.
     let mut p = Parameters::rmp100();
     p.pendulum.inertia_z_kg_m2 = 0.0;
@@ -107,7 +124,10 @@ fn singular_combinations_are_rejected() {
     p.right_wheel.mass_kg = 0.0;
     p.left_wheel.inertia_spin_kg_m2 = 0.0;
     p.right_wheel.inertia_spin_kg_m2 = 0.0;
-    assert!(matches!(p.validate(), Err(ParameterError::Inconsistent { .. })));
+    assert!(matches!(
+        p.validate(),
+        Err(ParameterError::Inconsistent { .. })
+    ));
 }
 
 #[test]
@@ -121,6 +141,9 @@ fn friction_section_is_optional_and_validated() {
     let text = format!("{EXAMPLE}\n[friction]\ncoulomb_nm = -1.0\n");
     assert!(matches!(
         Parameters::from_toml_str(&text),
-        Err(ParameterError::Invalid { field: "friction.coulomb_nm", .. })
+        Err(ParameterError::Invalid {
+            field: "friction.coulomb_nm",
+            ..
+        })
     ));
 }
