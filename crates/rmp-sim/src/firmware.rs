@@ -494,6 +494,12 @@ impl Firmware {
         torque
     }
 
+    /// Whether events are waiting.
+    #[inline]
+    pub fn has_events(&self) -> bool {
+        !self.events.is_empty()
+    }
+
     /// Takes the events since the last call.
     pub fn drain_events(&mut self) -> impl Iterator<Item = FirmwareEvent> + '_ {
         self.events.drain(..)

@@ -30,6 +30,7 @@ impl NoiseSource {
     }
 
     /// `truth` corrupted per `spec`; draws from the stream only when `std_dev > 0`.
+    #[inline]
     pub fn apply(&mut self, spec: &NoiseSpec, truth: f64) -> f64 {
         if spec.std_dev > 0.0 {
             let z: f64 = StandardNormal.sample(&mut self.rng);

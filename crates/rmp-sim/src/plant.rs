@@ -116,42 +116,44 @@ impl Plant {
         [-d * e / det, b * d / det, (a * e - b * b) / det]
     }
 
-    fn derivative(&self, s: &PlanarState, tau: &Input) -> (State, f64, f64) {
-        let (mut d, dx, dy) = self.dynamics.planar_derivative(s, tau);
-        let a = s.state[index::ALPHA];
-        let tc = self.contact_torque(a, s.state[index::ALPHA_DOT]);
+    #[inline]
+    fn derivative(&self, z: &State, tau: &Input) -> State {
+        let mut d = self.dynamics.derivative(z, tau);
+        let a = z[index::ALPHA];
+        let tc = self.contact_torque(a, z[index::ALPHA_DOT]);
         if tc != 0.0 {
             let col = self.inv_mass_pitch_column(a);
             d[3] += col[0] * tc;
             d[4] += col[1] * tc;
             d[5] += col[2] * tc;
         }
-        (d, dx, dy)
+        d
     }
 
     /// One RK4 step of `dt_s` with wheel torques `[τ_l, τ_r]` held.
+    ///
+    /// The dynamic state is integrated by RK4; the floor position then follows (4.2) exactly
+    /// along the arc that the step's forward displacement and heading change describe (one
+    /// `sin_cos` per step instead of one per RK4 stage, and exact for constant curvature).
     pub fn step(&mut self, tau_nm: [f64; 2], dt_s: f64) {
         let tau = Input::new(tau_nm[0], tau_nm[1]);
-        let s = &self.state;
-        let add = |base: &PlanarState, k: &(State, f64, f64), h: f64| PlanarState {
-            state: base.state + k.0 * h,
-            x_m: base.x_m + k.1 * h,
-            y_m: base.y_m + k.2 * h,
-        };
+        let z = &self.state.state;
         let h = 0.5 * dt_s;
-        let k1 = self.derivative(s, &tau);
-        let k2 = self.derivative(&add(s, &k1, h), &tau);
-        let k3 = self.derivative(&add(s, &k2, h), &tau);
-        let k4 = self.derivative(&add(s, &k3, dt_s), &tau);
-        let w = dt_s / 6.0;
-        let next = PlanarState {
-            state: s.state + (k1.0 + (k2.0 + k3.0) * 2.0 + k4.0) * w,
-            x_m: s.x_m + (k1.1 + 2.0 * (k2.1 + k3.1) + k4.1) * w,
-            y_m: s.y_m + (k1.2 + 2.0 * (k2.2 + k3.2) + k4.2) * w,
-        };
-        if next.state.iter().all(|v| v.is_finite()) && next.x_m.is_finite() && next.y_m.is_finite()
-        {
-            self.state = next;
+        let k1 = self.derivative(z, &tau);
+        let k2 = self.derivative(&(z + k1 * h), &tau);
+        let k3 = self.derivative(&(z + k2 * h), &tau);
+        let k4 = self.derivative(&(z + k3 * dt_s), &tau);
+        let next = z + (k1 + (k2 + k3) * 2.0 + k4) * (dt_s / 6.0);
+        if next.iter().all(|v| v.is_finite()) {
+            let pose = self.state.pose().advanced_along_arc(
+                next[index::X] - z[index::X],
+                next[index::THETA] - z[index::THETA],
+            );
+            self.state = PlanarState {
+                state: next,
+                x_m: pose.x_m,
+                y_m: pose.y_m,
+            };
         } else {
             // Cannot happen with finite torques and valid parameters; if it does, stop the robot
             // where it is rather than propagate NaN into every frame.

@@ -652,6 +652,9 @@ impl Simulator {
     }
 
     fn drain_firmware_events(&mut self, at_ns: u64) {
+        if !self.firmware.has_events() {
+            return;
+        }
         let evs: Vec<FirmwareEvent> = self.firmware.drain_events().collect();
         for e in evs {
             self.push_event(at_ns, SimEventKind::Firmware(e));
