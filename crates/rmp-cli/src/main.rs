@@ -19,6 +19,8 @@ enum Command {
     Decode(cmd::decode::Args),
     /// Print a host → robot frame in cansend syntax.
     Encode(cmd::encode::Args),
+    /// The dynamic model: linearisation about upright rest, eigenvalues.
+    Model(cmd::model::Args),
 }
 
 fn main() -> ExitCode {
@@ -26,6 +28,7 @@ fn main() -> ExitCode {
     let result: Result<ExitCode, Box<dyn std::error::Error>> = match cli.command {
         Command::Decode(args) => cmd::decode::run(args).map_err(Into::into),
         Command::Encode(args) => cmd::encode::run(args).map_err(Into::into),
+        Command::Model(args) => cmd::model::run(args).map_err(Into::into),
     };
     result.unwrap_or_else(|e| {
         eprintln!("rmp: error: {e}");

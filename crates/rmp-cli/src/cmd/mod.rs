@@ -2,6 +2,7 @@
 
 pub mod decode;
 pub mod encode;
+pub mod model;
 
 use rmp_can::{Platform, PlatformBase, PlatformConfig};
 use std::path::PathBuf;
