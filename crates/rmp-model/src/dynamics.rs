@@ -316,6 +316,20 @@ impl Dynamics {
     /// parameters at every pitch). Non-finite inputs give non-finite outputs, never a panic.
     #[inline]
     pub fn accelerations(&self, state: &State, tau: &Input) -> Vector3<f64> {
+        self.accelerations_with_external(state, tau, &Vector3::zeros())
+    }
+
+    /// Forward dynamics with an extra generalized force `q_ext = [F_x (N), τ_θ (N·m), τ_α (N·m)]`
+    /// on the right-hand side: `q̈ = M⁻¹ (B (τ + τ_f) + q_ext − C q̇ − g)`. For forces the model
+    /// does not know: a support or the floor touching the body (`[0, 0, τ]`), a push, a slope.
+    /// A force `f` at a body point with position Jacobian `J` (∂position/∂q) enters as `Jᵀ f`.
+    #[inline]
+    pub fn accelerations_with_external(
+        &self,
+        state: &State,
+        tau: &Input,
+        q_ext: &Vector3<f64>,
+    ) -> Vector3<f64> {
         let c = &self.c;
         let (s, co) = math::sin_cos(state[index::ALPHA]);
         let (v, w, ad) = (
@@ -336,10 +350,25 @@ impl Dynamics {
         };
         let mpls = c.m13 * s;
         let ksc = c.m22_sin2 * s * co;
-        // Right-hand side B τ − C q̇ − g.
-        let r1 = sum * c.inv_r + mpls * (w * w + ad * ad);
-        let r2 = (tr - tl) * c.l_over_r - mpls * v * w - 2.0 * ksc * ad * w;
-        let r3 = react + ksc * w * w + c.mgl * s;
+        // Right-hand side B τ + q_ext − C q̇ − g.
+        let rhs = Vector3::new(
+            sum * c.inv_r + mpls * (w * w + ad * ad) + q_ext[0],
+            (tr - tl) * c.l_over_r - mpls * v * w - 2.0 * ksc * ad * w + q_ext[1],
+            react + ksc * w * w + c.mgl * s + q_ext[2],
+        );
+        self.solve_mass_sc(s, co, &rhs)
+    }
+
+    /// `M(α)⁻¹ rhs` in closed form (e.g. the velocity change `M⁻¹ Jᵀ p` of an impulse `p`).
+    #[inline]
+    pub fn solve_mass_matrix(&self, alpha_rad: f64, rhs: &Vector3<f64>) -> Vector3<f64> {
+        let (s, co) = math::sin_cos(alpha_rad);
+        self.solve_mass_sc(s, co, rhs)
+    }
+
+    #[inline(always)]
+    fn solve_mass_sc(&self, s: f64, co: f64, r: &Vector3<f64>) -> Vector3<f64> {
+        let c = &self.c;
         // M = [[a, b, d], [b, e, 0], [d, 0, f]].
         let (a, b, d, e, f) = (
             c.m11,
@@ -357,10 +386,23 @@ impl Dynamics {
         let i23 = b * d;
         let i33 = a * e - b * b;
         Vector3::new(
-            (i11 * r1 + i12 * r2 + i13 * r3) * inv_det,
-            (i12 * r1 + i22 * r2 + i23 * r3) * inv_det,
-            (i13 * r1 + i23 * r2 + i33 * r3) * inv_det,
+            (i11 * r[0] + i12 * r[1] + i13 * r[2]) * inv_det,
+            (i12 * r[0] + i22 * r[1] + i23 * r[2]) * inv_det,
+            (i13 * r[0] + i23 * r[1] + i33 * r[2]) * inv_det,
         )
+    }
+
+    /// State derivative with an extra generalized force (see
+    /// [`Dynamics::accelerations_with_external`]).
+    #[inline]
+    pub fn derivative_with_external(
+        &self,
+        state: &State,
+        tau: &Input,
+        q_ext: &Vector3<f64>,
+    ) -> State {
+        let qdd = self.accelerations_with_external(state, tau, q_ext);
+        State::new(state[3], state[4], state[5], qdd[0], qdd[1], qdd[2])
     }
 
     /// State derivative `ż = [q̇, q̈]`.

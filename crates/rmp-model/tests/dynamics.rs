@@ -431,3 +431,24 @@ proptest! {
         prop_assert!(drift < 1e-7, "drift {}", drift);
     }
 }
+
+#[test]
+fn external_forces_and_mass_solve() {
+    let model = Dynamics::new(asymmetric()).expect("valid");
+    let z = State::new(0.0, 0.3, 0.4, 0.5, -0.6, 0.7);
+    let tau = Input::new(2.0, 1.0);
+    let q_ext = Vector3::new(3.0, -1.0, 5.0);
+    // The external force adds M⁻¹ q_ext to the accelerations.
+    let base = model.accelerations(&z, &tau);
+    let with = model.accelerations_with_external(&z, &tau, &q_ext);
+    let m = model.mass_matrix(z[2]);
+    assert!((m * (with - base) - q_ext).norm() < 1e-10);
+    let x = model.solve_mass_matrix(z[2], &q_ext);
+    assert!((m * x - q_ext).norm() < 1e-10);
+    let d = model.derivative_with_external(&z, &tau, &q_ext);
+    assert_eq!(d.fixed_rows::<3>(3).into_owned(), with);
+    assert_eq!(
+        d.fixed_rows::<3>(0).into_owned(),
+        Vector3::new(0.5, -0.6, 0.7)
+    );
+}
