@@ -36,7 +36,7 @@ fn line(t: f64, frame: RawFrame) {
 
 fn main() {
     let p = Platform::rmp100();
-    let mut noise = Noise(0x5EED_0F_A11_D0C5);
+    let mut noise = Noise(0x0005_EED0_FA11_D0C5);
     // Integrators at power-up plus whatever the robot already rolled.
     let mut left_m = 0.3071;
     let mut right_m = 0.2984;

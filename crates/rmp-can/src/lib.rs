@@ -72,3 +72,8 @@ pub use status::{
     AssemblerStats, AssemblyEvent, IntegratedCounts, Pushed, RmpStatus, StatusAssembler,
     StatusFrames,
 };
+
+/// The README's example runs as a doc test.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

@@ -24,7 +24,11 @@ fn raw_value(sig: &Signal, data: &[u8; 8]) -> i64 {
             let mut pos = sig.start_bit;
             for _ in 0..sig.size {
                 v = (v << 1) | u64::from(bit(pos));
-                pos = if pos % 8 == 0 { pos + 15 } else { pos - 1 };
+                pos = if pos.is_multiple_of(8) {
+                    pos + 15
+                } else {
+                    pos - 1
+                };
             }
         }
         ByteOrder::LittleEndian => {

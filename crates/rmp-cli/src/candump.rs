@@ -109,7 +109,7 @@ fn parse_id(id: &str) -> Result<(u32, bool), CandumpError> {
 
 fn hex_bytes(s: &str) -> Result<Vec<u8>, CandumpError> {
     let bad = || CandumpError::Data(s.to_string());
-    if s.len() % 2 != 0 || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
+    if !s.len().is_multiple_of(2) || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
         return Err(bad());
     }
     (0..s.len())
@@ -118,7 +118,12 @@ fn hex_bytes(s: &str) -> Result<Vec<u8>, CandumpError> {
         .collect()
 }
 
-fn build(id: u32, extended: bool, data: &[u8], dlc: Option<u8>) -> Result<Result<RawFrame, Unsupported>, CandumpError> {
+fn build(
+    id: u32,
+    extended: bool,
+    data: &[u8],
+    dlc: Option<u8>,
+) -> Result<Result<RawFrame, Unsupported>, CandumpError> {
     if extended {
         return Ok(Err(Unsupported {
             id,
@@ -172,7 +177,9 @@ fn compact(id: &str, data: &str) -> Result<Result<RawFrame, Unsupported>, Candum
 /// `401   [8]  FF F7 00 4E 80 00 7F FF` (the id token was already taken).
 fn spaced(id: &str, rest: &[&str]) -> Result<Result<RawFrame, Unsupported>, CandumpError> {
     let (id, extended) = parse_id(id)?;
-    let len_tok = rest.first().ok_or(CandumpError::Missing("length field [n]"))?;
+    let len_tok = rest
+        .first()
+        .ok_or(CandumpError::Missing("length field [n]"))?;
     let len: u8 = len_tok
         .strip_prefix('[')
         .and_then(|s| s.strip_suffix(']'))
@@ -222,13 +229,17 @@ mod tests {
             .unwrap();
         assert_eq!(a.time_s, Some(1_700_000_000.123_456));
         assert_eq!(a.iface, "can0");
-        let b = parse_line("  can0  401   [8]  FF F7 00 4E 80 00 7F FF").unwrap().unwrap();
+        let b = parse_line("  can0  401   [8]  FF F7 00 4E 80 00 7F FF")
+            .unwrap()
+            .unwrap();
         assert_eq!(b.time_s, None);
         assert_eq!(a.frame, b.frame);
         assert_eq!(a.frame.unwrap().to_string(), "401#FFF7004E80007FFF");
-        let c = parse_line(" (1700000000.123456)  vcan1  413   [8]  00 C9 00 53 00 00 00 00  '...S....'")
-            .unwrap()
-            .unwrap();
+        let c = parse_line(
+            " (1700000000.123456)  vcan1  413   [8]  00 C9 00 53 00 00 00 00  '...S....'",
+        )
+        .unwrap()
+        .unwrap();
         assert_eq!(c.iface, "vcan1");
         assert_eq!(c.frame.unwrap().to_string(), "413#00C9005300000000");
     }
@@ -247,7 +258,9 @@ mod tests {
         assert_eq!(r.frame.unwrap_err().id, 0x1234_5678);
         let r = parse_line("can0 401#R").unwrap().unwrap();
         assert!(r.frame.unwrap_err().reason.contains("remote"));
-        let r = parse_line("can0  401   [8]  remote request").unwrap().unwrap();
+        let r = parse_line("can0  401   [8]  remote request")
+            .unwrap()
+            .unwrap();
         assert!(r.frame.is_err());
         let r = parse_line("can0 401##1001122").unwrap().unwrap();
         assert!(r.frame.unwrap_err().reason.contains("FD"));

@@ -47,7 +47,10 @@ impl<'de> serde::Deserialize<'de> for OrderedKeys {
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
                 f.write_str("a JSON object")
             }
-            fn visit_map<A: serde::de::MapAccess<'de>>(self, mut m: A) -> Result<OrderedKeys, A::Error> {
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut m: A,
+            ) -> Result<OrderedKeys, A::Error> {
                 let mut keys = Vec::new();
                 while let Some((k, _)) = m.next_entry::<String, serde::de::IgnoredAny>()? {
                     keys.push(k);
@@ -89,14 +92,28 @@ fn decodes_both_candump_formats_to_the_same_values() {
     assert_eq!(v[0]["iface"], "can0");
     assert_eq!(v[0]["id"], 0x401);
     assert_eq!(v[0]["name"], "pitch_roll");
-    for k in ["pitch_rad", "pitch_rate_rad_s", "roll_rad", "roll_rate_rad_s"] {
+    for k in [
+        "pitch_rad",
+        "pitch_rate_rad_s",
+        "roll_rad",
+        "roll_rate_rad_s",
+    ] {
         assert_eq!(v[0][k], v[1][k], "{k}");
     }
     let pitch = v[0]["pitch_rad"].as_f64().unwrap();
     assert!((pitch - (-9.0 / 7.8_f64).to_radians()).abs() < 1e-12);
     assert_eq!(
         line_keys(&out)[0],
-        ["t", "iface", "id", "name", "pitch_rad", "pitch_rate_rad_s", "roll_rad", "roll_rate_rad_s"]
+        [
+            "t",
+            "iface",
+            "id",
+            "name",
+            "pitch_rad",
+            "pitch_rate_rad_s",
+            "roll_rad",
+            "roll_rate_rad_s"
+        ]
     );
 }
 
@@ -122,27 +139,64 @@ can0 413#00C900530032000F
     let head = ["t", "iface", "id", "name"];
     let expect: [(&str, &[&str]); 12] = [
         ("set_start", &["raw"]),
-        ("pitch_roll", &["pitch_rad", "pitch_rate_rad_s", "roll_rad", "roll_rate_rad_s"]),
+        (
+            "pitch_roll",
+            &[
+                "pitch_rad",
+                "pitch_rate_rad_s",
+                "roll_rad",
+                "roll_rate_rad_s",
+            ],
+        ),
         (
             "wheel_velocity_yaw_rate",
-            &["left_wheel_velocity_m_s", "right_wheel_velocity_m_s", "yaw_rate_rad_s", "servo_frames"],
+            &[
+                "left_wheel_velocity_m_s",
+                "right_wheel_velocity_m_s",
+                "yaw_rate_rad_s",
+                "servo_frames",
+            ],
         ),
         (
             "wheel_displacement",
-            &["left_wheel_displacement_m", "right_wheel_displacement_m", "left_wheel_counts", "right_wheel_counts"],
+            &[
+                "left_wheel_displacement_m",
+                "right_wheel_displacement_m",
+                "left_wheel_counts",
+                "right_wheel_counts",
+            ],
         ),
         (
             "fore_aft_yaw_displacement",
-            &["fore_aft_displacement_m", "yaw_displacement_rad", "fore_aft_counts", "yaw_counts"],
+            &[
+                "fore_aft_displacement_m",
+                "yaw_displacement_rad",
+                "fore_aft_counts",
+                "yaw_counts",
+            ],
         ),
-        ("motor_torque", &["left_motor_torque_nm", "right_motor_torque_nm"]),
+        (
+            "motor_torque",
+            &["left_motor_torque_nm", "right_motor_torque_nm"],
+        ),
         (
             "mode_battery",
-            &["operational_mode", "gain_schedule", "ui_battery_v", "powerbase_battery_v"],
+            &[
+                "operational_mode",
+                "gain_schedule",
+                "ui_battery_v",
+                "powerbase_battery_v",
+            ],
         ),
-        ("command_echo", &["velocity_command_m_s", "turn_command_rad_s"]),
+        (
+            "command_echo",
+            &["velocity_command_m_s", "turn_command_rad_s"],
+        ),
         ("cu_status", &["status_word1", "status_word2", "flags"]),
-        ("ui_heartbeat", &["raw", "ui_battery_bits", "ui_status_bits"]),
+        (
+            "ui_heartbeat",
+            &["raw", "ui_battery_bits", "ui_status_bits"],
+        ),
         ("shutdown", &[]),
         ("command", &["velocity_m_s", "turn_rad_s", "config"]),
     ];
@@ -159,7 +213,10 @@ can0 413#00C900530032000F
     assert_eq!(v[2]["right_wheel_velocity_m_s"], -1.0);
     assert_eq!(v[2]["servo_frames"], 100);
     let yaw_rate = v[2]["yaw_rate_rad_s"].as_f64().unwrap();
-    assert!((yaw_rate + 10.0_f64.to_radians()).abs() < 1e-12, "clockwise wire → negative");
+    assert!(
+        (yaw_rate + 10.0_f64.to_radians()).abs() < 1e-12,
+        "clockwise wire → negative"
+    );
     assert_eq!(v[3]["left_wheel_counts"], -506);
     assert_eq!(v[3]["right_wheel_counts"], 0x0100_0000);
     assert_eq!(v[4]["fore_aft_counts"], 40181);
@@ -170,15 +227,24 @@ can0 413#00C900530032000F
     assert_eq!(v[6]["gain_schedule"], "tall");
     assert_eq!(v[6]["powerbase_battery_v"], 120.0);
     assert!((v[6]["ui_battery_v"].as_f64().unwrap() - 6.4).abs() < 1e-12);
-    assert_eq!(v[8]["flags"], serde_json::json!(["motors_enabled", "balance_mode", "estop_open_a"]));
-    assert_eq!(v[11]["config"], serde_json::json!({"command": "reset_integrators", "value": 15}));
+    assert_eq!(
+        v[8]["flags"],
+        serde_json::json!(["motors_enabled", "balance_mode", "estop_open_a"])
+    );
+    assert_eq!(
+        v[11]["config"],
+        serde_json::json!({"command": "reset_integrators", "value": 15})
+    );
     let turn = v[11]["turn_rad_s"].as_f64().unwrap();
     assert!((turn + 83.0 / 413.6755).abs() < 1e-12);
 }
 
 #[test]
 fn unknown_modes_are_named_unknown() {
-    let out = rmp(&["decode"], "can0 406#0009000701900120\ncan0 406#0000000001900120\n");
+    let out = rmp(
+        &["decode"],
+        "can0 406#0009000701900120\ncan0 406#0000000001900120\n",
+    );
     let v = json_lines(&out);
     assert_eq!(v[0]["operational_mode"], "unknown");
     assert_eq!(v[0]["gain_schedule"], "unknown");
@@ -198,7 +264,12 @@ fn bad_frames_print_an_error_object_and_decoding_goes_on() {
     assert!(v[0]["error"].as_str().unwrap().contains("DLC 2"));
     assert_eq!(v[1]["id"], 0x123);
     assert_eq!(v[2]["id"], 0x413);
-    assert!(v[2]["error"].as_str().unwrap().contains("configuration command id 99"));
+    assert!(
+        v[2]["error"]
+            .as_str()
+            .unwrap()
+            .contains("configuration command id 99")
+    );
     assert_eq!(v[3]["name"], "pitch_roll");
     let err = stderr(&out);
     assert!(err.contains("<stdin>:3:"), "{err}");
@@ -211,7 +282,10 @@ fn strict_stops_at_the_first_error_with_its_line_number() {
     assert_eq!(out.status.code(), Some(1));
     assert_eq!(json_lines(&out).len(), 1);
     assert!(stderr(&out).contains("<stdin>:3:"), "{}", stderr(&out));
-    let out = rmp(&["decode", "--strict"], "can0 401#0000000000000000\ncan0 7FF#00\n");
+    let out = rmp(
+        &["decode", "--strict"],
+        "can0 401#0000000000000000\ncan0 7FF#00\n",
+    );
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains(":2:"));
     assert!(stderr(&out).contains("0x7ff"));
@@ -224,13 +298,23 @@ fn platform_selects_the_scale_table() {
     let log = "can0 402#014C014C00000000\n";
     let v = json_lines(&rmp(&["decode", "--platform", "rmp200"], log));
     assert_eq!(v[0]["left_wheel_velocity_m_s"], 1.0);
-    let toml = temp_file("p.toml", "base = \"rmp100\"\nwheel_velocity_counts_per_m_s = 166.0\n");
+    let toml = temp_file(
+        "p.toml",
+        "base = \"rmp100\"\nwheel_velocity_counts_per_m_s = 166.0\n",
+    );
     let v = json_lines(&rmp(&["decode", "--platform", toml.to_str().unwrap()], log));
     assert_eq!(v[0]["left_wheel_velocity_m_s"], 2.0);
-    let bad = temp_file("bad.toml", "base = \"rmp100\"\nwheel_velocity_counts_per_m_s = -1.0\n");
+    let bad = temp_file(
+        "bad.toml",
+        "base = \"rmp100\"\nwheel_velocity_counts_per_m_s = -1.0\n",
+    );
     let out = rmp(&["decode", "--platform", bad.to_str().unwrap()], log);
     assert!(!out.status.success());
-    assert!(stderr(&out).contains("wheel_velocity_counts_per_m_s"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("wheel_velocity_counts_per_m_s"),
+        "{}",
+        stderr(&out)
+    );
     let typo = temp_file("typo.toml", "wheel_velocity = 1.0\n");
     let out = rmp(&["decode", "--platform", typo.to_str().unwrap()], log);
     assert!(!out.status.success());
@@ -286,39 +370,83 @@ fn reads_a_file_argument_and_reports_a_missing_one() {
 
 #[test]
 fn encode_command_prints_cansend_syntax() {
-    let out = rmp(&["encode", "command", "--velocity", "0.5", "--turn", "-0.2", "--config", "reset-integrators=all"], "");
+    let out = rmp(
+        &[
+            "encode",
+            "command",
+            "--velocity",
+            "0.5",
+            "--turn",
+            "-0.2",
+            "--config",
+            "reset-integrators=all",
+        ],
+        "",
+    );
     assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(stdout(&out), "413#00C900530032000F\n");
-    assert_eq!(stdout(&rmp(&["encode", "command"], "")), "413#0000000000000000\n");
     assert_eq!(
-        stdout(&rmp(&["encode", "command", "--config", "current-limit-scale=256"], "")),
+        stdout(&rmp(&["encode", "command"], "")),
+        "413#0000000000000000\n"
+    );
+    assert_eq!(
+        stdout(&rmp(
+            &["encode", "command", "--config", "current-limit-scale=256"],
+            ""
+        )),
         "413#00000000000E0100\n"
     );
     assert_eq!(
-        stdout(&rmp(&["encode", "command", "--config", "operational-mode=balance"], "")),
+        stdout(&rmp(
+            &["encode", "command", "--config", "operational-mode=balance"],
+            ""
+        )),
         "413#0000000000100002\n"
     );
     assert_eq!(
-        stdout(&rmp(&["encode", "command", "--velocity", "1", "--platform", "rmp200"], "")),
+        stdout(&rmp(
+            &[
+                "encode",
+                "command",
+                "--velocity",
+                "1",
+                "--platform",
+                "rmp200"
+            ],
+            ""
+        )),
         "413#014C000000000000\n"
     );
 }
 
 #[test]
 fn encode_reports_saturation_and_non_finite_input() {
-    let out = rmp(&["encode", "command", "--velocity", "9", "--turn", "NaN"], "");
+    let out = rmp(
+        &["encode", "command", "--velocity", "9", "--turn", "NaN"],
+        "",
+    );
     assert!(out.status.success());
     assert_eq!(stdout(&out), "413#0498000000000000\n");
     let err = stderr(&out);
-    assert!(err.contains("--velocity") && err.contains("saturated"), "{err}");
+    assert!(
+        err.contains("--velocity") && err.contains("saturated"),
+        "{err}"
+    );
     assert!(err.contains("--turn") && err.contains("sent as 0"), "{err}");
 }
 
 #[test]
 fn encode_rejects_bad_configuration_commands() {
-    let out = rmp(&["encode", "command", "--config", "max-velocity-scale=17"], "");
+    let out = rmp(
+        &["encode", "command", "--config", "max-velocity-scale=17"],
+        "",
+    );
     assert!(!out.status.success());
-    assert!(stderr(&out).contains("max-velocity-scale=17"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("max-velocity-scale=17"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 #[test]
@@ -330,11 +458,26 @@ fn encode_shutdown() {
 
 #[test]
 fn decode_reads_back_what_encode_wrote() {
-    let frame = stdout(&rmp(&["encode", "command", "--velocity", "-1.25", "--turn", "0.75", "--config", "gain-schedule=heavy"], ""));
+    let frame = stdout(&rmp(
+        &[
+            "encode",
+            "command",
+            "--velocity",
+            "-1.25",
+            "--turn",
+            "0.75",
+            "--config",
+            "gain-schedule=heavy",
+        ],
+        "",
+    ));
     let v = json_lines(&rmp(&["decode", "--strict"], &format!("can0 {frame}")));
     let vel = v[0]["velocity_m_s"].as_f64().unwrap();
     let turn = v[0]["turn_rad_s"].as_f64().unwrap();
     assert!((vel + 1.25).abs() <= 0.5 / 401.0);
     assert!((turn - 0.75).abs() <= 0.5 / 413.6755);
-    assert_eq!(v[0]["config"], serde_json::json!({"command": "gain_schedule", "value": 2}));
+    assert_eq!(
+        v[0]["config"],
+        serde_json::json!({"command": "gain_schedule", "value": 2})
+    );
 }

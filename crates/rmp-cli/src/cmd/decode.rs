@@ -294,8 +294,7 @@ pub fn decode_stream<R: BufRead, W: Write>(
             }
         };
         let decoded = match record.frame {
-            Ok(raw) => RmpFrame::try_from(&raw)
-                .map_err(|e| (u32::from(raw.id()), e.to_string())),
+            Ok(raw) => RmpFrame::try_from(&raw).map_err(|e| (u32::from(raw.id()), e.to_string())),
             Err(u) => Err((u.id, format!("frame {:#x}: {}", u.id, u.reason))),
         };
         let written = match decoded {

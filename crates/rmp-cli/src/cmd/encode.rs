@@ -62,8 +62,8 @@ pub fn run(args: Args) -> Result<ExitCode, EncodeError> {
             let encoded = Command::new(c.velocity, c.turn)
                 .with_config(c.config)
                 .encode(&platform);
-            let report = |axis: &str, value: f64, unit: &str, conv: Conversion, counts: i16| {
-                match conv {
+            let report =
+                |axis: &str, value: f64, unit: &str, conv: Conversion, counts: i16| match conv {
                     Conversion::InRange => {}
                     Conversion::Saturated => eprintln!(
                         "rmp encode: warning: {axis} {value} {unit} is beyond the CU limit; \
@@ -72,8 +72,7 @@ pub fn run(args: Args) -> Result<ExitCode, EncodeError> {
                     Conversion::NonFinite => eprintln!(
                         "rmp encode: warning: {axis} {value} is not a finite number; sent as 0"
                     ),
-                }
-            };
+                };
             report(
                 "--velocity",
                 c.velocity,
