@@ -512,6 +512,13 @@ impl Simulator {
         );
     }
 
+    /// Schedules every fault of a plan (e.g. the parsed `--fault` argument).
+    pub fn inject_plan(&mut self, plan: crate::fault::FaultPlan) {
+        for f in plan.faults {
+            self.inject(f);
+        }
+    }
+
     /// A frame from the bus, acting at the present time.
     pub fn receive(&mut self, frame: &RawFrame) -> Result<Reception, ReceiveError> {
         self.stats.frames_received += 1;

@@ -58,3 +58,31 @@ fn follows_half_metre_per_second_step() {
     // Non-minimum phase: the wheels first roll back to lean the body forward.
     assert!(min_v < -0.005, "{min_v}");
 }
+
+/// Chapter 6: the thesis treats the balancing robot as a unicycle, and its experiments show the
+/// balance loop perturbing that motion. Driving a circle command from rest, the true path
+/// departs from the ideal unicycle integration of the same commands by a bounded amount: not
+/// zero (the balance coupling is there), not large (the unicycle model is still useful).
+#[test]
+fn balance_coupling_perturbs_the_unicycle_motion() {
+    let mut h = Host::default_balance();
+    let (v, w) = (0.5, 2.0 * std::f64::consts::PI / 15.0 * 2.0);
+    let cmd = h.command(v, w);
+    let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 0.0f64);
+    let mut max_dev = 0.0f64;
+    let mut max_v_dev = 0.0f64;
+    for _ in 0..1500 {
+        let c = h.cycle(&[cmd]);
+        // Ideal unicycle (4.2) with the commanded velocities, 10 ms Euler steps.
+        x += v * th.cos() * 0.01;
+        y += v * th.sin() * 0.01;
+        th += w * 0.01;
+        let t = h.sim.truth();
+        max_dev = max_dev.max(((t.pose.x_m - x).powi(2) + (t.pose.y_m - y).powi(2)).sqrt());
+        max_v_dev = max_v_dev.max((c.velocity_m_s(&h.platform) - v).abs());
+        assert!(c.cu().balance_mode());
+    }
+    println!("unicycle deviation: max {max_dev:.3} m, max |v − v_c| {max_v_dev:.3} m/s");
+    assert!(max_dev > 0.02 && max_dev < 0.5, "{max_dev}");
+    assert!(max_v_dev > 0.1, "{max_v_dev}");
+}
