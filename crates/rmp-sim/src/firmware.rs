@@ -400,10 +400,22 @@ impl Firmware {
         }
     }
 
-    /// Feeds the latest sensor reading without running the control law (used before the first
-    /// step so mode requests see a valid pitch).
-    pub fn observe(&mut self, sensors: &FirmwareSensors) {
+    /// Power-up: takes the first sensor reading without running the control law. If the
+    /// configuration starts in balance mode, the balance controller engages here (references at
+    /// the present position and heading) — or, with the body beyond the engage angle, the
+    /// firmware starts in tractor mode and reports the refusal.
+    pub fn power_up(&mut self, sensors: &FirmwareSensors) {
         self.last_sensors = *sensors;
+        if self.mode == OperationalMode::Balance {
+            if sensors.pitch_rad.abs() > self.cfg.balance_engage_limit_rad {
+                self.mode = OperationalMode::Tractor;
+                self.events
+                    .push(FirmwareEvent::BalanceRefused(BalanceRefusal::NotUpright));
+            } else {
+                let input = self.balance_input(sensors);
+                self.balance.engage(&input);
+            }
+        }
     }
 
     /// One firmware step of `dt_ns`: watchdog, trips, set-point ramps, control law. Returns the

@@ -6,8 +6,9 @@
 //! # Time
 //! Time is integer nanoseconds from power-up. The plant and the firmware advance in fixed steps of
 //! `physics_dt_s`; a status set is sampled and queued at every multiple of `status_period_s`
-//! (the first at t = 0, on construction). A frame received by [`Simulator::receive`] acts at the
-//! simulator's present time, i.e. from the next physics step on. A fault scheduled at `T` takes
+//! (the first at t = 0, on construction). A frame received by [`Simulator::receive`] acts from the
+//! physics step that contains the present time (the plant lags the present by less than one
+//! step when `advance_to` is given a time off the step grid). A fault scheduled at `T` takes
 //! effect at the first step boundary at or after `T`, before that boundary's sample.
 //!
 //! # Order within one step `[t, t + dt)`
@@ -397,7 +398,7 @@ impl Simulator {
         };
         sim.process_faults(0);
         sim.meas = sim.sensors.sample(&sim.plant.signals(), &sim.bias);
-        sim.firmware.observe(&Self::firmware_view(&sim.meas));
+        sim.firmware.power_up(&Self::firmware_view(&sim.meas));
         // Offsets start at the initial displacements so the integrators read zero at power-up.
         sim.offsets = [
             sim.meas.wheel_displacement_m[0],
@@ -875,6 +876,8 @@ impl Simulator {
             Some(r) => *r,
             None => report,
         };
+        // The servo frame counter is the CU's own set counter: never delayed.
+        out.servo_frames = report.servo_frames;
         // Freezes: capture at the first set after the start, then hold.
         for s in &self.faults {
             if let FaultKind::Freeze(sensor) = s.fault.kind

@@ -86,3 +86,23 @@ fn balance_coupling_perturbs_the_unicycle_motion() {
     assert!(max_dev > 0.02 && max_dev < 0.5, "{max_dev}");
     assert!(max_v_dev > 0.1, "{max_v_dev}");
 }
+
+#[test]
+fn power_up_in_balance_keeps_the_initial_heading_and_refuses_when_tilted() {
+    let mut config = rmp_sim::SimConfig::default();
+    config.firmware.initial_mode = rmp_sim::OperationalMode::Balance;
+    config.initial.heading_rad = 1.0;
+    let mut h = Host::new(config.clone(), 1);
+    let stop = h.command(0.0, 0.0);
+    let c = h.run(300, &[stop]).pop().unwrap();
+    assert!(c.cu().balance_mode());
+    assert!((h.sim.truth().pose.theta_rad - 1.0).abs() < 1e-9);
+    config.initial.pitch_rad = 0.2;
+    let mut h = Host::new(config, 1);
+    let c = h.cycle(&[stop]);
+    assert!(!c.cu().balance_mode());
+    assert_eq!(
+        c.mode.unwrap().operational_mode(),
+        Some(rmp_can::OperationalMode::Tractor)
+    );
+}
