@@ -11,6 +11,7 @@ use serde::de::DeserializeOwned;
 
 use crate::config::ConfigError;
 use crate::controller::Controller;
+use crate::mpc::balance::{MpcBalance, MpcBalanceConfig};
 use crate::tractor::lqr::{
     LqrIntegral, LqrIntegralConfig, LqrRegulator, LqrRegulatorConfig, LqrTracker, LqrTrackerConfig,
 };
@@ -27,6 +28,7 @@ pub const CONTROLLER_NAMES: &[&str] = &[
     "lqr-regulator",
     "lqr-tracker",
     "lqr-integral",
+    "mpc-balance",
 ];
 
 fn parse<T: DeserializeOwned + Default>(
@@ -73,6 +75,10 @@ pub fn build(
         "lqr-integral" => {
             let cfg: LqrIntegralConfig = parse(name, toml_text)?;
             Ok(Box::new(LqrIntegral::new(cfg, params).map_err(within)?))
+        }
+        "mpc-balance" => {
+            let cfg: MpcBalanceConfig = parse(name, toml_text)?;
+            Ok(Box::new(MpcBalance::new(cfg, params).map_err(within)?))
         }
         other => Err(ConfigError::UnknownController(other.to_string())),
     }

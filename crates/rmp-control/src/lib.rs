@@ -24,6 +24,7 @@
 pub mod config;
 pub mod controller;
 pub mod factory;
+pub mod mpc;
 pub mod observation;
 pub mod riccati;
 pub mod safety;

@@ -376,7 +376,7 @@ pub fn solve_dare(
         if hk.iter().any(|v| !v.is_finite()) {
             return Err(RiccatiError::Singular("doubling iteration"));
         }
-        if delta <= 1e-14 * size.max(1.0) {
+        if delta <= 1e-13 * size.max(1.0) {
             converged = true;
             break;
         }

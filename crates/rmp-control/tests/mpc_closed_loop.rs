@@ -1,0 +1,222 @@
+//! The tractor MPC against rmp-model's nonlinear dynamics: it balances, and its hard limits
+//! (wheel torque, command, command rate) hold on every step — also from states where the
+//! unconstrained LQR breaks them.
+
+use nalgebra::Vector2;
+use rmp_control::controller::{Controller, ControllerEvent};
+use rmp_control::mpc::balance::{MpcBalance, MpcBalanceConfig};
+use rmp_control::observation::Observation;
+use rmp_control::safety::CommandLimits;
+use rmp_control::tractor::lqr::{LqrRegulator, LqrRegulatorConfig};
+use rmp_control::tractor::{ConversionMasses, TorqueToVelocity};
+use rmp_model::{Dynamics, Parameters, Pose, State};
+
+const DT: f64 = 0.01;
+
+fn observe(t: f64, z: &State) -> Observation {
+    let mut obs = Observation::at_rest(t, Pose::new(0.0, 0.0, z[1]));
+    obs.forward_displacement_m = z[0];
+    obs.pitch_rad = z[2];
+    obs.forward_velocity_m_s = z[3];
+    obs.yaw_rate_rad_s = z[4];
+    obs.pitch_rate_rad_s = z[5];
+    obs
+}
+
+struct Checked {
+    states: Vec<State>,
+    fallbacks: u64,
+    worst_box_excess: f64,
+    worst_v: f64,
+    worst_w: f64,
+    worst_dv: f64,
+    worst_dw: f64,
+}
+
+/// Tests must not depend on the machine's load: the solver time limit is lifted (the time
+/// limit itself is exercised by the report example and the budget tests).
+fn no_time_limit() -> MpcBalanceConfig {
+    MpcBalanceConfig {
+        max_solve_time_s: 60.0,
+        ..Default::default()
+    }
+}
+
+fn run_mpc(cfg: MpcBalanceConfig, z0: State, seconds: f64) -> Checked {
+    let p = Parameters::rmp100();
+    let plant = Dynamics::rmp100();
+    let mut mpc = MpcBalance::new(cfg, &p).unwrap();
+    let bx = mpc.input_box();
+    let lim = cfg.limits;
+    let mut z = z0;
+    let mut out = Checked {
+        states: vec![z],
+        fallbacks: 0,
+        worst_box_excess: 0.0,
+        worst_v: 0.0,
+        worst_w: 0.0,
+        worst_dv: 0.0,
+        worst_dw: 0.0,
+    };
+    let mut prev = None;
+    for k in 0..(seconds / DT) as usize {
+        let cmd = mpc.step(&observe(k as f64 * DT, &z)).unwrap();
+        if let Some(ControllerEvent::MpcFallback { .. }) = mpc.take_event() {
+            out.fallbacks += 1;
+        }
+        let tau = mpc.torque_nm();
+        let excess = [
+            tau[0].abs() - bx.torque_nm,
+            tau[1].abs() - bx.torque_nm,
+            (tau[0] + tau[1]).abs() - bx.sum_nm,
+            (tau[1] - tau[0]).abs() - bx.diff_nm,
+        ]
+        .into_iter()
+        .fold(f64::NEG_INFINITY, f64::max);
+        out.worst_box_excess = out.worst_box_excess.max(excess);
+        out.worst_v = out.worst_v.max(cmd.v_m_s.abs() / lim.max_v_m_s);
+        out.worst_w = out.worst_w.max(cmd.omega_rad_s.abs() / lim.max_omega_rad_s);
+        if let Some((v0, w0)) = prev {
+            let (v0, w0): (f64, f64) = (v0, w0);
+            out.worst_dv = out
+                .worst_dv
+                .max((cmd.v_m_s - v0).abs() / DT / lim.max_accel_m_s2);
+            out.worst_dw = out
+                .worst_dw
+                .max((cmd.omega_rad_s - w0).abs() / DT / lim.max_yaw_accel_rad_s2);
+        }
+        prev = Some((cmd.v_m_s, cmd.omega_rad_s));
+        z = plant.rk4_step(&z, &Vector2::new(tau[0], tau[1]), DT);
+        out.states.push(z);
+        if z[2].abs() > 1.2 {
+            break; // fell over: the plant model ends here
+        }
+    }
+    assert_eq!(out.fallbacks, mpc.stats().fallbacks);
+    out
+}
+
+fn assert_hard_limits(c: &Checked) {
+    assert!(
+        c.worst_box_excess <= 1e-9,
+        "torque box exceeded by {}",
+        c.worst_box_excess
+    );
+    assert!(
+        c.worst_v <= 1.0 + 1e-12 && c.worst_w <= 1.0 + 1e-12,
+        "command {} {}",
+        c.worst_v,
+        c.worst_w
+    );
+    assert!(
+        c.worst_dv <= 1.0 + 1e-9 && c.worst_dw <= 1.0 + 1e-9,
+        "rate {} {}",
+        c.worst_dv,
+        c.worst_dw
+    );
+}
+
+#[test]
+fn mpc_balances_from_the_thesis_start() {
+    let z0 = State::from_column_slice(&[0.0, 0.0174, 0.0349, 0.0, 0.0, 0.0]);
+    let c = run_mpc(no_time_limit(), z0, 20.0);
+    let end = c.states.last().unwrap();
+    println!(
+        "mpc 2°: end x {:.2e} θ {:.2e} α {:.2e}; fallbacks {}",
+        end[0], end[1], end[2], c.fallbacks
+    );
+    assert_hard_limits(&c);
+    assert_eq!(c.fallbacks, 0);
+    assert!(end[0].abs() < 0.01 && end[1].abs() < 1e-3 && end[2].abs() < 1e-3);
+}
+
+/// (7.2) driven by the unconstrained LQR torque, no clamping at all: how far past the limits the
+/// plain LQR goes from `z0`.
+fn lqr_violation(z0: State, seconds: f64) -> (f64, f64) {
+    let p = Parameters::rmp100();
+    let plant = Dynamics::rmp100();
+    let lqr = LqrRegulator::new(LqrRegulatorConfig::default(), &p).unwrap();
+    let masses = ConversionMasses::from_parameters(&p);
+    let free = CommandLimits {
+        max_v_m_s: 1e9,
+        max_omega_rad_s: 1e9,
+        ..CommandLimits::RMP100
+    };
+    let mut conv = TorqueToVelocity::new(masses, free, DT);
+    conv.set(rmp_control::VelocityCommand::new(z0[3], z0[4]));
+    let mut z = z0;
+    let (mut worst_v, mut worst_rate): (f64, f64) = (0.0, 0.0);
+    for k in 0..(seconds / DT) as usize {
+        let tau = lqr.torque_law(&observe(k as f64 * DT, &z));
+        let before = conv.command();
+        let cmd = conv.step(tau, DT);
+        let lim = CommandLimits::RMP100;
+        worst_v = worst_v
+            .max(cmd.v_m_s.abs() / lim.max_v_m_s)
+            .max(cmd.omega_rad_s.abs() / lim.max_omega_rad_s);
+        worst_rate = worst_rate
+            .max((cmd.v_m_s - before.v_m_s).abs() / DT / lim.max_accel_m_s2)
+            .max((cmd.omega_rad_s - before.omega_rad_s).abs() / DT / lim.max_yaw_accel_rad_s2);
+        z = plant.rk4_step(&z, &Vector2::new(tau[0], tau[1]), DT);
+    }
+    (worst_v, worst_rate)
+}
+
+#[test]
+fn mpc_keeps_hard_limits_where_lqr_breaks_them() {
+    for z0 in [
+        // Leaning forward 12° and pitching forward while already driving at 2 m/s.
+        [0.0, 0.0, 12f64.to_radians(), 2.0, 0.0, 0.8],
+        // A hard shove backwards.
+        [0.0, 0.0, -8f64.to_radians(), -1.5, 0.5, -1.5],
+        // Far from the setpoint, facing away from the set heading and turning.
+        [3.0, 2.5, 5f64.to_radians(), 0.0, 1.5, 0.0],
+    ] {
+        let z0 = State::from_column_slice(&z0);
+        let (lqr_v, lqr_rate) = lqr_violation(z0, 3.0);
+        println!(
+            "from {:?}: unconstrained LQR reaches {lqr_v:.2}× a command limit, {lqr_rate:.2}× a rate limit",
+            z0.as_slice()
+        );
+        assert!(
+            lqr_v > 1.0 || lqr_rate > 1.0,
+            "this start should make the LQR violate a limit"
+        );
+        let c = run_mpc(no_time_limit(), z0, 10.0);
+        println!(
+            "  mpc: worst |v|/max {:.3}, rate/max {:.3}, box excess {:.1e}, fallbacks {}, final α {:.2e}",
+            c.worst_v,
+            c.worst_dv,
+            c.worst_box_excess,
+            c.fallbacks,
+            c.states.last().unwrap()[2]
+        );
+        assert_hard_limits(&c);
+        assert_eq!(c.fallbacks, 0);
+    }
+}
+
+#[test]
+fn fallback_is_reported_and_still_within_limits() {
+    // One interior-point iteration never reaches `Solved`: every step falls back to the LQR.
+    let cfg = MpcBalanceConfig {
+        max_iterations: 1,
+        ..no_time_limit()
+    };
+    let z0 = State::from_column_slice(&[0.0, 0.0, 12f64.to_radians(), 2.0, 0.0, 0.8]);
+    let c = run_mpc(cfg, z0, 2.0);
+    assert!(c.fallbacks as usize >= c.states.len() - 2);
+    assert_hard_limits(&c);
+}
+
+#[test]
+fn mpc_is_deterministic() {
+    let z0 = State::from_column_slice(&[0.1, 0.2, 0.05, 0.0, 0.0, 0.0]);
+    let a = run_mpc(no_time_limit(), z0, 3.0);
+    let b = run_mpc(no_time_limit(), z0, 3.0);
+    for (sa, sb) in a.states.iter().zip(&b.states) {
+        for i in 0..6 {
+            assert_eq!(sa[i].to_bits(), sb[i].to_bits());
+        }
+    }
+}
