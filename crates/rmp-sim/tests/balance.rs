@@ -106,3 +106,28 @@ fn power_up_in_balance_keeps_the_initial_heading_and_refuses_when_tilted() {
         Some(rmp_can::OperationalMode::Tractor)
     );
 }
+
+#[test]
+fn stands_within_one_degree_with_noisy_sensors() {
+    let mut config = rmp_sim::SimConfig::default();
+    config.firmware.initial_mode = rmp_sim::OperationalMode::Balance;
+    config.noise.pitch.std_dev = 0.003;
+    config.noise.pitch.bias = 0.002;
+    config.noise.pitch_rate.std_dev = 0.01;
+    config.noise.wheel_velocity.std_dev = 0.005;
+    config.sensor_delay_cycles = 1;
+    let mut h = Host::new(config, 21);
+    let stop = h.command(0.0, 0.0);
+    let mut max_pitch = 0.0f64;
+    for _ in 0..3000 {
+        h.cycle(&[stop]);
+        max_pitch = max_pitch.max(h.sim.truth().pitch_rad.abs());
+    }
+    let t = h.sim.truth();
+    println!(
+        "noisy standing: max |pitch| {:.3}°, drift {:.3} m in 30 s",
+        max_pitch.to_degrees(),
+        t.forward_m
+    );
+    assert!(max_pitch < 1f64.to_radians());
+}
