@@ -80,8 +80,7 @@ pub struct DiscreteLinearization {
 impl Linearization {
     /// Zero-order-hold discretisation through one matrix exponential of the augmented matrix
     /// `[[A, B], [0, 0]] dt`, whose exponential is `[[A_d, B_d], [0, I]]` (Van Loan).
-    /// Needs the `std` feature (nalgebra's matrix exponential).
-    #[cfg(feature = "std")]
+    /// With `std` this uses nalgebra's Padé exponential; without, [`expm_taylor`].
     pub fn discretize_zoh(&self, dt_s: f64) -> Result<DiscreteLinearization, LinearizeError> {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return Err(LinearizeError::InvalidStep { dt_s });
@@ -89,7 +88,13 @@ impl Linearization {
         let mut m = SMatrix::<f64, 8, 8>::zeros();
         m.fixed_view_mut::<6, 6>(0, 0).copy_from(&(self.a * dt_s));
         m.fixed_view_mut::<6, 2>(0, 6).copy_from(&(self.b * dt_s));
+        if m.iter().any(|v| !v.is_finite()) {
+            return Err(LinearizeError::NonFinite);
+        }
+        #[cfg(feature = "std")]
         let e = m.exp();
+        #[cfg(not(feature = "std"))]
+        let e = expm_taylor(&m);
         let ad: Matrix6 = e.fixed_view::<6, 6>(0, 0).into_owned();
         let bd: Matrix6x2 = e.fixed_view::<6, 2>(0, 6).into_owned();
         if ad.iter().chain(bd.iter()).any(|v| !v.is_finite()) {
@@ -120,6 +125,35 @@ impl Linearization {
             b3: -self.b[(index::ALPHA_DOT, index::TAU_LEFT)],
         }
     }
+}
+
+/// Matrix exponential by scaling and squaring of a Taylor series: `M` is halved until its
+/// 1-norm is ≤ 0.5, the series is summed to 18 terms (truncation < 1e-22 relative), and the
+/// result is squared back. The `no_std` path of [`Linearization::discretize_zoh`]; with `std`
+/// nalgebra's Padé version is used and this one is kept as a cross-check.
+pub fn expm_taylor<const N: usize>(m: &SMatrix<f64, N, N>) -> SMatrix<f64, N, N> {
+    let mut norm = m
+        .column_iter()
+        .map(|c| c.iter().map(|v| v.abs()).sum::<f64>())
+        .fold(0.0, f64::max);
+    let mut squarings = 0u32;
+    let mut scale = 1.0;
+    while norm > 0.5 && squarings < 1100 {
+        norm *= 0.5;
+        scale *= 0.5;
+        squarings += 1;
+    }
+    let scaled = m * scale;
+    let mut term = SMatrix::<f64, N, N>::identity();
+    let mut sum = term;
+    for k in 1..=18 {
+        term = term * scaled / k as f64;
+        sum += term;
+    }
+    for _ in 0..squarings {
+        sum = sum * sum;
+    }
+    sum
 }
 
 /// The scalar coefficients of chapter 7's `A` and `B`.

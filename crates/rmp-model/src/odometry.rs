@@ -9,6 +9,11 @@
 //! arithmetic, so a counter that passes `i32::MAX` in the middle of a run changes nothing.
 //! [`Odometry`] takes displacements already in metres, either as increments or as integrated
 //! totals with an optional wrap period.
+//!
+//! With rmp-can: either feed the raw 0x403 counters (`i32`) to [`CounterOdometry::update`], or
+//! the status set's unwrapped `left_wheel_displacement_m` / `right_wheel_displacement_m` to
+//! [`Odometry::update_totals`]. After an integrator reset command, call `rebase()` so the
+//! counters' return to zero is not taken for motion.
 
 use crate::kinematics::DiffDrive;
 use crate::math;

@@ -209,3 +209,20 @@ fn linear_model_predicts_small_nonlinear_motion() {
     let zl = d.ad * z0 + d.bd * u;
     assert!((z - zl).abs().max() < 1e-7, "{z} vs {zl}");
 }
+
+#[test]
+fn taylor_exponential_matches_nalgebra() {
+    // The no_std path of discretize_zoh against nalgebra's Padé exponential.
+    for model in variants() {
+        let lin = model.linearize_upright();
+        for dt in [0.001, 0.01, 0.5, 3.0] {
+            let m = lin.a * dt;
+            let want = m.exp();
+            let got = rmp_model::linear::expm_taylor(&m);
+            let rel = (got - want).abs().max() / want.abs().max();
+            assert!(rel < 1e-12, "dt {dt}: relative error {rel:e}");
+        }
+    }
+    let z = rmp_model::linear::expm_taylor(&Matrix6::zeros());
+    assert_eq!(z, Matrix6::identity());
+}
