@@ -397,21 +397,17 @@ impl SimConfig {
             finite(name, p.height_m)?;
         }
         let s = &self.support;
-        if let Some(a) = s.front_pitch_rad
-            && !(a.is_finite() && a > 0.0)
-        {
+        if !(s.front_pitch_rad.is_finite() && s.front_pitch_rad > 0.0) {
             return Err(ConfigError::Invalid {
                 field: "support.front_pitch_rad",
-                value: a,
+                value: s.front_pitch_rad,
                 reason: "must be finite and > 0",
             });
         }
-        if let Some(a) = s.rear_pitch_rad
-            && !(a.is_finite() && a < 0.0)
-        {
+        if !(s.rear_pitch_rad.is_finite() && s.rear_pitch_rad < 0.0) {
             return Err(ConfigError::Invalid {
                 field: "support.rear_pitch_rad",
-                value: a,
+                value: s.rear_pitch_rad,
                 reason: "must be finite and < 0",
             });
         }

@@ -12,16 +12,34 @@
 use rmp_model::dynamics::index;
 use rmp_model::{Dynamics, Input, PlanarState, Pose, State};
 
+/// Which tractor-mode supports the body has.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum SupportSides {
+    /// A support ahead of and behind the axle (the default).
+    #[default]
+    Both,
+    /// Only the front support.
+    Front,
+    /// Only the rear support.
+    Rear,
+    /// None: the body falls to the floor.
+    None,
+}
+
 /// The third support point of tractor mode and the floor, as pitch stops.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SupportConfig {
-    /// Pitch at which the body rests on its front support, rad (> 0); `None` = no front support.
-    /// Default 0.26 rad (≈ 15°), a guess: the thesis adds a support but gives no angle.
-    pub front_pitch_rad: Option<f64>,
-    /// Pitch at which the body rests on its rear support, rad (< 0); `None` = none.
-    /// Default −0.26 rad.
-    pub rear_pitch_rad: Option<f64>,
+    /// Which supports exist (default both).
+    pub sides: SupportSides,
+    /// Pitch at which the body rests on its front support, rad (> 0). Default 0.26 rad
+    /// (≈ 15°), a guess: the thesis adds a support but gives no angle.
+    pub front_pitch_rad: f64,
+    /// Pitch at which the body rests on its rear support, rad (< 0). Default −0.26 rad.
+    pub rear_pitch_rad: f64,
     /// Pitch beyond which the body lies on the floor (both directions), rad. Default 1.45 rad
     /// (≈ 83°). Always present, so a falling body stops.
     pub floor_pitch_rad: f64,
@@ -34,8 +52,9 @@ pub struct SupportConfig {
 impl Default for SupportConfig {
     fn default() -> Self {
         Self {
-            front_pitch_rad: Some(0.26),
-            rear_pitch_rad: Some(-0.26),
+            sides: SupportSides::Both,
+            front_pitch_rad: 0.26,
+            rear_pitch_rad: -0.26,
             floor_pitch_rad: 1.45,
             stiffness_nm_per_rad: 20_000.0,
             damping_nm_s_per_rad: 600.0,
@@ -66,8 +85,14 @@ impl Plant {
         Self {
             dynamics,
             state: initial,
-            front_rad: support.front_pitch_rad.unwrap_or(floor).min(floor),
-            rear_rad: support.rear_pitch_rad.unwrap_or(-floor).max(-floor),
+            front_rad: match support.sides {
+                SupportSides::Both | SupportSides::Front => support.front_pitch_rad.min(floor),
+                SupportSides::Rear | SupportSides::None => floor,
+            },
+            rear_rad: match support.sides {
+                SupportSides::Both | SupportSides::Rear => support.rear_pitch_rad.max(-floor),
+                SupportSides::Front | SupportSides::None => -floor,
+            },
             k: support.stiffness_nm_per_rad,
             c: support.damping_nm_s_per_rad,
             com_distance_m: p.pendulum.com_distance_m,

@@ -92,3 +92,18 @@ fn time_errors_are_typed() {
     ));
     s.advance_to(1.0).unwrap();
 }
+
+#[test]
+fn shipped_example_is_the_default() {
+    let text = include_str!("../examples/rmp100-sim.toml");
+    assert_eq!(
+        SimConfig::from_toml_str(text).unwrap(),
+        SimConfig::default()
+    );
+}
+
+#[test]
+fn supports_can_be_removed_in_toml() {
+    let c = SimConfig::from_toml_str("[support]\nsides = \"none\"").unwrap();
+    assert_eq!(c.support.sides, rmp_sim::plant::SupportSides::None);
+}

@@ -432,8 +432,7 @@ fn power_down_mode_command() {
 #[test]
 fn pitch_beyond_45_degrees_trips() {
     let mut config = SimConfig::default();
-    config.support.front_pitch_rad = None;
-    config.support.rear_pitch_rad = None;
+    config.support.sides = rmp_sim::plant::SupportSides::None;
     config.initial.pitch_rad = 0.05;
     let mut h = Host::new(config, 1);
     let stop = h.command(0.0, 0.0);
