@@ -12,6 +12,7 @@ use serde::de::DeserializeOwned;
 use crate::config::ConfigError;
 use crate::controller::Controller;
 use crate::mpc::balance::{MpcBalance, MpcBalanceConfig};
+use crate::mpc::tracker::{MpcTracker, MpcTrackerConfig};
 use crate::tractor::lqr::{
     LqrIntegral, LqrIntegralConfig, LqrRegulator, LqrRegulatorConfig, LqrTracker, LqrTrackerConfig,
 };
@@ -29,6 +30,7 @@ pub const CONTROLLER_NAMES: &[&str] = &[
     "lqr-tracker",
     "lqr-integral",
     "mpc-balance",
+    "mpc-tracker",
 ];
 
 fn parse<T: DeserializeOwned + Default>(
@@ -79,6 +81,10 @@ pub fn build(
         "mpc-balance" => {
             let cfg: MpcBalanceConfig = parse(name, toml_text)?;
             Ok(Box::new(MpcBalance::new(cfg, params).map_err(within)?))
+        }
+        "mpc-tracker" => {
+            let cfg: MpcTrackerConfig = parse(name, toml_text)?;
+            Ok(Box::new(MpcTracker::new(cfg).map_err(within)?))
         }
         other => Err(ConfigError::UnknownController(other.to_string())),
     }

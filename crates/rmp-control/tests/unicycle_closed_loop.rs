@@ -5,6 +5,7 @@
 use core::f64::consts::PI;
 
 use rmp_control::controller::Controller;
+use rmp_control::mpc::tracker::{MpcTracker, MpcTrackerConfig};
 use rmp_control::observation::Observation;
 use rmp_control::safety::{CommandLimits, SafetyFilter};
 use rmp_control::unicycle::oriolo::{
@@ -291,4 +292,76 @@ fn controllers_are_deterministic() {
         let rc = simulate(a.as_mut(), Pose::new(-1.0, 1.0, 0.3), 10.0);
         assert_eq!(ra.poses.last().unwrap().1, rc.poses.last().unwrap().1);
     }
+}
+
+fn no_time_limit() -> MpcTrackerConfig {
+    MpcTrackerConfig {
+        max_solve_time_s: 60.0,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn mpc_tracker_locks_onto_the_circle_within_limits() {
+    for start in [
+        Pose::new(0.0, 0.0, 0.0),
+        Pose::new(-0.5, 0.5, PI / 2.0),
+        Pose::new(0.5, -0.3, -2.0),
+    ] {
+        let mut ctrl = MpcTracker::new(no_time_limit()).unwrap();
+        let run = simulate(&mut ctrl, start, 30.0);
+        let err = |k: usize| signal(&run, k, "e_x_m").hypot(signal(&run, k, "e_y_m"));
+        let worst_after_15 = (1500..run.signals.len()).map(err).fold(0.0, f64::max);
+        println!(
+            "mpc tracker from {start:?}: worst position error after one period {worst_after_15:.2e} m, fallbacks {}",
+            ctrl.stats().fallbacks
+        );
+        assert!(worst_after_15 < 0.01, "from {start:?}: {worst_after_15}");
+        assert_eq!(ctrl.stats().fallbacks, 0);
+    }
+}
+
+#[test]
+fn mpc_tracker_respects_command_and_rate_limits() {
+    // A fast figure-eight near the limits, started far off: the MPC's own output (before the
+    // safety filter) must stay within the hard limits.
+    let cfg = MpcTrackerConfig {
+        trajectory: rmp_control::trajectory::TrajectoryConfig::FigureEight {
+            amplitude_m: 2.0,
+            period_s: 12.0,
+            duration_s: 30.0,
+        },
+        ..no_time_limit()
+    };
+    let mut ctrl = MpcTracker::new(cfg).unwrap();
+    let lim = CommandLimits::RMP100;
+    let mut pose = Pose::new(1.0, -1.0, 2.0);
+    let mut prev = rmp_control::VelocityCommand::ZERO;
+    for k in 0..3000 {
+        let t = k as f64 * DT;
+        let mut obs = Observation::at_rest(t, pose);
+        obs.forward_velocity_m_s = prev.v_m_s;
+        obs.yaw_rate_rad_s = prev.omega_rad_s;
+        let cmd = ctrl.step(&obs).unwrap();
+        assert!(
+            cmd.v_m_s.abs() <= lim.max_v_m_s + 1e-9
+                && cmd.omega_rad_s.abs() <= lim.max_omega_rad_s + 1e-9
+        );
+        assert!((cmd.v_m_s - prev.v_m_s).abs() <= lim.max_accel_m_s2 * DT + 1e-9);
+        assert!((cmd.omega_rad_s - prev.omega_rad_s).abs() <= lim.max_yaw_accel_rad_s2 * DT + 1e-9);
+        prev = cmd;
+        pose = pose.advanced_along_arc(cmd.v_m_s * DT, cmd.omega_rad_s * DT);
+    }
+    let e = signal_now(&ctrl);
+    println!(
+        "mpc tracker figure-eight: final error {e:.2e} m, fallbacks {}",
+        ctrl.stats().fallbacks
+    );
+    assert!(e < 0.05);
+}
+
+fn signal_now(ctrl: &MpcTracker) -> f64 {
+    let s = ctrl.signals();
+    let get = |n: &str| s.iter().find(|(k, _)| *k == n).map(|(_, v)| *v).unwrap();
+    get("e_x_m").hypot(get("e_y_m"))
 }

@@ -15,7 +15,7 @@
 //! ([`crate::Controller::set_time_budget`]), capped by the config.
 
 pub mod balance;
-// tracker: next
+pub mod tracker;
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, SolverStatus};

@@ -1,0 +1,479 @@
+//! `mpc-tracker`: trajectory tracking in self-balance mode by linear time-varying MPC on the
+//! unicycle (4.2) linearised along the reference.
+//!
+//! # Error model
+//! With the reference (x_d, y_d, θ_d, v_d, ω_d) of (3.1)–(3.3), the tracking error in the
+//! reference frame e = [R(−θ_d)(p − p_d); θ − θ_d] obeys, to first order in e and in
+//! ũ = (v − v_d, ω − ω_d),
+//!
+//! `ė_x = ω_d e_y + ṽ`, `ė_y = −ω_d e_x + v_d e_θ`, `ė_θ = ω̃`,
+//!
+//! discretised by forward Euler at the prediction step `dt_s` along the reference samples
+//! t + k·dt (the matrices change every step and are overwritten in place in the solver).
+//!
+//! # QP (horizon N)
+//! minimise `½ Σ_{k=1}^{N} e_kᵀQ_k e_k + ½ Σ_{k=0}^{N−1} ũ_kᵀRũ_k` (Q_N = terminal_weight·Q)
+//! subject to the error dynamics and, hard, `|v_d,k + ṽ_k| ≤ v_max`, `|ω_d,k + ω̃_k| ≤ ω_max`,
+//! `|u_k − u_{k−1}| ≤ a_max·dt` per component (for k = 0 relative to the last command over one
+//! control period). Holding the last command satisfies every constraint, so the QP is always
+//! feasible. The first input is applied; the QP is solved again next cycle.
+//!
+//! # Fallback
+//! On any status other than `Solved` the last solved plan, shifted to the current time, is
+//! used (clipped to the limits and the rate from the last command); the event is reported.
+
+use clarabel::solver::{DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT};
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ConfigError, non_negative, positive};
+use crate::controller::{
+    ControlFault, Controller, ControllerEvent, Signal, check_observation, wrap_angle,
+};
+use crate::mpc::{
+    Entry, MpcStats, SparseBuilder, mpc_settings, quantised_time_limit, restart_solver_clock,
+    status_name,
+};
+use crate::observation::{Observation, VelocityCommand};
+use crate::safety::CommandLimits;
+use crate::trajectory::{Trajectory, TrajectoryConfig};
+
+const NE: usize = 3;
+const NU: usize = 2;
+/// Longest horizon accepted.
+pub const MAX_HORIZON: usize = 100;
+
+/// Configuration of [`MpcTracker`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MpcTrackerConfig {
+    /// Horizon N (steps).
+    pub horizon: usize,
+    /// Prediction step (s).
+    pub dt_s: f64,
+    /// Control period (s): the rate limit of the first input uses it.
+    pub control_period_s: f64,
+    /// diag(Q) on [e_x, e_y, e_θ].
+    pub q_diag: [f64; 3],
+    /// diag(R) on [ṽ, ω̃].
+    pub r_diag: [f64; 2],
+    /// Q_N = terminal_weight · Q.
+    pub terminal_weight: f64,
+    /// The reference path (default: the thesis' circle).
+    pub trajectory: TrajectoryConfig,
+    /// Upper bound on the solver time limit (s).
+    pub max_solve_time_s: f64,
+    /// Solver iteration limit.
+    pub max_iterations: u32,
+    /// Command limits: hard constraints.
+    pub limits: CommandLimits,
+}
+
+impl Default for MpcTrackerConfig {
+    fn default() -> Self {
+        Self {
+            horizon: 20,
+            dt_s: 0.1,
+            control_period_s: 0.01,
+            q_diag: [10.0, 10.0, 1.0],
+            r_diag: [1.0, 1.0],
+            terminal_weight: 10.0,
+            trajectory: TrajectoryConfig::default(),
+            max_solve_time_s: 0.008,
+            max_iterations: 50,
+            limits: CommandLimits::RMP100,
+        }
+    }
+}
+
+impl MpcTrackerConfig {
+    fn validate(&self) -> Result<Trajectory, ConfigError> {
+        if !(1..=MAX_HORIZON).contains(&self.horizon) {
+            return Err(ConfigError::invalid(
+                "horizon",
+                format!("must be 1..={MAX_HORIZON}, got {}", self.horizon),
+            ));
+        }
+        positive("dt_s", self.dt_s)?;
+        positive("control_period_s", self.control_period_s)?;
+        for (i, v) in self.q_diag.iter().enumerate() {
+            non_negative(&format!("q_diag[{i}]"), *v)?;
+        }
+        for (i, v) in self.r_diag.iter().enumerate() {
+            positive(&format!("r_diag[{i}]"), *v)?;
+        }
+        positive("terminal_weight", self.terminal_weight)?;
+        positive("max_solve_time_s", self.max_solve_time_s)?;
+        if self.max_iterations == 0 {
+            return Err(ConfigError::invalid("max_iterations", "must be > 0"));
+        }
+        self.limits.validate().map_err(|e| e.within("limits"))?;
+        let tr = Trajectory::new(&self.trajectory).map_err(|e| e.within("trajectory"))?;
+        tr.check_limits(&self.limits)
+            .map_err(|e| ConfigError::invalid("trajectory", e.to_string()))?;
+        Ok(tr)
+    }
+}
+
+/// Handles of the time-varying entries of −A_d,k in the constraint matrix.
+#[derive(Debug, Clone, Copy)]
+struct VaryingEntries {
+    /// (row e_x, col e_y): −dt·ω_d
+    xy: Entry,
+    /// (row e_y, col e_x): +dt·ω_d
+    yx: Entry,
+    /// (row e_y, col e_θ): −dt·v_d
+    ytheta: Entry,
+}
+
+/// Unicycle trajectory-tracking MPC. Factory name `mpc-tracker`.
+pub struct MpcTracker {
+    cfg: MpcTrackerConfig,
+    trajectory: Trajectory,
+    solver: DefaultSolver<f64>,
+    a_nz: Vec<f64>,
+    a_pos: Vec<usize>,
+    varying: Vec<VaryingEntries>,
+    b: Vec<f64>,
+    bound_row: usize,
+    rate_row: usize,
+    u_offset: usize,
+    plan: Vec<[f64; 2]>,
+    plan_time_s: Option<f64>,
+    last_cmd: VelocityCommand,
+    t0_s: Option<f64>,
+    last_time_s: Option<f64>,
+    budget_s: Option<f64>,
+    time_limit_s: f64,
+    stats: MpcStats,
+    event: Option<ControllerEvent>,
+    signals: [Signal; 11],
+}
+
+impl core::fmt::Debug for MpcTracker {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("MpcTracker")
+            .field("cfg", &self.cfg)
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+impl MpcTracker {
+    /// Build the QP and the solver; the trajectory is checked against the limits.
+    pub fn new(cfg: MpcTrackerConfig) -> Result<Self, ConfigError> {
+        let trajectory = cfg.validate()?;
+        let n = cfg.horizon;
+        let dt = cfg.dt_s;
+        let e_off = |k: usize| (k - 1) * NE; // e_k, k = 1..N
+        let u_offset = NE * n;
+        let u_off = |k: usize| u_offset + k * NU; // ũ_k, k = 0..N−1
+        let nvar = u_offset + NU * n;
+
+        let mut p = SparseBuilder::default();
+        for k in 1..=n {
+            let w = if k == n { cfg.terminal_weight } else { 1.0 };
+            for i in 0..NE {
+                p.push(e_off(k) + i, e_off(k) + i, w * cfg.q_diag[i]);
+            }
+        }
+        for k in 0..n {
+            for i in 0..NU {
+                p.push(u_off(k) + i, u_off(k) + i, cfg.r_diag[i]);
+            }
+        }
+        let (p_mat, _) = p.build(nvar, nvar);
+        let q = vec![0.0; nvar];
+
+        let mut a = SparseBuilder::default();
+        let mut b = Vec::new();
+        let mut varying = Vec::with_capacity(n);
+        let mut row = 0;
+        for k in 0..n {
+            for i in 0..NE {
+                a.push(row + i, e_off(k + 1) + i, 1.0);
+            }
+            if k > 0 {
+                for i in 0..NE {
+                    a.push(row + i, e_off(k) + i, -1.0);
+                }
+                varying.push(VaryingEntries {
+                    xy: a.push(row, e_off(k) + 1, 0.0),
+                    yx: a.push(row + 1, e_off(k), 0.0),
+                    ytheta: a.push(row + 1, e_off(k) + 2, 0.0),
+                });
+            }
+            a.push(row, u_off(k), -dt);
+            a.push(row + 2, u_off(k) + 1, -dt);
+            b.extend_from_slice(&[0.0; NE]);
+            row += NE;
+        }
+        let n_eq = row;
+        let bound_row = row;
+        for k in 0..n {
+            for i in 0..NU {
+                a.push(row, u_off(k) + i, 1.0);
+                a.push(row + 1, u_off(k) + i, -1.0);
+                b.extend_from_slice(&[0.0, 0.0]);
+                row += 2;
+            }
+        }
+        let rate_row = row;
+        for k in 0..n {
+            for i in 0..NU {
+                a.push(row, u_off(k) + i, 1.0);
+                a.push(row + 1, u_off(k) + i, -1.0);
+                if k > 0 {
+                    a.push(row, u_off(k - 1) + i, -1.0);
+                    a.push(row + 1, u_off(k - 1) + i, 1.0);
+                }
+                b.extend_from_slice(&[0.0, 0.0]);
+                row += 2;
+            }
+        }
+        let (a_mat, a_pos) = a.build(row, nvar);
+        let a_nz = a_mat.nzval.clone();
+        let cones = [ZeroConeT(n_eq), NonnegativeConeT(row - n_eq)];
+        let time_limit_s = quantised_time_limit(None, cfg.max_solve_time_s);
+        // The numeric data (reference-dependent A and b) are written before every solve.
+        let solver = DefaultSolver::new(
+            &p_mat,
+            &q,
+            &a_mat,
+            &b,
+            &cones,
+            mpc_settings(cfg.max_iterations, time_limit_s),
+        )
+        .map_err(|e| ConfigError::Design {
+            what: "mpc-tracker".into(),
+            message: e.to_string(),
+        })?;
+        Ok(Self {
+            plan: vec![[0.0; 2]; n],
+            cfg,
+            trajectory,
+            solver,
+            a_nz,
+            a_pos,
+            varying,
+            b,
+            bound_row,
+            rate_row,
+            u_offset,
+            plan_time_s: None,
+            last_cmd: VelocityCommand::ZERO,
+            t0_s: None,
+            last_time_s: None,
+            budget_s: None,
+            time_limit_s,
+            stats: MpcStats::default(),
+            event: None,
+            signals: [
+                ("x_d_m", 0.0),
+                ("y_d_m", 0.0),
+                ("theta_d_rad", 0.0),
+                ("v_d_m_s", 0.0),
+                ("omega_d_rad_s", 0.0),
+                ("e_x_m", 0.0),
+                ("e_y_m", 0.0),
+                ("e_theta_rad", 0.0),
+                ("fallback", 0.0),
+                ("fallbacks", 0.0),
+                ("solve_time_s", 0.0),
+            ],
+        })
+    }
+
+    /// Solver statistics.
+    pub fn stats(&self) -> MpcStats {
+        self.stats
+    }
+
+    /// The reference trajectory.
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+
+    fn set_a(&mut self, e: Entry, v: f64) {
+        self.a_nz[self.a_pos[e.0]] = v;
+    }
+
+    fn clip(&self, u: [f64; 2], dt_c: f64) -> [f64; 2] {
+        let l = self.cfg.limits;
+        let dv = l.max_accel_m_s2 * dt_c;
+        let dw = l.max_yaw_accel_rad_s2 * dt_c;
+        [
+            u[0].clamp(self.last_cmd.v_m_s - dv, self.last_cmd.v_m_s + dv)
+                .clamp(-l.max_v_m_s, l.max_v_m_s),
+            u[1].clamp(
+                self.last_cmd.omega_rad_s - dw,
+                self.last_cmd.omega_rad_s + dw,
+            )
+            .clamp(-l.max_omega_rad_s, l.max_omega_rad_s),
+        ]
+    }
+}
+
+impl Controller for MpcTracker {
+    fn name(&self) -> &'static str {
+        "mpc-tracker"
+    }
+
+    fn step(&mut self, obs: &Observation) -> Result<VelocityCommand, ControlFault> {
+        check_observation(obs, self.last_time_s)?;
+        if self.last_time_s.is_none() {
+            self.last_cmd = VelocityCommand::new(obs.forward_velocity_m_s, obs.yaw_rate_rad_s);
+            self.plan_time_s = None;
+        }
+        self.last_time_s = Some(obs.time_s);
+        self.event = None;
+        let t0 = *self.t0_s.get_or_insert(obs.time_s);
+        let t = obs.time_s - t0;
+        let n = self.cfg.horizon;
+        let dt = self.cfg.dt_s;
+        let lim = self.cfg.limits;
+        let dt_c = self.cfg.control_period_s;
+
+        let r0 = self.trajectory.sample(t);
+        let (s, c) = r0.theta_rad.sin_cos();
+        let dx = obs.pose.x_m - r0.x_m;
+        let dy = obs.pose.y_m - r0.y_m;
+        let e0 = [
+            c * dx + s * dy,
+            -s * dx + c * dy,
+            wrap_angle(obs.pose.theta_rad - r0.theta_rad),
+        ];
+        // b: dynamics (first block), bounds, rates; A: the time-varying −A_d,k.
+        let mut ud_prev = [r0.v_m_s, r0.omega_rad_s];
+        for k in 0..n {
+            let rk = if k == 0 {
+                r0
+            } else {
+                self.trajectory.sample(t + k as f64 * dt)
+            };
+            let (vk, wk) = (rk.v_m_s, rk.omega_rad_s);
+            if k == 0 {
+                self.b[0] = e0[0] + dt * wk * e0[1];
+                self.b[1] = -dt * wk * e0[0] + e0[1] + dt * vk * e0[2];
+                self.b[2] = e0[2];
+            } else {
+                let ve = self.varying[k - 1];
+                self.set_a(ve.xy, -dt * wk);
+                self.set_a(ve.yx, dt * wk);
+                self.set_a(ve.ytheta, -dt * vk);
+            }
+            let ud = [vk, wk];
+            let maxes = [lim.max_v_m_s, lim.max_omega_rad_s];
+            let rates = [lim.max_accel_m_s2, lim.max_yaw_accel_rad_s2];
+            let prev_cmd = [self.last_cmd.v_m_s, self.last_cmd.omega_rad_s];
+            for i in 0..NU {
+                let br = self.bound_row + 4 * k + 2 * i;
+                self.b[br] = maxes[i] - ud[i];
+                self.b[br + 1] = maxes[i] + ud[i];
+                let rr = self.rate_row + 4 * k + 2 * i;
+                if k == 0 {
+                    self.b[rr] = rates[i] * dt_c + prev_cmd[i] - ud[i];
+                    self.b[rr + 1] = rates[i] * dt_c - prev_cmd[i] + ud[i];
+                } else {
+                    self.b[rr] = rates[i] * dt - (ud[i] - ud_prev[i]);
+                    self.b[rr + 1] = rates[i] * dt + (ud[i] - ud_prev[i]);
+                }
+            }
+            ud_prev = ud;
+        }
+        if self.solver.update_A(&self.a_nz).is_err() || self.solver.update_b(&self.b).is_err() {
+            return Err(ControlFault::NonFiniteOutput { signal: "mpc data" });
+        }
+        let want = quantised_time_limit(self.budget_s, self.cfg.max_solve_time_s);
+        if want != self.time_limit_s {
+            let mut st = self.solver.settings().clone();
+            st.time_limit = want;
+            if self.solver.update_settings(st).is_ok() {
+                self.time_limit_s = want;
+            }
+        }
+        restart_solver_clock(&mut self.solver);
+        self.solver.solve();
+        let status = self.solver.solution.status;
+        let solve_time = self.solver.solution.solve_time;
+        self.stats.solves += 1;
+        self.stats.last_solve_time_s = solve_time;
+        self.stats.last_iterations = self.solver.solution.iterations;
+        let x = &self.solver.solution.x;
+        let first = [x[self.u_offset], x[self.u_offset + 1]];
+        let solved = status == SolverStatus::Solved && first.iter().all(|v| v.is_finite());
+        let u = if solved {
+            // Store the plan as absolute commands for a shifted fallback.
+            for k in 0..n {
+                let rk = if k == 0 {
+                    r0
+                } else {
+                    self.trajectory.sample(t + k as f64 * dt)
+                };
+                self.plan[k] = [
+                    rk.v_m_s + x[self.u_offset + NU * k],
+                    rk.omega_rad_s + x[self.u_offset + NU * k + 1],
+                ];
+            }
+            self.plan_time_s = Some(t);
+            self.clip([r0.v_m_s + first[0], r0.omega_rad_s + first[1]], dt_c)
+        } else {
+            self.stats.fallbacks += 1;
+            self.event = Some(ControllerEvent::MpcFallback {
+                time_s: obs.time_s,
+                status: status_name(status),
+                solve_time_s: solve_time,
+            });
+            let held = [self.last_cmd.v_m_s, self.last_cmd.omega_rad_s];
+            let shifted = match self.plan_time_s {
+                Some(tp) => {
+                    let j = ((t - tp) / dt).floor().max(0.0) as usize;
+                    if j < n { self.plan[j] } else { held }
+                }
+                None => [r0.v_m_s, r0.omega_rad_s],
+            };
+            self.clip(shifted, dt_c)
+        };
+        let cmd = VelocityCommand::new(u[0], u[1]);
+        if !cmd.v_m_s.is_finite() || !cmd.omega_rad_s.is_finite() {
+            return Err(ControlFault::NonFiniteOutput { signal: "u" });
+        }
+        self.last_cmd = cmd;
+        let vals = [
+            r0.x_m,
+            r0.y_m,
+            r0.theta_rad,
+            r0.v_m_s,
+            r0.omega_rad_s,
+            e0[0],
+            e0[1],
+            e0[2],
+            f64::from(u8::from(!solved)),
+            self.stats.fallbacks as f64,
+            solve_time,
+        ];
+        for (sg, v) in self.signals.iter_mut().zip(vals) {
+            sg.1 = v;
+        }
+        Ok(cmd)
+    }
+
+    fn reset(&mut self) {
+        self.t0_s = None;
+        self.last_time_s = None;
+        self.plan_time_s = None;
+        self.last_cmd = VelocityCommand::ZERO;
+        self.event = None;
+    }
+
+    fn signals(&self) -> &[Signal] {
+        &self.signals
+    }
+
+    fn set_time_budget(&mut self, budget_s: f64) {
+        self.budget_s = Some(budget_s);
+    }
+
+    fn take_event(&mut self) -> Option<ControllerEvent> {
+        self.event.take()
+    }
+}
