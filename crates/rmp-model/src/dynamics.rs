@@ -48,6 +48,12 @@
 //!     [ −1    −1  ]
 //! ```
 //!
+//! Assumptions (as in the thesis): flat floor, rolling without slip, wheels axisymmetric (their
+//! two diametral inertias equal, `I_lz`), wheel centres at constant height. The derivation is
+//! checked in `tests/dynamics.rs` against an independent numerical one: the unconstrained
+//! Lagrangian in `ρ = [X, Y, θ, α, φ_l, φ_r]` of appendix B.1, differentiated numerically and
+//! projected onto the admissible velocities `ρ̇ = S(ρ) q̇`, `q̈ = (SᵀMS)⁻¹ Sᵀ(Eτ − MṠq̇ − Cρ̇ − g)`.
+//!
 //! # Differences from the printed (4.4) and why
 //! - **Side-slip constraint terms**: the print has `C₁₂ = C₂₁ = 0`. The forward equation misses the
 //!   centripetal `−m_p l_p sin α ω²` of the leaning centre of mass and the yaw equation the
