@@ -64,8 +64,8 @@ pub use frames::{
 };
 pub use integrator::{Unwrapper, wrapping_delta};
 pub use platform::{
-    Conversion, Platform, PlatformBase, PlatformConfig, Quantity, Quantized, Sign, WireSigns,
-    WireYaw, round_saturate,
+    Conversion, Platform, PlatformBase, PlatformConfig, Quantity, Quantized, SiScales, Sign,
+    WireSigns, WireYaw, round_saturate,
 };
 pub use raw::{RawFrame, id};
 pub use status::{

@@ -289,6 +289,26 @@ impl Platform {
         }
     }
 
+    /// SI units per count of every status quantity, computed once (the status assembler's hot
+    /// path multiplies instead of dividing).
+    pub fn si_scales(&self) -> SiScales {
+        let per = |q| 1.0 / self.counts_per_unit(q);
+        SiScales {
+            angle: per(Quantity::Angle),
+            angular_rate: per(Quantity::AngularRate),
+            yaw_rate: per(Quantity::YawRate),
+            wheel_velocity: per(Quantity::WheelVelocity),
+            displacement: per(Quantity::Displacement),
+            yaw_displacement: per(Quantity::YawDisplacement),
+            motor_torque: per(Quantity::MotorTorque),
+            velocity_command: per(Quantity::VelocityCommand),
+            turn_echo: per(Quantity::TurnEcho),
+            ui_battery_offset_v: self.ui_battery_offset_v,
+            ui_battery_v_per_count: self.ui_battery_v_per_count,
+            powerbase_battery_v_per_count: 1.0 / self.powerbase_battery_counts_per_v,
+        }
+    }
+
     /// Raw counts of `q` to its SI value (m, m/s, rad, rad/s, N·m).
     #[inline]
     pub fn to_si(&self, q: Quantity, counts: i64) -> f64 {
@@ -492,6 +512,25 @@ impl Platform {
         }
         Ok(())
     }
+}
+
+/// SI units per count, signs included: [`Platform::si_scales`]. Multiplying by these may differ
+/// from [`Platform::to_si`] (a division) in the last bit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[allow(missing_docs)]
+pub struct SiScales {
+    pub angle: f64,
+    pub angular_rate: f64,
+    pub yaw_rate: f64,
+    pub wheel_velocity: f64,
+    pub displacement: f64,
+    pub yaw_displacement: f64,
+    pub motor_torque: f64,
+    pub velocity_command: f64,
+    pub turn_echo: f64,
+    pub ui_battery_offset_v: f64,
+    pub ui_battery_v_per_count: f64,
+    pub powerbase_battery_v_per_count: f64,
 }
 
 /// A named base scale table.

@@ -2,7 +2,7 @@
 
 use crate::command::GainSchedule;
 use crate::frames::*;
-use crate::platform::{Platform, Quantity};
+use crate::platform::{Platform, SiScales};
 use crate::raw::id;
 use crate::{Error, RawFrame, ResetIntegrators, Unwrapper};
 
@@ -118,34 +118,43 @@ impl RmpStatus {
         integrated: IntegratedCounts,
         p: &Platform,
     ) -> Self {
+        Self::with_scales(frames, integrated, &p.si_scales())
+    }
+
+    /// As [`RmpStatus::with_integrated`], with the scales precomputed.
+    #[inline]
+    pub fn with_scales(frames: &StatusFrames, integrated: IntegratedCounts, k: &SiScales) -> Self {
+        // `+ 0.0` turns the -0.0 of a zero count with a negative scale into +0.0.
+        let f = |counts: i16, scale: f64| f64::from(counts) * scale + 0.0;
+        let g = |counts: i64, scale: f64| counts as f64 * scale + 0.0;
         let pr = &frames.pitch_roll;
         let wv = &frames.wheel_velocity_yaw_rate;
         let mt = &frames.motor_torque;
         let mb = &frames.mode_battery;
         let ce = &frames.command_echo;
         Self {
-            pitch_rad: pr.pitch_rad(p),
-            pitch_rate_rad_s: pr.pitch_rate_rad_s(p),
-            roll_rad: pr.roll_rad(p),
-            roll_rate_rad_s: pr.roll_rate_rad_s(p),
-            left_wheel_velocity_m_s: wv.left_wheel_velocity_m_s(p),
-            right_wheel_velocity_m_s: wv.right_wheel_velocity_m_s(p),
-            yaw_rate_rad_s: wv.yaw_rate_rad_s(p),
+            pitch_rad: f(pr.pitch_counts, k.angle),
+            pitch_rate_rad_s: f(pr.pitch_rate_counts, k.angular_rate),
+            roll_rad: f(pr.roll_counts, k.angle),
+            roll_rate_rad_s: f(pr.roll_rate_counts, k.angular_rate),
+            left_wheel_velocity_m_s: f(wv.left_wheel_velocity_counts, k.wheel_velocity),
+            right_wheel_velocity_m_s: f(wv.right_wheel_velocity_counts, k.wheel_velocity),
+            yaw_rate_rad_s: f(wv.yaw_rate_counts, k.yaw_rate),
             servo_frames: wv.servo_frames,
-            left_wheel_displacement_m: p
-                .to_si(Quantity::Displacement, integrated.left_wheel_counts),
-            right_wheel_displacement_m: p
-                .to_si(Quantity::Displacement, integrated.right_wheel_counts),
-            fore_aft_displacement_m: p.to_si(Quantity::Displacement, integrated.fore_aft_counts),
-            yaw_displacement_rad: p.to_si(Quantity::YawDisplacement, integrated.yaw_counts),
-            left_motor_torque_nm: mt.left_motor_torque_nm(p),
-            right_motor_torque_nm: mt.right_motor_torque_nm(p),
+            left_wheel_displacement_m: g(integrated.left_wheel_counts, k.displacement),
+            right_wheel_displacement_m: g(integrated.right_wheel_counts, k.displacement),
+            fore_aft_displacement_m: g(integrated.fore_aft_counts, k.displacement),
+            yaw_displacement_rad: g(integrated.yaw_counts, k.yaw_displacement),
+            left_motor_torque_nm: f(mt.left_motor_torque_counts, k.motor_torque),
+            right_motor_torque_nm: f(mt.right_motor_torque_counts, k.motor_torque),
             operational_mode: mb.operational_mode(),
             gain_schedule: mb.gain_schedule(),
-            ui_battery_v: mb.ui_battery_v(p),
-            powerbase_battery_v: mb.powerbase_battery_v(p),
-            velocity_command_m_s: ce.velocity_command_m_s(p),
-            turn_command_rad_s: ce.turn_command_rad_s(p),
+            ui_battery_v: k.ui_battery_offset_v
+                + k.ui_battery_v_per_count * f64::from(mb.ui_battery_counts),
+            powerbase_battery_v: f64::from(mb.powerbase_battery_counts)
+                * k.powerbase_battery_v_per_count,
+            velocity_command_m_s: f(ce.velocity_command_counts, k.velocity_command),
+            turn_command_rad_s: f(ce.turn_command_counts, k.turn_echo),
             integrated,
             raw: *frames,
         }
@@ -237,13 +246,19 @@ pub struct Pushed {
 }
 
 impl Pushed {
-    const NOTHING: Self = Self {
-        status: None,
-        cu_status: None,
-        event: None,
-    };
+    // Built field by field (not a `const`), so that returning "nothing" writes three tags
+    // instead of copying a whole ~300-byte constant.
+    #[inline(always)]
+    fn nothing() -> Self {
+        Self {
+            status: None,
+            cu_status: None,
+            event: None,
+        }
+    }
 
-    const fn event(e: AssemblyEvent) -> Self {
+    #[inline(always)]
+    fn event(e: AssemblyEvent) -> Self {
         Self {
             status: None,
             cu_status: None,
@@ -276,6 +291,7 @@ enum State {
 #[derive(Debug, Clone)]
 pub struct StatusAssembler {
     platform: Platform,
+    scales: SiScales,
     state: State,
     partial: StatusFrames,
     last_servo: Option<u16>,
@@ -288,6 +304,7 @@ impl StatusAssembler {
     /// An assembler converting with `platform`.
     pub fn new(platform: Platform) -> Self {
         Self {
+            scales: platform.si_scales(),
             platform,
             state: State::Idle,
             partial: StatusFrames::default(),
@@ -350,6 +367,7 @@ impl StatusAssembler {
     }
 
     /// Feeds one received frame.
+    #[inline]
     pub fn push(&mut self, frame: &RawFrame) -> Pushed {
         self.stats.frames += 1;
         let fid = frame.id();
@@ -370,7 +388,7 @@ impl StatusAssembler {
             _ => match RmpFrame::decode(frame) {
                 Ok(_) => {
                     self.stats.other_frames += 1;
-                    Pushed::NOTHING
+                    Pushed::nothing()
                 }
                 Err(e) => self.decode_error(e),
             },
@@ -387,6 +405,7 @@ impl StatusAssembler {
         Pushed::event(e)
     }
 
+    #[inline(always)]
     fn push_status(&mut self, frame: &RawFrame) -> Pushed {
         let fid = frame.id();
         if frame.dlc() != 8 {
@@ -411,7 +430,7 @@ impl StatusAssembler {
                     next_expected: next,
                 });
             }
-            return Pushed::NOTHING;
+            return Pushed::nothing();
         }
         let next = match self.state {
             State::Idle => {
@@ -420,7 +439,7 @@ impl StatusAssembler {
             }
             State::Discarding => {
                 self.stats.discarded += 1;
-                return Pushed::NOTHING;
+                return Pushed::nothing();
             }
             State::Collecting { next } => next,
         };
@@ -456,12 +475,13 @@ impl StatusAssembler {
         }
         if fid != id::COMMAND_ECHO {
             self.state = State::Collecting { next: fid + 1 };
-            return Pushed::NOTHING;
+            return Pushed::nothing();
         }
         self.state = State::Idle;
         self.complete()
     }
 
+    #[inline(always)]
     fn complete(&mut self) -> Pushed {
         let f = &self.partial;
         self.stats.sets_completed += 1;
@@ -490,7 +510,7 @@ impl StatusAssembler {
         };
         self.last_servo = Some(servo);
         Pushed {
-            status: Some(RmpStatus::with_integrated(f, integrated, &self.platform)),
+            status: Some(RmpStatus::with_scales(f, integrated, &self.scales)),
             cu_status: None,
             event,
         }
