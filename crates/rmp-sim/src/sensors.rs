@@ -80,6 +80,12 @@ impl InjectedBias {
         self.offsets[sensor.index()] += offset;
     }
 
+    /// Whether no bias is injected.
+    #[inline]
+    pub fn is_zero(&self) -> bool {
+        self.offsets.iter().all(|&o| o == 0.0)
+    }
+
     /// Current bias of `sensor`.
     pub fn get(&self, sensor: Sensor) -> f64 {
         self.offsets[sensor.index()]
@@ -91,14 +97,27 @@ impl InjectedBias {
 pub struct SensorModel {
     noise: SensorNoiseConfig,
     rng: NoiseSource,
+    /// No noise and no configured bias: readings are the truth (fast path).
+    exact: bool,
 }
 
 impl SensorModel {
     /// A sensor model with its noise configuration and seed.
     pub fn new(noise: SensorNoiseConfig, seed: u64) -> Self {
+        let exact = [
+            &noise.pitch,
+            &noise.pitch_rate,
+            &noise.roll,
+            &noise.roll_rate,
+            &noise.yaw_rate,
+            &noise.wheel_velocity,
+        ]
+        .iter()
+        .all(|n| n.std_dev == 0.0 && n.bias == 0.0);
         Self {
             noise,
             rng: NoiseSource::new(seed),
+            exact,
         }
     }
 
@@ -108,7 +127,21 @@ impl SensorModel {
     }
 
     /// One sample of every sensor. Draws from the noise stream in a fixed order.
+    #[inline]
     pub fn sample(&mut self, s: &PlantSignals, bias: &InjectedBias) -> Measurement {
+        if self.exact && bias.is_zero() {
+            return Measurement {
+                pitch_rad: s.pitch_rad,
+                pitch_rate_rad_s: s.pitch_rate_rad_s,
+                roll_rad: 0.0,
+                roll_rate_rad_s: 0.0,
+                yaw_rate_rad_s: s.yaw_rate_rad_s,
+                wheel_velocity_m_s: s.wheel_velocity_m_s,
+                wheel_displacement_m: s.wheel_displacement_m,
+                fore_aft_m: s.fore_aft_m,
+                yaw_rad: s.yaw_rad,
+            };
+        }
         let n = &self.noise;
         let rng = &mut self.rng;
         Measurement {
