@@ -3,5 +3,13 @@
 //!
 //! Each subcommand lives in [`cmd`]`::<name>` with its clap `Args` and a `run` function;
 //! `main.rs` only parses the command line and dispatches.
+pub mod bus;
 pub mod candump;
+pub mod clock;
 pub mod cmd;
+pub mod config;
+pub mod estimator;
+pub mod executor;
+pub mod log;
+pub mod rt;
+pub mod supervisor;

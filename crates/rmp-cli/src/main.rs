@@ -15,10 +15,16 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Print the default configuration, or check a config file.
+    Config(cmd::config::Args),
     /// Decode a candump log to JSON Lines, one object per frame, in SI units.
     Decode(cmd::decode::Args),
     /// Print a host → robot frame in cansend syntax.
     Encode(cmd::encode::Args),
+    /// Run the control runtime (default: simulator, Oriolo tracker, 1 m circle, 60 s).
+    Run(Box<cmd::run::Args>),
+    /// Run the virtual RMP (rmp-sim) on a CAN interface, paced in real time.
+    Sim(cmd::sim::Args),
     /// The dynamic model: linearisation about upright rest, eigenvalues.
     Model(cmd::model::Args),
 }
@@ -26,8 +32,11 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: Result<ExitCode, Box<dyn std::error::Error>> = match cli.command {
+        Command::Config(args) => cmd::config::run(args).map_err(Into::into),
         Command::Decode(args) => cmd::decode::run(args).map_err(Into::into),
         Command::Encode(args) => cmd::encode::run(args).map_err(Into::into),
+        Command::Run(args) => cmd::run::run(*args).map_err(Into::into),
+        Command::Sim(args) => cmd::sim::run(args).map_err(Into::into),
         Command::Model(args) => cmd::model::run(args).map_err(Into::into),
     };
     result.unwrap_or_else(|e| {

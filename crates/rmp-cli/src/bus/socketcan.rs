@@ -73,6 +73,40 @@ impl SocketCanBus {
         })
     }
 
+    /// The socket's file descriptor (to wait for frames with `poll`).
+    pub fn raw_fd(&self) -> std::os::fd::RawFd {
+        use std::os::fd::AsRawFd;
+        self.socket.as_raw_fd()
+    }
+
+    /// Writes a CAN error frame with these error-class bits (what a controller reports on
+    /// bus-off; a simulator on a virtual bus uses it to inject bus conditions).
+    pub fn send_error_frame(&mut self, class: u32, data: &[u8; 8]) -> Result<(), SendError> {
+        let frame = socketcan::CanErrorFrame::new_error(class, data).map_err(|e| {
+            SendError::Io(io::Error::new(io::ErrorKind::InvalidInput, e.to_string()))
+        })?;
+        self.socket
+            .write_frame(&frame)
+            .map_err(classify_send_error)
+    }
+
+    /// Waits until a frame is readable or `timeout` passed (`ppoll`). Returns `true` when
+    /// readable.
+    pub fn wait_readable(&self, timeout: std::time::Duration) -> bool {
+        let mut pfd = libc::pollfd {
+            fd: self.raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: timeout.as_secs() as libc::time_t,
+            tv_nsec: timeout.subsec_nanos() as libc::c_long,
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+        let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+        rc > 0 && (pfd.revents & libc::POLLIN) != 0
+    }
+
     /// Discards every frame already waiting in the socket's receive queue (stale frames from
     /// before start-up); returns how many were discarded.
     pub fn drain(&mut self) -> usize {

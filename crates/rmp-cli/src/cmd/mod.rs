@@ -1,8 +1,11 @@
 //! One module per `rmp` subcommand: each has its clap `Args` and a `run` function.
 
+pub mod config;
 pub mod decode;
 pub mod encode;
 pub mod model;
+pub mod run;
+pub mod sim;
 
 use rmp_can::{Platform, PlatformBase, PlatformConfig};
 use std::path::PathBuf;

@@ -938,8 +938,8 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         let mut yr = None;
         for &(name, v) in sig {
             match name {
-                "x_ref_m" => xr = Some(v),
-                "y_ref_m" => yr = Some(v),
+                "x_ref_m" | "x_d_m" => xr = Some(v),
+                "y_ref_m" | "y_d_m" => yr = Some(v),
                 _ => {}
             }
         }

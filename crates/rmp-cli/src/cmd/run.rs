@@ -1,0 +1,756 @@
+//! `rmp run`: the control runtime. With no arguments: the in-process simulator in self-balance
+//! mode, the Oriolo tracker on the thesis' 1 m circle, 60 s of robot time in virtual time, a
+//! log in `runs/<timestamp>.mcap` and a short summary. `--bus can0` drives a real robot (or
+//! `rmp sim --bus`) over SocketCAN in real time.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use crate::bus::Bus;
+use crate::bus::sim::SimBus;
+use crate::bus::socketcan::{OpenError, SocketCanBus};
+use crate::clock::{Clock, MonotonicClock, VirtualClock};
+use crate::config::{Config, ConfigError, LoadError};
+use crate::estimator::Estimator;
+use crate::executor::{ControlPath, Executor, RunEnd, RunReport, RunSignals};
+use crate::log::{LogError, LogOptions, LogStats, LogWriter, RunMetadata};
+use crate::supervisor::{DriveMode, Supervisor};
+
+/// Arguments of `rmp run`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct Args {
+    /// Drive a SocketCAN interface (a robot, or `rmp sim --bus IFACE`) in real time.
+    #[arg(long, value_name = "IFACE", conflicts_with = "sim")]
+    pub bus: Option<String>,
+    /// Drive the in-process simulator (the default).
+    #[arg(long)]
+    pub sim: bool,
+    /// Operational mode.
+    #[arg(long, value_name = "balance|tractor")]
+    pub mode: Option<DriveMode>,
+    /// Controller by kebab-case name (oriolo-tracker, oriolo-regulator, tanner-regulator,
+    /// lqr-regulator, lqr-tracker, lqr-integral, mpc-balance, mpc-tracker).
+    #[arg(long, value_name = "NAME")]
+    pub controller: Option<String>,
+    /// Reference of a tracking controller: `circle`, `figure-eight`, `line`, with optional
+    /// fields (`circle:radius_m=2,angular_rate_rad_s=0.2`), or a TOML file with a trajectory
+    /// table (`kind = "spline"` and `waypoints`).
+    #[arg(long, value_name = "SPEC")]
+    pub trajectory: Option<String>,
+    /// Initial pose and pitch: `x,y,theta[,pitch]` (m, m, rad, rad).
+    #[arg(long, value_name = "x,y,theta[,pitch]", allow_hyphen_values = true)]
+    pub x0: Option<String>,
+    /// Robot time to run, s (0 = until SIGINT). Default 60 s in simulation, until SIGINT on a bus.
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Seed of the simulator's random streams.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Sensor noise of the simulator: a multiple of a nominal profile (1 = typical RMP sensors).
+    #[arg(long, value_name = "K")]
+    pub noise: Option<f64>,
+    /// A simulator fault, in rmp-sim's grammar (repeatable): `drop-status@5+0.2`,
+    /// `bus-off@7+0.3`, `impulse@3=20`, `estop@10`, `freeze:pitch@2+1.5`, …
+    #[arg(long = "fault", value_name = "SPEC")]
+    pub faults: Vec<String>,
+    /// Configuration file (see `rmp config print-default`).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Log file (default `runs/<timestamp>.mcap`).
+    #[arg(long, value_name = "PATH")]
+    pub log: Option<PathBuf>,
+    /// Do not write a log.
+    #[arg(long, conflicts_with = "log")]
+    pub no_log: bool,
+    /// Pace a simulated run at wall-clock speed (a bus run always is).
+    #[arg(long)]
+    pub realtime: bool,
+    /// Busy-wait this many µs before each deadline (real time; lower jitter).
+    #[arg(long, value_name = "US")]
+    pub spin_us: Option<u64>,
+    /// SCHED_FIFO priority of the control thread (1..=99; needs CAP_SYS_NICE).
+    #[arg(long, value_name = "PRIO")]
+    pub rt_priority: Option<u8>,
+    /// Lock all memory (mlockall).
+    #[arg(long)]
+    pub lock_memory: bool,
+    /// Pin the control thread to this CPU.
+    #[arg(long, value_name = "CPU")]
+    pub cpu: Option<usize>,
+    /// No progress bar and no summary on stdout (errors still go to stderr).
+    #[arg(long, short)]
+    pub quiet: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Why `rmp run` could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The configuration file could not be used.
+    #[error(transparent)]
+    Load(#[from] LoadError),
+    /// A setting is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// A command-line value is invalid.
+    #[error("{option}: {message}")]
+    Arg {
+        /// The option.
+        option: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+    /// The CAN interface could not be opened.
+    #[error(transparent)]
+    Bus(#[from] OpenError),
+    /// The log could not be created or finished.
+    #[error(transparent)]
+    Log(#[from] LogError),
+    /// Real-time setup was refused.
+    #[error(transparent)]
+    Rt(#[from] crate::rt::RtError),
+    /// The simulator could not be built.
+    #[error("simulator: {0}")]
+    Sim(String),
+    /// Signal handlers could not be installed.
+    #[error("cannot install signal handlers: {0}")]
+    Signals(std::io::Error),
+}
+
+/// Where the frames go.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BusChoice {
+    /// The in-process simulator.
+    Sim,
+    /// A SocketCAN interface.
+    Can(String),
+}
+
+/// How to run a prepared configuration.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// The bus.
+    pub bus: BusChoice,
+    /// Pace a simulated run at wall-clock speed.
+    pub realtime: bool,
+    /// Log file (None = no log).
+    pub log_path: Option<PathBuf>,
+    /// Show a progress bar on runs longer than a second.
+    pub progress: bool,
+    /// Install SIGINT/SIGTERM/SIGUSR1 handlers.
+    pub signals: bool,
+    /// Robot time to run (None = until a signal).
+    pub duration_s: Option<f64>,
+}
+
+/// What a run produced.
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    /// The executor's report.
+    pub report: RunReport,
+    /// Wall time of the loop, s.
+    pub wall_s: f64,
+    /// The log written, and its counters.
+    pub log: Option<(PathBuf, LogStats)>,
+    /// Bus description.
+    pub bus: String,
+    /// Controller name.
+    pub controller: String,
+    /// Mode.
+    pub mode: DriveMode,
+    /// Clock used.
+    pub clock: &'static str,
+    /// Peak resident memory of the process, bytes (VmHWM).
+    pub peak_rss_bytes: Option<u64>,
+}
+
+/// A nominal sensor-noise profile of the RMP (one standard deviation), scaled by `--noise`:
+/// pitch 0.1°, pitch and roll rate 0.5°/s, roll 0.1°, yaw rate 0.5°/s, wheel speed 5 mm/s.
+pub fn nominal_noise(k: f64) -> rmp_sim::sensors::SensorNoiseConfig {
+    let mut n = rmp_sim::sensors::SensorNoiseConfig::default();
+    let d = std::f64::consts::PI / 180.0;
+    n.pitch.std_dev = k * 0.1 * d;
+    n.pitch_rate.std_dev = k * 0.5 * d;
+    n.roll.std_dev = k * 0.1 * d;
+    n.roll_rate.std_dev = k * 0.5 * d;
+    n.yaw_rate.std_dev = k * 0.5 * d;
+    n.wheel_velocity.std_dev = k * 0.005;
+    n
+}
+
+fn arg_err(option: &'static str, message: impl Into<String>) -> RunError {
+    RunError::Arg {
+        option,
+        message: message.into(),
+    }
+}
+
+/// Parses `x,y,theta[,pitch]`.
+pub fn parse_x0(s: &str) -> Result<[f64; 4], RunError> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if !(3..=4).contains(&parts.len()) {
+        return Err(arg_err("--x0", format!("expected x,y,theta[,pitch], got '{s}'")));
+    }
+    let mut out = [0.0; 4];
+    for (i, p) in parts.iter().enumerate() {
+        out[i] = p
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| arg_err("--x0", format!("'{p}' is not a finite number (in '{s}')")))?;
+    }
+    Ok(out)
+}
+
+/// Parses `--trajectory`: `kind[:field=value,...]` or a TOML file holding a trajectory table.
+pub fn parse_trajectory(spec: &str) -> Result<toml::Table, RunError> {
+    let path = Path::new(spec);
+    if path.extension().is_some_and(|e| e == "toml") || path.is_file() {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| arg_err("--trajectory", format!("cannot read {spec}: {e}")))?;
+        let t: toml::Table = toml::from_str(&text)
+            .map_err(|e| arg_err("--trajectory", format!("{spec}: {e}")))?;
+        return Ok(match t.get("trajectory").and_then(|v| v.as_table()) {
+            Some(inner) => inner.clone(),
+            None => t,
+        });
+    }
+    let (kind, rest) = spec.split_once(':').unwrap_or((spec, ""));
+    let mut t = toml::Table::new();
+    t.insert("kind".into(), toml::Value::String(kind.trim().to_string()));
+    for kv in rest.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let (k, v) = kv
+            .split_once('=')
+            .ok_or_else(|| arg_err("--trajectory", format!("expected field=value, got '{kv}'")))?;
+        let v: f64 = v
+            .trim()
+            .parse()
+            .map_err(|_| arg_err("--trajectory", format!("'{v}' is not a number (in '{kv}')")))?;
+        t.insert(k.trim().to_string(), toml::Value::Float(v));
+    }
+    Ok(t)
+}
+
+/// The configuration of a run: the file (or defaults) with the command line applied, validated.
+pub fn prepare_config(args: &Args) -> Result<Config, RunError> {
+    let (mut cfg, text, file) = match &args.config {
+        Some(path) => {
+            let cfg = Config::load(path)?;
+            let text = std::fs::read_to_string(path).ok();
+            (cfg, text, Some(path.clone()))
+        }
+        None => (Config::default(), None, None),
+    };
+    if let Some(m) = args.mode {
+        cfg.run.mode = m;
+    }
+    if let Some(c) = &args.controller {
+        cfg.run.controller = c.clone();
+    }
+    if let Some(x0) = &args.x0 {
+        cfg.run.x0 = parse_x0(x0)?;
+    }
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d >= 0.0) {
+            return Err(arg_err("--duration", format!("must be >= 0, got {d}")));
+        }
+        cfg.run.duration_s = d;
+    }
+    if let Some(s) = args.seed {
+        cfg.run.seed = s;
+    }
+    if let Some(k) = args.noise {
+        if !(k.is_finite() && k >= 0.0) {
+            return Err(arg_err("--noise", format!("must be >= 0, got {k}")));
+        }
+        cfg.sim.noise = nominal_noise(k);
+    }
+    for f in &args.faults {
+        if let Err(e) = f.parse::<rmp_sim::FaultPlan>() {
+            return Err(arg_err("--fault", format!("'{f}': {e}")));
+        }
+        cfg.sim.faults.push(f.clone());
+    }
+    if let Some(spec) = &args.trajectory {
+        let traj = parse_trajectory(spec)?;
+        let entry = cfg
+            .controller
+            .entry(cfg.run.controller.clone())
+            .or_default();
+        entry.insert("trajectory".into(), toml::Value::Table(traj));
+    }
+    if let Some(us) = args.spin_us {
+        cfg.executor.spin_us = us;
+    }
+    if let Some(p) = args.rt_priority {
+        cfg.executor.rt.fifo_priority = Some(p);
+    }
+    if args.lock_memory {
+        cfg.executor.rt.lock_memory = true;
+    }
+    if let Some(c) = args.cpu {
+        cfg.executor.rt.cpu = Some(c);
+    }
+    cfg.validate(file.as_deref(), text.as_deref())?;
+    Ok(cfg)
+}
+
+/// `runs/<UTC timestamp>.mcap`, e.g. `runs/20261213T081532Z.mcap`.
+pub fn default_log_path(dir: &Path) -> PathBuf {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    let secs = now.as_secs() as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // civil-from-days (Howard Hinnant's algorithm)
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    let name = format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
+        rem / 3600,
+        (rem / 60) % 60,
+        rem % 60
+    );
+    let mut p = dir.join(format!("{name}.mcap"));
+    let mut n = 1;
+    while p.exists() {
+        p = dir.join(format!("{name}-{n}.mcap"));
+        n += 1;
+    }
+    p
+}
+
+/// Peak resident set size of this process (VmHWM), bytes.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+fn metadata(cfg: &Config, opts: &RunOptions, clock: &str) -> RunMetadata {
+    let mut m = RunMetadata::for_this_build();
+    m.config_toml = toml::to_string(cfg).unwrap_or_default();
+    m.config_json = serde_json::to_string(cfg).unwrap_or_default();
+    m.platform = format!("{:?}", cfg.platform.base).to_lowercase();
+    m.platform_profile = cfg
+        .platform()
+        .ok()
+        .and_then(|p| serde_json::to_string(&p).ok())
+        .unwrap_or_default();
+    m.controller = cfg.run.controller.clone();
+    m.mode = cfg.run.mode.as_str().to_string();
+    m.bus = match &opts.bus {
+        BusChoice::Sim => "sim".into(),
+        BusChoice::Can(i) => i.clone(),
+    };
+    m.clock = clock.to_string();
+    m.seed = matches!(opts.bus, BusChoice::Sim).then_some(cfg.run.seed);
+    m.started_unix_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .ok()
+        .map(|d| d.as_nanos() as u64);
+    m.extra.insert(
+        "period_s".into(),
+        cfg.executor.period_s.to_string(),
+    );
+    m
+}
+
+/// Builds the control path and supervisor of `cfg`.
+pub fn build_control(cfg: &Config) -> Result<(ControlPath, Supervisor), RunError> {
+    let controller = cfg.build_controller()?;
+    let estimator = Estimator::new(&cfg.robot, cfg.run.initial_pose())
+        .map_err(|e| ConfigError::at_field(None, None, "robot", e.to_string()))?;
+    let filter = rmp_control::SafetyFilter::new(cfg.limits)
+        .map_err(|e| ConfigError::at_field(None, None, "limits", e.to_string()))?;
+    let control = ControlPath::new(estimator, controller, filter, cfg.run.initial_pose());
+    let supervisor = Supervisor::new(cfg.supervisor, cfg.run.mode, cfg.executor.period_s);
+    Ok((control, supervisor))
+}
+
+/// Builds the in-process simulator of `cfg`.
+pub fn build_sim(cfg: &Config) -> Result<rmp_sim::Simulator, RunError> {
+    rmp_sim::Simulator::new(cfg.sim_config(), cfg.run.seed).map_err(|e| RunError::Sim(e.to_string()))
+}
+
+struct Progress {
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Progress {
+    fn start(signals: &Arc<RunSignals>, total_cycles: Option<u64>, enabled: bool) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = enabled.then(|| {
+            let stop = Arc::clone(&stop);
+            let signals = Arc::clone(signals);
+            std::thread::spawn(move || {
+                let t0 = Instant::now();
+                // only runs that take longer than a second get a bar
+                while t0.elapsed() < Duration::from_secs(1) {
+                    if stop.load(Ordering::Relaxed) {
+                        return;
+                    }
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                let bar = match total_cycles {
+                    Some(n) => indicatif::ProgressBar::new(n),
+                    None => indicatif::ProgressBar::new_spinner(),
+                };
+                bar.set_style(
+                    indicatif::ProgressStyle::with_template(
+                        "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} cycles ({per_sec}) {msg}",
+                    )
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+                );
+                while !stop.load(Ordering::Relaxed) {
+                    bar.set_position(signals.cycles.load(Ordering::Relaxed));
+                    std::thread::sleep(Duration::from_millis(100));
+                }
+                bar.finish_and_clear();
+            })
+        });
+        Self { stop, thread }
+    }
+
+    fn finish(mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn drive<B: Bus, C: Clock>(
+    bus: B,
+    clock: C,
+    cfg: &Config,
+    opts: &RunOptions,
+    clock_name: &'static str,
+) -> Result<RunOutcome, RunError> {
+    let platform = cfg.platform()?;
+    let (control, supervisor) = build_control(cfg)?;
+    let bus_name = bus.describe().to_string();
+    let (sender, handle) = match &opts.log_path {
+        Some(p) => {
+            let o = LogOptions::new()
+                .with_queue_capacity(cfg.executor.log_queue_capacity)
+                .with_metadata(metadata(cfg, opts, clock_name));
+            let (s, h) = LogWriter::create(p, o)?;
+            (Some(s), Some(h))
+        }
+        None => (None, None),
+    };
+    let signals = RunSignals::new();
+    if opts.signals {
+        crate::executor::signals::install(&signals).map_err(RunError::Signals)?;
+    }
+    let mut exec = Executor::new(
+        bus,
+        clock,
+        platform,
+        control,
+        supervisor,
+        sender,
+        cfg.executor.clone(),
+        Arc::clone(&signals),
+    );
+    let total = opts
+        .duration_s
+        .map(|d| (d / cfg.executor.period_s).round() as u64);
+    let progress = Progress::start(&signals, total, opts.progress);
+    // Real-time setup last: only the control thread (this one) gets SCHED_FIFO.
+    let rt = crate::rt::apply(&cfg.executor.rt);
+    if let Err(e) = rt {
+        progress.finish();
+        return Err(e.into());
+    }
+    let t0 = Instant::now();
+    let report = exec.run(opts.duration_s);
+    let wall_s = t0.elapsed().as_secs_f64();
+    progress.finish();
+    drop(exec.take_log());
+    let log = match handle {
+        Some(h) => {
+            let path = h.path().to_path_buf();
+            let stats = h.finish()?;
+            Some((path, stats))
+        }
+        None => None,
+    };
+    Ok(RunOutcome {
+        report,
+        wall_s,
+        log,
+        bus: bus_name,
+        controller: cfg.run.controller.clone(),
+        mode: cfg.run.mode,
+        clock: clock_name,
+        peak_rss_bytes: peak_rss_bytes(),
+    })
+}
+
+/// Runs a prepared configuration.
+pub fn execute(cfg: &Config, opts: &RunOptions) -> Result<RunOutcome, RunError> {
+    let spin = cfg.executor.spin_us * 1000;
+    match &opts.bus {
+        BusChoice::Sim => {
+            let bus = SimBus::new(build_sim(cfg)?);
+            if opts.realtime {
+                drive(bus, MonotonicClock::with_spin(spin), cfg, opts, "realtime")
+            } else {
+                drive(bus, VirtualClock::new(), cfg, opts, "virtual")
+            }
+        }
+        BusChoice::Can(iface) => {
+            let mut bus = SocketCanBus::open(iface)?;
+            bus.drain();
+            drive(bus, MonotonicClock::with_spin(spin), cfg, opts, "realtime")
+        }
+    }
+}
+
+/// The JSON form of a run summary.
+#[derive(Debug, Serialize)]
+pub struct SummaryJson<'a> {
+    /// How the run ended.
+    pub end: String,
+    /// Bus.
+    pub bus: &'a str,
+    /// Clock.
+    pub clock: &'a str,
+    /// Controller.
+    pub controller: &'a str,
+    /// Mode.
+    pub mode: &'a str,
+    /// Robot time, s.
+    pub duration_s: f64,
+    /// Wall time, s.
+    pub wall_s: f64,
+    /// Robot time / wall time.
+    pub speed_x_realtime: f64,
+    /// Time armed, s.
+    pub armed_at_s: Option<f64>,
+    /// First safe stop.
+    pub first_safe_stop: Option<String>,
+    /// Time of the first safe stop, s.
+    pub first_safe_stop_s: Option<f64>,
+    /// Tracking and attitude.
+    pub motion: crate::executor::MotionSummary,
+    /// Timing.
+    pub timing: crate::executor::TimingSummary,
+    /// Counters.
+    pub counters: crate::executor::RunCounters,
+    /// Log path.
+    pub log: Option<String>,
+    /// Log counters.
+    pub log_stats: Option<LogStats>,
+    /// Peak RSS, bytes.
+    pub peak_rss_bytes: Option<u64>,
+}
+
+impl RunOutcome {
+    /// The JSON summary.
+    pub fn json(&self) -> SummaryJson<'_> {
+        let r = &self.report;
+        SummaryJson {
+            end: match r.end {
+                RunEnd::Completed => "completed".into(),
+                RunEnd::Aborted => "aborted".into(),
+                RunEnd::StartupFailed(e) => format!("startup-failed: {e}"),
+            },
+            bus: &self.bus,
+            clock: self.clock,
+            controller: &self.controller,
+            mode: self.mode.as_str(),
+            duration_s: r.duration_s,
+            wall_s: self.wall_s,
+            speed_x_realtime: if self.wall_s > 0.0 {
+                r.duration_s / self.wall_s
+            } else {
+                0.0
+            },
+            armed_at_s: r.armed_at_s,
+            first_safe_stop: r.first_safe_stop.map(|(_, s)| format!("{s:?}")),
+            first_safe_stop_s: r.first_safe_stop.map(|(t, _)| t),
+            motion: r.motion,
+            timing: r.timing,
+            counters: r.counters,
+            log: self.log.as_ref().map(|(p, _)| p.display().to_string()),
+            log_stats: self.log.as_ref().map(|(_, s)| *s),
+            peak_rss_bytes: self.peak_rss_bytes,
+        }
+    }
+
+    /// The human summary.
+    pub fn text(&self) -> String {
+        let r = &self.report;
+        let us = |s: f64| s * 1e6;
+        let mut o = String::new();
+        let speed = if self.wall_s > 0.0 {
+            r.duration_s / self.wall_s
+        } else {
+            0.0
+        };
+        o.push_str(&format!(
+            "rmp run: {:.2} s of robot time in {:.2} s wall ({:.0}x real time) — {} on {}, {} mode, {} clock\n",
+            r.duration_s,
+            self.wall_s,
+            speed,
+            self.controller,
+            self.bus,
+            self.mode.as_str(),
+            self.clock
+        ));
+        match r.end {
+            RunEnd::StartupFailed(e) => o.push_str(&format!("  start-up FAILED: {e}\n")),
+            RunEnd::Aborted => o.push_str("  aborted by a second signal\n"),
+            RunEnd::Completed => {}
+        }
+        if let Some(t) = r.armed_at_s {
+            o.push_str(&format!("  armed at {t:.2} s\n"));
+        }
+        let m = &r.motion;
+        if m.tracked_cycles > 0 {
+            o.push_str(&format!(
+                "  tracking error: rms {:.3} m, max {:.3} m, max over the second half {:.3} m, final {:.3} m\n",
+                m.tracking_rms_m, m.tracking_max_m, m.tracking_max_second_half_m, m.tracking_final_m
+            ));
+        }
+        o.push_str(&format!(
+            "  max |pitch|: {:.2}°",
+            m.max_abs_pitch_rad.to_degrees()
+        ));
+        if m.estimate_error_rms_m > 0.0 {
+            o.push_str(&format!(
+                "; odometry vs truth: rms {:.4} m",
+                m.estimate_error_rms_m
+            ));
+        }
+        o.push('\n');
+        let t = &r.timing;
+        o.push_str(&format!(
+            "  timing: {} cycles, {} overruns, {} skipped; compute median {:.1} µs, p99 {:.1} µs",
+            t.cycles,
+            t.overruns,
+            t.skipped_cycles,
+            us(t.compute.median_s),
+            us(t.compute.p99_s)
+        ));
+        if self.clock == "realtime" {
+            o.push_str(&format!(
+                "; wake-up jitter median {:.0} µs, p99 {:.0} µs, max {:.0} µs; status→command p99 {:.1} µs",
+                us(t.wake_jitter.median_s),
+                us(t.wake_jitter.p99_s),
+                us(t.wake_jitter.max_s),
+                us(t.status_to_command.p99_s)
+            ));
+        }
+        o.push('\n');
+        let c = &r.counters;
+        match r.first_safe_stop {
+            Some((t, reason)) => o.push_str(&format!(
+                "  faults: {} safe stop(s), first at {t:.2} s: {reason:?}\n",
+                c.safe_stops
+            )),
+            None => o.push_str("  faults: no safe stop\n"),
+        }
+        if c.assembly_events + c.error_frames + c.foreign_frames + c.tx_queue_full + c.bus_failures
+            + c.control_faults
+            > 0
+        {
+            o.push_str(&format!(
+                "  bus: {} frames in, {} out; {} rejected/incomplete, {} error frames, {} foreign, {} tx-queue-full, {} bus failures, {} control faults, {} degraded cycles\n",
+                c.rx_frames,
+                c.tx_frames,
+                c.assembly_events,
+                c.error_frames,
+                c.foreign_frames,
+                c.tx_queue_full,
+                c.bus_failures,
+                c.control_faults,
+                c.degraded_cycles
+            ));
+        }
+        if let Some((p, s)) = &self.log {
+            o.push_str(&format!(
+                "  log: {} ({} records, {} dropped, {:.1} MB)\n",
+                p.display(),
+                s.written,
+                s.dropped,
+                s.bytes as f64 / 1e6
+            ));
+            o.push_str(&format!(
+                "  plot it: rmp plot {} -o run.png    (or: rmp log summary {})\n",
+                p.display(),
+                p.display()
+            ));
+        }
+        o
+    }
+}
+
+/// Runs `rmp run`.
+pub fn run(args: Args) -> Result<ExitCode, RunError> {
+    let cfg = prepare_config(&args)?;
+    let bus = match &args.bus {
+        Some(i) => BusChoice::Can(i.clone()),
+        None => BusChoice::Sim,
+    };
+    let duration_s = match (&bus, args.duration, cfg.run.duration_s) {
+        // a bus run without --duration runs until SIGINT
+        (BusChoice::Can(_), None, _) if args.config.is_none() => None,
+        (_, _, d) if d > 0.0 => Some(d),
+        _ => None,
+    };
+    let log_path = if args.no_log {
+        None
+    } else {
+        Some(
+            args.log
+                .clone()
+                .unwrap_or_else(|| default_log_path(&cfg.run.log_dir)),
+        )
+    };
+    let opts = RunOptions {
+        realtime: args.realtime || matches!(bus, BusChoice::Can(_)),
+        bus,
+        log_path,
+        progress: !args.quiet && !args.json && std::io::stderr().is_terminal(),
+        signals: true,
+        duration_s,
+    };
+    let outcome = execute(&cfg, &opts)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&outcome.json()).unwrap_or_default()
+        );
+    } else if !args.quiet {
+        print!("{}", outcome.text());
+    }
+    Ok(match outcome.report.end {
+        RunEnd::Completed => ExitCode::SUCCESS,
+        RunEnd::Aborted => ExitCode::from(130),
+        RunEnd::StartupFailed(e) => {
+            eprintln!("rmp run: {e}");
+            ExitCode::from(2)
+        }
+    })
+}
