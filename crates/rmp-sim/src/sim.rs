@@ -684,6 +684,17 @@ impl Simulator {
             .any(|s| s.started && !s.ended && pred(&s.fault.kind) && s.fault.active_at(t))
     }
 
+    /// Queues an item behind every item due no later than it (frames of a set spread by
+    /// `frame_spacing_s` may still be waiting).
+    fn queue_in_time_order(&mut self, item: Transmit) {
+        let pos = self
+            .tx
+            .iter()
+            .position(|q| q.at_ns > item.at_ns)
+            .unwrap_or(self.tx.len());
+        self.tx.insert(pos, item);
+    }
+
     fn process_faults(&mut self, t: u64) {
         for i in 0..self.faults.len() {
             let f = self.faults[i].fault;
@@ -701,7 +712,7 @@ impl Simulator {
                     }
                     FaultKind::Bias { sensor, offset } => self.bias.add(sensor, offset),
                     FaultKind::BusOff => {
-                        self.tx.push_back(Transmit {
+                        self.queue_in_time_order(Transmit {
                             at_ns: t,
                             item: TxItem::BusError(BusCondition::BusOff),
                         });
@@ -721,7 +732,7 @@ impl Simulator {
                 self.push_event(t, SimEventKind::FaultEnded(f));
                 match f.kind {
                     FaultKind::Bias { sensor, offset } => self.bias.add(sensor, -offset),
-                    FaultKind::BusOff => self.tx.push_back(Transmit {
+                    FaultKind::BusOff => self.queue_in_time_order(Transmit {
                         at_ns: t,
                         item: TxItem::BusError(BusCondition::Restarted),
                     }),

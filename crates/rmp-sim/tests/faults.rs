@@ -185,3 +185,24 @@ fn bad_fault_specs_are_config_errors() {
         "{msg}"
     );
 }
+
+#[test]
+fn spaced_frames_and_bus_errors_leave_in_time_order() {
+    let mut config = SimConfig::default();
+    config.frame_spacing_s = 0.00023;
+    config.faults = vec!["bus-off@0.101+0.05".into()];
+    let mut sim = rmp_sim::Simulator::new(config, 1).unwrap();
+    let mut last = 0;
+    let mut n = 0;
+    for k in 1..=2000u64 {
+        sim.advance_to_ns(k * 100_000).unwrap();
+        while let Some(tx) = sim.poll_transmit() {
+            assert!(tx.at_ns >= last && tx.at_ns <= k * 100_000);
+            last = tx.at_ns;
+            n += 1;
+        }
+    }
+    // Sets at 0, 10, …, 190 ms, 5 of them lost to the bus-off, the first frame of the set at
+    // 200 ms (its others leave after 200 ms), plus the two error items.
+    assert_eq!(n, 9 * (20 - 5) + 1 + 2);
+}
