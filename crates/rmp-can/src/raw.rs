@@ -119,11 +119,15 @@ impl RawFrame {
 }
 
 impl core::fmt::Display for RawFrame {
-    /// `cansend` / `candump -L` syntax: `413#00C9FFAD00000000`.
+    /// `cansend` / `candump -L` syntax: `413#00C9FFAD00000000`; a DLC of 9..=15 is appended
+    /// as can-utils does (`401#0011223344556677_C`).
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(f, "{:03X}#", self.id)?;
         for b in self.data() {
             write!(f, "{b:02X}")?;
+        }
+        if self.dlc > 8 {
+            write!(f, "_{:X}", self.dlc)?;
         }
         Ok(())
     }

@@ -369,6 +369,8 @@ fn raw_frame_constructors_are_fallible() {
     assert_eq!(f.data(), &[1, 2, 3]);
     assert_eq!(f.payload(), &[1, 2, 3, 0, 0, 0, 0, 0]);
     assert_eq!(f.to_string(), "7FF#010203");
+    let long = RawFrame::with_dlc(0x401, 12, [0x11; 8]).unwrap();
+    assert_eq!(long.to_string(), "401#1111111111111111_C");
 }
 
 #[test]

@@ -250,6 +250,7 @@ mod tests {
         assert_eq!(frame("can0  412   [0]").dlc(), 0);
         let f = frame("can0 401#0011223344556677_C");
         assert_eq!((f.dlc(), f.data().len()), (12, 8));
+        assert_eq!(f.to_string(), "401#0011223344556677_C");
     }
 
     #[test]
