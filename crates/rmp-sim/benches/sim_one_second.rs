@@ -41,5 +41,22 @@ fn sim_one_second(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, sim_one_second);
+/// Reference on the same machine and load: 1000 bare RK4 steps of rmp-model's dynamics, the
+/// floor under `sim_one_second` (report the ratio, which the machine's load affects less).
+fn rk4_reference(c: &mut Criterion) {
+    let dynamics = rmp_model::Dynamics::rmp100();
+    let tau = rmp_model::Input::new(1.0, 1.2);
+    c.bench_function("rk4_1000_steps_reference", |b| {
+        b.iter(|| {
+            let mut z = rmp_model::State::zeros();
+            z[2] = 0.01;
+            for _ in 0..1000 {
+                z = dynamics.rk4_step(black_box(&z), &tau, 0.001);
+            }
+            black_box(z)
+        })
+    });
+}
+
+criterion_group!(benches, sim_one_second, rk4_reference);
 criterion_main!(benches);
