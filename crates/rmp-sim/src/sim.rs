@@ -411,6 +411,10 @@ impl Simulator {
     }
 
     /// The default RMP-100 ([`SimConfig::default`]) with `seed`.
+    ///
+    /// # Panics
+    /// Never in practice: the default configuration is valid (checked by the crate's tests);
+    /// use [`Simulator::new`] for configurations that come from input.
     pub fn rmp100(seed: u64) -> Self {
         match Self::new(SimConfig::default(), seed) {
             Ok(s) => s,
