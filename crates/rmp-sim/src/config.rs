@@ -134,6 +134,10 @@ pub struct SimConfig {
     pub frame_spacing_s: f64,
     /// Whole status cycles by which the reported values lag the truth (default 0).
     pub sensor_delay_cycles: u32,
+    /// For this long after power-up the status frames carry random payloads, s (default 0;
+    /// PROTOCOL.md: "on start-up the CU emits noise for a short while" — drivers must discard
+    /// early frames). Same as the fault `corrupt:payload@0+T`.
+    pub startup_noise_s: f64,
     /// Value of 0x400 slot 0 (drivers disagree on its meaning; Orca reads a firmware build id).
     pub build_id: u16,
     /// Physical parameters (default: the RMP-100 of table 4.2).
@@ -165,6 +169,7 @@ impl Default for SimConfig {
             status_period_s: 0.01,
             frame_spacing_s: 0.0,
             sensor_delay_cycles: 0,
+            startup_noise_s: 0.0,
             build_id: 0x0100,
             robot: Parameters::rmp100(),
             input_map: InputMap::BodyReaction,
@@ -301,6 +306,13 @@ impl SimConfig {
     /// The parsed fault plan of `faults`.
     pub fn fault_plan(&self) -> Result<FaultPlan, ConfigError> {
         let mut plan = FaultPlan::new();
+        if self.startup_noise_s > 0.0 {
+            plan.push(crate::fault::Fault {
+                kind: crate::fault::FaultKind::Corrupt(crate::fault::Corruption::Payload),
+                start_ns: 0,
+                duration_ns: Some((self.startup_noise_s * 1e9).round() as u64),
+            });
+        }
         for (entry, text) in self.faults.iter().enumerate() {
             let p: FaultPlan = text
                 .parse()
@@ -328,6 +340,13 @@ impl SimConfig {
                 field: "frame_spacing_s",
                 value: self.frame_spacing_s,
                 reason: "nine frames must fit in one status period",
+            });
+        }
+        if !(self.startup_noise_s.is_finite() && (0.0..=60.0).contains(&self.startup_noise_s)) {
+            return Err(ConfigError::Invalid {
+                field: "startup_noise_s",
+                value: self.startup_noise_s,
+                reason: "must be within 0..=60 s",
             });
         }
         if self.sensor_delay_cycles > 1000 {

@@ -206,3 +206,26 @@ fn spaced_frames_and_bus_errors_leave_in_time_order() {
     // 200 ms (its others leave after 200 ms), plus the two error items.
     assert_eq!(n, 9 * (20 - 5) + 1 + 2);
 }
+
+#[test]
+fn startup_noise_then_clean_sets() {
+    let mut config = SimConfig::default();
+    config.startup_noise_s = 0.1;
+    let mut h = Host::new(config, 4);
+    let stop = h.command(0.0, 0.0);
+    let cycles = h.run(30, &[stop]);
+    // Random payloads: ids and DLCs intact, contents garbage (some fail to decode, e.g. 0x680
+    // never does, so count differing payloads instead).
+    let clean = &cycles[20];
+    assert!(cycles[..9].iter().all(|c| c.ids() == clean.ids()));
+    assert!(
+        cycles[..9]
+            .iter()
+            .any(|c| c.frames[1].payload() != clean.frames[1].payload())
+    );
+    assert!(
+        cycles[10..]
+            .iter()
+            .all(|c| c.frames[0].payload()[0..2] == [0x01, 0x00])
+    );
+}
