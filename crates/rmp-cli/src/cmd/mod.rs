@@ -4,6 +4,7 @@ pub mod config;
 pub mod decode;
 pub mod encode;
 pub mod model;
+pub mod model_lqr;
 pub mod run;
 pub mod sim;
 

@@ -33,6 +33,8 @@ pub enum ModelCommand {
     Linearize(LinearizeArgs),
     /// Open-loop eigenvalues of the upright linearisation (the unstable one is √a2).
     Eigen(EigenArgs),
+    /// LQR gain K (τ = −K z) for diagonal Q, R: continuous (CARE), or discrete (DARE) with --dt.
+    Lqr(crate::cmd::model_lqr::LqrArgs),
 }
 
 /// Options every `rmp model` subcommand shares.
@@ -112,6 +114,9 @@ pub enum ModelError {
     /// Writing to stdout failed.
     #[error("writing to stdout: {0}")]
     Write(#[from] std::io::Error),
+    /// `rmp model lqr`: bad weights or no stabilising Riccati solution.
+    #[error(transparent)]
+    Lqr(#[from] crate::cmd::model_lqr::LqrError),
 }
 
 impl ModelOptions {
@@ -257,6 +262,9 @@ pub fn run(args: Args) -> Result<ExitCode, ModelError> {
                     write_matrix::<2>(&mut out, &format!("Bd (dt = {dt} s)"), &d.bd, &INPUT_NAMES)?;
                 }
             }
+        }
+        ModelCommand::Lqr(a) => {
+            crate::cmd::model_lqr::run(a, &mut out)?;
         }
         ModelCommand::Eigen(a) => {
             let model = a.model.dynamics()?;
