@@ -27,6 +27,10 @@ enum Command {
     Sim(cmd::sim::Args),
     /// The dynamic model: linearisation about upright rest, eigenvalues.
     Model(cmd::model::Args),
+    /// Read a run log back: `summary`, `export --csv`.
+    Log(cmd::log::Args),
+    /// Plot a run log: path, control actions, pose, pitch (PNG or SVG).
+    Plot(cmd::plot::Args),
 }
 
 fn main() -> ExitCode {
@@ -38,6 +42,8 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd::run::run(*args).map_err(Into::into),
         Command::Sim(args) => cmd::sim::run(args).map_err(Into::into),
         Command::Model(args) => cmd::model::run(args).map_err(Into::into),
+        Command::Log(args) => cmd::log::run(args).map_err(Into::into),
+        Command::Plot(args) => cmd::plot::run(args).map_err(Into::into),
     };
     result.unwrap_or_else(|e| {
         eprintln!("rmp: error: {e}");

@@ -3,7 +3,9 @@
 pub mod config;
 pub mod decode;
 pub mod encode;
+pub mod log;
 pub mod model;
+pub mod plot;
 pub mod model_lqr;
 pub mod run;
 pub mod sim;

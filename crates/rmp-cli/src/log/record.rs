@@ -247,7 +247,7 @@ pub struct CommandRecord {
 }
 
 /// Maximum number of controller signals one [`SignalList`] holds.
-pub const SIGNAL_CAPACITY: usize = 24;
+pub const SIGNAL_CAPACITY: usize = 16;
 
 /// A fixed-capacity list of named controller signals (reference, errors, internal states).
 ///
@@ -625,7 +625,8 @@ mod tests {
     #[test]
     fn records_are_small() {
         // The queue holds records by value; keep them well under a cache-friendly bound.
-        assert!(core::mem::size_of::<LogRecord>() <= 640);
+        let size = core::mem::size_of::<LogRecord>();
+        assert!(size <= 448, "LogRecord is {size} bytes");
     }
 
     #[test]

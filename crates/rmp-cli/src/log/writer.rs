@@ -267,7 +267,7 @@ struct Encoder {
     writer: Option<McapWriter>,
     sync_file: Option<File>,
     channels: Channels,
-    sequences: BTreeMap<u16, u32>,
+    sequences: Vec<u32>,
     buf: Vec<u8>,
     scratch: Vec<u8>,
     text: String,
@@ -390,6 +390,8 @@ impl Encoder {
             .chunk_size(Some(options.chunk_size))
             // Compress in the writer thread itself: no extra threads competing with the loop.
             .compression_threads(0)
+            // zstd level 1: about twice the speed of the default level 3 for ~10 % more bytes.
+            .compression_level(1)
             .library(format!("rmp {}", super::meta::RMP_VERSION))
             .create(out)
             .map_err(|source| LogError::Mcap {
@@ -401,7 +403,7 @@ impl Encoder {
             writer: Some(writer),
             sync_file,
             channels: Channels::default(),
-            sequences: BTreeMap::new(),
+            sequences: Vec::new(),
             buf: Vec::with_capacity(4096),
             scratch: Vec::with_capacity(4096),
             text: String::with_capacity(256),
@@ -455,7 +457,11 @@ impl Encoder {
 
     /// Writes `self.buf` as one message on `channel`.
     fn emit(&mut self, channel: u16, t_ns: u64) -> Result<(), LogError> {
-        let seq = self.sequences.entry(channel).or_insert(0);
+        let i = usize::from(channel);
+        if self.sequences.len() <= i {
+            self.sequences.resize(i + 1, 0);
+        }
+        let seq = &mut self.sequences[i];
         *seq = seq.wrapping_add(1);
         let header = MessageHeader {
             channel_id: channel,

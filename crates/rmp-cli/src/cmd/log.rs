@@ -1,0 +1,101 @@
+//! `rmp log summary|export`: read a run log back.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use crate::log::export::{cycle_table, write_csv};
+use crate::log::summary::LogSummary;
+use crate::log::{LogError, read_log};
+
+/// Arguments of `rmp log`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// What to do with the log.
+    #[command(subcommand)]
+    pub command: LogCommand,
+}
+
+/// `rmp log` subcommands.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum LogCommand {
+    /// Cycles, duration, period/jitter/compute time (median, p99, max), overruns, dropped log
+    /// records, faults and channel counts. Reads logs cut short (kill -9) up to their last flush.
+    Summary {
+        /// The MCAP log.
+        log: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// One row per cycle: pose, pitch, velocities, the command sent, the reference and (in
+    /// simulation) the ground truth, joined by cycle index.
+    Export {
+        /// The MCAP log.
+        log: PathBuf,
+        /// Write CSV (the only format so far; required so others can be added).
+        #[arg(long, required = true)]
+        csv: bool,
+        /// Output file (default: standard output).
+        #[arg(short, long, value_name = "FILE")]
+        output: Option<PathBuf>,
+    },
+}
+
+/// Runs `rmp log`.
+pub fn run(args: Args) -> Result<ExitCode, LogError> {
+    match args.command {
+        LogCommand::Summary { log, json } => {
+            let data = read_log(&log)?;
+            let summary = LogSummary::of(&data);
+            let mut out = std::io::stdout().lock();
+            let io = |source| LogError::Io {
+                path: PathBuf::from("<stdout>"),
+                source,
+            };
+            if json {
+                let text = serde_json::to_string_pretty(&summary).map_err(|e| LogError::Io {
+                    path: PathBuf::from("<stdout>"),
+                    source: std::io::Error::other(e),
+                })?;
+                writeln!(out, "{text}").map_err(io)?;
+            } else {
+                write!(out, "{summary}").map_err(io)?;
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        LogCommand::Export {
+            log,
+            csv: _,
+            output,
+        } => {
+            let data = read_log(&log)?;
+            if let Some(reason) = &data.stop_reason {
+                eprintln!(
+                    "rmp: warning: {}: log cut short ({reason}); exporting what was written",
+                    log.display()
+                );
+            }
+            let table = cycle_table(&data);
+            match output {
+                Some(path) => {
+                    let io = |source| LogError::Io {
+                        path: path.clone(),
+                        source,
+                    };
+                    let file = File::create(&path).map_err(io)?;
+                    write_csv(&table, BufWriter::new(file)).map_err(io)?;
+                }
+                None => {
+                    let stdout = std::io::stdout().lock();
+                    write_csv(&table, BufWriter::new(stdout)).map_err(|source| LogError::Io {
+                        path: PathBuf::from("<stdout>"),
+                        source,
+                    })?;
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
