@@ -143,7 +143,14 @@ fn oriolo_regulator_singularity_guard_bounds_yaw_rate() {
 
 #[test]
 fn tanner_regulator_reaches_the_origin_slowly() {
-    let mut ctrl = TannerRegulator::new(TannerRegulatorConfig::default()).unwrap();
+    let mut ctrl = TannerRegulator::new(TannerRegulatorConfig {
+        heading_alignment: HeadingAlignmentConfig {
+            enabled: false,
+            ..Default::default()
+        },
+        ..Default::default()
+    })
+    .unwrap();
     let run = simulate(&mut ctrl, Pose::new(-1.0, 1.0, 0.0), 150.0);
     let d = |t: f64| {
         let p = at(&run, t);
@@ -165,6 +172,29 @@ fn tanner_regulator_reaches_the_origin_slowly() {
 }
 
 #[test]
+fn tanner_regulator_with_alignment_reaches_the_posture() {
+    for start in [
+        Pose::new(-1.0, 1.0, 0.0),
+        Pose::new(1.5, 0.5, 2.0),
+        Pose::new(-0.5, -2.0, -1.0),
+    ] {
+        let mut ctrl = TannerRegulator::new(TannerRegulatorConfig::default()).unwrap();
+        let run = simulate(&mut ctrl, start, 100.0);
+        let end = run.poses.last().unwrap().1;
+        let d = end.x_m.hypot(end.y_m);
+        println!(
+            "tanner+align from {start:?}: |p| = {d:.2e} m, θ = {:.2e} rad",
+            wrapped(end.theta_rad)
+        );
+        assert!(
+            d < 0.02 && wrapped(end.theta_rad).abs() < 0.01,
+            "from {start:?}"
+        );
+        assert_eq!(ctrl.phase(), RegulatorPhase::Hold);
+    }
+}
+
+#[test]
 fn tanner_lyapunov_function_decreases() {
     // V = λ·½r² + ½ṽ² + ½ω̃². The backstepping makes W = ½ṽ² + ½ω̃² decay (V̇ = λV̇_k − K_v ṽ² −
     // K_ω ω̃²). Checked wherever the continuous-time argument applies to the 100 Hz loop: between
@@ -178,6 +208,10 @@ fn tanner_lyapunov_function_decreases() {
         ] {
             let cfg = TannerRegulatorConfig {
                 coupling,
+                heading_alignment: HeadingAlignmentConfig {
+                    enabled: false,
+                    ..Default::default()
+                },
                 ..Default::default()
             };
             let mut ctrl = TannerRegulator::new(cfg).unwrap();

@@ -33,7 +33,12 @@ pub struct LqrArgs {
     )]
     pub q: Vec<f64>,
     /// diag(R): two weights in input order [tau_left, tau_right].
-    #[arg(long, value_delimiter = ',', default_value = "1,1", allow_negative_numbers = true)]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "1,1",
+        allow_negative_numbers = true
+    )]
     pub r: Vec<f64>,
     /// Design a discrete LQR (DARE) for this sample period, s; default: continuous (CARE).
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
@@ -113,10 +118,16 @@ pub fn lqr_report(args: &LqrArgs) -> Result<LqrReport, ModelError> {
     let q = DMatrix::from_diagonal(&DVector::from_column_slice(&args.q));
     let r = DMatrix::from_diagonal(&DVector::from_column_slice(&args.r));
     let (sol, design) = match args.dt {
-        None => (solve_care(&a, &b, &q, &r).map_err(LqrError::from)?, "continuous"),
+        None => (
+            solve_care(&a, &b, &q, &r).map_err(LqrError::from)?,
+            "continuous",
+        ),
         Some(dt) if dt.is_finite() && dt > 0.0 => {
             let (ad, bd) = zoh(&a, &b, dt);
-            (solve_dare(&ad, &bd, &q, &r).map_err(LqrError::from)?, "discrete")
+            (
+                solve_dare(&ad, &bd, &q, &r).map_err(LqrError::from)?,
+                "discrete",
+            )
         }
         Some(dt) => return Err(LqrError::Dt(dt).into()),
     };
@@ -193,23 +204,47 @@ mod tests {
         let k00 = k[0][0].as_f64().expect("number");
         let k01 = k[0][1].as_f64().expect("number");
         let k11 = k[1][1].as_f64().expect("number");
-        assert!((k00 + 7.0711).abs() < 1e-3 && (k01 + 7.0711).abs() < 1e-3 && (k11 - 7.0711).abs() < 1e-3);
+        assert!(
+            (k00 + 7.0711).abs() < 1e-3
+                && (k01 + 7.0711).abs() < 1e-3
+                && (k11 - 7.0711).abs() < 1e-3
+        );
         assert!(v["relative_residual"].as_f64().expect("residual") < 1e-8);
     }
 
     #[test]
     fn discrete_design_and_errors() {
-        let r = lqr_report(&args(&[100.0; 6], &[1.0; 2], Some(0.01), InputMapArg::BodyReaction))
-            .expect("discrete");
+        let r = lqr_report(&args(
+            &[100.0; 6],
+            &[1.0; 2],
+            Some(0.01),
+            InputMapArg::BodyReaction,
+        ))
+        .expect("discrete");
         assert_eq!(r.design, "discrete");
-        let e = lqr_report(&args(&[100.0; 5], &[1.0; 2], None, InputMapArg::BodyReaction))
-            .expect_err("short q");
+        let e = lqr_report(&args(
+            &[100.0; 5],
+            &[1.0; 2],
+            None,
+            InputMapArg::BodyReaction,
+        ))
+        .expect_err("short q");
         assert!(e.to_string().contains("--q"), "{e}");
-        let e = lqr_report(&args(&[100.0; 6], &[1.0, 0.0], None, InputMapArg::BodyReaction))
-            .expect_err("zero r");
+        let e = lqr_report(&args(
+            &[100.0; 6],
+            &[1.0, 0.0],
+            None,
+            InputMapArg::BodyReaction,
+        ))
+        .expect_err("zero r");
         assert!(e.to_string().contains("--r[1]"), "{e}");
-        let e = lqr_report(&args(&[100.0; 6], &[1.0; 2], Some(-1.0), InputMapArg::BodyReaction))
-            .expect_err("bad dt");
+        let e = lqr_report(&args(
+            &[100.0; 6],
+            &[1.0; 2],
+            Some(-1.0),
+            InputMapArg::BodyReaction,
+        ))
+        .expect_err("bad dt");
         assert!(e.to_string().contains("--dt"), "{e}");
     }
 }

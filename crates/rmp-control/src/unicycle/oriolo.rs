@@ -89,7 +89,8 @@ impl Default for HeadingAlignmentConfig {
 }
 
 impl HeadingAlignmentConfig {
-    fn validate(&self) -> Result<(), ConfigError> {
+    /// Every tolerance and gain positive; the release distance above the position tolerance.
+    pub fn validate(&self) -> Result<(), ConfigError> {
         positive("position_tolerance_m", self.position_tolerance_m)?;
         positive("speed_tolerance_m_s", self.speed_tolerance_m_s)?;
         positive("heading_gain_1_s", self.heading_gain_1_s)?;
@@ -216,14 +217,16 @@ pub enum RegulatorPhase {
 }
 
 impl RegulatorPhase {
-    fn name(self) -> &'static str {
+    /// Kebab-case name (as in [`ControllerEvent::PhaseChange`]).
+    pub fn name(self) -> &'static str {
         match self {
             Self::Approach => "approach",
             Self::Align => "align",
             Self::Hold => "hold",
         }
     }
-    fn code(self) -> f64 {
+    /// Numeric code for the `phase` signal: 0 approach, 1 align, 2 hold.
+    pub fn code(self) -> f64 {
         match self {
             Self::Approach => 0.0,
             Self::Align => 1.0,

@@ -53,16 +53,26 @@
 //! origin) v_d and ω_d jump; V jumps with them (the nonsmooth case Tanner and Kyriakopoulos
 //! treat with generalised gradients) and decreases again between switches. The jumps are
 //! exposed in the signal `switches`. λ (default 0.02 1/s²) adds a mild pull towards the goal;
-//! λ = 0 tracks the kinematic law exactly.
+//! λ = 0 tracks the kinematic law exactly (and reproduces the slow approach of the thesis).
+//!
+//! # Final heading alignment (an addition to the thesis)
+//! Near the goal the field direction θ_f = 2·atan2(y, x) turns faster than the robot can follow
+//! (θ̇_f ∝ v/r) and v_d ∝ r² vanishes, so the law leaves the final heading to chance: in the
+//! simulator with the balance loop's disturbances it ends anywhere. As for the Oriolo regulator
+//! ([`crate::unicycle::oriolo`]) a last phase (`heading_alignment`, on by default, 2 cm) stops
+//! and turns on the spot to the goal heading, and hands back to the law if the position
+//! drifts beyond `release_distance_m`.
 
 use rmp_model::Pose;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, finite, non_negative, positive};
+use crate::controller::ControllerEvent;
 use crate::controller::{ControlFault, Controller, Signal, check_observation};
 use crate::observation::{Observation, VelocityCommand};
 use crate::safety::CommandLimits;
 use crate::unicycle::in_goal_frame;
+use crate::unicycle::oriolo::{HeadingAlignmentConfig, RegulatorPhase};
 
 /// Configuration of [`TannerRegulator`]; defaults are the thesis' gains (§6.1.2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -82,6 +92,8 @@ pub struct TannerRegulatorConfig {
     pub sign_smoothing_m: f64,
     /// Goal posture (thesis: the origin).
     pub goal: Pose,
+    /// Final heading alignment (see the module docs); default on, 2 cm position tolerance.
+    pub heading_alignment: HeadingAlignmentConfig,
     /// Command limits (the integrators are kept within them).
     pub limits: CommandLimits,
 }
@@ -96,6 +108,10 @@ impl Default for TannerRegulatorConfig {
             coupling: 0.02,
             sign_smoothing_m: 1.0,
             goal: Pose::ORIGIN,
+            heading_alignment: HeadingAlignmentConfig {
+                position_tolerance_m: 0.02,
+                ..HeadingAlignmentConfig::default()
+            },
             limits: CommandLimits::RMP100,
         }
     }
@@ -113,6 +129,9 @@ impl TannerRegulatorConfig {
         finite("goal.x_m", self.goal.x_m)?;
         finite("goal.y_m", self.goal.y_m)?;
         finite("goal.theta_rad", self.goal.theta_rad)?;
+        self.heading_alignment
+            .validate()
+            .map_err(|e| e.within("heading_alignment"))?;
         self.limits.validate().map_err(|e| e.within("limits"))
     }
 }
@@ -197,7 +216,9 @@ pub struct TannerRegulator {
     last_time_s: Option<f64>,
     last_heading_error: f64,
     switches: u64,
-    signals: [Signal; 11],
+    phase: RegulatorPhase,
+    event: Option<ControllerEvent>,
+    signals: [Signal; 12],
 }
 
 impl TannerRegulator {
@@ -213,6 +234,8 @@ impl TannerRegulator {
             last_time_s: None,
             last_heading_error: 0.0,
             switches: 0,
+            phase: RegulatorPhase::Approach,
+            event: None,
             signals: [
                 ("v_d_m_s", 0.0),
                 ("omega_d_rad_s", 0.0),
@@ -225,6 +248,7 @@ impl TannerRegulator {
                 ("distance_m", 0.0),
                 ("switches", 0.0),
                 ("p_dot_h_m", 0.0),
+                ("phase", 0.0),
             ],
         })
     }
@@ -232,6 +256,21 @@ impl TannerRegulator {
     /// The configuration in use.
     pub fn config(&self) -> &TannerRegulatorConfig {
         &self.cfg
+    }
+
+    /// The current phase (approach under the law, heading alignment, hold).
+    pub fn phase(&self) -> RegulatorPhase {
+        self.phase
+    }
+
+    fn set_phase(&mut self, phase: RegulatorPhase, time_s: f64) {
+        if phase != self.phase {
+            self.phase = phase;
+            self.event = Some(ControllerEvent::PhaseChange {
+                time_s,
+                phase: phase.name(),
+            });
+        }
     }
 
     /// How many times the kinematic law switched branch (e_θ jumped by π) so far.
@@ -265,6 +304,49 @@ impl Controller for TannerRegulator {
         self.last_time_s = Some(obs.time_s);
 
         let (x, y, th) = in_goal_frame(&obs.pose, &self.cfg.goal);
+        self.event = None;
+        let align = self.cfg.heading_alignment;
+        if align.enabled {
+            let dist = x.hypot(y);
+            match self.phase {
+                RegulatorPhase::Approach => {
+                    if dist <= align.position_tolerance_m
+                        && self.v_c.abs() <= align.speed_tolerance_m_s
+                    {
+                        self.set_phase(RegulatorPhase::Align, obs.time_s);
+                    }
+                }
+                RegulatorPhase::Align | RegulatorPhase::Hold => {
+                    if dist > align.release_distance_m {
+                        self.set_phase(RegulatorPhase::Approach, obs.time_s);
+                    } else if th.abs() < align.heading_tolerance_rad {
+                        self.set_phase(RegulatorPhase::Hold, obs.time_s);
+                    } else if th.abs() > 2.0 * align.heading_tolerance_rad {
+                        self.set_phase(RegulatorPhase::Align, obs.time_s);
+                    }
+                }
+            }
+            if self.phase != RegulatorPhase::Approach {
+                // Stop, then turn on the spot to the goal heading; the integrators restart
+                // from this command if the law takes over again.
+                self.v_c = 0.0;
+                self.omega_c = if self.phase == RegulatorPhase::Align {
+                    (-align.heading_gain_1_s * th).clamp(-lim.max_omega_rad_s, lim.max_omega_rad_s)
+                } else {
+                    0.0
+                };
+                self.w1 = 0.0;
+                self.w2 = 0.0;
+                for (s, v) in self.signals.iter_mut().zip([0.0; 12]) {
+                    s.1 = v;
+                }
+                self.signals[6].1 = th;
+                self.signals[8].1 = x.hypot(y);
+                self.signals[9].1 = self.switches as f64;
+                self.signals[11].1 = self.phase.code();
+                return Ok(VelocityCommand::new(self.v_c, self.omega_c));
+            }
+        }
         let law = self.cfg.law(x, y, th, self.v_c, self.omega_c);
         let ev = self.v_c - law.v_d;
         let ew = self.omega_c - law.omega_d;
@@ -294,6 +376,7 @@ impl Controller for TannerRegulator {
             x.hypot(y),
             self.switches as f64,
             law.p_dot_h_m,
+            self.phase.code(),
         ];
         for (s, v) in self.signals.iter_mut().zip(vals) {
             s.1 = v;
@@ -309,9 +392,15 @@ impl Controller for TannerRegulator {
         self.last_time_s = None;
         self.switches = 0;
         self.last_heading_error = 0.0;
+        self.phase = RegulatorPhase::Approach;
+        self.event = None;
     }
 
     fn signals(&self) -> &[Signal] {
         &self.signals
+    }
+
+    fn take_event(&mut self) -> Option<ControllerEvent> {
+        self.event.take()
     }
 }
