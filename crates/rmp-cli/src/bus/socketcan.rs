@@ -85,9 +85,7 @@ impl SocketCanBus {
         let frame = socketcan::CanErrorFrame::new_error(class, data).map_err(|e| {
             SendError::Io(io::Error::new(io::ErrorKind::InvalidInput, e.to_string()))
         })?;
-        self.socket
-            .write_frame(&frame)
-            .map_err(classify_send_error)
+        self.socket.write_frame(&frame).map_err(classify_send_error)
     }
 
     /// Waits until a frame is readable or `timeout` passed (`ppoll`). Returns `true` when

@@ -197,7 +197,10 @@ fn arg_err(option: &'static str, message: impl Into<String>) -> RunError {
 pub fn parse_x0(s: &str) -> Result<[f64; 4], RunError> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if !(3..=4).contains(&parts.len()) {
-        return Err(arg_err("--x0", format!("expected x,y,theta[,pitch], got '{s}'")));
+        return Err(arg_err(
+            "--x0",
+            format!("expected x,y,theta[,pitch], got '{s}'"),
+        ));
     }
     let mut out = [0.0; 4];
     for (i, p) in parts.iter().enumerate() {
@@ -216,8 +219,8 @@ pub fn parse_trajectory(spec: &str) -> Result<toml::Table, RunError> {
     if path.extension().is_some_and(|e| e == "toml") || path.is_file() {
         let text = std::fs::read_to_string(path)
             .map_err(|e| arg_err("--trajectory", format!("cannot read {spec}: {e}")))?;
-        let t: toml::Table = toml::from_str(&text)
-            .map_err(|e| arg_err("--trajectory", format!("{spec}: {e}")))?;
+        let t: toml::Table =
+            toml::from_str(&text).map_err(|e| arg_err("--trajectory", format!("{spec}: {e}")))?;
         return Ok(match t.get("trajectory").and_then(|v| v.as_table()) {
             Some(inner) => inner.clone(),
             None => t,
@@ -365,10 +368,8 @@ fn metadata(cfg: &Config, opts: &RunOptions, clock: &str) -> RunMetadata {
         .duration_since(std::time::UNIX_EPOCH)
         .ok()
         .map(|d| d.as_nanos() as u64);
-    m.extra.insert(
-        "period_s".into(),
-        cfg.executor.period_s.to_string(),
-    );
+    m.extra
+        .insert("period_s".into(), cfg.executor.period_s.to_string());
     m
 }
 
@@ -386,7 +387,8 @@ pub fn build_control(cfg: &Config) -> Result<(ControlPath, Supervisor), RunError
 
 /// Builds the in-process simulator of `cfg`.
 pub fn build_sim(cfg: &Config) -> Result<rmp_sim::Simulator, RunError> {
-    rmp_sim::Simulator::new(cfg.sim_config(), cfg.run.seed).map_err(|e| RunError::Sim(e.to_string()))
+    rmp_sim::Simulator::new(cfg.sim_config(), cfg.run.seed)
+        .map_err(|e| RunError::Sim(e.to_string()))
 }
 
 struct Progress {
@@ -671,7 +673,11 @@ impl RunOutcome {
             )),
             None => o.push_str("  faults: no safe stop\n"),
         }
-        if c.assembly_events + c.error_frames + c.foreign_frames + c.tx_queue_full + c.bus_failures
+        if c.assembly_events
+            + c.error_frames
+            + c.foreign_frames
+            + c.tx_queue_full
+            + c.bus_failures
             + c.control_faults
             > 0
         {

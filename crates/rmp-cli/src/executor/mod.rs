@@ -387,6 +387,11 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         &self.stats
     }
 
+    /// Ends the executor, giving back its bus and clock.
+    pub fn into_parts(self) -> (B, C) {
+        (self.bus, self.clock)
+    }
+
     /// Takes the log sender out (dropping it tells the writer to finish).
     pub fn take_log(&mut self) -> Option<LogSender> {
         self.log.take()

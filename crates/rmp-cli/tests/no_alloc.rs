@@ -1,0 +1,162 @@
+//! The control path allocates nothing after start-up: a counting global allocator counts every
+//! allocation made on the control thread while the executor runs armed cycles (status
+//! assembly, estimator, controller, safety filter, supervisor, encoding, the log's
+//! `try_send`/`send_or_wait` into a real MCAP writer). Only the simulator's own calls (the
+//! other side of the bus, not the control path) are excluded.
+
+mod executor_common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use executor_common::*;
+use rmp_can::RawFrame;
+use rmp_cli::bus::{Bus, BusEvent, RecvError, SendError, Truth};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn counting() -> bool {
+    COUNTING.try_with(Cell::get).unwrap_or(false)
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if counting() {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: as above.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if counting() {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: as above.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Pauses counting around the simulator's calls; counts on the control thread from `from_s`
+/// to `to_s`.
+struct Uncounted<B: Bus> {
+    inner: B,
+    from_s: f64,
+    to_s: f64,
+    armed: bool,
+}
+
+impl<B: Bus> Uncounted<B> {
+    fn pause<T>(&mut self, f: impl FnOnce(&mut B) -> T) -> T {
+        let was = counting();
+        COUNTING.with(|c| c.set(false));
+        let r = f(&mut self.inner);
+        COUNTING.with(|c| c.set(was));
+        r
+    }
+}
+
+impl<B: Bus> Bus for Uncounted<B> {
+    fn describe(&self) -> &str {
+        "uncounted"
+    }
+    fn sync(&mut self, t_s: f64) {
+        self.armed = t_s >= self.from_s && t_s < self.to_s;
+        COUNTING.with(|c| c.set(false));
+        self.inner.sync(t_s);
+        COUNTING.with(|c| c.set(self.armed));
+    }
+    fn try_recv(&mut self) -> Result<Option<BusEvent>, RecvError> {
+        self.pause(|b| b.try_recv())
+    }
+    fn try_send(&mut self, frame: &RawFrame) -> Result<(), SendError> {
+        self.pause(|b| b.try_send(frame))
+    }
+    fn truth(&self) -> Option<Truth> {
+        self.inner.truth()
+    }
+}
+
+fn allocations_in_armed_cycles(controller: &str, mode: rmp_cli::supervisor::DriveMode) -> u64 {
+    let mut cfg = config(6.0);
+    cfg.run.controller = controller.to_string();
+    cfg.run.mode = mode;
+    let dir = std::env::temp_dir().join(format!("rmp-noalloc-{}-{controller}", std::process::id()));
+    let path = dir.join("run.mcap");
+    let (sender, handle) =
+        rmp_cli::log::LogWriter::create(&path, rmp_cli::log::LogOptions::new()).expect("log");
+    let rig = sim_rig(&cfg);
+    let bus = Uncounted {
+        inner: rig,
+        from_s: 1.0,
+        to_s: 5.0,
+        armed: false,
+    };
+    let (control, supervisor) = rmp_cli::cmd::run::build_control(&cfg).expect("control");
+    let signals = rmp_cli::executor::RunSignals::new();
+    let mut exec = rmp_cli::executor::Executor::new(
+        bus,
+        rmp_cli::clock::VirtualClock::new(),
+        cfg.platform().unwrap(),
+        control,
+        supervisor,
+        Some(sender),
+        cfg.executor.clone(),
+        signals,
+    );
+    ALLOCATIONS.store(0, Ordering::SeqCst);
+    let report = exec.run(Some(cfg.run.duration_s));
+    COUNTING.with(|c| c.set(false));
+    let n = ALLOCATIONS.load(Ordering::SeqCst);
+    assert!(
+        report.armed_at_s.is_some_and(|t| t < 1.0),
+        "{:?}",
+        report.armed_at_s
+    );
+    assert!(
+        report.first_safe_stop.is_none(),
+        "{:?}",
+        report.first_safe_stop
+    );
+    assert!(report.counters.rx_frames > 3000);
+    drop(exec.take_log());
+    let stats = handle.finish().expect("log finished");
+    assert!(stats.written > 10_000, "{stats:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+    n
+}
+
+#[test]
+fn armed_cycles_allocate_nothing() {
+    use rmp_cli::supervisor::DriveMode;
+    // the counter sees allocations on this thread (negative control)
+    ALLOCATIONS.store(0, Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
+    let v = std::hint::black_box(vec![1u8; 64]);
+    COUNTING.with(|c| c.set(false));
+    drop(v);
+    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 1);
+    // counting runs in one test so the global counter is not shared between threads' tests
+    for (name, mode) in [
+        ("oriolo-tracker", DriveMode::Balance),
+        ("oriolo-regulator", DriveMode::Balance),
+        ("tanner-regulator", DriveMode::Balance),
+        ("lqr-regulator", DriveMode::Tractor),
+    ] {
+        let n = allocations_in_armed_cycles(name, mode);
+        assert_eq!(n, 0, "{name}: {n} allocations in 400 armed cycles");
+    }
+}
