@@ -31,6 +31,11 @@ enum Command {
     Log(cmd::log::Args),
     /// Plot a run log: path, control actions, pose, pitch (PNG or SVG).
     Plot(cmd::plot::Args),
+    /// Re-run the logged controller on the logged status stream; exit 1 unless every command
+    /// is bit-identical.
+    Replay(cmd::replay::Args),
+    /// A live decoded view of a CAN bus for bring-up (listens only).
+    Monitor(cmd::monitor::Args),
 }
 
 fn main() -> ExitCode {
@@ -44,6 +49,8 @@ fn main() -> ExitCode {
         Command::Model(args) => cmd::model::run(args).map_err(Into::into),
         Command::Log(args) => cmd::log::run(args).map_err(Into::into),
         Command::Plot(args) => cmd::plot::run(args).map_err(Into::into),
+        Command::Replay(args) => cmd::replay::run(args).map_err(Into::into),
+        Command::Monitor(args) => cmd::monitor::run(args).map_err(Into::into),
     };
     result.unwrap_or_else(|e| {
         eprintln!("rmp: error: {e}");

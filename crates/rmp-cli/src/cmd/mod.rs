@@ -5,8 +5,10 @@ pub mod decode;
 pub mod encode;
 pub mod log;
 pub mod model;
-pub mod plot;
 pub mod model_lqr;
+pub mod monitor;
+pub mod plot;
+pub mod replay;
 pub mod run;
 pub mod sim;
 
