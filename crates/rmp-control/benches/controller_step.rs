@@ -9,8 +9,36 @@ use rmp_control::factory::{CONTROLLER_NAMES, build};
 use rmp_control::observation::Observation;
 use rmp_model::{Parameters, Pose};
 
+/// 10 s of tractor-mode observations of the nonlinear model balanced by the LQR from the thesis'
+/// start (α = 2°, θ = 1°) with a shove at 5 s: realistic inputs for the tractor controllers.
+fn tractor_observations(params: &Parameters) -> Vec<Observation> {
+    use rmp_control::controller::Controller;
+    let plant = rmp_model::Dynamics::rmp100();
+    let mut lqr = rmp_control::tractor::lqr::LqrRegulator::new(Default::default(), params)
+        .expect("default LQR");
+    let mut z = rmp_model::State::from_column_slice(&[0.0, 0.0174, 0.0349, 0.0, 0.0, 0.0]);
+    let mut out = Vec::with_capacity(1000);
+    for k in 0..1000 {
+        if k == 500 {
+            z[5] += 0.5;
+        }
+        let mut obs = Observation::at_rest(k as f64 * 0.01, Pose::new(0.0, 0.0, z[1]));
+        obs.forward_displacement_m = z[0];
+        obs.pitch_rad = z[2];
+        obs.forward_velocity_m_s = z[3];
+        obs.yaw_rate_rad_s = z[4];
+        obs.pitch_rate_rad_s = z[5];
+        let _ = lqr.step(&obs);
+        let tau = lqr.torque_nm();
+        z = plant.rk4_step(&z, &nalgebra::Vector2::new(tau[0], tau[1]), 0.01);
+        out.push(obs);
+    }
+    out
+}
+
 fn bench_steps(c: &mut Criterion) {
     let params = Parameters::rmp100();
+    let tractor = tractor_observations(&params);
     let mut group = c.benchmark_group("controller_step");
     for name in CONTROLLER_NAMES {
         let mut ctrl = build(name, None, &params).expect("default config builds");
@@ -19,6 +47,11 @@ fn bench_steps(c: &mut Criterion) {
             b.iter(|| {
                 k += 1;
                 let t = k as f64 * 0.01;
+                if name.starts_with("lqr") || *name == "mpc-balance" {
+                    let mut obs = tractor[(k as usize) % tractor.len()];
+                    obs.time_s = t;
+                    return black_box(ctrl.step(black_box(&obs)).ok());
+                }
                 // A slowly moving, slightly tilted robot: every branch of the laws stays live.
                 let mut obs =
                     Observation::at_rest(t, Pose::new(-1.0 + 1e-4 * (k % 10_000) as f64, 1.0, 0.1));

@@ -36,6 +36,7 @@ fn main() {
     let mut step_us = Vec::with_capacity(steps);
     let mut solver_us = Vec::with_capacity(steps);
     let mut max_pitch: f64 = 0.0;
+    let mut iterations = Vec::with_capacity(steps);
     let mut statuses = std::collections::BTreeMap::new();
     for k in 0..steps {
         let t = k as f64 * dt;
@@ -59,6 +60,7 @@ fn main() {
             std::process::exit(1);
         }
         solver_us.push(mpc.stats().last_solve_time_s * 1e6);
+        iterations.push(f64::from(mpc.stats().last_iterations));
         if let Some(rmp_control::ControllerEvent::MpcFallback { status, .. }) = mpc.take_event() {
             *statuses.entry(status).or_insert(0u64) += 1;
         }
@@ -71,6 +73,8 @@ fn main() {
     sorted.sort_by(f64::total_cmp);
     let mut solver_sorted = solver_us.clone();
     solver_sorted.sort_by(f64::total_cmp);
+    iterations.sort_by(f64::total_cmp);
+    let iterations_median = percentile(&iterations, 0.5);
     let report = serde_json::json!({
         "controller": "mpc-balance",
         "horizon": cfg.horizon,
@@ -87,6 +91,7 @@ fn main() {
             "median": percentile(&solver_sorted, 0.5),
             "p99": percentile(&solver_sorted, 0.99),
         },
+        "iterations_median": iterations_median,
         "fallbacks": stats.fallbacks,
         "fallback_statuses": statuses,
         "fallback_fraction": stats.fallbacks as f64 / steps as f64,

@@ -13,6 +13,26 @@
 //! controller from its kebab-case name and TOML config, and the Riccati solvers of
 //! [`riccati`].
 //!
+//! Tractor mode (the host balances the robot; torques become velocity commands by (7.1)–(7.2)):
+//! - [`tractor::lqr`]: LQR regulator, tracker and 7-state integral variant (§7.1).
+//! - [`mpc`]: constrained MPC on clarabel — `mpc-balance` (tractor) and `mpc-tracker`
+//!   (self-balance mode, unicycle linearised along the reference).
+//!
+//! ```
+//! use rmp_control::{factory, CommandLimits, Controller, Observation, SafetyFilter};
+//! use rmp_model::{Parameters, Pose};
+//!
+//! let params = Parameters::rmp100();
+//! let mut ctl = factory::build("oriolo-regulator", Some("epsilon0_m_s = 0.05"), &params)?;
+//! let mut filter = SafetyFilter::new(CommandLimits::RMP100)?;
+//! let obs = Observation::at_rest(0.0, Pose::new(-1.0, 1.0, 0.0));
+//! let cmd = ctl.step(&obs).expect("finite observation");
+//! let out = filter.apply(obs.time_s, cmd);
+//! assert_eq!(out.command.v_m_s, 0.05); // A2: x(0) < 0 → forward
+//! assert!(ctl.signals().iter().any(|(name, _)| *name == "epsilon_m_s"));
+//! # Ok::<(), rmp_control::ConfigError>(())
+//! ```
+//!
 //! ## Room
 //! This crate owns control laws, references, gain design and the safety filter. It is sans-IO:
 //! no clocks, files, sockets or threads (the MPC's solver time limit is handed in by the

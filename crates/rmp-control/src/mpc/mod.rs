@@ -78,6 +78,7 @@ pub(crate) fn mpc_settings(max_iter: u32, time_limit_s: f64) -> DefaultSettings<
         tol_gap_rel: 1e-6,
         tol_feas: 1e-6,
         tol_ktratio: 1e-5,
+        iterative_refinement_enable: false,
         ..DefaultSettings::default()
     }
 }
