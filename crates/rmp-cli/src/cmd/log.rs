@@ -43,8 +43,17 @@ pub enum LogCommand {
     },
 }
 
-/// Runs `rmp log`.
+/// Runs `rmp log`. A closed standard output (`rmp log export … | head`) ends quietly.
 pub fn run(args: Args) -> Result<ExitCode, LogError> {
+    match run_inner(args) {
+        Err(LogError::Io { source, .. }) if source.kind() == std::io::ErrorKind::BrokenPipe => {
+            Ok(ExitCode::SUCCESS)
+        }
+        other => other,
+    }
+}
+
+fn run_inner(args: Args) -> Result<ExitCode, LogError> {
     match args.command {
         LogCommand::Summary { log, json } => {
             let data = read_log(&log)?;
