@@ -206,7 +206,7 @@ fn trackers_lock_onto_the_circle_in_the_simulator() {
             }
             let rms = (sq / (tr.len() - from) as f64).sqrt();
             println!(
-                "sim {name} from {start:?}: after one period RMS {rms:.3} m, worst {worst:.3} m; {:?}",
+                "sim {name} from {start:?}: after one period RMS {rms:.2e} m, worst {worst:.2e} m; {:?}",
                 ctl.signals().last()
             );
             // Thesis experiment (figure 6.18): errors within ±0.2 m (x) and ±0.1 m (y).
