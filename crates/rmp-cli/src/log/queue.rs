@@ -87,7 +87,8 @@ impl LogSender {
         }
     }
 
-    /// Queues a record, waiting (yielding the thread) while the queue is full.
+    /// Queues a record, waiting (sleeping in 0.1 ms steps until a quarter of the queue is free)
+    /// while the queue is full.
     ///
     /// Only for virtual-time runs, where a complete log matters more than latency and there is
     /// no deadline to miss; the real-time loop uses [`LogSender::try_send`]. Gives up and counts
@@ -108,7 +109,12 @@ impl LogSender {
                 }
                 Err(rtrb::PushError::Full(back)) => {
                     record = back;
-                    std::thread::yield_now();
+                    // Sleep until a quarter of the queue is free (not a spin: on a 2-core
+                    // machine the writer needs the CPU more than this thread does).
+                    let want = (self.capacity() / 4).max(1);
+                    while self.producer.slots() < want && !self.producer.is_abandoned() {
+                        std::thread::sleep(std::time::Duration::from_micros(100));
+                    }
                 }
             }
         }
