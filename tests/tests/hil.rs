@@ -104,3 +104,816 @@ hil_test! {
         assert_eq!(f.raw_id() & 0x7FF, 0x125);
     }
 }
+
+// ---------------------------------------------------------------- the runtime against the sim
+
+use rmp_can::{ConfigCommand, ModeRequest};
+use rmp_cli::log::export::cycle_table;
+use rmp_cli::log::{CommandSource, LogData, read_log};
+use rmp_tests::hil::procs::Proc;
+use rmp_tests::hil::rig::{Rig, wait_for_motion};
+use rmp_tests::hil::trace::{self, Trace};
+
+/// The controller and reference of the thesis' self-balance experiment: the Oriolo tracker on
+/// the 1 m circle (period 15 s).
+const CIRCLE: [&str; 8] = [
+    "--mode",
+    "balance",
+    "--controller",
+    "oriolo-tracker",
+    "--trajectory",
+    "circle",
+    "--json",
+    "--spin-us",
+];
+const CIRCLE_PERIOD_S: f64 = 15.0;
+/// The runtime's period.
+const PERIOD_S: f64 = 0.01;
+
+/// `rmp run` arguments for the circle, with `--duration` when given, and SCHED_FIFO where
+/// permitted (root: the guest, or a root CI host).
+fn circle_args(duration_s: Option<f64>) -> Vec<String> {
+    let mut a: Vec<String> = CIRCLE.iter().map(|s| s.to_string()).collect();
+    a.push("200".into());
+    if let Some(d) = duration_s {
+        a.extend(["--duration".into(), format!("{d}")]);
+    }
+    a.extend(rt_args());
+    a
+}
+
+fn rt_args() -> Vec<String> {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } == 0 {
+        vec!["--rt-priority".into(), "80".into()]
+    } else {
+        Vec::new()
+    }
+}
+
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+/// The JSON summary `rmp run --json` printed.
+fn summary(run: &Proc) -> serde_json::Value {
+    let out = run.stdout();
+    let start = out
+        .find('{')
+        .unwrap_or_else(|| panic!("no JSON summary\n{}", run.output()));
+    serde_json::from_str(&out[start..])
+        .unwrap_or_else(|e| panic!("bad JSON summary: {e}\n{}", run.output()))
+}
+
+fn log_of(rig: &Rig) -> LogData {
+    read_log(rig.run_log())
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", rig.run_log().display()))
+}
+
+fn events<'a>(log: &'a LogData, kind: &str) -> Vec<&'a rmp_cli::log::EventEntry> {
+    log.events.iter().filter(|e| e.kind == kind).collect()
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+/// Starts the simulator and waits until its first status set is on the bus.
+fn start_sim(rig: &Rig, extra: &[&str]) -> Proc {
+    let mut sim = rig.sim(extra);
+    let sock = can::open(rig_bus(rig), false).expect("open");
+    let until = Instant::now() + Duration::from_secs(20);
+    while Instant::now() < until {
+        if let Ok(Some(f)) = can::read_within(&sock, Duration::from_millis(100))
+            && f.raw_id() & 0x7FF == 0x407
+        {
+            return sim;
+        }
+        assert!(sim.running(), "rmp sim exited early\n{}", sim.output());
+    }
+    panic!("rmp sim sent no status set within 20 s\n{}", sim.output());
+}
+
+fn rig_bus<'a>(rig: &'a Rig) -> &'a str {
+    rig.bus()
+}
+
+/// The runtime's own logged lateness (wake-up jitter + compute, s) of the cycle that wrote the
+/// first command with `source` after `after_cycle`, and that cycle: the only excuse a wall-clock
+/// bound accepts is lateness the runtime measured and logged itself.
+fn first_command_after(
+    log: &LogData,
+    after_cycle: u64,
+    pred: impl Fn(&rmp_cli::log::CommandRecord) -> bool,
+) -> Option<(u64, f64)> {
+    let c = log
+        .command
+        .iter()
+        .find(|c| c.cycle > after_cycle && pred(c))?;
+    let late = log
+        .timing
+        .iter()
+        .find(|t| t.cycle == c.cycle)
+        .map_or(0.0, |t| t.wake_jitter_s.max(0.0) + t.compute_s.max(0.0));
+    Some((c.cycle, late))
+}
+
+/// Every command after the first zero one at or after `from` is zero: the stop is latched.
+fn assert_latched_zero(trace: &Trace, from: Duration, what: &str) -> Duration {
+    let cmds = trace.commands();
+    let first_zero = cmds
+        .iter()
+        .find(|c| c.t >= from && trace::is_zero(&c.v))
+        .unwrap_or_else(|| panic!("{what}: no zero command after {:.3} s", from.as_secs_f64()));
+    let moving: Vec<_> = cmds
+        .iter()
+        .filter(|c| c.t > first_zero.t && !trace::is_zero(&c.v))
+        .collect();
+    assert!(
+        moving.is_empty(),
+        "{what}: the stop is not latched: {} non-zero commands after the first zero at {:.3} s, first {:?} at {:.3} s",
+        moving.len(),
+        first_zero.t.as_secs_f64(),
+        moving[0].v,
+        moving[0].t.as_secs_f64()
+    );
+    let tail = cmds.last().map_or(Duration::ZERO, |c| c.t) - first_zero.t;
+    assert!(
+        tail > Duration::from_millis(500),
+        "{what}: zero commands only for {:.0} ms",
+        ms(tail)
+    );
+    first_zero.t
+}
+
+/// A scenario whose set-up was disturbed before its fault was injected (the runtime had
+/// already stopped, e.g. because the shared host starved the VM): it is run again, up to three
+/// times in all; every attempt is reported.
+struct Disturbed(String);
+
+fn with_retries(ctx: &Ctx, mut attempt: impl FnMut(u32) -> Result<(), Disturbed>) {
+    let mut why = Vec::new();
+    for n in 1..=3 {
+        match attempt(n) {
+            Ok(()) => {
+                ctx.metric("attempts", n);
+                return;
+            }
+            Err(Disturbed(w)) => {
+                ctx.metric(&format!("disturbed_attempt_{n}"), w.replace(' ', "_"));
+                why.push(w);
+            }
+        }
+    }
+    panic!("every attempt was disturbed before the fault was injected: {why:?}");
+}
+
+/// Whether the runtime was moving the robot just before `t` (its last command before `t` is
+/// non-zero): the precondition of every injected fault.
+fn moving_before(trace: &Trace, t: Duration) -> Result<(), Disturbed> {
+    match trace.commands().iter().rfind(|c| c.t < t) {
+        Some(c) if !trace::is_zero(&c.v) => Ok(()),
+        Some(c) => Err(Disturbed(format!(
+            "runtime already stopped at {:.3}s (command {:?})",
+            c.t.as_secs_f64(),
+            c.v
+        ))),
+        None => Err(Disturbed("no command before the fault".into())),
+    }
+}
+
+/// A readable timeline for failure messages: bus frames (status-set ends, commands, errors) and
+/// the runtime's events, between `from` and `to` on the bus time base.
+fn timeline(trace: &Trace, log: &LogData, from: Duration, to: Duration) -> String {
+    let mut out = String::from("--- bus ---\n");
+    for s in trace.seen.iter().filter(|s| s.t >= from && s.t <= to) {
+        let what = match s.data_id() {
+            Some(0x407) => "set end (0x407)".to_string(),
+            Some(0x413) => format!("cmd {:02X?}", &s.data()[..s.data().len().min(4)]),
+            Some(id) if (0x400..0x407).contains(&id) => continue,
+            Some(id) => format!("id {id:#05x} dlc {}", s.data().len()),
+            None => format!("{:?}", s.frame),
+        };
+        out.push_str(&format!("{:9.4} {what}\n", s.t.as_secs_f64()));
+    }
+    out.push_str("--- runtime events ---\n");
+    for e in &log.events {
+        out.push_str(&format!(
+            "cycle {:5} t {:8.3} {} {} {}\n",
+            e.cycle,
+            e.t_ns as f64 * 1e-9,
+            e.kind,
+            e.message,
+            e.detail
+        ));
+    }
+    out
+}
+
+/// A status-loss safe stop that the bus explains (the simulator was silent > 45 ms in the
+/// 150 ms before the runtime's first zero command) is a disturbance; any other safe stop is a
+/// failure of the case.
+fn unexplained_stops(
+    trace: &Trace,
+    log: &LogData,
+    from: Duration,
+) -> Result<Vec<String>, Disturbed> {
+    let stops = events(log, "safe-stop");
+    if stops.is_empty() {
+        return Ok(Vec::new());
+    }
+    let cmds = trace.commands();
+    let moving = cmds
+        .iter()
+        .position(|c| c.t >= from && !trace::is_zero(&c.v));
+    let t_zero = moving.and_then(|i| cmds[i..].iter().find(|c| trace::is_zero(&c.v)).map(|c| c.t));
+    if let Some(t_zero) = t_zero {
+        let gap = longest_set_gap_in(
+            trace,
+            t_zero.saturating_sub(Duration::from_millis(150)),
+            t_zero,
+        );
+        if stops[0].detail.contains("StatusLost") && gap > Duration::from_millis(45) {
+            return Err(Disturbed(format!(
+                "simulator silent for {:.0} ms before the stop at {:.3}s",
+                ms(gap),
+                t_zero.as_secs_f64()
+            )));
+        }
+    }
+    Ok(stops
+        .iter()
+        .map(|e| format!("cycle {} {}", e.cycle, e.detail))
+        .collect())
+}
+
+/// The longest silence between two status sets (0x407) with the later one in `[from, to]`,
+/// counting the silence up to `to` itself.
+fn longest_set_gap_in(trace: &Trace, from: Duration, to: Duration) -> Duration {
+    let ends: Vec<Duration> = trace.echoes().iter().map(|e| e.t).collect();
+    let mut worst = Duration::ZERO;
+    for w in ends.windows(2) {
+        if w[1] >= from && w[0] <= to {
+            worst = worst.max(w[1].min(to) - w[0]);
+        }
+    }
+    if let Some(last) = ends.iter().rfind(|t| **t <= to) {
+        worst = worst.max(to - *last);
+    }
+    worst
+}
+
+hil_test! {
+    /// Start-up handshake over the bus: zero commands until complete status sets arrive, the
+    /// integrators reset and read back about zero, scales and lockout, the operational mode
+    /// set and confirmed in 0x406, and only then motion.
+    fn handshake(ctx) {
+        let mut rig = Rig::new(ctx);
+        let mut sim = start_sim(&rig, &[]);
+        let mut run = rig.run(&strs(&circle_args(Some(4.0))));
+        run.expect_success(Duration::from_secs(40));
+        sim.signal(libc::SIGINT);
+        sim.expect_success(Duration::from_secs(10));
+        let trace = rig.trace();
+        let cmds = trace.commands();
+        assert!(!cmds.is_empty(), "no command on the bus\n{}", run.output());
+        let t_first = cmds[0].t;
+        let at = |pred: &dyn Fn(&ConfigCommand) -> bool, what: &str| {
+            cmds.iter()
+                .find(|c| pred(&c.v.config))
+                .map(|c| c.t)
+                .unwrap_or_else(|| panic!("no {what} command on the bus"))
+        };
+        let t_reset = at(&|c| matches!(c, ConfigCommand::ResetIntegrators(_)), "reset-integrators");
+        let t_lockout = at(&|c| matches!(c, ConfigCommand::BalanceLockout(_)), "balance-lockout");
+        let t_mode = at(
+            &|c| matches!(c, ConfigCommand::OperationalMode(ModeRequest::Balance)),
+            "operational-mode balance",
+        );
+        let sets_before_reset = trace.echoes().iter().filter(|e| e.t < t_reset).count();
+        assert!(sets_before_reset >= 3, "reset after only {sets_before_reset} status sets");
+        assert!(t_first < t_reset && t_reset < t_lockout && t_lockout <= t_mode, "order: first {t_first:?} reset {t_reset:?} lockout {t_lockout:?} mode {t_mode:?}");
+        // The integrators read about zero after the reset, before the mode change.
+        let zeroed = trace
+            .fore_aft_m()
+            .iter()
+            .find(|d| d.t > t_reset && d.t < t_mode && d.v.abs() < 0.005)
+            .map(|d| d.t);
+        assert!(zeroed.is_some(), "no fore/aft displacement read ~0 between reset and mode");
+        let t_confirm = trace
+            .reported_modes()
+            .iter()
+            .find(|m| m.t > t_mode && m.v == 2)
+            .map(|m| m.t)
+            .expect("0x406 never reported balance mode after the mode command");
+        let t_motion = cmds
+            .iter()
+            .find(|c| !trace::is_zero(&c.v))
+            .map(|c| c.t)
+            .expect("no motion command after the handshake");
+        assert!(t_motion > t_confirm, "motion at {t_motion:?} before the mode was confirmed at {t_confirm:?}");
+        for c in cmds.iter().filter(|c| c.t < t_motion) {
+            assert!(trace::is_zero(&c.v), "non-zero command during the handshake: {:?}", c.v);
+        }
+        let log = log_of(&rig);
+        assert!(log.finished, "log not finished: {:?}", log.stop_reason);
+        assert_eq!(events(&log, "armed").len(), 1, "armed events");
+        assert!(events(&log, "safe-stop").is_empty(), "safe stop during the handshake run");
+        let rel = |t: Duration| format!("{:.0}", ms(t - t_first));
+        ctx.metric("reset_after_first_command_ms", rel(t_reset));
+        ctx.metric("mode_confirmed_ms", rel(t_confirm));
+        ctx.metric("first_motion_ms", rel(t_motion));
+    }
+}
+
+hil_test! {
+    /// The thesis' circle in self-balance mode with the Oriolo tracker, closed through the bus:
+    /// after one period (15 s) the tracking error stays bounded.
+    fn circle_oriolo_balance(ctx) {
+        with_retries(ctx, |_| {
+            let mut rig = Rig::new(ctx);
+            let mut sim = start_sim(&rig, &[]);
+            let duration = CIRCLE_PERIOD_S + 5.0;
+            let mut run = rig.run(&strs(&circle_args(Some(duration))));
+            run.expect_success(Duration::from_secs(90));
+            sim.signal(libc::SIGINT);
+            let _ = sim.wait_for(Duration::from_secs(5));
+            let trace = rig.trace();
+            let s = summary(&run);
+            let log = log_of(&rig);
+            let stops = unexplained_stops(&trace, &log, Duration::ZERO)?;
+            assert!(stops.is_empty(), "safe stop during the circle: {stops:?}");
+            let armed = s["armed_at_s"].as_f64().expect("never armed");
+            let table = cycle_table(&log);
+            assert!(table.has_reference, "no reference signals in the log");
+            let late: Vec<f64> = table
+                .rows
+                .iter()
+                .filter(|r| r.t_s >= armed + CIRCLE_PERIOD_S && !r.x_ref_m.is_nan() && !r.x_m.is_nan())
+                .map(|r| (r.x_m - r.x_ref_m).hypot(r.y_m - r.y_ref_m))
+                .collect();
+            assert!(
+                late.len() > 200,
+                "only {} tracked cycles after one period (armed at {armed} s, {} rows, last t {:?}, {} with reference)",
+                late.len(),
+                table.rows.len(),
+                table.rows.last().map(|r| r.t_s),
+                table.rows.iter().filter(|r| !r.x_ref_m.is_nan()).count()
+            );
+            let max = late.iter().cloned().fold(0.0, f64::max);
+            let rms = (late.iter().map(|e| e * e).sum::<f64>() / late.len() as f64).sqrt();
+            ctx.metric("tracking_max_after_period_m", format!("{max:.4}"));
+            ctx.metric("tracking_rms_after_period_m", format!("{rms:.4}"));
+            ctx.metric("overruns", &s["timing"]["overruns"]);
+            assert!(max < 0.15, "tracking error after one period {max:.3} m (bound 0.15 m)");
+            Ok(())
+        });
+    }
+}
+
+hil_test! {
+    /// Tractor mode, the runtime's LQR balancing the robot itself from 2°: pitch within ±0.5°
+    /// after 5 s, read from the runtime's log and from the bus.
+    fn tractor_lqr_from_2deg(ctx) {
+        let rig = Rig::new(ctx);
+        let x0 = format!("0,0,0,{}", 2f64.to_radians());
+        let mut sim = start_sim(&rig, &["--x0", &x0]);
+        let mut args = vec![
+            "--mode".to_string(), "tractor".into(), "--controller".into(), "lqr-regulator".into(),
+            "--x0".into(), x0.clone(), "--duration".into(), "7".into(), "--json".into(),
+        ];
+        args.extend(rt_args());
+        let mut run = rig.run(&strs(&args));
+        run.expect_success(Duration::from_secs(60));
+        sim.signal(libc::SIGINT);
+        let _ = sim.wait_for(Duration::from_secs(5));
+        let s = summary(&run);
+        let armed = s["armed_at_s"].as_f64().expect("never armed");
+        let log = log_of(&rig);
+        assert!(events(&log, "safe-stop").is_empty(), "safe stop in tractor mode");
+        let late: Vec<f64> = log
+            .status
+            .iter()
+            .filter(|r| r.t_ns as f64 * 1e-9 >= armed + 5.0)
+            .map(|r| r.pitch_rad.to_degrees())
+            .collect();
+        assert!(late.len() > 100, "only {} status records after 5 s", late.len());
+        let worst = late.iter().cloned().fold(0.0, |a: f64, p| a.max(p.abs()));
+        let first = log.status.first().map_or(f64::NAN, |r| r.pitch_rad.to_degrees());
+        ctx.metric("pitch_start_deg", format!("{first:.2}"));
+        ctx.metric("max_abs_pitch_after_5s_deg", format!("{worst:.3}"));
+        assert!(worst <= 0.5, "pitch {worst:.3}° after 5 s (bound 0.5°)");
+    }
+}
+
+hil_test! {
+    /// The simulator stops sending (its process is frozen with SIGSTOP): the runtime safe-stops
+    /// within 50 ms of the last complete status set, and stays stopped when the sets come back.
+    fn sim_silence_safe_stop(ctx) {
+        with_retries(ctx, |n| {
+            let mut rig = Rig::new(ctx);
+            let mut sim = start_sim(&rig, &[]);
+            let mut run = rig.run(&strs(&circle_args(None)));
+            assert!(wait_for_motion(ctx.bus(), Duration::from_secs(30)), "never moved\n{}", run.output());
+            std::thread::sleep(Duration::from_secs(2));
+            sim.signal(libc::SIGSTOP);
+            let t_stop = rig.now();
+            std::thread::sleep(Duration::from_millis(1500));
+            sim.signal(libc::SIGCONT);
+            std::thread::sleep(Duration::from_millis(1500));
+            run.signal(libc::SIGINT);
+            run.expect_success(Duration::from_secs(20));
+            sim.signal(libc::SIGINT);
+            let _ = sim.wait_for(Duration::from_secs(5));
+            let trace = rig.trace();
+            let log = log_of(&rig);
+            let t_last_set = trace
+                .echoes()
+                .iter()
+                .rfind(|e| e.t <= t_stop)
+                .map(|e| e.t)
+                .expect("no status set before the freeze");
+            moving_before(&trace, t_last_set)?;
+            let diag = || timeline(&trace, &log, t_last_set - Duration::from_millis(60), t_last_set + Duration::from_millis(250));
+            let t_zero = assert_latched_zero(&trace, t_last_set, "sim silence");
+            let stops = events(&log, "safe-stop");
+            assert_eq!(stops.len(), 1, "safe-stop events\n{}", diag());
+            assert!(stops[0].detail.contains("StatusLost"), "reason: {}\n{}", stops[0].detail, diag());
+            assert!(!events(&log, "degraded").is_empty(), "no degraded phase logged before the stop");
+            let (_, late) = first_command_after(&log, stops[0].cycle.saturating_sub(1), |c| {
+                c.source == CommandSource::Zero
+            })
+            .expect("no zero command logged after the safe stop");
+            let gap = t_zero - t_last_set;
+            ctx.metric(&format!("last_set_to_zero_command_ms_{n}"), format!("{:.1}", ms(gap)));
+            ctx.metric(&format!("logged_lateness_ms_{n}"), format!("{:.1}", late * 1e3));
+            assert!(
+                gap.as_secs_f64() <= 0.050 + 0.2 * PERIOD_S + late,
+                "zero command {:.1} ms after the last complete set (bound 50 ms + {:.1} ms logged lateness)\n{}",
+                ms(gap),
+                late * 1e3,
+                diag()
+            );
+            Ok(())
+        });
+    }
+}
+
+hil_test! {
+    /// The runtime is SIGKILLed mid-circle: the simulator's firmware holds the last command for
+    /// 0.4 s (its 0x407 echo shows it), then brings the wheels to a stop. The simulator's log
+    /// says what it received and did.
+    fn runtime_killed_firmware_holds_then_stops(ctx) {
+        let mut rig = Rig::new(ctx);
+        let sim_log = ctx.work_dir().join("sim.mcap");
+        let mut sim = start_sim(&rig, &["--log", sim_log.to_str().unwrap_or_default()]);
+        let mut run = rig.run(&strs(&circle_args(None)));
+        assert!(wait_for_motion(ctx.bus(), Duration::from_secs(30)), "never moved\n{}", run.output());
+        std::thread::sleep(Duration::from_secs(3));
+        run.kill();
+        std::thread::sleep(Duration::from_millis(3000));
+        sim.signal(libc::SIGINT);
+        sim.expect_success(Duration::from_secs(10));
+        let trace = rig.trace();
+        let cmds = trace.commands();
+        let last = *cmds.last().expect("no commands");
+        assert!(!trace::is_zero(&last.v), "the runtime was not moving when killed: {:?}", last.v);
+        let echoes = trace.echoes();
+        let held: Vec<_> = echoes.iter().filter(|e| e.t > last.t).collect();
+        let expiry = held
+            .iter()
+            .find(|e| e.v.velocity_command_counts == 0 && e.v.turn_command_counts == 0)
+            .map(|e| e.t)
+            .expect("the firmware never dropped the held command");
+        for e in held.iter().filter(|e| e.t < expiry) {
+            assert_eq!(
+                (e.v.velocity_command_counts, e.v.turn_command_counts),
+                (last.v.velocity_counts, last.v.turn_counts),
+                "echo during the hold differs from the last command"
+            );
+        }
+        let hold = expiry - last.t;
+        ctx.metric("hold_ms", format!("{:.0}", ms(hold)));
+        assert!(
+            (0.38..=0.47).contains(&hold.as_secs_f64()),
+            "the firmware held the last command {:.0} ms (expected 400 ms)",
+            ms(hold)
+        );
+        let speeds = trace.wheel_speed_m_s();
+        let final_speed = speeds
+            .iter()
+            .filter(|s| s.t > expiry + Duration::from_millis(2000))
+            .map(|s| s.v.abs())
+            .fold(0.0, f64::max);
+        ctx.metric("wheel_speed_2s_after_expiry_m_s", format!("{final_speed:.4}"));
+        assert!(final_speed < 0.05, "wheels still at {final_speed:.3} m/s 2 s after the hold");
+        // The simulator's own record: it received the same last command and its truth stops.
+        let sl = read_log(&sim_log).unwrap_or_else(|e| panic!("sim log: {e}"));
+        let last_rx = sl.can_rx.iter().rfind(|f| f.id == 0x413).expect("sim received no command");
+        assert_eq!(&last_rx.data[..4], &trace.with_id(0x413).last().map(|s| s.data().to_vec()).unwrap_or_default()[..4]);
+        let v_end = sl.sim_truth.last().map_or(f64::NAN, |t| t.v_m_s.abs());
+        ctx.metric("sim_truth_final_speed_m_s", format!("{v_end:.4}"));
+        assert!(v_end < 0.05, "simulator truth still moving at {v_end:.3} m/s");
+    }
+}
+
+hil_test! {
+    /// A CAN error frame with CAN_ERR_BUSOFF, injected through a raw socket: latched safe stop
+    /// within one cycle.
+    fn error_frame_busoff_safe_stop(ctx) {
+        with_retries(ctx, |n| {
+            let mut rig = Rig::new(ctx);
+            let mut sim = start_sim(&rig, &[]);
+            let mut run = rig.run(&strs(&circle_args(None)));
+            assert!(wait_for_motion(ctx.bus(), Duration::from_secs(30)), "never moved\n{}", run.output());
+            std::thread::sleep(Duration::from_secs(2));
+            let inj = can::open(ctx.bus(), false).expect("open injector");
+            inj.write_frame(&can::error_frame(CAN_ERR_BUSOFF, &[0; 8])).expect("inject");
+            std::thread::sleep(Duration::from_millis(1500));
+            run.signal(libc::SIGINT);
+            run.expect_success(Duration::from_secs(20));
+            sim.signal(libc::SIGINT);
+            let _ = sim.wait_for(Duration::from_secs(5));
+            let trace = rig.trace();
+            let log = log_of(&rig);
+            let t_err = trace.error_frames().first().map(|s| s.t).expect("monitor missed the error frame");
+            moving_before(&trace, t_err)?;
+            let diag = || timeline(&trace, &log, t_err - Duration::from_millis(30), t_err + Duration::from_millis(60));
+            let t_zero = assert_latched_zero(&trace, t_err, "bus-off");
+            let stops = events(&log, "safe-stop");
+            assert_eq!(stops.len(), 1, "safe-stop events\n{}", diag());
+            assert!(stops[0].detail.contains("ErrorFrame"), "reason {}\n{}", stops[0].detail, diag());
+            let err_ev = events(&log, "can-error");
+            assert_eq!(err_ev.len(), 1, "can-error events");
+            assert!(stops[0].cycle <= err_ev[0].cycle + 1, "safe stop at cycle {} after the error at cycle {}", stops[0].cycle, err_ev[0].cycle);
+            let (_, late) = first_command_after(&log, stops[0].cycle.saturating_sub(1), |c| c.source == CommandSource::Zero)
+                .expect("no zero command logged");
+            let gap = t_zero - t_err;
+            ctx.metric(&format!("error_to_zero_command_ms_{n}"), format!("{:.1}", ms(gap)));
+            assert!(
+                gap.as_secs_f64() <= PERIOD_S * 1.2 + late,
+                "zero command {:.1} ms after the error frame (one cycle + {:.1} ms logged lateness)\n{}",
+                ms(gap), late * 1e3, diag()
+            );
+            Ok(())
+        });
+    }
+}
+
+/// Sends frames at `rate_hz` for `duration` from a third socket; returns how many were written.
+fn inject_for(
+    bus: &str,
+    rate_hz: f64,
+    duration: Duration,
+    mut make: impl FnMut(u64) -> CanFrame,
+) -> u64 {
+    let sock = can::open(bus, false).expect("open injector");
+    let start = Instant::now();
+    let mut n = 0u64;
+    let mut written = 0u64;
+    while start.elapsed() < duration {
+        let due = start + Duration::from_secs_f64(n as f64 / rate_hz);
+        let now = Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        }
+        if sock.write_frame(&make(n)).is_ok() {
+            written += 1;
+        }
+        n += 1;
+    }
+    written
+}
+
+/// A small deterministic generator for payloads (xorshift).
+fn xorshift(state: &mut u64) -> u64 {
+    *state ^= *state << 13;
+    *state ^= *state >> 7;
+    *state ^= *state << 17;
+    *state
+}
+
+hil_test! {
+    /// Malformed frames at 1 kHz (wrong DLC on status ids, unknown ids with random payloads,
+    /// remote and extended frames): counted, logged, and without effect on control.
+    fn malformed_frames_1khz(ctx) {
+        with_retries(ctx, |_| {
+            let mut rig = Rig::new(ctx);
+            let mut sim = start_sim(&rig, &[]);
+            let mut run = rig.run(&strs(&circle_args(None)));
+            assert!(wait_for_motion(ctx.bus(), Duration::from_secs(30)), "never moved\n{}", run.output());
+            std::thread::sleep(Duration::from_secs(1));
+            let t_start = rig.now();
+            let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+            let sent = inject_for(ctx.bus(), 1000.0, Duration::from_secs(4), |n| {
+                let r = xorshift(&mut rng);
+                let payload = r.to_le_bytes();
+                match n % 4 {
+                    0 => can::frame_with_dlc(0x401 + (r % 7) as u16, (r >> 8) as u8 % 8, payload),
+                    1 => can::data_frame([0x123, 0x555, 0x7FF, 0x410][(r % 4) as usize], &payload),
+                    2 => can::remote_frame(0x401),
+                    _ => can::extended_frame(0x1234_0000 | (r as u32 & 0xFFFF), &payload),
+                }
+            });
+            std::thread::sleep(Duration::from_secs(1));
+            run.signal(libc::SIGINT);
+            run.expect_success(Duration::from_secs(20));
+            sim.signal(libc::SIGINT);
+            let _ = sim.wait_for(Duration::from_secs(5));
+            let trace = rig.trace();
+            moving_before(&trace, t_start)?;
+            let s = summary(&run);
+            let log = log_of(&rig);
+            let stops = match unexplained_stops(&trace, &log, Duration::ZERO) {
+                Ok(s) => s,
+                Err(d) => {
+                    let ends: Vec<Duration> = trace.echoes().iter().map(|e| e.t).collect();
+                    let gaps: Vec<String> = ends
+                        .windows(2)
+                        .filter(|w| w[1] - w[0] > Duration::from_millis(20))
+                        .map(|w| format!("{:.3}s+{:.0}ms", w[0].as_secs_f64(), ms(w[1] - w[0])))
+                        .collect();
+                    println!("{} (injection from {:.3}s); set gaps > 20 ms: {gaps:?}", d.0, t_start.as_secs_f64());
+                    return Err(d);
+                }
+            };
+            let c = &s["counters"];
+            let counted = c["assembly_events"].as_u64().unwrap_or(0) + c["foreign_frames"].as_u64().unwrap_or(0);
+            ctx.metric("malformed_sent", sent);
+            ctx.metric("malformed_counted", counted);
+            ctx.metric("degraded_cycles", &c["degraded_cycles"]);
+            let logged = log.events.iter().filter(|e| e.kind != "overrun" && e.level != rmp_cli::log::EventLevel::Info).count();
+            ctx.metric("malformed_events_logged", logged);
+            assert!(sent > 3500, "only {sent} malformed frames sent");
+            assert!(counted as f64 >= 0.95 * sent as f64, "counted {counted} of {sent} malformed frames: {c}");
+            assert!(logged as f64 >= 0.95 * sent as f64, "{logged} events logged for {sent} malformed frames");
+            assert!(
+                stops.is_empty(),
+                "safe stop while malformed frames arrived: {stops:?}\n{}",
+                timeline(&trace, &log, t_start, t_start + Duration::from_millis(100))
+            );
+            assert_eq!(c["control_faults"].as_u64(), Some(0), "control faults");
+            Ok(())
+        });
+    }
+}
+
+hil_test! {
+    /// A third process floods the bus at 80 % of a 500 kbit/s CAN bus (≈3500 8-byte frames/s,
+    /// ids above the RMP's priority): deadlines still met, or a logged, safe degradation.
+    fn bus_flood_80_percent(ctx) {
+        let mut rig = Rig::new(ctx);
+        let mut sim = start_sim(&rig, &[]);
+        let mut run = rig.run(&strs(&circle_args(None)));
+        assert!(wait_for_motion(ctx.bus(), Duration::from_secs(30)), "never moved\n{}", run.output());
+        std::thread::sleep(Duration::from_secs(1));
+        // 8-byte standard frame: 111 bits + 3 bits intermission at 500 kbit/s.
+        let capacity = 500_000.0 / 114.0;
+        let mut rng = 1u64;
+        let sent = inject_for(ctx.bus(), 0.8 * capacity, Duration::from_secs(5), |_| {
+            let r = xorshift(&mut rng);
+            can::data_frame(0x100 + (r % 0x100) as u16, &r.to_le_bytes())
+        });
+        std::thread::sleep(Duration::from_secs(1));
+        run.signal(libc::SIGINT);
+        run.expect_success(Duration::from_secs(20));
+        sim.signal(libc::SIGINT);
+        let _ = sim.wait_for(Duration::from_secs(5));
+        let s = summary(&run);
+        let log = log_of(&rig);
+        let t = &s["timing"];
+        ctx.metric("flood_frames_per_s", format!("{:.0}", sent as f64 / 5.0));
+        ctx.metric("overruns", &t["overruns"]);
+        ctx.metric("latency_p99_ms", format!("{:.3}", t["status_to_command"]["p99_s"].as_f64().unwrap_or(f64::NAN) * 1e3));
+        ctx.metric("degraded_cycles", &s["counters"]["degraded_cycles"]);
+        let overruns = t["overruns"].as_u64().unwrap_or(u64::MAX);
+        let overrun_events = events(&log, "overrun").len() as u64;
+        assert_eq!(overrun_events, overruns, "every overrun is logged");
+        let stops = events(&log, "safe-stop");
+        if overruns == 0 && stops.is_empty() {
+            return; // deadlines met
+        }
+        // Otherwise the degradation must be logged and safe: a latched stop, zero commands.
+        let trace = rig.trace();
+        if let Some(stop) = stops.first() {
+            let after: Vec<_> = log.command.iter().filter(|c| c.cycle > stop.cycle).collect();
+            assert!(after.iter().all(|c| c.v_cmd_m_s == 0.0 && c.omega_cmd_rad_s == 0.0), "non-zero command after the safe stop");
+        }
+        let _ = trace;
+    }
+}
+
+hil_test! {
+    /// SIGINT: a controlled stop — the command ramps down, zero commands for 0.5 s, exit 0, and
+    /// a complete log.
+    fn sigint_controlled_stop(ctx) {
+        with_retries(ctx, |_| {
+            let mut rig = Rig::new(ctx);
+            let mut sim = start_sim(&rig, &[]);
+            let mut run = rig.run(&strs(&circle_args(None)));
+            assert!(wait_for_motion(ctx.bus(), Duration::from_secs(30)), "never moved\n{}", run.output());
+            std::thread::sleep(Duration::from_secs(3));
+            let t_sig = rig.now();
+            run.signal(libc::SIGINT);
+            run.expect_success(Duration::from_secs(20));
+            sim.signal(libc::SIGINT);
+            let _ = sim.wait_for(Duration::from_secs(5));
+            let trace = rig.trace();
+            moving_before(&trace, t_sig)?;
+            let log = log_of(&rig);
+            unexplained_stops(&trace, &log, Duration::ZERO)?;
+            let cmds: Vec<_> = trace.commands().into_iter().filter(|c| c.t >= t_sig).collect();
+            let first_zero = cmds.iter().position(|c| trace::is_zero(&c.v)).expect("never reached zero");
+            for w in cmds[..=first_zero].windows(2) {
+                assert!(
+                    w[1].v.velocity_counts.unsigned_abs() <= w[0].v.velocity_counts.unsigned_abs(),
+                    "the stop ramp went up: {:?} then {:?}", w[0].v, w[1].v
+                );
+            }
+            let zeros = &cmds[first_zero..];
+            assert!(zeros.iter().all(|c| trace::is_zero(&c.v)), "non-zero after the ramp");
+            let zero_tail = zeros.last().map_or(Duration::ZERO, |c| c.t) - zeros[0].t;
+            ctx.metric("ramp_ms", format!("{:.0}", ms(zeros[0].t - t_sig)));
+            ctx.metric("zero_commands", zeros.len());
+            ctx.metric("zero_tail_ms", format!("{:.0}", ms(zero_tail)));
+            // 0.5 s of zero commands: on the bus (two frames' jitter allowed) and in the
+            // runtime's own nominal time (cycles skipped by overruns count as time).
+            assert!(
+                zero_tail.as_secs_f64() >= 0.5 - 2.0 * PERIOD_S,
+                "zero commands for {:.0} ms after the ramp",
+                ms(zero_tail)
+            );
+            let stopping = events(&log, "stopping").first().map_or(0, |e| e.cycle);
+            let zero_log: Vec<_> = log
+                .command
+                .iter()
+                .filter(|c| c.cycle >= stopping && c.source == CommandSource::Zero)
+                .collect();
+            let held = zero_log.last().map_or(0, |c| c.cycle + 1) - zero_log.first().map_or(0, |c| c.cycle);
+            ctx.metric("zero_hold_cycles", held);
+            assert!(held as f64 * PERIOD_S >= 0.5 - 1e-9, "zero held for {held} cycles");
+            assert!(log.finished, "log not finished: {:?}", log.stop_reason);
+            assert_eq!(events(&log, "stopping").len(), 1);
+            assert_eq!(events(&log, "finished").len(), 1);
+            let logged_tx = log.can_tx.iter().filter(|f| f.id == 0x413).count();
+            let on_bus = trace.with_id(0x413).len();
+            assert_eq!(logged_tx, on_bus, "the log has every command the bus carried");
+            Ok(())
+        });
+    }
+}
+
+hil_test! {
+    /// Timing over a 60 s run on the bus: every cycle accounted for, overruns counted and
+    /// logged (none when the machine gives the VM its CPU), status-to-command latency reported.
+    fn timing_60s(ctx) {
+        let rig = Rig::new(ctx);
+        let mut sim = start_sim(&rig, &[]);
+        let probe = starvation_probe(Duration::from_secs(64));
+        let mut run = rig.run(&strs(&circle_args(Some(60.0))));
+        run.expect_success(Duration::from_secs(120));
+        sim.signal(libc::SIGINT);
+        let _ = sim.wait_for(Duration::from_secs(5));
+        let starved_ms = probe.join().unwrap_or(f64::NAN);
+        let s = summary(&run);
+        let log = log_of(&rig);
+        let t = &s["timing"];
+        let lat = &t["status_to_command"];
+        for (k, v) in [("p50", "median_s"), ("p99", "p99_s"), ("max", "max_s")] {
+            ctx.metric(&format!("latency_{k}_us"), format!("{:.0}", lat[v].as_f64().unwrap_or(f64::NAN) * 1e6));
+            ctx.metric(&format!("wake_jitter_{k}_us"), format!("{:.0}", t["wake_jitter"][v].as_f64().unwrap_or(f64::NAN) * 1e6));
+        }
+        let overruns = t["overruns"].as_u64().unwrap_or(u64::MAX);
+        ctx.metric("overruns", overruns);
+        ctx.metric("probe_worst_lateness_ms", format!("{starved_ms:.1}"));
+        assert_eq!(events(&log, "overrun").len() as u64, overruns, "every overrun is logged");
+        let cycles = t["cycles"].as_u64().unwrap_or(0) + t["skipped_cycles"].as_u64().unwrap_or(0);
+        assert!(cycles as f64 >= 59.0 / PERIOD_S, "only {cycles} cycles in 60 s");
+        assert!(log.finished);
+        let strict = std::env::var("RMP_HIL_STRICT_TIMING").is_ok_and(|v| v == "1") || starved_ms < 10.0;
+        ctx.metric("timing_strict", strict);
+        if strict {
+            assert_eq!(overruns, 0, "overruns in 60 s while the probe saw at most {starved_ms:.1} ms lateness");
+        }
+    }
+}
+
+/// A thread that sleeps to 10 ms absolute deadlines for `length` and returns its worst
+/// lateness (ms): how much the machine starved this VM/host of CPU, independent of the runtime.
+fn starvation_probe(length: Duration) -> std::thread::JoinHandle<f64> {
+    std::thread::spawn(move || {
+        let start = Instant::now();
+        let mut worst: f64 = 0.0;
+        let mut k = 1u32;
+        while start.elapsed() < length {
+            let due = start + Duration::from_millis(10) * k;
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+            worst = worst.max(ms(Instant::now().saturating_duration_since(due)));
+            k += 1;
+        }
+        worst
+    })
+}

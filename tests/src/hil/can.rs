@@ -56,6 +56,21 @@ pub fn data_frame(id: u16, data: &[u8]) -> CanFrame {
     )
 }
 
+/// A remote (RTR) frame on a standard id.
+pub fn remote_frame(id: u16) -> CanFrame {
+    let id = StandardId::new(id).unwrap_or_else(|| panic!("id {id:#x} is not an 11-bit id"));
+    CanFrame::Remote(
+        socketcan::CanRemoteFrame::new_remote(id, 8).unwrap_or_else(|| panic!("remote frame")),
+    )
+}
+
+/// A data frame with a 29-bit extended id.
+pub fn extended_frame(id: u32, data: &[u8]) -> CanFrame {
+    let id = socketcan::ExtendedId::new(id & 0x1FFF_FFFF)
+        .unwrap_or_else(|| panic!("id {id:#x} is not a 29-bit id"));
+    CanFrame::Data(CanDataFrame::new(id, data).unwrap_or_else(|| panic!("extended frame")))
+}
+
 /// A data frame whose DLC says `dlc` bytes while the payload buffer keeps all 8: a frame that is
 /// well-formed for the kernel but of the wrong length for an RMP id.
 pub fn frame_with_dlc(id: u16, dlc: u8, data: [u8; 8]) -> CanFrame {
@@ -154,8 +169,9 @@ pub fn read_within(sock: &CanSocket, timeout: Duration) -> io::Result<Option<Can
     }
 }
 
-/// A background recorder of every frame on the bus (error frames included), with receive times
-/// relative to its own start: the independent witness of what the processes under test sent.
+/// A background recorder of every frame on the bus (error frames included), with the kernel's
+/// receive times (`SO_TIMESTAMPNS`) relative to its own start: the independent witness of what
+/// the processes under test sent, and when, even if this thread is scheduled late.
 pub struct Monitor {
     start: Instant,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
@@ -168,15 +184,19 @@ impl Monitor {
     pub fn start(bus: &str) -> io::Result<Monitor> {
         let sock = open(bus, true)?;
         let _ = sock.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUF, 4 << 20);
+        sock.set_recv_timestamp(true)?;
+        sock.set_read_timeout(Duration::from_millis(20))?;
         let start = Instant::now();
+        let start_wall = std::time::SystemTime::now();
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let flag = stop.clone();
         let thread = std::thread::spawn(move || {
             let mut seen = Vec::with_capacity(1 << 16);
             while !flag.load(std::sync::atomic::Ordering::Relaxed) {
-                match sock.read_frame_timeout(Duration::from_millis(20)) {
-                    Ok(frame) => seen.push(Seen {
-                        t: start.elapsed(),
+                match sock.read_frame_with_timestamp() {
+                    // The kernel's receive time, not when this thread got to read it.
+                    Ok((frame, at)) => seen.push(Seen {
+                        t: at.duration_since(start_wall).unwrap_or_default(),
                         frame,
                     }),
                     Err(e)

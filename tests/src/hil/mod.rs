@@ -21,6 +21,7 @@ pub mod build;
 pub mod can;
 pub mod procs;
 pub mod report;
+pub mod rig;
 pub mod trace;
 pub mod vm;
 

@@ -99,6 +99,33 @@ impl Trace {
             .collect()
     }
 
+    /// The operational mode the CU reports in each 0x406 frame (raw wire value: 1 tractor,
+    /// 2 balance).
+    pub fn reported_modes(&self) -> Vec<At<u16>> {
+        self.decoded()
+            .filter_map(|a| match a.v {
+                RmpFrame::ModeBattery(m) => Some(At {
+                    t: a.t,
+                    v: m.operational_mode_raw,
+                }),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Fore/aft displacement (m) from each 0x404 frame.
+    pub fn fore_aft_m(&self) -> Vec<At<f64>> {
+        self.decoded()
+            .filter_map(|a| match a.v {
+                RmpFrame::ForeAftYawDisplacement(d) => Some(At {
+                    t: a.t,
+                    v: d.fore_aft_displacement_m(&self.platform),
+                }),
+                _ => None,
+            })
+            .collect()
+    }
+
     /// Frames with id `id` (any DLC).
     pub fn with_id(&self, id: u16) -> Vec<&Seen> {
         self.seen
