@@ -108,7 +108,8 @@ fn round_trip_is_exact() {
         want(|r| matches!(r, LogRecord::Event(_))) as u64 - 1
     );
     assert_eq!(s.channels.get("/rmp/pose"), Some(&CYCLES));
-    assert_eq!(s.channels.get("/can/rx"), Some(&(9 * CYCLES)));
+    // The nine frames of a cycle travel in one message.
+    assert_eq!(s.channels.get("/can/rx"), Some(&CYCLES));
     assert_eq!(s.channels.get("/control/oriolo-tracker"), Some(&CYCLES));
     let tr = s.tracking.expect("tracking");
     assert!(tr.max_m <= 0.01 + 1e-12 && tr.max_m > 0.009, "{tr:?}");

@@ -5,7 +5,7 @@
 //! Built on the mcap crate's sans-IO `LinearReader` (streaming, bounded memory, end magic not
 //! required, chunk CRCs checked before any message of the chunk is used).
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::fs::File;
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -129,11 +129,17 @@ pub enum LogEntry {
 }
 
 #[derive(Deserialize)]
-struct CanIn {
-    cycle: u64,
+struct FrameIn {
+    t_ns: u64,
     id: u16,
     dlc: u8,
     data: Vec<u8>,
+}
+
+#[derive(Deserialize)]
+struct CanIn {
+    cycle: u64,
+    frames: Vec<FrameIn>,
 }
 
 #[derive(Deserialize)]
@@ -179,6 +185,9 @@ pub struct LogReader<R> {
     done: bool,
     stop_reason: Option<String>,
     bytes_read: u64,
+    /// Entries decoded from one message and not yet returned (a `/can/*` message holds
+    /// several frames).
+    pending: VecDeque<LogEntry>,
 }
 
 impl LogReader<File> {
@@ -211,6 +220,7 @@ impl<R: Read> LogReader<R> {
             done: false,
             stop_reason: None,
             bytes_read: 0,
+            pending: VecDeque::new(),
         }
     }
 
@@ -225,7 +235,7 @@ impl<R: Read> LogReader<R> {
         self.stop_reason.as_deref()
     }
 
-    /// Messages read per topic so far.
+    /// Messages read per topic so far (a `/can/*` message carries the frames of one cycle).
     pub fn channel_counts(&self) -> &BTreeMap<String, u64> {
         &self.counts
     }
@@ -244,18 +254,28 @@ impl<R: Read> LogReader<R> {
         }
     }
 
-    fn decode(&self, topic: &str, t_ns: u64, data: &[u8]) -> Result<LogEntry, LogError> {
-        let bad = |e| self.bad(topic, t_ns, e);
-        Ok(match topic {
-            schema::TOPIC_CAN_RX | schema::TOPIC_CAN_TX => {
-                let c: CanIn = serde_json::from_slice(data).map_err(bad)?;
-                let rec = CanFrameRecord::new(c.cycle, t_ns, c.id, c.dlc, &c.data);
-                if topic == schema::TOPIC_CAN_RX {
+    /// Decodes one message into `self.pending`.
+    fn decode(&mut self, topic: &str, t_ns: u64, data: &[u8]) -> Result<(), LogError> {
+        if topic == schema::TOPIC_CAN_RX || topic == schema::TOPIC_CAN_TX {
+            let c: CanIn = serde_json::from_slice(data).map_err(|e| self.bad(topic, t_ns, e))?;
+            for f in c.frames {
+                let rec = CanFrameRecord::new(c.cycle, f.t_ns, f.id, f.dlc, &f.data);
+                self.pending.push_back(if topic == schema::TOPIC_CAN_RX {
                     LogEntry::CanRx(rec)
                 } else {
                     LogEntry::CanTx(rec)
-                }
+                });
             }
+            return Ok(());
+        }
+        let entry = self.decode_one(topic, t_ns, data)?;
+        self.pending.push_back(entry);
+        Ok(())
+    }
+
+    fn decode_one(&self, topic: &str, t_ns: u64, data: &[u8]) -> Result<LogEntry, LogError> {
+        let bad = |e| self.bad(topic, t_ns, e);
+        Ok(match topic {
             schema::TOPIC_STATUS => {
                 let mut r: StatusRecord = serde_json::from_slice(data).map_err(bad)?;
                 r.t_ns = t_ns;
@@ -356,6 +376,9 @@ impl<R: Read> Iterator for LogReader<R> {
 
     fn next(&mut self) -> Option<Self::Item> {
         loop {
+            if let Some(entry) = self.pending.pop_front() {
+                return Some(Ok(entry));
+            }
             if self.done {
                 return None;
             }
@@ -417,11 +440,10 @@ impl<R: Read> Iterator for LogReader<R> {
                         ));
                     };
                     *self.counts.entry(topic.clone()).or_insert(0) += 1;
-                    let entry = self.decode(&topic, header.log_time, &data);
-                    if entry.is_err() {
+                    if let Err(e) = self.decode(&topic, header.log_time, &data) {
                         self.done = true;
+                        return Some(Err(e));
                     }
-                    return Some(entry);
                 }
                 Record::Metadata(m) => {
                     return Some(Ok(LogEntry::Metadata {

@@ -75,22 +75,34 @@ fn props(items: &[(&str, Value)]) -> serde_json::Map<String, Value> {
         .collect()
 }
 
-/// `(schema name, schema)` of the CAN frame channels.
+/// `(schema name, schema)` of the CAN frame channels: the frames of one cycle and direction
+/// in one message (in arrival order, each with its own receive or write time).
 pub fn can_frame() -> (&'static str, Value) {
     (
-        "rmp.CanFrame",
+        "rmp.CanFrames",
         stamped(
-            "rmp.CanFrame",
-            "A classic 11-bit CAN frame with its receive (rx) or write (tx) time",
-            props(&[
-                ("id", int("11-bit identifier")),
-                ("dlc", int("data length code as on the bus")),
-                (
-                    "data",
-                    json!({ "type": "array", "items": { "type": "integer", "minimum": 0, "maximum": 255 },
-                            "description": "payload bytes" }),
-                ),
-            ]),
+            "rmp.CanFrames",
+            "The classic 11-bit CAN frames of one cycle with their receive (rx) or write (tx) \
+             times; t_s is the time of the first",
+            props(&[(
+                "frames",
+                json!({
+                    "type": "array",
+                    "items": {
+                        "type": "object",
+                        "title": "rmp.CanFrame",
+                        "properties": {
+                            "t_ns": { "type": "integer",
+                                      "description": "receive/write time, ns since the start" },
+                            "id": { "type": "integer", "description": "11-bit identifier" },
+                            "dlc": { "type": "integer", "description": "data length code" },
+                            "data": { "type": "array",
+                                      "items": { "type": "integer", "minimum": 0, "maximum": 255 },
+                                      "description": "payload bytes" }
+                        }
+                    }
+                }),
+            )]),
         ),
     )
 }

@@ -273,6 +273,7 @@ struct Encoder {
     text: String,
     stats: LogStats,
     last_t_ns: u64,
+    batch: FrameBatch,
 }
 
 #[derive(Serialize)]
@@ -291,12 +292,28 @@ impl Time {
 }
 
 #[derive(Serialize)]
-struct CanWire<'a> {
-    t_s: f64,
-    cycle: u64,
+struct FrameWire<'a> {
+    t_ns: u64,
     id: u16,
     dlc: u8,
     data: &'a [u8],
+}
+
+#[derive(Serialize)]
+struct CanBatchWire<'a> {
+    t_s: f64,
+    cycle: u64,
+    frames: &'a [FrameWire<'a>],
+}
+
+/// Most frames batched into one `/can/*` message.
+const MAX_FRAMES_PER_MESSAGE: usize = 64;
+
+/// Frames of one cycle and direction waiting to be written as one message.
+#[derive(Default)]
+struct FrameBatch {
+    tx: bool,
+    frames: Vec<CanFrameRecord>,
 }
 
 #[derive(Serialize)]
@@ -409,6 +426,10 @@ impl Encoder {
             text: String::with_capacity(256),
             stats: LogStats::default(),
             last_t_ns: 0,
+            batch: FrameBatch {
+                tx: false,
+                frames: Vec::with_capacity(MAX_FRAMES_PER_MESSAGE),
+            },
         })
     }
 
@@ -525,21 +546,67 @@ impl Encoder {
         Ok(id)
     }
 
+    /// Writes the pending frame batch as one message.
+    fn flush_frames(&mut self) -> Result<(), LogError> {
+        let Some(first) = self.batch.frames.first().copied() else {
+            return Ok(());
+        };
+        let ch = if self.batch.tx {
+            self.channel(|c| &mut c.can_tx, schema::TOPIC_CAN_TX, schema::can_frame)?
+        } else {
+            self.channel(|c| &mut c.can_rx, schema::TOPIC_CAN_RX, schema::can_frame)?
+        };
+        let mut wire = [const {
+            FrameWire {
+                t_ns: 0,
+                id: 0,
+                dlc: 0,
+                data: &[],
+            }
+        }; MAX_FRAMES_PER_MESSAGE];
+        let frames = std::mem::take(&mut self.batch.frames);
+        for (w, f) in wire.iter_mut().zip(&frames) {
+            *w = FrameWire {
+                t_ns: f.t_ns,
+                id: f.id,
+                dlc: f.dlc,
+                data: f.payload(),
+            };
+        }
+        let r = self.encode_plain(&CanBatchWire {
+            t_s: ns_to_s(first.t_ns),
+            cycle: first.cycle,
+            frames: &wire[..frames.len()],
+        });
+        let mut frames = frames;
+        frames.clear();
+        self.batch.frames = frames;
+        r?;
+        self.emit(ch, first.t_ns)
+    }
+
     fn write_record(&mut self, record: &LogRecord) -> Result<(), LogError> {
         let t_ns = record.t_ns();
+        // Frames of one cycle and direction go out as one message: the mcap layer's cost is
+        // per message, and a status set is nine frames.
+        if let LogRecord::CanRx(f) | LogRecord::CanTx(f) = record {
+            let tx = matches!(record, LogRecord::CanTx(_));
+            let same = self
+                .batch
+                .frames
+                .first()
+                .is_some_and(|b| b.cycle == f.cycle && self.batch.tx == tx);
+            if !same || self.batch.frames.len() >= MAX_FRAMES_PER_MESSAGE {
+                self.flush_frames()?;
+            }
+            self.batch.tx = tx;
+            self.batch.frames.push(*f);
+            self.stats.written += 1;
+            return Ok(());
+        }
+        self.flush_frames()?;
         match record {
-            LogRecord::CanRx(f) => {
-                let ch =
-                    self.channel(|c| &mut c.can_rx, schema::TOPIC_CAN_RX, schema::can_frame)?;
-                self.encode_can(f)?;
-                self.emit(ch, t_ns)?;
-            }
-            LogRecord::CanTx(f) => {
-                let ch =
-                    self.channel(|c| &mut c.can_tx, schema::TOPIC_CAN_TX, schema::can_frame)?;
-                self.encode_can(f)?;
-                self.emit(ch, t_ns)?;
-            }
+            LogRecord::CanRx(_) | LogRecord::CanTx(_) => {}
             LogRecord::Status(s) => {
                 let ch = self.channel(|c| &mut c.status, schema::TOPIC_STATUS, schema::status)?;
                 self.encode_stamped(t_ns, s)?;
@@ -606,17 +673,6 @@ impl Encoder {
             path: self.path.clone(),
             source: std::io::Error::other(e),
         }
-    }
-
-    fn encode_can(&mut self, f: &CanFrameRecord) -> Result<(), LogError> {
-        let wire = CanWire {
-            t_s: ns_to_s(f.t_ns),
-            cycle: f.cycle,
-            id: f.id,
-            dlc: f.dlc,
-            data: f.payload(),
-        };
-        self.encode_plain(&wire)
     }
 
     fn encode_pose(&mut self, p: &PoseRecord) -> Result<(), LogError> {
@@ -745,6 +801,7 @@ impl Encoder {
                 }
             }
             if last_flush.elapsed() >= flush_interval {
+                self.flush_frames()?;
                 self.update_counters(&rx);
                 self.write_log_stats()?;
                 self.flush()?;
@@ -770,6 +827,7 @@ impl Encoder {
     }
 
     fn finish(mut self) -> Result<LogStats, LogError> {
+        self.flush_frames()?;
         self.write_log_stats()?;
         let mut meta = BTreeMap::new();
         let s = self.stats;
