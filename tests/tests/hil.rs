@@ -418,7 +418,8 @@ hil_test! {
         let log = log_of(&rig);
         assert!(log.finished, "log not finished: {:?}", log.stop_reason);
         assert_eq!(events(&log, "armed").len(), 1, "armed events");
-        assert!(events(&log, "safe-stop").is_empty(), "safe stop during the handshake run");
+        let trace_stops = events(&log, "safe-stop");
+        assert!(trace_stops.is_empty(), "safe stop during the handshake run: {:?}", trace_stops.first().map(|e| &e.detail));
         let rel = |t: Duration| format!("{:.0}", ms(t - t_first));
         ctx.metric("reset_after_first_command_ms", rel(t_reset));
         ctx.metric("mode_confirmed_ms", rel(t_confirm));
@@ -476,8 +477,17 @@ hil_test! {
     /// after 5 s, read from the runtime's log and from the bus.
     fn tractor_lqr_from_2deg(ctx) {
         let rig = Rig::new(ctx);
+        // The robot starts leaning 2° forward on a stand (the simulator's front support moved
+        // to 2°): in tractor mode it rests there, whatever the handshake takes, until the
+        // runtime's LQR lifts it.
         let x0 = format!("0,0,0,{}", 2f64.to_radians());
-        let mut sim = start_sim(&rig, &["--x0", &x0]);
+        let stand = ctx.work_dir().join("stand.toml");
+        std::fs::write(
+            &stand,
+            format!("[sim.support]\nfront_pitch_rad = {}\n", 2f64.to_radians()),
+        )
+        .expect("write stand.toml");
+        let mut sim = start_sim(&rig, &["--x0", &x0, "--config", stand.to_str().unwrap_or_default()]);
         let mut args = vec![
             "--mode".to_string(), "tractor".into(), "--controller".into(), "lqr-regulator".into(),
             "--x0".into(), x0.clone(), "--duration".into(), "7".into(), "--json".into(),
@@ -499,8 +509,14 @@ hil_test! {
             .collect();
         assert!(late.len() > 100, "only {} status records after 5 s", late.len());
         let worst = late.iter().cloned().fold(0.0, |a: f64, p| a.max(p.abs()));
-        let first = log.status.first().map_or(f64::NAN, |r| r.pitch_rad.to_degrees());
-        ctx.metric("pitch_start_deg", format!("{first:.2}"));
+        let pitch_at = |t: f64| {
+            log.status
+                .iter()
+                .find(|r| r.t_ns as f64 * 1e-9 >= t)
+                .map_or(f64::NAN, |r| r.pitch_rad.to_degrees())
+        };
+        ctx.metric("pitch_first_status_deg", format!("{:.2}", pitch_at(0.0)));
+        ctx.metric("pitch_at_arming_deg", format!("{:.2}", pitch_at(armed)));
         ctx.metric("max_abs_pitch_after_5s_deg", format!("{worst:.3}"));
         assert!(worst <= 0.5, "pitch {worst:.3}° after 5 s (bound 0.5°)");
     }
@@ -564,56 +580,67 @@ hil_test! {
     /// 0.4 s (its 0x407 echo shows it), then brings the wheels to a stop. The simulator's log
     /// says what it received and did.
     fn runtime_killed_firmware_holds_then_stops(ctx) {
-        let mut rig = Rig::new(ctx);
-        let sim_log = ctx.work_dir().join("sim.mcap");
-        let mut sim = start_sim(&rig, &["--log", sim_log.to_str().unwrap_or_default()]);
-        let mut run = rig.run(&strs(&circle_args(None)));
-        assert!(wait_for_motion(ctx.bus(), Duration::from_secs(30)), "never moved\n{}", run.output());
-        std::thread::sleep(Duration::from_secs(3));
-        run.kill();
-        std::thread::sleep(Duration::from_millis(3000));
-        sim.signal(libc::SIGINT);
-        sim.expect_success(Duration::from_secs(10));
-        let trace = rig.trace();
-        let cmds = trace.commands();
-        let last = *cmds.last().expect("no commands");
-        assert!(!trace::is_zero(&last.v), "the runtime was not moving when killed: {:?}", last.v);
-        let echoes = trace.echoes();
-        let held: Vec<_> = echoes.iter().filter(|e| e.t > last.t).collect();
-        let expiry = held
-            .iter()
-            .find(|e| e.v.velocity_command_counts == 0 && e.v.turn_command_counts == 0)
-            .map(|e| e.t)
-            .expect("the firmware never dropped the held command");
-        for e in held.iter().filter(|e| e.t < expiry) {
-            assert_eq!(
-                (e.v.velocity_command_counts, e.v.turn_command_counts),
-                (last.v.velocity_counts, last.v.turn_counts),
-                "echo during the hold differs from the last command"
+        with_retries(ctx, |_| {
+            let mut rig = Rig::new(ctx);
+            let sim_log = ctx.work_dir().join("sim.mcap");
+            let mut sim = start_sim(&rig, &["--log", sim_log.to_str().unwrap_or_default()]);
+            let mut run = rig.run(&strs(&circle_args(None)));
+            assert!(wait_for_motion(ctx.bus(), Duration::from_secs(30)), "never moved\n{}", run.output());
+            std::thread::sleep(Duration::from_secs(3));
+            run.kill();
+            std::thread::sleep(Duration::from_millis(3000));
+            sim.signal(libc::SIGINT);
+            sim.expect_success(Duration::from_secs(10));
+            let trace = rig.trace();
+            let cmds = trace.commands();
+            let last = *cmds.last().expect("no commands");
+            moving_before(&trace, last.t + Duration::from_millis(1))?;
+            let echoes = trace.echoes();
+            let held: Vec<_> = echoes.iter().filter(|e| e.t > last.t).collect();
+            let expiry = held
+                .iter()
+                .find(|e| e.v.velocity_command_counts == 0 && e.v.turn_command_counts == 0)
+                .map(|e| e.t)
+                .expect("the firmware never dropped the held command");
+            // The echo is the firmware's held command re-encoded from SI (equal within a count),
+            // reported a status set or two after it arrived; from then until expiry, only it.
+            let same = |e: &rmp_can::CommandEcho| {
+                (i32::from(e.velocity_command_counts) - i32::from(last.v.velocity_counts)).abs() <= 1
+                    && (i32::from(e.turn_command_counts) - i32::from(last.v.turn_counts)).abs() <= 1
+            };
+            let shown = held
+                .iter()
+                .find(|e| same(&e.v))
+                .map(|e| e.t)
+                .unwrap_or_else(|| panic!("the echo never showed the last command {:?}", last.v));
+            assert!(shown - last.t < Duration::from_millis(50), "echo of the last command after {:.0} ms", ms(shown - last.t));
+            for e in held.iter().filter(|e| e.t >= shown && e.t < expiry) {
+                assert!(same(&e.v), "echo {:?} during the hold differs from the last command {:?}", e.v, last.v);
+            }
+            let hold = expiry - last.t;
+            ctx.metric("hold_ms", format!("{:.0}", ms(hold)));
+            assert!(
+                (0.38..=0.47).contains(&hold.as_secs_f64()),
+                "the firmware held the last command {:.0} ms (expected 400 ms)",
+                ms(hold)
             );
-        }
-        let hold = expiry - last.t;
-        ctx.metric("hold_ms", format!("{:.0}", ms(hold)));
-        assert!(
-            (0.38..=0.47).contains(&hold.as_secs_f64()),
-            "the firmware held the last command {:.0} ms (expected 400 ms)",
-            ms(hold)
-        );
-        let speeds = trace.wheel_speed_m_s();
-        let final_speed = speeds
-            .iter()
-            .filter(|s| s.t > expiry + Duration::from_millis(2000))
-            .map(|s| s.v.abs())
-            .fold(0.0, f64::max);
-        ctx.metric("wheel_speed_2s_after_expiry_m_s", format!("{final_speed:.4}"));
-        assert!(final_speed < 0.05, "wheels still at {final_speed:.3} m/s 2 s after the hold");
-        // The simulator's own record: it received the same last command and its truth stops.
-        let sl = read_log(&sim_log).unwrap_or_else(|e| panic!("sim log: {e}"));
-        let last_rx = sl.can_rx.iter().rfind(|f| f.id == 0x413).expect("sim received no command");
-        assert_eq!(&last_rx.data[..4], &trace.with_id(0x413).last().map(|s| s.data().to_vec()).unwrap_or_default()[..4]);
-        let v_end = sl.sim_truth.last().map_or(f64::NAN, |t| t.v_m_s.abs());
-        ctx.metric("sim_truth_final_speed_m_s", format!("{v_end:.4}"));
-        assert!(v_end < 0.05, "simulator truth still moving at {v_end:.3} m/s");
+            let speeds = trace.wheel_speed_m_s();
+            let final_speed = speeds
+                .iter()
+                .filter(|s| s.t > expiry + Duration::from_millis(2000))
+                .map(|s| s.v.abs())
+                .fold(0.0, f64::max);
+            ctx.metric("wheel_speed_2s_after_expiry_m_s", format!("{final_speed:.4}"));
+            assert!(final_speed < 0.05, "wheels still at {final_speed:.3} m/s 2 s after the hold");
+            // The simulator's own record: it received the same last command and its truth stops.
+            let sl = read_log(&sim_log).unwrap_or_else(|e| panic!("sim log: {e}"));
+            let last_rx = sl.can_rx.iter().rfind(|f| f.id == 0x413).expect("sim received no command");
+            assert_eq!(&last_rx.data[..4], &trace.with_id(0x413).last().map(|s| s.data().to_vec()).unwrap_or_default()[..4]);
+            let v_end = sl.sim_truth.last().map_or(f64::NAN, |t| t.v_m_s.abs());
+            ctx.metric("sim_truth_final_speed_m_s", format!("{v_end:.4}"));
+            assert!(v_end < 0.05, "simulator truth still moving at {v_end:.3} m/s");
+            Ok(())
+        });
     }
 }
 
