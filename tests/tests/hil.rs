@@ -917,7 +917,7 @@ hil_test! {
         let cycles = t["cycles"].as_u64().unwrap_or(0) + t["skipped_cycles"].as_u64().unwrap_or(0);
         assert!(cycles as f64 >= 59.0 / PERIOD_S, "only {cycles} cycles in 60 s");
         assert!(log.finished);
-        let strict = std::env::var("RMP_HIL_STRICT_TIMING").is_ok_and(|v| v == "1") || starved_ms < 10.0;
+        let strict = std::env::var("RMP_HIL_STRICT_TIMING").is_ok_and(|v| v == "1") || starved_ms < 8.0;
         ctx.metric("timing_strict", strict);
         if strict {
             assert_eq!(overruns, 0, "overruns in 60 s while the probe saw at most {starved_ms:.1} ms lateness");
@@ -925,22 +925,42 @@ hil_test! {
     }
 }
 
-/// A thread that sleeps to 10 ms absolute deadlines for `length` and returns its worst
-/// lateness (ms): how much the machine starved this VM/host of CPU, independent of the runtime.
+/// One probe thread per CPU, each pinned to its CPU and sleeping to 1 ms absolute deadlines for
+/// `length`; returns the worst lateness any of them saw (ms). A stall of the CPU (the host not
+/// running this VM's virtual CPU, or another task hogging it) of S ms makes a probe at least
+/// S − 1 ms late, so "every probe under 8 ms late" proves no CPU was taken away for a period's
+/// worth of time: then an overrun is the runtime's own.
 fn starvation_probe(length: Duration) -> std::thread::JoinHandle<f64> {
     std::thread::spawn(move || {
-        let start = Instant::now();
-        let mut worst: f64 = 0.0;
-        let mut k = 1u32;
-        while start.elapsed() < length {
-            let due = start + Duration::from_millis(10) * k;
-            let now = Instant::now();
-            if due > now {
-                std::thread::sleep(due - now);
-            }
-            worst = worst.max(ms(Instant::now().saturating_duration_since(due)));
-            k += 1;
-        }
-        worst
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let probes: Vec<_> = (0..cpus)
+            .map(|cpu| {
+                std::thread::spawn(move || {
+                    // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes inside it.
+                    unsafe {
+                        let mut set: libc::cpu_set_t = std::mem::zeroed();
+                        libc::CPU_SET(cpu, &mut set);
+                        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+                    }
+                    let start = Instant::now();
+                    let mut worst: f64 = 0.0;
+                    let mut k = 1u32;
+                    while start.elapsed() < length {
+                        let due = start + Duration::from_millis(1) * k;
+                        let now = Instant::now();
+                        if due > now {
+                            std::thread::sleep(due - now);
+                        }
+                        worst = worst.max(ms(Instant::now().saturating_duration_since(due)));
+                        k += 1;
+                    }
+                    worst
+                })
+            })
+            .collect();
+        probes
+            .into_iter()
+            .map(|p| p.join().unwrap_or(f64::INFINITY))
+            .fold(0.0, f64::max)
     })
 }
