@@ -688,9 +688,9 @@ impl Supervisor {
                     reported: s.mode_406,
                 });
             }
-            if self.mode == DriveMode::Tractor
-                && !(s.pitch_rad.abs() <= self.cfg.tractor_pitch_limit_rad)
-            {
+            let within = s.pitch_rad.abs() <= self.cfg.tractor_pitch_limit_rad;
+            // a NaN pitch is not within any limit
+            if self.mode == DriveMode::Tractor && !within {
                 return Some(SafeStopReason::PitchLimit {
                     pitch_rad: s.pitch_rad,
                 });
@@ -872,7 +872,7 @@ impl Supervisor {
 
     fn resend_or_zero(&self, cmd: HandshakeCommand) -> Decision {
         let every = self.cfg.resend_cycles.max(1);
-        let action = if self.cycles_in_step % every == 0 {
+        let action = if self.cycles_in_step.is_multiple_of(every) {
             Action::Configure(cmd)
         } else {
             Action::Zero

@@ -1,5 +1,6 @@
 //! One module per `rmp` subcommand: each has its clap `Args` and a `run` function.
 
+pub mod bench;
 pub mod config;
 pub mod decode;
 pub mod encode;

@@ -156,8 +156,10 @@ pub struct RunOptions {
 pub struct RunOutcome {
     /// The executor's report.
     pub report: RunReport,
-    /// Wall time of the loop, s.
+    /// Wall time of the run, the log's completion included, s.
     pub wall_s: f64,
+    /// Wall time of the loop alone (the log writer may still be draining), s.
+    pub loop_wall_s: f64,
     /// The log written, and its counters.
     pub log: Option<(PathBuf, LogStats)>,
     /// Bus description.
@@ -451,9 +453,14 @@ fn drive<B: Bus, C: Clock>(
     let bus_name = bus.describe().to_string();
     let (sender, handle) = match &opts.log_path {
         Some(p) => {
-            let o = LogOptions::new()
+            let mut o = LogOptions::new()
                 .with_queue_capacity(cfg.executor.log_queue_capacity)
                 .with_metadata(metadata(cfg, opts, clock_name));
+            if clock_name == "virtual" {
+                // The loop waits for the writer in virtual time: keep the writer busy.
+                o.poll_interval = Duration::from_micros(20);
+                o.queue_capacity = o.queue_capacity.max(1 << 15);
+            }
             let (s, h) = LogWriter::create(p, o)?;
             (Some(s), Some(h))
         }
@@ -485,7 +492,7 @@ fn drive<B: Bus, C: Clock>(
     }
     let t0 = Instant::now();
     let report = exec.run(opts.duration_s);
-    let wall_s = t0.elapsed().as_secs_f64();
+    let loop_wall_s = t0.elapsed().as_secs_f64();
     progress.finish();
     drop(exec.take_log());
     let log = match handle {
@@ -496,9 +503,11 @@ fn drive<B: Bus, C: Clock>(
         }
         None => None,
     };
+    let wall_s = t0.elapsed().as_secs_f64();
     Ok(RunOutcome {
         report,
         wall_s,
+        loop_wall_s,
         log,
         bus: bus_name,
         controller: cfg.run.controller.clone(),

@@ -65,7 +65,7 @@ impl RunSettings {
 }
 
 /// The whole configuration.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// What to run.
@@ -98,22 +98,6 @@ pub struct Explicit {
     pub sim_robot: bool,
     /// `[sim.platform]` was given.
     pub sim_platform: bool,
-}
-
-impl Default for Config {
-    fn default() -> Self {
-        Self {
-            run: RunSettings::default(),
-            executor: ExecutorSettings::default(),
-            supervisor: SupervisorConfig::default(),
-            limits: CommandLimits::default(),
-            controller: BTreeMap::new(),
-            robot: Parameters::default(),
-            platform: PlatformConfig::default(),
-            sim: SimConfig::default(),
-            explicit: Explicit::default(),
-        }
-    }
 }
 
 /// A configuration that cannot be used: where and why.

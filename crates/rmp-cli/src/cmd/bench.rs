@@ -1,0 +1,420 @@
+//! `rmp bench`: the executor's speed and timing targets as a report (never timed unit tests:
+//! machines are shared and noisy). Medians over repeats, ratios to the targets.
+//!
+//! - `rmp bench virtual`: `rmp run` in virtual time with full MCAP logging — robot time per
+//!   wall time (target ≥ 1000× with the Oriolo tracker, ≥ 30× with an MPC), peak memory
+//!   (target ≤ 50 MB).
+//! - `rmp bench realtime`: a simulated run paced at wall-clock speed — wake-up jitter p99
+//!   (target ≤ 200 µs), overruns (target 0), status-set-complete → command-written latency p99
+//!   (target ≤ 100 µs with LQR).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use serde::Serialize;
+
+use super::run::{Args as RunArgs, BusChoice, RunError, RunOptions, execute, prepare_config};
+use crate::supervisor::DriveMode;
+
+/// Arguments of `rmp bench`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Which benchmark.
+    #[command(subcommand)]
+    pub which: Which,
+    /// Print the report as JSON.
+    #[arg(long, global = true)]
+    pub json: bool,
+}
+
+/// The benchmarks.
+#[derive(Debug, clap::Subcommand)]
+pub enum Which {
+    /// Virtual-time runs with full logging: speed and peak memory.
+    Virtual {
+        /// Controllers to run (`NAME` or `NAME@tractor`); default: oriolo-tracker, mpc-tracker,
+        /// mpc-balance@tractor.
+        #[arg(long = "controller", value_name = "NAME[@MODE]")]
+        controllers: Vec<String>,
+        /// Robot time per run, s.
+        #[arg(long, default_value_t = 60.0)]
+        duration: f64,
+        /// Runs per controller (the median is reported).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+        /// Directory for the logs (deleted afterwards).
+        #[arg(long, value_name = "DIR")]
+        log_dir: Option<PathBuf>,
+    },
+    /// A simulated run at wall-clock speed: jitter, overruns, latency.
+    Realtime {
+        /// Controller.
+        #[arg(long, default_value = "lqr-regulator")]
+        controller: String,
+        /// Mode.
+        #[arg(long, default_value = "tractor")]
+        mode: DriveMode,
+        /// Robot (= wall) time, s.
+        #[arg(long, default_value_t = 60.0)]
+        duration: f64,
+        /// Busy-wait before each deadline, µs.
+        #[arg(long, default_value_t = 0)]
+        spin_us: u64,
+        /// SCHED_FIFO priority (needs CAP_SYS_NICE).
+        #[arg(long)]
+        rt_priority: Option<u8>,
+        /// Initial pitch, rad (the LQR balances from it).
+        #[arg(long, default_value_t = 0.035, allow_hyphen_values = true)]
+        pitch: f64,
+        /// Write the log here (default: a temporary file, deleted).
+        #[arg(long, value_name = "PATH")]
+        log: Option<PathBuf>,
+    },
+}
+
+/// One virtual-time benchmark line.
+#[derive(Debug, Serialize)]
+pub struct VirtualResult {
+    /// Controller.
+    pub controller: String,
+    /// Mode.
+    pub mode: String,
+    /// Robot time per run, s.
+    pub robot_time_s: f64,
+    /// Wall time of each run, s.
+    pub wall_s: Vec<f64>,
+    /// Median wall time, s.
+    pub wall_median_s: f64,
+    /// Robot time / median wall time (log completion included).
+    pub speed_x_realtime: f64,
+    /// Robot time / median wall time of the loop alone.
+    pub loop_speed_x_realtime: f64,
+    /// Target speed.
+    pub target_x_realtime: f64,
+    /// Speed / target.
+    pub ratio_to_target: f64,
+    /// Log records written per run.
+    pub log_records: u64,
+    /// Log records dropped.
+    pub log_dropped: u64,
+    /// Log size, bytes.
+    pub log_bytes: u64,
+    /// Controller compute (whole cycle) median / p99, µs.
+    pub cycle_compute_median_us: f64,
+    /// p99, µs.
+    pub cycle_compute_p99_us: f64,
+    /// Safe stops (should be 0).
+    pub safe_stops: u64,
+}
+
+/// The virtual-time report.
+#[derive(Debug, Serialize)]
+pub struct VirtualReport {
+    /// Lines.
+    pub runs: Vec<VirtualResult>,
+    /// Peak RSS of the process over all runs, MB.
+    pub peak_rss_mb: f64,
+    /// Target peak RSS, MB.
+    pub target_peak_rss_mb: f64,
+}
+
+/// The real-time report.
+#[derive(Debug, Serialize)]
+pub struct RealtimeReport {
+    /// Controller.
+    pub controller: String,
+    /// Mode.
+    pub mode: String,
+    /// Wall time, s.
+    pub duration_s: f64,
+    /// Cycles.
+    pub cycles: u64,
+    /// Wake-up jitter median, µs.
+    pub jitter_median_us: f64,
+    /// Wake-up jitter p99, µs.
+    pub jitter_p99_us: f64,
+    /// Wake-up jitter max, µs.
+    pub jitter_max_us: f64,
+    /// Target jitter p99, µs.
+    pub target_jitter_p99_us: f64,
+    /// Overruns.
+    pub overruns: u64,
+    /// Skipped cycles.
+    pub skipped_cycles: u64,
+    /// Status-complete → command-written latency median, µs.
+    pub latency_median_us: f64,
+    /// p99, µs.
+    pub latency_p99_us: f64,
+    /// Max, µs.
+    pub latency_max_us: f64,
+    /// Target latency p99, µs.
+    pub target_latency_p99_us: f64,
+    /// Cycle compute median / p99, µs.
+    pub compute_median_us: f64,
+    /// p99, µs.
+    pub compute_p99_us: f64,
+    /// Period p99 deviation from 10 ms, µs.
+    pub period_p99_us: f64,
+    /// Log records dropped (the loop never waits for the log).
+    pub log_dropped: u64,
+    /// Spin window, µs.
+    pub spin_us: u64,
+    /// SCHED_FIFO priority in force.
+    pub rt_priority: Option<u8>,
+    /// Max |pitch| after arming, degrees.
+    pub max_pitch_deg: f64,
+    /// Safe stops.
+    pub safe_stops: u64,
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        0.0
+    } else if v.len() % 2 == 1 {
+        v[v.len() / 2]
+    } else {
+        0.5 * (v[v.len() / 2 - 1] + v[v.len() / 2])
+    }
+}
+
+fn virtual_bench(
+    controllers: &[String],
+    duration: f64,
+    repeats: usize,
+    log_dir: Option<PathBuf>,
+) -> Result<VirtualReport, RunError> {
+    let defaults = [
+        "oriolo-tracker".to_string(),
+        "mpc-tracker".to_string(),
+        "mpc-balance@tractor".to_string(),
+    ];
+    let list: &[String] = if controllers.is_empty() {
+        &defaults
+    } else {
+        controllers
+    };
+    let dir = log_dir
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("rmp-bench-{}", std::process::id())));
+    let mut runs = Vec::new();
+    for spec in list {
+        let (name, mode) = match spec.split_once('@') {
+            Some((n, m)) => (
+                n.to_string(),
+                m.parse::<DriveMode>().map_err(|message| RunError::Arg {
+                    option: "--controller",
+                    message,
+                })?,
+            ),
+            None => (spec.clone(), DriveMode::Balance),
+        };
+        let args = RunArgs {
+            controller: Some(name.clone()),
+            mode: Some(mode),
+            duration: Some(duration),
+            x0: (mode == DriveMode::Tractor).then(|| "0,0,0,0.035".to_string()),
+            ..RunArgs::default()
+        };
+        let cfg = prepare_config(&args)?;
+        let mut walls = Vec::new();
+        let mut loops = Vec::new();
+        let mut last = None;
+        for i in 0..repeats.max(1) {
+            let path = dir.join(format!("{name}-{i}.mcap"));
+            let opts = RunOptions {
+                bus: BusChoice::Sim,
+                realtime: false,
+                log_path: Some(path.clone()),
+                progress: false,
+                signals: false,
+                duration_s: Some(duration),
+            };
+            let out = execute(&cfg, &opts)?;
+            walls.push(out.wall_s);
+            loops.push(out.loop_wall_s);
+            let _ = std::fs::remove_file(&path);
+            last = Some(out);
+        }
+        let out = last.expect("at least one run");
+        let w = median(&mut walls.clone());
+        let target = if name.starts_with("mpc") {
+            30.0
+        } else {
+            1000.0
+        };
+        let speed = out.report.duration_s / w;
+        let (records, dropped, bytes) = out
+            .log
+            .as_ref()
+            .map_or((0, 0, 0), |(_, s)| (s.written, s.dropped, s.bytes));
+        runs.push(VirtualResult {
+            controller: name,
+            mode: mode.as_str().into(),
+            robot_time_s: out.report.duration_s,
+            wall_s: walls,
+            wall_median_s: w,
+            speed_x_realtime: speed,
+            loop_speed_x_realtime: out.report.duration_s / median(&mut loops),
+            target_x_realtime: target,
+            ratio_to_target: speed / target,
+            log_records: records,
+            log_dropped: dropped,
+            log_bytes: bytes,
+            cycle_compute_median_us: out.report.timing.compute.median_s * 1e6,
+            cycle_compute_p99_us: out.report.timing.compute.p99_s * 1e6,
+            safe_stops: out.report.counters.safe_stops,
+        });
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(VirtualReport {
+        runs,
+        peak_rss_mb: super::run::peak_rss_bytes().unwrap_or(0) as f64 / 1e6,
+        target_peak_rss_mb: 50.0,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn realtime_bench(
+    controller: &str,
+    mode: DriveMode,
+    duration: f64,
+    spin_us: u64,
+    rt_priority: Option<u8>,
+    pitch: f64,
+    log: Option<PathBuf>,
+) -> Result<RealtimeReport, RunError> {
+    let args = RunArgs {
+        controller: Some(controller.to_string()),
+        mode: Some(mode),
+        duration: Some(duration),
+        x0: Some(format!("0,0,0,{pitch}")),
+        spin_us: Some(spin_us),
+        rt_priority,
+        ..RunArgs::default()
+    };
+    let cfg = prepare_config(&args)?;
+    let tmp = log.is_none();
+    let path = log.unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("rmp-bench-rt-{}.mcap", std::process::id()))
+    });
+    let opts = RunOptions {
+        bus: BusChoice::Sim,
+        realtime: true,
+        log_path: Some(path.clone()),
+        progress: false,
+        signals: true,
+        duration_s: Some(duration),
+    };
+    let out = execute(&cfg, &opts)?;
+    if tmp {
+        let _ = std::fs::remove_file(&path);
+    }
+    let t = &out.report.timing;
+    let us = |s: f64| s * 1e6;
+    Ok(RealtimeReport {
+        controller: controller.to_string(),
+        mode: mode.as_str().into(),
+        duration_s: out.report.duration_s,
+        cycles: t.cycles,
+        jitter_median_us: us(t.wake_jitter.median_s),
+        jitter_p99_us: us(t.wake_jitter.p99_s),
+        jitter_max_us: us(t.wake_jitter.max_s),
+        target_jitter_p99_us: 200.0,
+        overruns: t.overruns,
+        skipped_cycles: t.skipped_cycles,
+        latency_median_us: us(t.status_to_command.median_s),
+        latency_p99_us: us(t.status_to_command.p99_s),
+        latency_max_us: us(t.status_to_command.max_s),
+        target_latency_p99_us: 100.0,
+        compute_median_us: us(t.compute.median_s),
+        compute_p99_us: us(t.compute.p99_s),
+        period_p99_us: us(t.period.p99_s),
+        log_dropped: out.log.as_ref().map_or(0, |(_, s)| s.dropped),
+        spin_us,
+        rt_priority,
+        max_pitch_deg: out.report.motion.max_abs_pitch_rad.to_degrees(),
+        safe_stops: out.report.counters.safe_stops,
+    })
+}
+
+/// Runs `rmp bench`.
+pub fn run(args: Args) -> Result<ExitCode, RunError> {
+    match args.which {
+        Which::Virtual {
+            controllers,
+            duration,
+            repeats,
+            log_dir,
+        } => {
+            let r = virtual_bench(&controllers, duration, repeats, log_dir)?;
+            if args.json {
+                println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
+            } else {
+                for x in &r.runs {
+                    println!(
+                        "{:<18} {:<8} {:>6.1} s robot in {:.3} s wall (median of {}): {:>7.0}x real time (loop alone {:.0}x; target {:.0}x, ratio {:.2}); log {} records, {} dropped, {:.1} MB",
+                        x.controller,
+                        x.mode,
+                        x.robot_time_s,
+                        x.wall_median_s,
+                        x.wall_s.len(),
+                        x.speed_x_realtime,
+                        x.loop_speed_x_realtime,
+                        x.target_x_realtime,
+                        x.ratio_to_target,
+                        x.log_records,
+                        x.log_dropped,
+                        x.log_bytes as f64 / 1e6
+                    );
+                }
+                println!(
+                    "peak memory (VmHWM): {:.1} MB (target ≤ {:.0} MB)",
+                    r.peak_rss_mb, r.target_peak_rss_mb
+                );
+            }
+        }
+        Which::Realtime {
+            controller,
+            mode,
+            duration,
+            spin_us,
+            rt_priority,
+            pitch,
+            log,
+        } => {
+            let r = realtime_bench(
+                &controller,
+                mode,
+                duration,
+                spin_us,
+                rt_priority,
+                pitch,
+                log,
+            )?;
+            if args.json {
+                println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
+            } else {
+                println!(
+                    "{} ({}) {:.1} s real time, {} cycles: wake-up jitter median {:.0} µs, p99 {:.0} µs (target ≤ {:.0}), max {:.0} µs; overruns {} (skipped {}); status→command latency median {:.1} µs, p99 {:.1} µs (target ≤ {:.0}), max {:.1} µs; compute p99 {:.1} µs; log drops {}",
+                    r.controller,
+                    r.mode,
+                    r.duration_s,
+                    r.cycles,
+                    r.jitter_median_us,
+                    r.jitter_p99_us,
+                    r.target_jitter_p99_us,
+                    r.jitter_max_us,
+                    r.overruns,
+                    r.skipped_cycles,
+                    r.latency_median_us,
+                    r.latency_p99_us,
+                    r.target_latency_p99_us,
+                    r.latency_max_us,
+                    r.compute_p99_us,
+                    r.log_dropped
+                );
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
