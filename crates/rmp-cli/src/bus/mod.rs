@@ -99,6 +99,12 @@ pub trait Bus {
     /// Writes one frame. Never blocks: a full queue is [`SendError::QueueFull`].
     fn try_send(&mut self, frame: &RawFrame) -> Result<(), SendError>;
 
+    /// Blocks until an event may be readable or `timeout` passed; `true` if readable. Buses
+    /// that cannot wait (the in-process simulator) return `false` at once.
+    fn wait_readable(&mut self, _timeout: std::time::Duration) -> bool {
+        false
+    }
+
     /// The simulator's ground truth at the last [`Bus::sync`], when the other side is a
     /// simulator in this process.
     fn truth(&self) -> Option<Truth> {
@@ -137,6 +143,9 @@ impl<B: Bus + ?Sized> Bus for Box<B> {
     }
     fn try_send(&mut self, frame: &RawFrame) -> Result<(), SendError> {
         (**self).try_send(frame)
+    }
+    fn wait_readable(&mut self, timeout: std::time::Duration) -> bool {
+        (**self).wait_readable(timeout)
     }
     fn truth(&self) -> Option<Truth> {
         (**self).truth()

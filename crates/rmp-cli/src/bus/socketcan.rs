@@ -90,7 +90,7 @@ impl SocketCanBus {
 
     /// Waits until a frame is readable or `timeout` passed (`ppoll`). Returns `true` when
     /// readable.
-    pub fn wait_readable(&self, timeout: std::time::Duration) -> bool {
+    pub fn poll_readable(&self, timeout: std::time::Duration) -> bool {
         let mut pfd = libc::pollfd {
             fd: self.raw_fd(),
             events: libc::POLLIN,
@@ -167,6 +167,10 @@ impl Bus for SocketCanBus {
     }
 
     fn sync(&mut self, _t_s: f64) {}
+
+    fn wait_readable(&mut self, timeout: std::time::Duration) -> bool {
+        self.poll_readable(timeout)
+    }
 
     fn try_recv(&mut self) -> Result<Option<BusEvent>, RecvError> {
         match self.socket.read_frame() {

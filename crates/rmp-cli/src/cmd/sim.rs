@@ -216,7 +216,7 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
             .map_or(tick, |t| Duration::from_nanos(t.saturating_sub(now)))
             .min(tick);
         if !next.is_zero() {
-            bus.wait_readable(next);
+            bus.poll_readable(next);
         }
     }
     drop(log.take());

@@ -51,6 +51,10 @@ const DOCS: &[(&str, &str)] = &[
         "Most bus events read in one cycle: a flood of frames cannot starve the cycle (the rest wait for the next).",
     ),
     (
+        "executor.status_wait_us",
+        "Real time: when no status set has completed at the wake-up, wait up to this long (µs) for the set in flight (a set landing just after the deadline is used in this cycle, not the next). 0 = never wait.",
+    ),
+    (
         "executor.log_queue_capacity",
         "Records the lock-free log queue holds; when full, records are dropped and counted, the cycle never waits (real time).",
     ),

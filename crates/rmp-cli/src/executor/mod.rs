@@ -51,6 +51,9 @@ pub struct ExecutorSettings {
     pub spin_us: u64,
     /// Most bus events read in one cycle (a flood cannot starve the cycle).
     pub max_frames_per_cycle: usize,
+    /// Real time: when no status set has completed at the wake-up, wait up to this long (µs)
+    /// for the set in flight before deciding the cycle without it (0 = never wait).
+    pub status_wait_us: u64,
     /// Capacity of the log queue, records.
     pub log_queue_capacity: usize,
     /// Real-time treatment of the control thread.
@@ -63,6 +66,7 @@ impl Default for ExecutorSettings {
             period_s: 0.01,
             spin_us: 0,
             max_frames_per_cycle: 256,
+            status_wait_us: 2000,
             log_queue_capacity: crate::log::DEFAULT_QUEUE_CAPACITY,
             rt: crate::rt::RtOptions::default(),
         }
@@ -633,56 +637,86 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         let mut complete_sw = 0;
         let mut bus_fault = self.pending_fault.take();
         let mut n = 0usize;
+        // Real time: if no set completed by the wake-up, wait (at most status_wait_us after
+        // it) for the set in flight, so a set that lands just after the deadline is used in
+        // this cycle instead of the next.
+        let wait_until_ns = if self.clock.is_virtual() || self.settings.status_wait_us == 0 {
+            0
+        } else {
+            woke_ns + self.settings.status_wait_us * 1000
+        };
         loop {
-            if n >= self.settings.max_frames_per_cycle {
-                self.counters.read_limit_hits += 1;
-                break;
-            }
-            match self.bus.try_recv() {
-                Ok(None) => break,
-                Ok(Some(ev)) => {
-                    n += 1;
-                    match ev {
-                        BusEvent::Frame(f) => {
-                            self.on_frame(k, t_s, &f, &mut fresh, &mut complete_sw)
-                        }
-                        BusEvent::Error { class, data } => {
-                            self.counters.error_frames += 1;
-                            bus_fault = Some(BusFault::ErrorFrame(class));
-                            let e = EventRecord::new(
-                                k,
-                                t_ns,
-                                EventLevel::Error,
-                                "can-error",
-                                "CAN error frame",
-                            )
-                            .with_detail(format_args!("class 0x{class:03X} data {:02X?}", data))
-                            .with_value(f64::from(class));
-                            self.event(e);
-                        }
-                        BusEvent::Foreign { id, .. } => {
-                            self.counters.foreign_frames += 1;
-                            let e = EventRecord::new(
-                                k,
-                                t_ns,
-                                EventLevel::Warning,
-                                "foreign-frame",
-                                "extended or remote frame ignored",
-                            )
-                            .with_value(f64::from(id));
-                            self.event(e);
-                        }
-                    }
-                }
-                Err(err) => {
-                    self.counters.bus_failures += 1;
-                    bus_fault = Some(BusFault::Down);
-                    let e =
-                        EventRecord::new(k, t_ns, EventLevel::Error, "bus-down", "bus read failed")
-                            .with_detail(format_args!("{err}"));
-                    self.event(e);
+            loop {
+                if n >= self.settings.max_frames_per_cycle {
+                    self.counters.read_limit_hits += 1;
                     break;
                 }
+                match self.bus.try_recv() {
+                    Ok(None) => break,
+                    Ok(Some(ev)) => {
+                        n += 1;
+                        match ev {
+                            BusEvent::Frame(f) => {
+                                self.on_frame(k, t_s, &f, &mut fresh, &mut complete_sw)
+                            }
+                            BusEvent::Error { class, data } => {
+                                self.counters.error_frames += 1;
+                                bus_fault = Some(BusFault::ErrorFrame(class));
+                                let e = EventRecord::new(
+                                    k,
+                                    t_ns,
+                                    EventLevel::Error,
+                                    "can-error",
+                                    "CAN error frame",
+                                )
+                                .with_detail(format_args!("class 0x{class:03X} data {:02X?}", data))
+                                .with_value(f64::from(class));
+                                self.event(e);
+                            }
+                            BusEvent::Foreign { id, .. } => {
+                                self.counters.foreign_frames += 1;
+                                let e = EventRecord::new(
+                                    k,
+                                    t_ns,
+                                    EventLevel::Warning,
+                                    "foreign-frame",
+                                    "extended or remote frame ignored",
+                                )
+                                .with_value(f64::from(id));
+                                self.event(e);
+                            }
+                        }
+                    }
+                    Err(err) => {
+                        self.counters.bus_failures += 1;
+                        bus_fault = Some(BusFault::Down);
+                        let e = EventRecord::new(
+                            k,
+                            t_ns,
+                            EventLevel::Error,
+                            "bus-down",
+                            "bus read failed",
+                        )
+                        .with_detail(format_args!("{err}"));
+                        self.event(e);
+                        break;
+                    }
+                }
+            }
+            if fresh.is_some()
+                || bus_fault.is_some()
+                || wait_until_ns == 0
+                || n >= self.settings.max_frames_per_cycle
+            {
+                break;
+            }
+            let now = self.clock.now_ns();
+            if now >= wait_until_ns
+                || !self
+                    .bus
+                    .wait_readable(std::time::Duration::from_nanos(wait_until_ns - now))
+            {
+                break;
             }
         }
 
