@@ -166,6 +166,11 @@ pub enum LoadError {
     Invalid(#[from] ConfigError),
 }
 
+struct MergeError {
+    path: Option<String>,
+    message: String,
+}
+
 /// First backtick-quoted word of a message (serde names unknown/missing fields that way).
 fn quoted_word(msg: &str) -> Option<&str> {
     let start = msg.find('`')? + 1;
@@ -176,30 +181,25 @@ fn quoted_word(msg: &str) -> Option<&str> {
 impl Config {
     /// Parses and validates a TOML text (`file` names it in errors).
     pub fn from_toml_str(text: &str, file: Option<&Path>) -> Result<Self, ConfigError> {
-        let mut cfg: Config = toml::from_str(text).map_err(|e| {
-            let message = e.message().trim_end().to_string();
-            let (line, column, mut field) = match e.span() {
-                Some(span) => {
-                    let l = locate::at_offset(text, span.start);
-                    (Some(l.line), Some(l.column), l.field)
-                }
-                None => (None, None, None),
-            };
-            // "unknown field `x`" points at the key; make the field the full dotted path
-            if let (Some(f), Some(word)) = (field.as_ref(), quoted_word(&message))
-                && message.starts_with("unknown field")
-                && !f.ends_with(word)
-            {
-                field = Some(format!("{f}.{word}"));
-            }
-            ConfigError {
-                file: file.map(Path::to_path_buf),
-                line,
-                column,
-                field,
-                message,
-            }
-        })?;
+        let direct: Result<Config, toml::de::Error> = toml::from_str(text);
+        let mut cfg = match direct {
+            Ok(c) => c,
+            // Tables of other crates without serde defaults (e.g. a partial [robot]): fill the
+            // missing fields from the defaults, then read again.
+            Err(e) if e.message().starts_with("missing field") => Self::merged_with_defaults(text)
+                .map_err(|m| {
+                    let field = m.path.clone();
+                    let loc = field.as_deref().and_then(|f| locate::find_field(text, f));
+                    ConfigError {
+                        file: file.map(Path::to_path_buf),
+                        line: loc.as_ref().map(|l| l.line),
+                        column: loc.as_ref().map(|l| l.column),
+                        field,
+                        message: m.message,
+                    }
+                })?,
+            Err(e) => return Err(Self::located(text, file, &e)),
+        };
         if let Ok(table) = text.parse::<toml::Table>()
             && let Some(sim) = table.get("sim").and_then(|v| v.as_table())
         {
@@ -208,6 +208,65 @@ impl Config {
         }
         cfg.validate(file, Some(text))?;
         Ok(cfg)
+    }
+
+    fn located(text: &str, file: Option<&Path>, e: &toml::de::Error) -> ConfigError {
+        let message = e.message().trim_end().to_string();
+        let (line, column, mut field) = match e.span() {
+            Some(span) => {
+                let l = locate::at_offset(text, span.start);
+                (Some(l.line), Some(l.column), l.field)
+            }
+            None => (None, None, None),
+        };
+        // "unknown field `x`" points at the key; make the field the full dotted path
+        if let (Some(f), Some(word)) = (field.as_ref(), quoted_word(&message))
+            && message.starts_with("unknown field")
+            && !f.ends_with(word)
+        {
+            field = Some(format!("{f}.{word}"));
+        }
+        ConfigError {
+            file: file.map(Path::to_path_buf),
+            line,
+            column,
+            field,
+            message,
+        }
+    }
+
+    fn merged_with_defaults(text: &str) -> Result<Config, MergeError> {
+        let user: toml::Table = toml::from_str(text).map_err(|e| MergeError {
+            path: None,
+            message: e.message().to_string(),
+        })?;
+        let mut base = toml::Table::try_from(Config::default()).map_err(|e| MergeError {
+            path: None,
+            message: e.to_string(),
+        })?;
+        fn merge(base: &mut toml::Table, user: toml::Table) {
+            for (k, v) in user {
+                match (base.get_mut(&k), v) {
+                    (Some(toml::Value::Table(b)), toml::Value::Table(u)) => merge(b, u),
+                    (_, v) => {
+                        base.insert(k, v);
+                    }
+                }
+            }
+        }
+        merge(&mut base, user);
+        Config::deserialize(toml::Value::Table(base)).map_err(|e| {
+            let msg = e.to_string();
+            // the error names its key path as "in `a.b`"
+            let path = msg
+                .lines()
+                .find_map(|l| l.strip_prefix("in `").and_then(|r| r.strip_suffix('`')))
+                .map(str::to_string);
+            MergeError {
+                path,
+                message: e.message().trim_end().to_string(),
+            }
+        })
     }
 
     /// Reads, parses and validates a file.
@@ -450,5 +509,53 @@ impl Config {
         }
         self.build_controller_located(file, text)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(text: &str) -> ConfigError {
+        Config::from_toml_str(text, Some(Path::new("robot.toml"))).unwrap_err()
+    }
+
+    #[test]
+    fn type_errors_name_file_line_column_and_field() {
+        let e = err("[run]\nseed = 1\n\n[executor]\nperiod_s = \"x\"\n");
+        assert_eq!((e.line, e.column), (Some(5), Some(12)));
+        assert_eq!(e.field.as_deref(), Some("executor.period_s"));
+        assert!(
+            e.to_string()
+                .starts_with("robot.toml:5:12: field `executor.period_s`: invalid type"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn unknown_fields_are_errors_with_their_dotted_path() {
+        let e = err("[supervisor.scales]\nmax_velocty = 3\n");
+        assert_eq!(e.line, Some(2));
+        assert_eq!(e.field.as_deref(), Some("supervisor.scales.max_velocty"));
+    }
+
+    #[test]
+    fn invalid_values_are_located_after_parsing() {
+        let e = err("[robot]\nwheel_radius_m = -0.2\n");
+        assert_eq!(e.line, Some(2));
+        assert_eq!(e.field.as_deref(), Some("robot.wheel_radius_m"));
+        let e = err("[run]\ncontroller = \"no-such\"\n");
+        assert_eq!(e.field.as_deref(), Some("run.controller"));
+        assert_eq!(e.line, Some(2));
+        let e = err("[controller.oriolo-tracker]\nkp1 = -1.0\n");
+        assert_eq!(e.field.as_deref(), Some("controller.oriolo-tracker.kp1"));
+        assert_eq!(e.line, Some(2));
+        let e = err("[sim]\nfaults = [\"nonsense@x\"]\n");
+        assert_eq!(e.field.as_deref(), Some("sim.faults"));
+    }
+
+    #[test]
+    fn an_empty_file_is_the_default_configuration() {
+        assert_eq!(Config::from_toml_str("", None).unwrap(), Config::default());
     }
 }
