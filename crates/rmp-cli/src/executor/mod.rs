@@ -24,7 +24,7 @@ use rmp_can::{
     Command, ConfigCommand, CuStatus, OperationalMode, Platform, RawFrame, RmpStatus,
     StatusAssembler,
 };
-use rmp_control::VelocityCommand;
+use rmp_control::{ControllerEvent, VelocityCommand};
 use serde::{Deserialize, Serialize};
 
 use crate::bus::{Bus, BusEvent, SendError};
@@ -776,9 +776,10 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         let (cmd, source, requested) = match decision.action {
             Action::Exit => return false,
             Action::Control => match obs {
-                Some(o) => match self.control.control(&o) {
+                Some(o) => match self.control_with_budget(&o, deadline_ns) {
                     Ok(out) => {
                         self.log_signals(k, t_ns, &o);
+                        self.log_controller_event(k, t_ns);
                         (
                             Command::new(
                                 out.filtered.command.v_m_s,
@@ -969,6 +970,66 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             self.last_status_rx_s = Some(self.rx_time_s(t_s));
             *fresh = Some(s);
         }
+    }
+
+    /// Runs the controller with the time left in this cycle as its solver budget (real time
+    /// only: in virtual time the controller keeps its configured cap, so a run does not depend
+    /// on how busy the machine is). The margin leaves room for the write and the log records.
+    fn control_with_budget(
+        &mut self,
+        o: &rmp_control::Observation,
+        deadline_ns: Nanos,
+    ) -> Result<ControlOutput, ControlError> {
+        if !self.clock.is_virtual() {
+            const MARGIN_NS: Nanos = 1_000_000;
+            let end_ns = deadline_ns.saturating_add(self.period_ns);
+            let left_ns = end_ns
+                .saturating_sub(self.clock.now_ns())
+                .saturating_sub(MARGIN_NS);
+            self.control
+                .controller_mut()
+                .set_time_budget(left_ns as f64 * 1e-9);
+        }
+        self.control.control(o)
+    }
+
+    /// Logs what the controller reported about its last step (MPC fallback to LQR, phase
+    /// change, singularity guard) on `/events`.
+    fn log_controller_event(&mut self, k: u64, t_ns: u64) {
+        let Some(ev) = self.control.controller_mut().take_event() else {
+            return;
+        };
+        let e = match ev {
+            ControllerEvent::MpcFallback {
+                status,
+                solve_time_s,
+                ..
+            } => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Warning,
+                "mpc-fallback",
+                "MPC did not solve; LQR command used",
+            )
+            .with_detail(format_args!("solver status {status}"))
+            .with_value(solve_time_s),
+            ControllerEvent::PhaseChange { phase, .. } => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Info,
+                "controller-phase",
+                "controller changed phase",
+            )
+            .with_detail(format_args!("{phase}")),
+            ControllerEvent::SingularityGuard { .. } => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Warning,
+                "singularity-guard",
+                "Oriolo compensator held at its minimum |ε|",
+            ),
+        };
+        self.event(e);
     }
 
     fn log_signals(&mut self, k: u64, t_ns: u64, o: &rmp_control::Observation) {
