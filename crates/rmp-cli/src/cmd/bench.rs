@@ -57,8 +57,8 @@ pub enum Which {
         /// Robot (= wall) time, s.
         #[arg(long, default_value_t = 60.0)]
         duration: f64,
-        /// Busy-wait before each deadline, µs.
-        #[arg(long, default_value_t = 0)]
+        /// Busy-wait before each deadline, µs (the executor's default).
+        #[arg(long, default_value_t = 300)]
         spin_us: u64,
         /// SCHED_FIFO priority (needs CAP_SYS_NICE).
         #[arg(long)]

@@ -44,7 +44,7 @@ const DOCS: &[(&str, &str)] = &[
     ),
     (
         "executor.spin_us",
-        "Real time only: sleep until this many µs before each deadline, then busy-wait (lower wake-up jitter, costs CPU). 0 = sleep to the deadline.",
+        "Real time only: sleep until this many µs before each deadline, then busy-wait (lower wake-up jitter, costs CPU: 300 µs is 3 % of a core at 100 Hz). 0 = sleep to the deadline.",
     ),
     (
         "executor.max_frames_per_cycle",

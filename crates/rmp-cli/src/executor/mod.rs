@@ -48,6 +48,9 @@ pub struct ExecutorSettings {
     /// Control period, s (the RMP sends a status set every 10 ms).
     pub period_s: f64,
     /// Busy-wait this long before each deadline (real time only), µs; 0 = sleep all the way.
+    /// Default 300 µs: on a stock kernel the absolute-deadline sleep alone wakes 0.1–0.5 ms
+    /// late (jitter p99 266 µs measured); sleeping to 300 µs before the deadline and spinning
+    /// on the clock brought p99 to 3 µs, for 3 % of one core.
     pub spin_us: u64,
     /// Most bus events read in one cycle (a flood cannot starve the cycle).
     pub max_frames_per_cycle: usize,
@@ -64,7 +67,7 @@ impl Default for ExecutorSettings {
     fn default() -> Self {
         Self {
             period_s: 0.01,
-            spin_us: 0,
+            spin_us: 300,
             max_frames_per_cycle: 256,
             status_wait_us: 2000,
             log_queue_capacity: crate::log::DEFAULT_QUEUE_CAPACITY,
