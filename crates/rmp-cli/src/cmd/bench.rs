@@ -99,6 +99,19 @@ pub struct VirtualResult {
     pub log_dropped: u64,
     /// Log size, bytes.
     pub log_bytes: u64,
+    /// Median CPU time of the control thread per cycle (loop, simulator, logging's
+    /// control-thread side), µs: robust against a loaded machine, unlike wall time.
+    pub loop_cpu_us_per_cycle: f64,
+    /// Median CPU time of the log writer thread per cycle (JSON, MCAP, compression, I/O), µs.
+    pub writer_cpu_us_per_cycle: f64,
+    /// Log records the writer turns out per second of its own CPU time (median run).
+    pub writer_records_per_cpu_s: f64,
+    /// Median wall time of opening the log (file, header, metadata, first sync), ms; not in
+    /// `wall_s`.
+    pub log_open_ms: f64,
+    /// Median wall time from the loop's end to the log being closed (drain, summary, final
+    /// sync), ms; part of `wall_s`.
+    pub log_close_ms: f64,
     /// Controller compute (whole cycle) median / p99, µs.
     pub cycle_compute_median_us: f64,
     /// p99, µs.
@@ -218,6 +231,10 @@ fn virtual_bench(
         let cfg = prepare_config(&args)?;
         let mut walls = Vec::new();
         let mut loops = Vec::new();
+        let mut loop_cpu = Vec::new();
+        let mut writer_cpu = Vec::new();
+        let mut opens = Vec::new();
+        let mut closes = Vec::new();
         let mut last = None;
         for i in 0..repeats.max(1) {
             let path = dir.join(format!("{name}-{i}.mcap"));
@@ -229,7 +246,16 @@ fn virtual_bench(
                 signals: false,
                 duration_s: Some(duration),
             };
+            let cpu0 = crate::log::thread_cpu_ns();
             let out = execute(&cfg, &opts)?;
+            let cpu = crate::log::thread_cpu_ns().saturating_sub(cpu0);
+            let cycles = out.report.timing.cycles.max(1) as f64;
+            loop_cpu.push(cpu as f64 * 1e-3 / cycles);
+            if let Some((_, s)) = &out.log {
+                writer_cpu.push(s.writer_cpu_ns as f64 * 1e-3 / cycles);
+                opens.push(s.open_ns as f64 * 1e-6);
+            }
+            closes.push((out.wall_s - out.loop_wall_s) * 1e3);
             walls.push(out.wall_s);
             loops.push(out.loop_wall_s);
             let _ = std::fs::remove_file(&path);
@@ -260,6 +286,19 @@ fn virtual_bench(
             log_records: records,
             log_dropped: dropped,
             log_bytes: bytes,
+            loop_cpu_us_per_cycle: median(&mut loop_cpu),
+            writer_cpu_us_per_cycle: median(&mut writer_cpu),
+            writer_records_per_cpu_s: {
+                let per_cycle_us = median(&mut writer_cpu.clone());
+                let cycles = out.report.timing.cycles.max(1) as f64;
+                if per_cycle_us > 0.0 {
+                    records as f64 / (per_cycle_us * 1e-6 * cycles)
+                } else {
+                    0.0
+                }
+            },
+            log_open_ms: median(&mut opens),
+            log_close_ms: median(&mut closes),
             cycle_compute_median_us: out.report.timing.compute.median_s * 1e6,
             cycle_compute_p99_us: out.report.timing.compute.p99_s * 1e6,
             safe_stops: out.report.counters.safe_stops,

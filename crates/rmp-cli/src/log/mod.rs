@@ -19,12 +19,14 @@
 
 mod error;
 pub mod export;
+mod json;
 mod meta;
 mod queue;
 mod reader;
 mod record;
 pub mod schema;
 pub mod summary;
+mod wire;
 mod writer;
 
 pub use error::LogError;
@@ -38,4 +40,4 @@ pub use record::{
     EventLevel, EventRecord, LogRecord, NS_PER_S, PoseRecord, SIGNAL_CAPACITY, SignalList,
     SignalsRecord, SimTruthRecord, StatusRecord, TimingRecord, ns_to_s,
 };
-pub use writer::{LogCompression, LogHandle, LogOptions, LogStats, LogWriter};
+pub use writer::{LogCompression, LogHandle, LogOptions, LogStats, LogWriter, thread_cpu_ns};

@@ -2,30 +2,49 @@
 //! log writer thread.
 //!
 //! The loop side ([`LogSender`]) never blocks, never allocates and never makes a system call:
-//! [`LogSender::try_send`] is one `rtrb` push, and a full queue drops the record and counts it.
+//! [`LogSender::try_send`] encodes the record into a scratch buffer allocated up front (a
+//! CAN frame is 30 bytes, a status set ~190, see the `wire` module) and pushes those bytes
+//! into an `rtrb` byte ring; a full ring drops the record and counts it.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::Thread;
 
 use super::record::LogRecord;
+use super::wire::{self, MAX_WIRE_BYTES};
 
 /// Default queue capacity in records: about 4 s of a 100 Hz loop logging ~20 records a cycle.
 pub const DEFAULT_QUEUE_CAPACITY: usize = 8192;
+
+/// Ring bytes per record of capacity: records vary from 30 bytes (a CAN frame) to a few
+/// hundred (a status set, controller signals); a cycle of the default run averages ~60.
+pub(crate) const BYTES_PER_RECORD: usize = 64;
 
 /// Counters shared between the sender and the writer thread.
 #[derive(Debug, Default)]
 pub(crate) struct QueueCounters {
     pub(crate) sent: AtomicU64,
     pub(crate) dropped: AtomicU64,
+    /// Set by the writer thread just before it parks on an empty queue (on its own cache line:
+    /// the sender reads it at every `send_or_wait` and writes the counters above).
+    pub(crate) writer_parked: CacheLine<AtomicBool>,
 }
+
+/// A value alone on its cache line.
+#[derive(Debug, Default)]
+#[repr(align(128))]
+pub(crate) struct CacheLine<T>(pub(crate) T);
 
 /// The control loop's end of the log queue.
 ///
 /// Dropping the sender tells the writer thread that no more records come: it drains the queue,
 /// writes the summary and closes the file.
 pub struct LogSender {
-    producer: rtrb::Producer<LogRecord>,
+    producer: rtrb::Producer<u8>,
     counters: Arc<QueueCounters>,
+    writer: Option<Thread>,
+    scratch: Box<[u8]>,
+    capacity: usize,
     // Plain copies of the counters, so the hot path does no atomic read-modify-write.
     sent: u64,
     dropped: u64,
@@ -43,18 +62,37 @@ impl std::fmt::Debug for LogSender {
 
 /// The writer thread's end of the log queue.
 pub(crate) struct LogReceiver {
-    pub(crate) consumer: rtrb::Consumer<LogRecord>,
+    pub(crate) consumer: rtrb::Consumer<u8>,
     pub(crate) counters: Arc<QueueCounters>,
 }
 
-/// Creates a connected sender/receiver pair holding at most `capacity` records (at least 1).
+/// Creates a connected sender/receiver pair holding at least `capacity` records of average
+/// size (`capacity` ≥ 1; the ring always holds at least one record of the largest size).
+///
+/// The ring's pages are touched here, so the loop never takes a page fault on them later.
 pub(crate) fn log_queue(capacity: usize) -> (LogSender, LogReceiver) {
-    let (producer, consumer) = rtrb::RingBuffer::new(capacity.max(1));
+    let capacity = capacity.max(1);
+    let bytes = capacity
+        .saturating_mul(BYTES_PER_RECORD)
+        .max(MAX_WIRE_BYTES);
+    let (mut producer, mut consumer) = rtrb::RingBuffer::new(bytes);
+    if let Ok(mut chunk) = producer.write_chunk(bytes) {
+        let (a, b) = chunk.as_mut_slices();
+        a.fill(0);
+        b.fill(0);
+        chunk.commit_all();
+    }
+    if let Ok(chunk) = consumer.read_chunk(bytes) {
+        chunk.commit_all();
+    }
     let counters = Arc::new(QueueCounters::default());
     (
         LogSender {
             producer,
             counters: Arc::clone(&counters),
+            writer: None,
+            scratch: vec![0u8; MAX_WIRE_BYTES].into_boxed_slice(),
+            capacity,
             sent: 0,
             dropped: 0,
         },
@@ -63,27 +101,40 @@ pub(crate) fn log_queue(capacity: usize) -> (LogSender, LogReceiver) {
 }
 
 impl LogSender {
+    /// The writer thread, woken by [`LogSender::send_or_wait`] when it sleeps on a queue that
+    /// has filled up.
+    pub(crate) fn set_writer(&mut self, writer: Thread) {
+        self.writer = Some(writer);
+    }
+
+    #[inline]
+    fn drop_one(&mut self) -> bool {
+        self.dropped += 1;
+        self.counters.dropped.store(self.dropped, Ordering::Relaxed);
+        false
+    }
+
+    #[inline]
+    fn sent_one(&mut self) -> bool {
+        self.sent += 1;
+        self.counters.sent.store(self.sent, Ordering::Relaxed);
+        true
+    }
+
     /// Queues a record for the writer; never blocks. Returns false when the queue was full and
     /// the record was dropped (the drop is counted, see [`LogSender::dropped`]).
     #[inline]
     pub fn try_send(&mut self, record: impl Into<LogRecord>) -> bool {
         // A gone writer would never read the record: count it as dropped (one atomic load).
         if self.producer.is_abandoned() {
-            self.dropped += 1;
-            self.counters.dropped.store(self.dropped, Ordering::Relaxed);
-            return false;
+            return self.drop_one();
         }
-        match self.producer.push(record.into()) {
-            Ok(()) => {
-                self.sent += 1;
-                self.counters.sent.store(self.sent, Ordering::Relaxed);
-                true
-            }
-            Err(rtrb::PushError::Full(_)) => {
-                self.dropped += 1;
-                self.counters.dropped.store(self.dropped, Ordering::Relaxed);
-                false
-            }
+        let Some(n) = wire::encode(&record.into(), &mut self.scratch) else {
+            return self.drop_one();
+        };
+        match self.producer.push_entire_slice(&self.scratch[..n]) {
+            Ok(()) => self.sent_one(),
+            Err(_) => self.drop_one(),
         }
     }
 
@@ -91,32 +142,46 @@ impl LogSender {
     /// while the queue is full.
     ///
     /// Only for virtual-time runs, where a complete log matters more than latency and there is
-    /// no deadline to miss; the real-time loop uses [`LogSender::try_send`]. Gives up and counts
-    /// the record as dropped if the writer thread has gone away.
+    /// no deadline to miss; the real-time loop uses [`LogSender::try_send`]. Wakes the writer
+    /// thread when it sleeps on a queue that is an eighth full (one atomic load otherwise).
+    /// Gives up and counts the record as dropped if the writer thread has gone away.
     pub fn send_or_wait(&mut self, record: impl Into<LogRecord>) -> bool {
-        let mut record = record.into();
+        let Some(n) = wire::encode(&record.into(), &mut self.scratch) else {
+            return self.drop_one();
+        };
         loop {
             if self.producer.is_abandoned() {
-                self.dropped += 1;
-                self.counters.dropped.store(self.dropped, Ordering::Relaxed);
-                return false;
+                return self.drop_one();
             }
-            match self.producer.push(record) {
-                Ok(()) => {
-                    self.sent += 1;
-                    self.counters.sent.store(self.sent, Ordering::Relaxed);
-                    return true;
-                }
-                Err(rtrb::PushError::Full(back)) => {
-                    record = back;
-                    // Sleep until a quarter of the queue is free (not a spin: on a 2-core
-                    // machine the writer needs the CPU more than this thread does).
-                    let want = (self.capacity() / 4).max(1);
-                    while self.producer.slots() < want && !self.producer.is_abandoned() {
-                        std::thread::sleep(std::time::Duration::from_micros(100));
-                    }
-                }
+            if self.producer.push_entire_slice(&self.scratch[..n]).is_ok() {
+                self.wake_writer_if_behind();
+                return self.sent_one();
             }
+            self.wake_writer();
+            // Sleep until a quarter of the queue is free (not a spin: on a 2-core machine the
+            // writer needs the CPU more than this thread does).
+            let want = (self.producer.buffer().capacity() / 4).max(n);
+            while self.producer.slots() < want && !self.producer.is_abandoned() {
+                std::thread::sleep(std::time::Duration::from_micros(100));
+            }
+        }
+    }
+
+    #[inline]
+    fn wake_writer_if_behind(&mut self) {
+        if self.counters.writer_parked.0.load(Ordering::Relaxed) {
+            let cap = self.producer.buffer().capacity();
+            if self.producer.slots() < cap - cap / 8 {
+                self.wake_writer();
+            }
+        }
+    }
+
+    fn wake_writer(&mut self) {
+        if let Some(t) = &self.writer
+            && self.counters.writer_parked.0.swap(false, Ordering::AcqRel)
+        {
+            t.unpark();
         }
     }
 
@@ -130,13 +195,14 @@ impl LogSender {
         self.sent
     }
 
-    /// Queue capacity in records.
+    /// Queue capacity in records of average size (the ring holds this many times
+    /// 64 bytes).
     pub fn capacity(&self) -> usize {
-        self.producer.buffer().capacity()
+        self.capacity
     }
 
-    /// Free slots right now.
-    pub fn free_slots(&self) -> usize {
+    /// Free bytes in the ring right now.
+    pub fn free_bytes(&self) -> usize {
         self.producer.slots()
     }
 
@@ -157,20 +223,36 @@ mod tests {
 
     #[test]
     fn full_queue_drops_and_counts() {
-        let (mut tx, mut rx) = log_queue(4);
-        for i in 0..4 {
-            assert!(tx.try_send(ev(i)));
+        // The smallest ring still holds one record of the largest size.
+        let (mut tx, mut rx) = log_queue(1);
+        let mut sent = 0;
+        while tx.try_send(ev(sent)) {
+            sent += 1;
         }
-        for i in 4..10 {
-            assert!(!tx.try_send(ev(i)));
+        assert!(sent > 10, "{sent}");
+        for i in 1..6 {
+            assert!(!tx.try_send(ev(sent + i)));
         }
-        assert_eq!(tx.sent(), 4);
+        assert_eq!(tx.sent(), sent);
         assert_eq!(tx.dropped(), 6);
         assert_eq!(rx.counters.dropped.load(Ordering::Relaxed), 6);
         // What was queued comes out in order.
-        for i in 0..4 {
-            assert_eq!(rx.consumer.pop().map(|r| r.cycle()), Ok(i));
+        let n = rx.consumer.slots();
+        let chunk = rx.consumer.read_chunk(n).expect("queued bytes");
+        let (a, b) = chunk.as_slices();
+        let bytes = [a, b].concat();
+        chunk.commit_all();
+        let mut rest = &bytes[..];
+        for i in 0..sent {
+            match wire::decode(rest) {
+                wire::Decoded::Record(wire::WireRecord::Event(e), len) => {
+                    assert_eq!(e.cycle, i);
+                    rest = &rest[len..];
+                }
+                other => panic!("record {i}: {other:?}"),
+            }
         }
+        assert!(rest.is_empty());
         assert!(tx.try_send(ev(10)));
     }
 
@@ -178,6 +260,7 @@ mod tests {
     fn send_or_wait_gives_up_when_writer_is_gone() {
         let (mut tx, rx) = log_queue(1);
         assert!(tx.send_or_wait(ev(0)));
+        assert!(tx.free_bytes() < MAX_WIRE_BYTES);
         drop(rx);
         assert!(tx.writer_gone());
         assert!(!tx.send_or_wait(ev(1)));

@@ -16,15 +16,14 @@ use std::time::{Duration, Instant};
 
 use mcap::records::{MessageHeader, Metadata};
 use serde::Serialize;
-use serde::ser::{SerializeMap, Serializer as _};
 
 use super::error::LogError;
+use super::json;
 use super::meta::{LOG_STATS_METADATA_NAME, RUN_METADATA_NAME, RunMetadata};
 use super::queue::{DEFAULT_QUEUE_CAPACITY, LogReceiver, LogSender, log_queue};
-use super::record::{
-    CanFrameRecord, EventRecord, LogRecord, NS_PER_S, PoseRecord, SignalsRecord, ns_to_s,
-};
+use super::record::CanFrameRecord;
 use super::schema;
+use super::wire::{self, Decoded, EventView, SignalsView, WireRecord};
 
 /// Chunk compression of the log file.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -143,6 +142,26 @@ pub struct LogStats {
     pub flushes: u64,
     /// File size in bytes.
     pub bytes: u64,
+    /// Wall time [`LogWriter::create`] took (file, header, metadata, first flush and sync), ns.
+    pub open_ns: u64,
+    /// CPU time the writer thread used, ns (its whole life: encoding, compression, I/O).
+    pub writer_cpu_ns: u64,
+}
+
+/// CPU time of the calling thread, ns (0 if the clock is unavailable).
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec for the duration of the call.
+    let r = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if r != 0 {
+        return 0;
+    }
+    (ts.tv_sec as u64)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(ts.tv_nsec as u64)
 }
 
 /// Entry point: creates a log file and its writer thread.
@@ -156,6 +175,7 @@ impl LogWriter {
         path: impl AsRef<Path>,
         options: LogOptions,
     ) -> Result<(LogSender, LogHandle), LogError> {
+        let started = Instant::now();
         let path = path.as_ref().to_path_buf();
         let io_err = |source| LogError::Io {
             path: path.clone(),
@@ -174,7 +194,7 @@ impl LogWriter {
         encoder.write_run_metadata(&options.metadata)?;
         encoder.flush()?;
 
-        let (sender, receiver) = log_queue(options.queue_capacity);
+        let (mut sender, receiver) = log_queue(options.queue_capacity);
         let stop = Arc::new(AtomicBool::new(false));
         let thread_stop = Arc::clone(&stop);
         let flush_interval = options.flush_interval;
@@ -183,12 +203,14 @@ impl LogWriter {
             .name("rmp-log".into())
             .spawn(move || encoder.run(receiver, &thread_stop, flush_interval, poll))
             .map_err(io_err)?;
+        sender.set_writer(thread.thread().clone());
         Ok((
             sender,
             LogHandle {
                 thread: Some(thread),
                 stop,
                 path,
+                open_ns: started.elapsed().as_nanos() as u64,
             },
         ))
     }
@@ -200,6 +222,7 @@ pub struct LogHandle {
     thread: Option<JoinHandle<Result<LogStats, LogError>>>,
     stop: Arc<AtomicBool>,
     path: PathBuf,
+    open_ns: u64,
 }
 
 impl std::fmt::Debug for LogHandle {
@@ -229,10 +252,17 @@ impl LogHandle {
 
     fn join(&mut self) -> Result<LogStats, LogError> {
         self.stop.store(true, Ordering::Release);
+        if let Some(t) = &self.thread {
+            t.thread().unpark();
+        }
+        let open_ns = self.open_ns;
         match self.thread.take() {
-            Some(t) => t.join().map_err(|_| LogError::WriterPanicked {
-                path: self.path.clone(),
-            })?,
+            Some(t) => t
+                .join()
+                .map_err(|_| LogError::WriterPanicked {
+                    path: self.path.clone(),
+                })?
+                .map(|s| LogStats { open_ns, ..s }),
             None => Ok(LogStats::default()),
         }
     }
@@ -258,7 +288,7 @@ struct Channels {
     events: Option<u16>,
     sim_truth: Option<u16>,
     log_stats: Option<u16>,
-    control: Vec<(&'static str, u16)>,
+    control: Vec<(String, u16)>,
 }
 
 /// Turns records into MCAP messages. Lives in the writer thread.
@@ -268,126 +298,26 @@ struct Encoder {
     sync_file: Option<File>,
     channels: Channels,
     sequences: Vec<u32>,
+    /// The JSON of the message being written.
     buf: Vec<u8>,
-    scratch: Vec<u8>,
-    text: String,
+    /// Queue bytes taken from the ring, not yet decoded.
+    inbox: Vec<u8>,
     stats: LogStats,
     last_t_ns: u64,
     batch: FrameBatch,
 }
 
-#[derive(Serialize)]
-struct Time {
-    sec: u64,
-    nsec: u64,
-}
-
-impl Time {
-    fn of(t_ns: u64) -> Self {
-        Self {
-            sec: t_ns / NS_PER_S,
-            nsec: t_ns % NS_PER_S,
-        }
-    }
-}
-
-#[derive(Serialize)]
-struct FrameWire<'a> {
-    t_ns: u64,
-    id: u16,
-    dlc: u8,
-    data: &'a [u8],
-}
-
-#[derive(Serialize)]
-struct CanBatchWire<'a> {
-    t_s: f64,
-    cycle: u64,
-    frames: &'a [FrameWire<'a>],
-}
-
 /// Most frames batched into one `/can/*` message.
 const MAX_FRAMES_PER_MESSAGE: usize = 64;
+
+/// Most queue bytes the writer takes from the ring at once.
+const INBOX_BYTES: usize = 256 * 1024;
 
 /// Frames of one cycle and direction waiting to be written as one message.
 #[derive(Default)]
 struct FrameBatch {
     tx: bool,
     frames: Vec<CanFrameRecord>,
-}
-
-#[derive(Serialize)]
-struct Vec3 {
-    x: f64,
-    y: f64,
-    z: f64,
-}
-
-#[derive(Serialize)]
-struct Quat {
-    x: f64,
-    y: f64,
-    z: f64,
-    w: f64,
-}
-
-#[derive(Serialize)]
-struct FgPose {
-    position: Vec3,
-    orientation: Quat,
-}
-
-#[derive(Serialize)]
-struct PoseWire<'a> {
-    t_s: f64,
-    cycle: u64,
-    timestamp: Time,
-    frame_id: &'a str,
-    pose: FgPose,
-    x_m: f64,
-    y_m: f64,
-    theta_rad: f64,
-    pitch_rad: f64,
-    pitch_rate_rad_s: f64,
-    v_m_s: f64,
-    omega_rad_s: f64,
-}
-
-#[derive(Serialize)]
-struct LogWire<'a> {
-    t_s: f64,
-    cycle: u64,
-    timestamp: Time,
-    level: u8,
-    message: &'a str,
-    name: &'a str,
-    file: &'a str,
-    line: u32,
-    kind: &'a str,
-    detail: &'a str,
-    values: &'a [f64],
-}
-
-#[derive(Serialize)]
-struct StatsWire {
-    t_s: f64,
-    sent: u64,
-    dropped: u64,
-    written: u64,
-    flushes: u64,
-}
-
-/// Orientation of a body with heading `theta` (about z) and pitch `alpha` (about the body y
-/// axis): q = q_z(theta) · q_y(alpha).
-fn body_quaternion(theta_rad: f64, pitch_rad: f64) -> Quat {
-    let (sz, cz) = (0.5 * theta_rad).sin_cos();
-    let (sy, cy) = (0.5 * pitch_rad).sin_cos();
-    Quat {
-        x: -sz * sy,
-        y: cz * sy,
-        z: sz * cy,
-        w: cz * cy,
-    }
 }
 
 impl Encoder {
@@ -422,8 +352,7 @@ impl Encoder {
             channels: Channels::default(),
             sequences: Vec::new(),
             buf: Vec::with_capacity(4096),
-            scratch: Vec::with_capacity(4096),
-            text: String::with_capacity(256),
+            inbox: Vec::with_capacity(INBOX_BYTES + wire::MAX_WIRE_BYTES),
             stats: LogStats::default(),
             last_t_ns: 0,
             batch: FrameBatch {
@@ -501,36 +430,6 @@ impl Encoder {
         Ok(())
     }
 
-    /// Serialises `value` into `buf` with `"t_s"` spliced in as the first field.
-    fn encode_stamped<T: Serialize>(&mut self, t_ns: u64, value: &T) -> Result<(), LogError> {
-        self.scratch.clear();
-        self.buf.clear();
-        let r = serde_json::to_writer(&mut self.scratch, value).and_then(|()| {
-            self.buf.extend_from_slice(b"{\"t_s\":");
-            serde_json::to_writer(&mut self.buf, &ns_to_s(t_ns))
-        });
-        r.map_err(|e| LogError::Io {
-            path: self.path.clone(),
-            source: std::io::Error::other(e),
-        })?;
-        match self.scratch.split_first() {
-            Some((b'{', rest)) if rest != b"}" => {
-                self.buf.push(b',');
-                self.buf.extend_from_slice(rest);
-            }
-            _ => self.buf.push(b'}'),
-        }
-        Ok(())
-    }
-
-    fn encode_plain<T: Serialize>(&mut self, value: &T) -> Result<(), LogError> {
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, value).map_err(|e| LogError::Io {
-            path: self.path.clone(),
-            source: std::io::Error::other(e),
-        })
-    }
-
     fn channel(
         &mut self,
         pick: fn(&mut Channels) -> &mut Option<u16>,
@@ -556,41 +455,18 @@ impl Encoder {
         } else {
             self.channel(|c| &mut c.can_rx, schema::TOPIC_CAN_RX, schema::can_frame)?
         };
-        let mut wire = [const {
-            FrameWire {
-                t_ns: 0,
-                id: 0,
-                dlc: 0,
-                data: &[],
-            }
-        }; MAX_FRAMES_PER_MESSAGE];
-        let frames = std::mem::take(&mut self.batch.frames);
-        for (w, f) in wire.iter_mut().zip(&frames) {
-            *w = FrameWire {
-                t_ns: f.t_ns,
-                id: f.id,
-                dlc: f.dlc,
-                data: f.payload(),
-            };
-        }
-        let r = self.encode_plain(&CanBatchWire {
-            t_s: ns_to_s(first.t_ns),
-            cycle: first.cycle,
-            frames: &wire[..frames.len()],
-        });
-        let mut frames = frames;
-        frames.clear();
-        self.batch.frames = frames;
-        r?;
+        self.buf.clear();
+        json::can_batch(&mut self.buf, &self.batch.frames);
+        self.batch.frames.clear();
         self.emit(ch, first.t_ns)
     }
 
-    fn write_record(&mut self, record: &LogRecord) -> Result<(), LogError> {
+    fn write_record(&mut self, record: &WireRecord<'_>) -> Result<(), LogError> {
         let t_ns = record.t_ns();
         // Frames of one cycle and direction go out as one message: the mcap layer's cost is
         // per message, and a status set is nine frames.
-        if let LogRecord::CanRx(f) | LogRecord::CanTx(f) = record {
-            let tx = matches!(record, LogRecord::CanTx(_));
+        if let WireRecord::CanRx(f) | WireRecord::CanTx(f) = record {
+            let tx = matches!(record, WireRecord::CanTx(_));
             let same = self
                 .batch
                 .frames
@@ -605,144 +481,62 @@ impl Encoder {
             return Ok(());
         }
         self.flush_frames()?;
-        match record {
-            LogRecord::CanRx(_) | LogRecord::CanTx(_) => {}
-            LogRecord::Status(s) => {
-                let ch = self.channel(|c| &mut c.status, schema::TOPIC_STATUS, schema::status)?;
-                self.encode_stamped(t_ns, s)?;
-                self.emit(ch, t_ns)?;
+        self.buf.clear();
+        let ch = match record {
+            WireRecord::CanRx(_) | WireRecord::CanTx(_) => return Ok(()),
+            WireRecord::Status(s) => {
+                json::status(&mut self.buf, s);
+                self.channel(|c| &mut c.status, schema::TOPIC_STATUS, schema::status)?
             }
-            LogRecord::Pose(p) => {
-                let ch = self.channel(|c| &mut c.pose, schema::TOPIC_POSE, schema::pose)?;
-                self.encode_pose(p)?;
-                self.emit(ch, t_ns)?;
+            WireRecord::Pose(p) => {
+                json::pose(&mut self.buf, p);
+                self.channel(|c| &mut c.pose, schema::TOPIC_POSE, schema::pose)?
             }
-            LogRecord::Command(c) => {
-                let ch =
-                    self.channel(|c| &mut c.command, schema::TOPIC_COMMAND, schema::command)?;
-                self.encode_stamped(t_ns, c)?;
-                self.emit(ch, t_ns)?;
+            WireRecord::Command(c) => {
+                json::command(&mut self.buf, c);
+                self.channel(|c| &mut c.command, schema::TOPIC_COMMAND, schema::command)?
             }
-            LogRecord::Signals(s) => {
-                let ch = self.control_channel(s)?;
-                self.encode_signals(s)?;
-                self.emit(ch, t_ns)?;
+            WireRecord::Signals(s) => {
+                json::signals(&mut self.buf, s.t_ns, s.cycle, s.iter());
+                self.control_channel(s)?
             }
-            LogRecord::Timing(t) => {
-                let ch = self.channel(|c| &mut c.timing, schema::TOPIC_TIMING, schema::timing)?;
-                self.encode_stamped(t_ns, t)?;
-                self.emit(ch, t_ns)?;
+            WireRecord::Timing(t) => {
+                json::timing(&mut self.buf, t);
+                self.channel(|c| &mut c.timing, schema::TOPIC_TIMING, schema::timing)?
             }
-            LogRecord::Event(e) => {
-                let ch = self.channel(|c| &mut c.events, schema::TOPIC_EVENTS, schema::events)?;
-                self.encode_event(e)?;
-                self.emit(ch, t_ns)?;
+            WireRecord::Event(e) => {
+                encode_event(&mut self.buf, e);
+                self.channel(|c| &mut c.events, schema::TOPIC_EVENTS, schema::events)?
             }
-            LogRecord::SimTruth(s) => {
-                let ch = self.channel(
+            WireRecord::SimTruth(s) => {
+                json::sim_truth(&mut self.buf, s);
+                self.channel(
                     |c| &mut c.sim_truth,
                     schema::TOPIC_SIM_TRUTH,
                     schema::sim_truth,
-                )?;
-                self.encode_stamped(t_ns, s)?;
-                self.emit(ch, t_ns)?;
+                )?
             }
-        }
+        };
+        self.emit(ch, t_ns)?;
         self.stats.written += 1;
         Ok(())
     }
 
-    fn control_channel(&mut self, s: &SignalsRecord) -> Result<u16, LogError> {
-        if let Some(&(_, id)) = self
+    fn control_channel(&mut self, s: &SignalsView<'_>) -> Result<u16, LogError> {
+        if let Some((_, id)) = self
             .channels
             .control
             .iter()
-            .find(|(n, _)| *n == s.controller)
+            .find(|(n, _)| n == s.controller)
         {
-            return Ok(id);
+            return Ok(*id);
         }
         let topic = format!("{}{}", schema::TOPIC_CONTROL_PREFIX, s.controller);
-        let (name, sch) = schema::control(s.controller, s.signals.iter().map(|(n, _)| n));
+        let (name, sch) = schema::control(s.controller, s.iter().map(|(n, _)| n));
+        // The schema is built before the message in `buf`: keep that message.
         let id = self.add_channel(&topic, &name, &sch)?;
-        self.channels.control.push((s.controller, id));
+        self.channels.control.push((s.controller.to_string(), id));
         Ok(id)
-    }
-
-    fn json_err(&self, e: serde_json::Error) -> LogError {
-        LogError::Io {
-            path: self.path.clone(),
-            source: std::io::Error::other(e),
-        }
-    }
-
-    fn encode_pose(&mut self, p: &PoseRecord) -> Result<(), LogError> {
-        let wire = PoseWire {
-            t_s: ns_to_s(p.t_ns),
-            cycle: p.cycle,
-            timestamp: Time::of(p.t_ns),
-            frame_id: schema::ODOM_FRAME_ID,
-            pose: FgPose {
-                position: Vec3 {
-                    x: p.x_m,
-                    y: p.y_m,
-                    z: 0.0,
-                },
-                orientation: body_quaternion(p.theta_rad, p.pitch_rad),
-            },
-            x_m: p.x_m,
-            y_m: p.y_m,
-            theta_rad: p.theta_rad,
-            pitch_rad: p.pitch_rad,
-            pitch_rate_rad_s: p.pitch_rate_rad_s,
-            v_m_s: p.v_m_s,
-            omega_rad_s: p.omega_rad_s,
-        };
-        self.encode_plain(&wire)
-    }
-
-    fn encode_signals(&mut self, s: &SignalsRecord) -> Result<(), LogError> {
-        self.buf.clear();
-        let mut ser = serde_json::Serializer::new(&mut self.buf);
-        let r = (|| {
-            let mut map = ser.serialize_map(Some(s.signals.len() + 2))?;
-            map.serialize_entry("t_s", &ns_to_s(s.t_ns))?;
-            map.serialize_entry("cycle", &s.cycle)?;
-            for (name, value) in s.signals.iter() {
-                map.serialize_entry(name, &value)?;
-            }
-            map.end()
-        })();
-        r.map_err(|e| self.json_err(e))
-    }
-
-    fn encode_event(&mut self, e: &EventRecord) -> Result<(), LogError> {
-        use std::fmt::Write as _;
-        let mut text = std::mem::take(&mut self.text);
-        text.clear();
-        text.push_str(e.message);
-        if !e.detail.is_empty() {
-            text.push_str(": ");
-            text.push_str(&e.detail);
-        }
-        let split = text.len();
-        let _ = write!(text, "rmp.{}", e.kind);
-        let (message, name) = text.split_at(split);
-        let wire = LogWire {
-            t_s: ns_to_s(e.t_ns),
-            cycle: e.cycle,
-            timestamp: Time::of(e.t_ns),
-            level: e.level.foxglove_level(),
-            message,
-            name,
-            file: "",
-            line: 0,
-            kind: e.kind,
-            detail: &e.detail,
-            values: e.values(),
-        };
-        let r = self.encode_plain(&wire);
-        self.text = text;
-        r
     }
 
     fn write_log_stats(&mut self) -> Result<(), LogError> {
@@ -751,14 +545,13 @@ impl Encoder {
             schema::TOPIC_LOG_STATS,
             schema::log_stats,
         )?;
-        let wire = StatsWire {
-            t_s: ns_to_s(self.last_t_ns),
-            sent: self.stats.sent,
-            dropped: self.stats.dropped,
-            written: self.stats.written,
-            flushes: self.stats.flushes + 1,
-        };
-        self.encode_plain(&wire)?;
+        self.buf.clear();
+        json::log_stats(
+            &mut self.buf,
+            self.last_t_ns,
+            &self.stats,
+            self.stats.flushes + 1,
+        );
         let t = self.last_t_ns;
         self.emit(ch, t)
     }
@@ -781,6 +574,41 @@ impl Encoder {
         self.stats.dropped = rx.counters.dropped.load(Ordering::Relaxed);
     }
 
+    /// Moves what the ring holds (up to [`INBOX_BYTES`]) into the inbox and writes every
+    /// whole record in it; returns the number of bytes taken from the ring.
+    fn drain(&mut self, rx: &mut LogReceiver) -> Result<usize, LogError> {
+        let n = rx.consumer.slots().min(INBOX_BYTES);
+        if n == 0 {
+            return Ok(0);
+        }
+        if let Ok(chunk) = rx.consumer.read_chunk(n) {
+            let (a, b) = chunk.as_slices();
+            self.inbox.extend_from_slice(a);
+            self.inbox.extend_from_slice(b);
+            chunk.commit_all();
+        }
+        let inbox = std::mem::take(&mut self.inbox);
+        let mut at = 0;
+        let mut result = Ok(());
+        while at < inbox.len() {
+            match wire::decode(&inbox[at..]) {
+                Decoded::Record(r, len) => {
+                    at += len;
+                    if let Err(e) = self.write_record(&r) {
+                        result = Err(e);
+                        break;
+                    }
+                }
+                // Cannot happen (the sender pushes whole records it encoded): skip it.
+                Decoded::Invalid(len) => at += len,
+                Decoded::Incomplete => break,
+            }
+        }
+        self.inbox = inbox;
+        self.inbox.drain(..at);
+        result.map(|()| n)
+    }
+
     fn run(
         mut self,
         mut rx: LogReceiver,
@@ -790,18 +618,11 @@ impl Encoder {
     ) -> Result<LogStats, LogError> {
         let mut last_flush = Instant::now();
         loop {
-            let mut n = 0usize;
-            while n < 4096 {
-                match rx.consumer.pop() {
-                    Ok(record) => {
-                        self.write_record(&record)?;
-                        n += 1;
-                    }
-                    Err(_) => break,
-                }
-            }
+            let n = self.drain(&mut rx)?;
             if last_flush.elapsed() >= flush_interval {
-                self.flush_frames()?;
+                // A pending frame batch stays open: it is the frames of the cycle being
+                // received (the cycle's next record closes it), and writing it now would
+                // split that cycle's /can/* message in two.
                 self.update_counters(&rx);
                 self.write_log_stats()?;
                 self.flush()?;
@@ -811,13 +632,19 @@ impl Encoder {
                 // Check for the end before the last drain, so a record pushed just before the
                 // sender went away is still written.
                 let ending = rx.consumer.is_abandoned() || stop.load(Ordering::Acquire);
-                while let Ok(record) = rx.consumer.pop() {
-                    self.write_record(&record)?;
-                }
+                while self.drain(&mut rx)? > 0 {}
                 if ending {
                     break;
                 }
-                std::thread::sleep(poll);
+                // Sleep until records come (a sender in `send_or_wait` wakes this thread when
+                // the queue fills up; `finish` wakes it to end), the poll interval passes, or
+                // the next flush is due.
+                rx.counters.writer_parked.0.store(true, Ordering::SeqCst);
+                if rx.consumer.is_empty() {
+                    let to_flush = flush_interval.saturating_sub(last_flush.elapsed());
+                    std::thread::park_timeout(poll.min(to_flush));
+                }
+                rx.counters.writer_parked.0.store(false, Ordering::Relaxed);
             }
         }
         // Stop accepting records: later sends are counted as dropped by the sender.
@@ -864,20 +691,22 @@ impl Encoder {
         }
         self.stats.flushes += 1;
         self.stats.bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
+        self.stats.writer_cpu_ns = thread_cpu_ns();
         Ok(self.stats)
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn quaternion_is_unit_and_matches_heading() {
-        let q = body_quaternion(1.0, 0.0);
-        assert!((q.z - 0.5f64.sin()).abs() < 1e-15 && (q.w - 0.5f64.cos()).abs() < 1e-15);
-        let q = body_quaternion(0.7, -0.2);
-        let n = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w;
-        assert!((n - 1.0).abs() < 1e-12);
-    }
+fn encode_event(out: &mut Vec<u8>, e: &EventView<'_>) {
+    json::event(
+        out,
+        &json::EventFields {
+            t_ns: e.t_ns,
+            cycle: e.cycle,
+            level: e.level.foxglove_level(),
+            message: e.message,
+            detail: e.detail,
+            kind: e.kind,
+            values: e.values(),
+        },
+    );
 }
