@@ -112,13 +112,20 @@ fn run(
     for _ in 0..(seconds * 100.0) as usize {
         host.cycle(ctl.as_mut());
         let t = host.truth();
-        if mode == OperationalMode::Tractor {
-            assert!(
-                !t.in_contact,
-                "{name}: fell onto the support at {} s",
-                t.time_ns as f64 * 1e-9
-            );
-        }
+        // Never on the support, and in balance mode the firmware never gives up balancing (it
+        // drops to tractor when the body leans too far or the position error grows too large:
+        // a controller that only "tracks" after that has failed).
+        assert!(
+            !t.in_contact,
+            "{name}: fell onto the support at {} s",
+            t.time_ns as f64 * 1e-9
+        );
+        assert_eq!(
+            host.sim.firmware().mode(),
+            mode,
+            "{name}: the firmware left {mode:?} mode at {} s",
+            t.time_ns as f64 * 1e-9
+        );
         truth.push(t);
     }
     (truth, ctl)
@@ -205,9 +212,20 @@ fn trackers_lock_onto_the_circle_in_the_simulator() {
                 sq += e * e;
             }
             let rms = (sq / (tr.len() - from) as f64).sqrt();
+            let max_pitch_deg = tr
+                .iter()
+                .map(|t| t.pitch_rad.abs())
+                .fold(0.0, f64::max)
+                .to_degrees();
             println!(
-                "sim {name} from {start:?}: after one period RMS {rms:.2e} m, worst {worst:.2e} m; {:?}",
+                "sim {name} from {start:?}: after one period RMS {rms:.2e} m, worst {worst:.2e} m, max |pitch| {max_pitch_deg:.1}°; {:?}",
                 ctl.signals().last()
+            );
+            // Starting at rest, the lean that gets the robot going stays well short of the
+            // support (15°).
+            assert!(
+                max_pitch_deg < 11.0,
+                "{name} from {start:?}: max |pitch| {max_pitch_deg}°"
             );
             // Thesis experiment (figure 6.18): errors within ±0.2 m (x) and ±0.1 m (y).
             assert!(

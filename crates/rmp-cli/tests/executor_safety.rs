@@ -434,3 +434,58 @@ fn virtual_time_runs_are_bit_for_bit_deterministic() {
         "a different seed must give different noise"
     );
 }
+
+#[test]
+fn every_controller_runs_its_scenario_from_rest_without_a_safe_stop() {
+    // Each controller in its mode, started at rest the way `rmp run --controller NAME` starts
+    // it: the regulators from the thesis' ξ(0) = (−1, 1, 0), the trackers on the circle's
+    // start, tractor mode from 2° of pitch. None may lean the robot onto its support, make the
+    // firmware give up balancing, or trip any other safety rule.
+    let cases: [(&str, DriveMode, [f64; 4]); 8] = [
+        (
+            "oriolo-regulator",
+            DriveMode::Balance,
+            [-1.0, 1.0, 0.0, 0.0],
+        ),
+        (
+            "tanner-regulator",
+            DriveMode::Balance,
+            [-1.0, 1.0, 0.0, 0.0],
+        ),
+        ("oriolo-tracker", DriveMode::Balance, [0.0; 4]),
+        ("mpc-tracker", DriveMode::Balance, [0.0; 4]),
+        ("lqr-regulator", DriveMode::Tractor, [0.0, 0.0, 0.0, 0.035]),
+        ("lqr-tracker", DriveMode::Tractor, [0.0, 0.0, 0.0, 0.035]),
+        ("lqr-integral", DriveMode::Tractor, [0.0, 0.0, 0.0, 0.035]),
+        ("mpc-balance", DriveMode::Tractor, [0.0, 0.0, 0.0, 0.035]),
+    ];
+    for (name, mode, x0) in cases {
+        let mut cfg = config(20.0);
+        cfg.run.controller = name.into();
+        cfg.run.mode = mode;
+        cfg.run.x0 = x0;
+        let (report, _) = run(&cfg, sim_rig(&cfg));
+        println!(
+            "{name}: end {:?}, max |pitch| {:.1}°, safe stop {:?}",
+            report.end,
+            report.motion.max_abs_pitch_rad.to_degrees(),
+            report.first_safe_stop
+        );
+        assert_eq!(report.end, RunEnd::Completed, "{name}");
+        assert!(
+            report.first_safe_stop.is_none(),
+            "{name}: {:?}",
+            report.first_safe_stop
+        );
+        // In balance mode the lean stays well short of the support (15°). In tractor mode the
+        // controlled stop at the end lets the body settle onto its support, as a safe stop
+        // does; the supervisor's pitch limit (20°) is the bound there, and it did not trip.
+        if mode == DriveMode::Balance {
+            assert!(
+                report.motion.max_abs_pitch_rad < 12f64.to_radians(),
+                "{name}: max |pitch| {}°",
+                report.motion.max_abs_pitch_rad.to_degrees()
+            );
+        }
+    }
+}

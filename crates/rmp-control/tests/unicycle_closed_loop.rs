@@ -365,6 +365,10 @@ fn mpc_tracker_respects_command_and_rate_limits() {
             period_s: 12.0,
             duration_s: 30.0,
         },
+        // The plant here is the kinematic unicycle (it moves at the command at once): no
+        // velocity lag, and the platform's own limits rather than the balancing defaults.
+        velocity_lag_s: 0.0,
+        limits: CommandLimits::RMP100,
         ..no_time_limit()
     };
     let mut ctrl = MpcTracker::new(cfg).unwrap();

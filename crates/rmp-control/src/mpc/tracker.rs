@@ -11,12 +11,32 @@
 //! discretised by forward Euler at the prediction step `dt_s` along the reference samples
 //! t + k·dt (the matrices change every step and are overwritten in place in the solver).
 //!
+//! # The balancing robot's velocity response
+//! In self-balance mode the RMP does not move at the commanded velocity at once: to speed up it
+//! must first lean forward, so the wheels first roll back (non-minimum phase), and its forward
+//! velocity follows the command with a lag of a few tenths of a second (fitted on the simulated
+//! RMP: a delay of ≈ 0.35 s and a lag of ≈ 0.2 s; the yaw rate follows within one cycle). A
+//! purely kinematic model ignores this; the MPC then keeps raising its command while the robot
+//! lags, the body leans onto its support and the firmware drops to tractor mode. The model
+//! therefore carries the robot's forward velocity as a fourth error state,
+//! `w_k = v_k − v_d,k−1` (the robot's velocity over step k against the reference's), with a
+//! first-order lag of time constant T (`velocity_lag_s`), discretised exactly
+//! (a = e^(−dt/T)):
+//!
+//! `w_{k+1} = a·w_k + (1 − a)·ṽ_k + a·(v_d,k−1 − v_d,k)`, `e_x,k+1 = e_x,k + dt·(ω_d,k e_y,k + w_{k+1})`.
+//!
+//! T = 0 (a = 0) gives back the kinematic model exactly. w_0 is the measured forward velocity
+//! minus v_d,0.
+//!
 //! # QP (horizon N)
 //! minimise `½ Σ_{k=1}^{N} e_kᵀQ_k e_k + ½ Σ_{k=0}^{N−1} ũ_kᵀRũ_k` (Q_N = terminal_weight·Q)
 //! subject to the error dynamics and, hard, `|v_d,k + ṽ_k| ≤ v_max`, `|ω_d,k + ω̃_k| ≤ ω_max`,
 //! `|u_k − u_{k−1}| ≤ a_max·dt` per component (for k = 0 relative to the last command over one
 //! control period). Holding the last command satisfies every constraint, so the QP is always
-//! feasible. The first input is applied; the QP is solved again next cycle.
+//! feasible. The first input is applied; the QP is solved again next cycle. The default
+//! acceleration limits (1 m/s², 3 rad/s²) are what the balancing robot follows without
+//! leaning onto its support; the platform's 5 m/s² is a limit of the command channel, not of
+//! what the balance loop can follow.
 //!
 //! # Fallback
 //! On any status other than `Solved` the last solved plan, shifted to the current time, is
@@ -37,7 +57,8 @@ use crate::observation::{Observation, VelocityCommand};
 use crate::safety::CommandLimits;
 use crate::trajectory::{Trajectory, TrajectoryConfig};
 
-const NE: usize = 3;
+/// Error states: [e_x, e_y, e_θ, w].
+const NE: usize = 4;
 const NU: usize = 2;
 /// Longest horizon accepted.
 pub const MAX_HORIZON: usize = 100;
@@ -58,6 +79,15 @@ pub struct MpcTrackerConfig {
     pub r_diag: [f64; 2],
     /// Q_N = terminal_weight · Q.
     pub terminal_weight: f64,
+    /// Time constant T of the robot's forward-velocity response to the command, s (0 = the
+    /// kinematic unicycle: the robot moves at the commanded velocity at once).
+    pub velocity_lag_s: f64,
+    /// Weight on the velocity error state w (m/s)⁻² (0: only the pose errors are weighted).
+    pub velocity_weight: f64,
+    /// How fast the velocity estimate w_0 is corrected toward the measured forward velocity,
+    /// 1/s. The estimate is the lag model driven by the commands sent; the measurement shows the
+    /// wheels rolling back while the body leans, which the MPC must not chase.
+    pub velocity_correction_per_s: f64,
     /// The reference path (default: the thesis' circle).
     pub trajectory: TrajectoryConfig,
     /// Upper bound on the solver time limit (s).
@@ -77,10 +107,17 @@ impl Default for MpcTrackerConfig {
             q_diag: [10.0, 10.0, 1.0],
             r_diag: [1.0, 1.0],
             terminal_weight: 10.0,
+            velocity_lag_s: 0.4,
+            velocity_weight: 0.0,
+            velocity_correction_per_s: 0.5,
             trajectory: TrajectoryConfig::default(),
             max_solve_time_s: 0.008,
             max_iterations: 50,
-            limits: CommandLimits::RMP100,
+            limits: CommandLimits {
+                max_accel_m_s2: 0.5,
+                max_yaw_accel_rad_s2: 3.0,
+                ..CommandLimits::RMP100
+            },
         }
     }
 }
@@ -102,6 +139,9 @@ impl MpcTrackerConfig {
             positive(&format!("r_diag[{i}]"), *v)?;
         }
         positive("terminal_weight", self.terminal_weight)?;
+        non_negative("velocity_lag_s", self.velocity_lag_s)?;
+        non_negative("velocity_weight", self.velocity_weight)?;
+        non_negative("velocity_correction_per_s", self.velocity_correction_per_s)?;
         positive("max_solve_time_s", self.max_solve_time_s)?;
         if self.max_iterations == 0 {
             return Err(ConfigError::invalid("max_iterations", "must be > 0"));
@@ -111,6 +151,15 @@ impl MpcTrackerConfig {
         tr.check_limits(&self.limits)
             .map_err(|e| ConfigError::invalid("trajectory", e.to_string()))?;
         Ok(tr)
+    }
+}
+
+/// The lag's discrete pole a = e^(−dt/T) (0 for T = 0: no lag).
+fn velocity_lag_pole(dt_s: f64, lag_s: f64) -> f64 {
+    if lag_s > 0.0 {
+        (-dt_s / lag_s).exp()
+    } else {
+        0.0
     }
 }
 
@@ -140,13 +189,15 @@ pub struct MpcTracker {
     plan: Vec<[f64; 2]>,
     plan_time_s: Option<f64>,
     last_cmd: VelocityCommand,
+    /// The lag model's estimate of the robot's forward velocity (m/s).
+    velocity_estimate_m_s: f64,
     t0_s: Option<f64>,
     last_time_s: Option<f64>,
     budget_s: Option<f64>,
     time_limit_s: f64,
     stats: MpcStats,
     event: Option<ControllerEvent>,
-    signals: [Signal; 11],
+    signals: [Signal; 12],
 }
 
 impl core::fmt::Debug for MpcTracker {
@@ -169,11 +220,17 @@ impl MpcTracker {
         let u_off = |k: usize| u_offset + k * NU; // ũ_k, k = 0..N−1
         let nvar = u_offset + NU * n;
 
+        let q_e = [
+            cfg.q_diag[0],
+            cfg.q_diag[1],
+            cfg.q_diag[2],
+            cfg.velocity_weight,
+        ];
         let mut p = SparseBuilder::default();
         for k in 1..=n {
             let w = if k == n { cfg.terminal_weight } else { 1.0 };
-            for i in 0..NE {
-                p.push(e_off(k) + i, e_off(k) + i, w * cfg.q_diag[i]);
+            for (i, qi) in q_e.iter().enumerate() {
+                p.push(e_off(k) + i, e_off(k) + i, w * qi);
             }
         }
         for k in 0..n {
@@ -184,26 +241,31 @@ impl MpcTracker {
         let (p_mat, _) = p.build(nvar, nvar);
         let q = vec![0.0; nvar];
 
+        let lag = velocity_lag_pole(dt, cfg.velocity_lag_s);
         let mut a = SparseBuilder::default();
         let mut b = Vec::new();
         let mut varying = Vec::with_capacity(n);
         let mut row = 0;
+        // Rows of step k: e_{k+1} − A_k e_k − B ũ_k = c_k, in the order e_x, e_y, e_θ, w.
         for k in 0..n {
             for i in 0..NE {
                 a.push(row + i, e_off(k + 1) + i, 1.0);
             }
+            // e_x,k+1 is driven by the velocity over the step, w_{k+1}.
+            a.push(row, e_off(k + 1) + 3, -dt);
             if k > 0 {
-                for i in 0..NE {
+                for i in 0..3 {
                     a.push(row + i, e_off(k) + i, -1.0);
                 }
+                a.push(row + 3, e_off(k) + 3, -lag);
                 varying.push(VaryingEntries {
                     xy: a.push(row, e_off(k) + 1, 0.0),
                     yx: a.push(row + 1, e_off(k), 0.0),
                     ytheta: a.push(row + 1, e_off(k) + 2, 0.0),
                 });
             }
-            a.push(row, u_off(k), -dt);
             a.push(row + 2, u_off(k) + 1, -dt);
+            a.push(row + 3, u_off(k), -(1.0 - lag));
             b.extend_from_slice(&[0.0; NE]);
             row += NE;
         }
@@ -261,6 +323,7 @@ impl MpcTracker {
             u_offset,
             plan_time_s: None,
             last_cmd: VelocityCommand::ZERO,
+            velocity_estimate_m_s: 0.0,
             t0_s: None,
             last_time_s: None,
             budget_s: None,
@@ -276,6 +339,7 @@ impl MpcTracker {
                 ("e_x_m", 0.0),
                 ("e_y_m", 0.0),
                 ("e_theta_rad", 0.0),
+                ("velocity_error_m_s", 0.0),
                 ("fallback", 0.0),
                 ("fallbacks", 0.0),
                 ("solve_time_s", 0.0),
@@ -320,7 +384,9 @@ impl Controller for MpcTracker {
 
     fn step(&mut self, obs: &Observation) -> Result<VelocityCommand, ControlFault> {
         check_observation(obs, self.last_time_s)?;
-        if self.last_time_s.is_none() {
+        let first = self.last_time_s.is_none();
+        if first {
+            self.velocity_estimate_m_s = obs.forward_velocity_m_s;
             self.last_cmd = VelocityCommand::new(obs.forward_velocity_m_s, obs.yaw_rate_rad_s);
             self.plan_time_s = None;
         }
@@ -342,6 +408,16 @@ impl Controller for MpcTracker {
             -s * dx + c * dy,
             wrap_angle(obs.pose.theta_rad - r0.theta_rad),
         ];
+        // The robot's velocity against the reference's (the lag state w_0).
+        if !first {
+            // Slow correction toward the measurement (it shows the lean transient, which the
+            // lag model leaves out on purpose).
+            let g = (self.cfg.velocity_correction_per_s * self.cfg.control_period_s).min(1.0);
+            self.velocity_estimate_m_s +=
+                g * (obs.forward_velocity_m_s - self.velocity_estimate_m_s);
+        }
+        let w0 = self.velocity_estimate_m_s - r0.v_m_s;
+        let lag = velocity_lag_pole(dt, self.cfg.velocity_lag_s);
         // b: dynamics (first block), bounds, rates; A: the time-varying −A_d,k.
         let mut ud_prev = [r0.v_m_s, r0.omega_rad_s];
         for k in 0..n {
@@ -355,11 +431,14 @@ impl Controller for MpcTracker {
                 self.b[0] = e0[0] + dt * wk * e0[1];
                 self.b[1] = -dt * wk * e0[0] + e0[1] + dt * vk * e0[2];
                 self.b[2] = e0[2];
+                self.b[3] = lag * w0;
             } else {
                 let ve = self.varying[k - 1];
                 self.set_a(ve.xy, -dt * wk);
                 self.set_a(ve.yx, dt * wk);
                 self.set_a(ve.ytheta, -dt * vk);
+                // The reference's own change of speed between steps.
+                self.b[NE * k + 3] = lag * (ud_prev[0] - vk);
             }
             let ud = [vk, wk];
             let maxes = [lim.max_v_m_s, lim.max_omega_rad_s];
@@ -438,6 +517,9 @@ impl Controller for MpcTracker {
             return Err(ControlFault::NonFiniteOutput { signal: "u" });
         }
         self.last_cmd = cmd;
+        // The lag model's velocity one control period on, driven by this command.
+        let ac = velocity_lag_pole(dt_c, self.cfg.velocity_lag_s);
+        self.velocity_estimate_m_s = ac * self.velocity_estimate_m_s + (1.0 - ac) * cmd.v_m_s;
         let vals = [
             r0.x_m,
             r0.y_m,
@@ -447,6 +529,7 @@ impl Controller for MpcTracker {
             e0[0],
             e0[1],
             e0[2],
+            w0,
             f64::from(u8::from(!solved)),
             self.stats.fallbacks as f64,
             solve_time,
@@ -475,5 +558,66 @@ impl Controller for MpcTracker {
 
     fn take_event(&mut self) -> Option<ControllerEvent> {
         self.event.take()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rmp_model::Pose;
+
+    fn at_rest(t: f64) -> Observation {
+        Observation::at_rest(t, Pose::new(0.0, 0.0, 0.0))
+    }
+
+    #[test]
+    fn bad_lag_settings_name_their_field() {
+        for (cfg, field) in [
+            (
+                MpcTrackerConfig {
+                    velocity_lag_s: -0.1,
+                    ..Default::default()
+                },
+                "velocity_lag_s",
+            ),
+            (
+                MpcTrackerConfig {
+                    velocity_correction_per_s: f64::NAN,
+                    ..Default::default()
+                },
+                "velocity_correction_per_s",
+            ),
+        ] {
+            let err = MpcTracker::new(cfg).expect_err("invalid").to_string();
+            assert!(err.contains(field), "{err}");
+        }
+    }
+
+    #[test]
+    fn velocity_estimate_follows_the_lag_model_of_the_commands() {
+        // A robot that does not move (the measurement stays 0) with no correction: the
+        // estimate is the lag model driven by the commands sent, so after one command u it is
+        // (1 − e^(−dt_c/T))·u.
+        let cfg = MpcTrackerConfig {
+            velocity_correction_per_s: 0.0,
+            max_solve_time_s: 60.0,
+            ..Default::default()
+        };
+        let lag = cfg.velocity_lag_s;
+        let dt_c = cfg.control_period_s;
+        let mut mpc = MpcTracker::new(cfg).expect("builds");
+        let u = mpc.step(&at_rest(0.0)).expect("step").v_m_s;
+        assert!(u > 0.0, "the circle starts forward: {u}");
+        let expected = (1.0 - (-dt_c / lag).exp()) * u;
+        assert!((mpc.velocity_estimate_m_s - expected).abs() < 1e-15);
+        let v_d = mpc.trajectory().sample(0.01).v_m_s;
+        mpc.step(&at_rest(0.01)).expect("step");
+        let w0 = mpc
+            .signals()
+            .iter()
+            .find(|(n, _)| *n == "velocity_error_m_s")
+            .map(|(_, v)| *v)
+            .expect("signal");
+        assert!((w0 - (expected - v_d)).abs() < 1e-12, "{w0}");
     }
 }
