@@ -25,7 +25,8 @@
 //! the torque goes through (7.2), whose integrals are clamped to the command limits, so the hard
 //! limits hold on every step.
 
-use clarabel::solver::{DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT};
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
 use nalgebra::{DMatrix, SMatrix};
 use rmp_model::{InputMap, Parameters};
 use serde::{Deserialize, Serialize};
@@ -151,14 +152,324 @@ impl InputBox {
     }
 }
 
+/// τ = S·u with u = (σ, δ) = (τ_l + τ_r, τ_r − τ_l): the input basis in which the fore/aft–pitch
+/// and the yaw dynamics decouple (so the condensed Hessian is block diagonal).
+const SUM_DIFF: [[f64; 2]; 2] = [[0.5, -0.5], [0.5, 0.5]];
+
+/// The discretised model, costs and limits both QP formulations are built from.
+#[derive(Debug, Clone)]
+pub(crate) struct Design {
+    /// A_d of ξ = [z, v_c, ω_c] (8×8).
+    pub(crate) ad: DMatrix<f64>,
+    /// B_d (8×2).
+    pub(crate) bd: DMatrix<f64>,
+    /// DARE solution of the 6-state model (terminal cost).
+    pub(crate) terminal: DMatrix<f64>,
+    /// The fallback gain (CARE).
+    pub(crate) lqr_k: SMatrix<f64, 2, 6>,
+    /// The hard input box.
+    pub(crate) input_box: InputBox,
+    /// The (7.2) constants.
+    pub(crate) masses: ConversionMasses,
+}
+
+impl Design {
+    pub(crate) fn new(cfg: &MpcBalanceConfig, params: &Parameters) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        let (a6, b6) = tractor_model(params, cfg.input_map)?;
+        let masses = ConversionMasses::from_parameters(params);
+        masses.validate().map_err(|e| e.within("parameters"))?;
+        let (ks, kd) = (
+            masses.accel_per_torque_sum(),
+            masses.yaw_accel_per_torque_diff(),
+        );
+        // Continuous augmented model.
+        let mut a = DMatrix::<f64>::zeros(NX, NX);
+        a.view_mut((0, 0), (6, 6)).copy_from(&a6);
+        let mut b = DMatrix::<f64>::zeros(NX, NU);
+        b.view_mut((0, 0), (6, 2)).copy_from(&b6);
+        b[(6, 0)] = ks;
+        b[(6, 1)] = ks;
+        b[(7, 0)] = -kd;
+        b[(7, 1)] = kd;
+        let (ad, bd) = zoh(&a, &b, cfg.dt_s);
+        // v_c, ω_c are not weighted: with (7.2) they integrate the same torques as ẋ, α̇ and θ̇,
+        // so c₁v_c + c₂ẋ + c₃α̇ and ω_c − (k_d/b₂)θ̇ are conserved (uncontrollable modes at
+        // λ = 0). The terminal cost is the DARE solution of the 6-state model.
+        for (i, v) in cfg.q_diag.iter().enumerate() {
+            non_negative(&format!("q_diag[{i}]"), *v)?;
+        }
+        for (i, v) in cfg.r_diag.iter().enumerate() {
+            positive(&format!("r_diag[{i}]"), *v)?;
+        }
+        let q6 = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&cfg.q_diag));
+        let r = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&cfg.r_diag));
+        let ad6 = ad.view((0, 0), (6, 6)).into_owned();
+        let bd6 = bd.view((0, 0), (6, NU)).into_owned();
+        let terminal = solve_dare(&ad6, &bd6, &q6, &r)
+            .map_err(|e| design_error(e.to_string()))?
+            .x;
+        let lqr = design_gain(
+            &a6,
+            &b6,
+            &cfg.q_diag,
+            &cfg.r_diag,
+            LqrDesign::Continuous,
+            cfg.dt_s,
+        )?;
+        let lqr_k = SMatrix::<f64, 2, 6>::from_fn(|i, j| lqr[(i, j)]);
+        let input_box = InputBox {
+            torque_nm: params.limits.peak_wheel_torque_nm(),
+            sum_nm: cfg.limits.max_accel_m_s2 / ks,
+            diff_nm: cfg.limits.max_yaw_accel_rad_s2 / kd,
+        };
+        Ok(Self {
+            ad,
+            bd,
+            terminal,
+            lqr_k,
+            input_box,
+            masses,
+        })
+    }
+
+    /// Whether the per-wheel rows |τ_l|, |τ_r| ≤ τ_max are needed: they are left out when the
+    /// sum and difference bounds already imply them (|τ| ≤ (sum + diff)/2), as with the
+    /// default rate limits.
+    pub(crate) fn wheel_rows(&self) -> bool {
+        0.5 * (self.input_box.sum_nm + self.input_box.diff_nm) > self.input_box.torque_nm
+    }
+
+    /// The hard input rows `g·τ ≤ bound` on one τ_k.
+    pub(crate) fn input_rows(&self) -> impl Iterator<Item = ([f64; 2], f64)> + '_ {
+        let bx = self.input_box;
+        let wheel = self.wheel_rows();
+        [
+            ([1.0, 0.0], bx.torque_nm),
+            ([-1.0, 0.0], bx.torque_nm),
+            ([0.0, 1.0], bx.torque_nm),
+            ([0.0, -1.0], bx.torque_nm),
+            ([1.0, 1.0], bx.sum_nm),
+            ([-1.0, -1.0], bx.sum_nm),
+            ([-1.0, 1.0], bx.diff_nm),
+            ([1.0, -1.0], bx.diff_nm),
+        ]
+        .into_iter()
+        .enumerate()
+        .filter(move |(i, _)| wheel || *i >= 4)
+        .map(|(_, row)| row)
+    }
+}
+
+fn design_error(message: String) -> ConfigError {
+    ConfigError::Design {
+        what: "mpc-balance".into(),
+        message,
+    }
+}
+
+/// The condensed QP: the states are eliminated (ξ_k is an affine function of ξ_0 and the
+/// inputs), so only the cost's linear term and the constraints' right-hand side depend on ξ_0,
+/// both linearly; the matrices are constant.
+///
+/// Variables: the cumulative inputs `w_k = Σ_{j<k} u_j` (k = 1..N) in the sum/difference basis
+/// u = (σ, δ), τ = S·u, then the pitch slack s. In these coordinates the input rows
+/// (τ_k = S(w_{k+1} − w_k)) touch two variables, the command rows (v_c and ω_c at step k are
+/// ξ_0's plus B_c·S·w_k) one, and the Hessian is ≈ tridiagonal-dominated and well scaled.
+#[derive(Debug, Clone)]
+pub(crate) struct CondensedQp {
+    /// Cost Hessian (upper triangle, CSC).
+    pub(crate) p: CscMatrix<f64>,
+    /// q = q_const + q_gain·ξ_0.
+    pub(crate) q_const: Vec<f64>,
+    pub(crate) q_gain: Vec<[f64; NX]>,
+    /// Constraint matrix `A y ≤ b` (nonnegative cone `b − A y ≥ 0`).
+    pub(crate) a: CscMatrix<f64>,
+    /// b = b_const, plus `gain·ξ_0` on the listed rows.
+    pub(crate) b_const: Vec<f64>,
+    pub(crate) b_gain: Vec<(usize, [f64; NX])>,
+    /// Index of the slack variable.
+    pub(crate) slack: usize,
+    /// The slack variable's unit (rad): s = slack_unit · x[slack].
+    pub(crate) slack_unit: f64,
+    /// Index of w_1 in the σ and δ blocks (u_0 = w_1).
+    pub(crate) first: [usize; 2],
+}
+
+impl CondensedQp {
+    pub(crate) fn new(cfg: &MpcBalanceConfig, d: &Design) -> Self {
+        let n = cfg.horizon;
+        let nv = 2 * n + 1;
+        let w = |k: usize, j: usize| j * n + (k - 1); // w_k, component j (σ, δ), k = 1..N
+        let slack = 2 * n;
+        // Scaling (clarabel's equilibration is off, see `balance_settings`): the slack in units
+        // of 1/√ρ₂ (its quadratic cost is then ½ŝ², like a torque's with R = 1) and the pitch rows
+        // in the same units (slack coefficient −1). Same constraint set, 7–8 iterations a solve
+        // instead of 8–50 (the unscaled slack stalls the solver at short horizons).
+        let slack_unit = 1.0 / cfg.slack_quadratic_weight.sqrt();
+        let pitch_scale = 1.0 / slack_unit;
+        // τ_k = L_k y (rows 2k, 2k + 1).
+        let mut l = DMatrix::<f64>::zeros(NU * n, nv);
+        for k in 0..n {
+            for i in 0..NU {
+                for (j, s) in SUM_DIFF[i].iter().enumerate() {
+                    l[(NU * k + i, w(k + 1, j))] += s;
+                    if k > 0 {
+                        l[(NU * k + i, w(k, j))] -= s;
+                    }
+                }
+            }
+        }
+        // ξ_k = X_k y + O_k ξ_0.
+        let mut xk = DMatrix::<f64>::zeros(NX, nv);
+        let mut ok = DMatrix::<f64>::identity(NX, NX);
+        let mut h = l.transpose()
+            * DMatrix::from_fn(NU * n, NU * n, |i, j| {
+                if i == j { cfg.r_diag[i % NU] } else { 0.0 }
+            })
+            * &l;
+        h[(slack, slack)] += cfg.slack_quadratic_weight * slack_unit * slack_unit;
+        let mut f = DMatrix::<f64>::zeros(nv, NX);
+        let q6 = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&cfg.q_diag));
+        let mut rows: Vec<(Vec<f64>, f64, Option<[f64; NX]>)> = Vec::new();
+        // Input rows on every τ_k.
+        for k in 0..n {
+            let lk = l.rows(NU * k, NU);
+            for (g, bound) in d.input_rows() {
+                let coefs: Vec<f64> = (0..nv)
+                    .map(|c| g[0] * lk[(0, c)] + g[1] * lk[(1, c)])
+                    .collect();
+                rows.push((coefs, bound, None));
+            }
+        }
+        let mut state_rows = Vec::new();
+        for k in 1..=n {
+            xk = &d.ad * &xk + &d.bd * l.rows(NU * (k - 1), NU);
+            ok = &d.ad * &ok;
+            let weight = if k < n { &q6 } else { &d.terminal };
+            let xz = xk.rows(0, 6);
+            let oz = ok.rows(0, 6);
+            h += xz.transpose() * weight * xz;
+            f += xz.transpose() * weight * oz;
+            // Command bounds (ξ indices 6, 7) and the soft pitch (index 2).
+            for (idx, bound, soft) in [
+                (6, cfg.limits.max_v_m_s, false),
+                (7, cfg.limits.max_omega_rad_s, false),
+                (2, cfg.pitch_soft_limit_rad, true),
+            ] {
+                for sign in [1.0, -1.0] {
+                    let rs = if soft { pitch_scale } else { 1.0 };
+                    let mut coefs: Vec<f64> = xk.row(idx).iter().map(|v| rs * sign * v).collect();
+                    if soft {
+                        coefs[slack] = -rs * slack_unit;
+                    }
+                    let gain: [f64; NX] = core::array::from_fn(|j| -rs * sign * ok[(idx, j)]);
+                    state_rows.push((k, soft, (coefs, rs * bound, Some(gain))));
+                }
+            }
+        }
+        // Commands first, then pitch, as in the sparse form (the order does not matter).
+        rows.extend(
+            state_rows
+                .iter()
+                .filter(|r| !r.1)
+                .chain(state_rows.iter().filter(|r| r.1))
+                .map(|r| r.2.clone()),
+        );
+        let mut s_row = vec![0.0; nv];
+        s_row[slack] = -1.0;
+        rows.push((s_row, 0.0, None));
+
+        let mut pb = SparseBuilder::default();
+        for j in 0..nv {
+            for i in 0..=j {
+                // Symmetrise against round-off in the products.
+                let v = 0.5 * (h[(i, j)] + h[(j, i)]);
+                if v != 0.0 {
+                    pb.push(i, j, v);
+                }
+            }
+        }
+        let (p, _) = pb.build(nv, nv);
+        let mut ab = SparseBuilder::default();
+        let mut b_const = Vec::with_capacity(rows.len());
+        let mut b_gain = Vec::new();
+        for (r, (coefs, bound, gain)) in rows.iter().enumerate() {
+            for (c, v) in coefs.iter().enumerate() {
+                if *v != 0.0 {
+                    ab.push(r, c, *v);
+                }
+            }
+            b_const.push(*bound);
+            if let Some(g) = gain {
+                b_gain.push((r, *g));
+            }
+        }
+        let (a, _) = ab.build(rows.len(), nv);
+        let mut q_const = vec![0.0; nv];
+        q_const[slack] = cfg.slack_linear_weight * slack_unit;
+        let q_gain = (0..nv)
+            .map(|i| core::array::from_fn(|j| f[(i, j)]))
+            .collect();
+        Self {
+            p,
+            q_const,
+            q_gain,
+            a,
+            b_const,
+            b_gain,
+            slack,
+            slack_unit,
+            first: [w(1, 0), w(1, 1)],
+        }
+    }
+
+    /// Write q(ξ_0) and b(ξ_0) into `q`, `b` (no allocation).
+    pub(crate) fn data_at(&self, xi0: &[f64; NX], q: &mut [f64], b: &mut [f64]) {
+        for ((qi, c), g) in q.iter_mut().zip(&self.q_const).zip(&self.q_gain) {
+            *qi = c + dot(g, xi0);
+        }
+        for (r, g) in &self.b_gain {
+            b[*r] = self.b_const[*r] + dot(g, xi0);
+        }
+    }
+
+    /// The pitch slack (rad) from a solution vector.
+    pub(crate) fn slack_rad(&self, x: &[f64]) -> f64 {
+        self.slack_unit * x[self.slack]
+    }
+
+    /// τ_0 from a solution vector.
+    pub(crate) fn first_move(&self, x: &[f64]) -> [f64; 2] {
+        let u = [x[self.first[0]], x[self.first[1]]];
+        [
+            SUM_DIFF[0][0] * u[0] + SUM_DIFF[0][1] * u[1],
+            SUM_DIFF[1][0] * u[0] + SUM_DIFF[1][1] * u[1],
+        ]
+    }
+}
+
+/// [`mpc_settings`] without equilibration: the condensed QP is in natural units (N·m, m/s,
+/// rad) and clarabel's Ruiz scaling of it costs 13–15 interior-point iterations a solve where the
+/// unscaled problem takes 8.
+fn balance_settings(max_iter: u32, time_limit_s: f64) -> DefaultSettings<f64> {
+    DefaultSettings {
+        equilibrate_enable: false,
+        ..mpc_settings(max_iter, time_limit_s)
+    }
+}
+
+fn dot(a: &[f64; NX], b: &[f64; NX]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
 /// Tractor-mode MPC. Factory name `mpc-balance`.
 pub struct MpcBalance {
     cfg: MpcBalanceConfig,
     solver: DefaultSolver<f64>,
-    ad: SMatrix<f64, NX, NX>,
+    qp: CondensedQp,
+    q: Vec<f64>,
     b: Vec<f64>,
-    u_offset: usize,
-    s_offset: usize,
     lqr_k: SMatrix<f64, 2, 6>,
     input_box: InputBox,
     conv: TorqueToVelocity,
@@ -183,189 +494,25 @@ impl core::fmt::Debug for MpcBalance {
 impl MpcBalance {
     /// Build the QP and the solver for robot `params`.
     pub fn new(cfg: MpcBalanceConfig, params: &Parameters) -> Result<Self, ConfigError> {
-        cfg.validate()?;
-        let design_err = |message: String| ConfigError::Design {
-            what: "mpc-balance".into(),
-            message,
-        };
-        let (a6, b6) = tractor_model(params, cfg.input_map)?;
-        let masses = ConversionMasses::from_parameters(params);
-        masses.validate().map_err(|e| e.within("parameters"))?;
-        let (ks, kd) = (
-            masses.accel_per_torque_sum(),
-            masses.yaw_accel_per_torque_diff(),
-        );
-        // Continuous augmented model.
-        let mut a = DMatrix::<f64>::zeros(NX, NX);
-        a.view_mut((0, 0), (6, 6)).copy_from(&a6);
-        let mut b = DMatrix::<f64>::zeros(NX, NU);
-        b.view_mut((0, 0), (6, 2)).copy_from(&b6);
-        b[(6, 0)] = ks;
-        b[(6, 1)] = ks;
-        b[(7, 0)] = -kd;
-        b[(7, 1)] = kd;
-        let (ad, bd) = zoh(&a, &b, cfg.dt_s);
-        // v_c, ω_c are not weighted: with (7.2) they integrate the same torques as ẋ, α̇ and θ̇,
-        // so c₁v_c + c₂ẋ + c₃α̇ and ω_c − (k_d/b₂)θ̇ are conserved (uncontrollable modes at
-        // λ = 0). The terminal cost is the DARE solution of the 6-state model.
-        let mut qd = [0.0; NX];
-        qd[..6].copy_from_slice(&cfg.q_diag);
-        for (i, v) in cfg.q_diag.iter().enumerate() {
-            non_negative(&format!("q_diag[{i}]"), *v)?;
-        }
-        for (i, v) in cfg.r_diag.iter().enumerate() {
-            positive(&format!("r_diag[{i}]"), *v)?;
-        }
-        let q6 = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&cfg.q_diag));
-        let r = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&cfg.r_diag));
-        let ad6 = ad.view((0, 0), (6, 6)).into_owned();
-        let bd6 = bd.view((0, 0), (6, NU)).into_owned();
-        let terminal = solve_dare(&ad6, &bd6, &q6, &r).map_err(|e| design_err(e.to_string()))?;
-        let lqr = design_gain(
-            &a6,
-            &b6,
-            &cfg.q_diag,
-            &cfg.r_diag,
-            LqrDesign::Continuous,
-            cfg.dt_s,
-        )?;
-        let lqr_k = SMatrix::<f64, 2, 6>::from_fn(|i, j| lqr[(i, j)]);
-        let input_box = InputBox {
-            torque_nm: params.limits.peak_wheel_torque_nm(),
-            sum_nm: cfg.limits.max_accel_m_s2 / ks,
-            diff_nm: cfg.limits.max_yaw_accel_rad_s2 / kd,
-        };
-
-        // Variables: ξ_1..ξ_N, τ_0..τ_{N−1}, s_1..s_N.
-        let n = cfg.horizon;
-        let x_off = |k: usize| (k - 1) * NX; // ξ_k, k = 1..N
-        let u_offset = NX * n;
-        let u_off = |k: usize| u_offset + k * NU; // τ_k, k = 0..N−1
-        // One slack for the whole horizon: |α_k| ≤ α_soft + s for every k.
-        let s_offset = u_offset + NU * n;
-        let s_off = |_k: usize| s_offset;
-        let nvar = s_offset + 1;
-
-        // Cost (upper triangle).
-        let mut p = SparseBuilder::default();
-        for k in 1..n {
-            for (i, qi) in qd.iter().enumerate().take(6) {
-                p.push(x_off(k) + i, x_off(k) + i, *qi);
-            }
-        }
-        for j in 0..6 {
-            for i in 0..=j {
-                p.push(x_off(n) + i, x_off(n) + j, terminal.x[(i, j)]);
-            }
-        }
-        for k in 0..n {
-            for i in 0..NU {
-                p.push(u_off(k) + i, u_off(k) + i, cfg.r_diag[i]);
-            }
-        }
-        p.push(s_offset, s_offset, cfg.slack_quadratic_weight);
-        let (p_mat, _) = p.build(nvar, nvar);
-        let mut qvec = vec![0.0; nvar];
-        qvec[s_offset] = cfg.slack_linear_weight;
-
-        // Constraints.
-        let mut acon = SparseBuilder::default();
-        let mut bvec = Vec::new();
-        let mut row = 0;
-        // Dynamics: ξ_{k+1} − A_d ξ_k − B_d τ_k = 0 (k = 0: right side A_d ξ_0).
-        for k in 0..n {
-            for i in 0..NX {
-                acon.push(row + i, x_off(k + 1) + i, 1.0);
-                if k > 0 {
-                    for j in 0..NX {
-                        if ad[(i, j)] != 0.0 {
-                            acon.push(row + i, x_off(k) + j, -ad[(i, j)]);
-                        }
-                    }
-                }
-                for j in 0..NU {
-                    if bd[(i, j)] != 0.0 {
-                        acon.push(row + i, u_off(k) + j, -bd[(i, j)]);
-                    }
-                }
-                bvec.push(0.0);
-            }
-            row += NX;
-        }
-        let n_eq = row;
-        // Input box on every τ_k. The per-wheel rows are left out when the sum and difference
-        // bounds already imply them (|τ| ≤ (sum + diff)/2), as with the default rate limits.
-        let wheel_rows = 0.5 * (input_box.sum_nm + input_box.diff_nm) > input_box.torque_nm;
-        for k in 0..n {
-            let (l, r_) = (u_off(k), u_off(k) + 1);
-            for (i, (coefs, bound)) in [
-                ([1.0, 0.0], input_box.torque_nm),
-                ([-1.0, 0.0], input_box.torque_nm),
-                ([0.0, 1.0], input_box.torque_nm),
-                ([0.0, -1.0], input_box.torque_nm),
-                ([1.0, 1.0], input_box.sum_nm),
-                ([-1.0, -1.0], input_box.sum_nm),
-                ([-1.0, 1.0], input_box.diff_nm),
-                ([1.0, -1.0], input_box.diff_nm),
-            ]
-            .into_iter()
-            .enumerate()
-            {
-                if i < 4 && !wheel_rows {
-                    continue;
-                }
-                if coefs[0] != 0.0 {
-                    acon.push(row, l, coefs[0]);
-                }
-                if coefs[1] != 0.0 {
-                    acon.push(row, r_, coefs[1]);
-                }
-                bvec.push(bound);
-                row += 1;
-            }
-        }
-        // Command bounds and soft pitch on every ξ_k.
-        for k in 1..=n {
-            for (idx, bound) in [(6, cfg.limits.max_v_m_s), (7, cfg.limits.max_omega_rad_s)] {
-                acon.push(row, x_off(k) + idx, 1.0);
-                bvec.push(bound);
-                row += 1;
-                acon.push(row, x_off(k) + idx, -1.0);
-                bvec.push(bound);
-                row += 1;
-            }
-            acon.push(row, x_off(k) + 2, 1.0);
-            acon.push(row, s_off(k), -1.0);
-            bvec.push(cfg.pitch_soft_limit_rad);
-            row += 1;
-            acon.push(row, x_off(k) + 2, -1.0);
-            acon.push(row, s_off(k), -1.0);
-            bvec.push(cfg.pitch_soft_limit_rad);
-            row += 1;
-        }
-        acon.push(row, s_offset, -1.0);
-        bvec.push(0.0);
-        row += 1;
-        let n_ineq = row - n_eq;
-        let (a_mat, _) = acon.build(row, nvar);
-        let cones = [ZeroConeT(n_eq), NonnegativeConeT(n_ineq)];
+        let design = Design::new(&cfg, params)?;
+        let qp = CondensedQp::new(&cfg, &design);
+        let cones = [NonnegativeConeT(qp.b_const.len())];
         let time_limit_s = quantised_time_limit(None, cfg.max_solve_time_s);
-        let settings = mpc_settings(cfg.max_iterations, time_limit_s);
-        let solver = DefaultSolver::new(&p_mat, &qvec, &a_mat, &bvec, &cones, settings)
-            .map_err(|e| design_err(e.to_string()))?;
+        let settings = balance_settings(cfg.max_iterations, time_limit_s);
+        let solver = DefaultSolver::new(&qp.p, &qp.q_const, &qp.a, &qp.b_const, &cones, settings)
+            .map_err(|e| design_error(e.to_string()))?;
         if !solver.is_data_update_allowed() {
-            return Err(design_err(
+            return Err(design_error(
                 "solver does not allow in-place data updates".into(),
             ));
         }
         Ok(Self {
-            ad: SMatrix::<f64, NX, NX>::from_fn(|i, j| ad[(i, j)]),
-            b: bvec,
-            u_offset,
-            s_offset,
-            lqr_k,
-            input_box,
-            conv: TorqueToVelocity::new(masses, cfg.limits, cfg.dt_s),
+            q: qp.q_const.clone(),
+            b: qp.b_const.clone(),
+            qp,
+            lqr_k: design.lqr_k,
+            input_box: design.input_box,
+            conv: TorqueToVelocity::new(design.masses, cfg.limits, cfg.dt_s),
             cfg,
             solver,
             budget_s: None,
@@ -442,7 +589,7 @@ impl Controller for MpcBalance {
         z[0] -= self.cfg.setpoint_x_m;
         z[1] = wrap_angle(z[1] - self.cfg.setpoint_theta_rad);
         let cmd_now = self.conv.command();
-        let xi0 = SMatrix::<f64, NX, 1>::from_column_slice(&[
+        let xi0 = [
             z[0],
             z[1],
             z[2],
@@ -451,10 +598,9 @@ impl Controller for MpcBalance {
             z[5],
             cmd_now.v_m_s,
             cmd_now.omega_rad_s,
-        ]);
-        let rhs = self.ad * xi0;
-        self.b[..NX].copy_from_slice(rhs.as_slice());
-        if self.solver.update_b(&self.b).is_err() {
+        ];
+        self.qp.data_at(&xi0, &mut self.q, &mut self.b);
+        if self.solver.update_q(&self.q).is_err() || self.solver.update_b(&self.b).is_err() {
             return Err(ControlFault::NonFiniteOutput { signal: "mpc data" });
         }
         self.apply_time_limit();
@@ -466,7 +612,7 @@ impl Controller for MpcBalance {
         self.stats.last_solve_time_s = solve_time;
         self.stats.last_iterations = self.solver.solution.iterations;
         let x = &self.solver.solution.x;
-        let planned = [x[self.u_offset], x[self.u_offset + 1]];
+        let planned = self.qp.first_move(x);
         let fallback = status != SolverStatus::Solved || !planned.iter().all(|v| v.is_finite());
         let tau = if fallback {
             self.stats.fallbacks += 1;
@@ -485,7 +631,7 @@ impl Controller for MpcBalance {
         if !tau[0].is_finite() || !tau[1].is_finite() {
             return Err(ControlFault::NonFiniteOutput { signal: "tau" });
         }
-        let slack = if fallback { 0.0 } else { x[self.s_offset] };
+        let slack = if fallback { 0.0 } else { self.qp.slack_rad(x) };
         self.tau = tau;
         let cmd = self.conv.step(tau, dt);
         let vals = [
@@ -522,5 +668,236 @@ impl Controller for MpcBalance {
 
     fn take_event(&mut self) -> Option<ControllerEvent> {
         self.event.take()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clarabel::solver::ZeroConeT;
+
+    /// The sparse QP this MPC used before the condensation (states and inputs of the whole
+    /// horizon as variables, dynamics as equality rows), solved once from `xi0`: the reference
+    /// for the condensed form. Returns (τ_0, slack).
+    fn sparse_reference(cfg: &MpcBalanceConfig, d: &Design, xi0: &[f64; NX]) -> ([f64; 2], f64) {
+        let n = cfg.horizon;
+        let x_off = |k: usize| (k - 1) * NX;
+        let u_offset = NX * n;
+        let u_off = |k: usize| u_offset + k * NU;
+        let s_offset = u_offset + NU * n;
+        let nvar = s_offset + 1;
+        let mut p = SparseBuilder::default();
+        for k in 1..n {
+            for (i, qi) in cfg.q_diag.iter().enumerate() {
+                p.push(x_off(k) + i, x_off(k) + i, *qi);
+            }
+        }
+        for j in 0..6 {
+            for i in 0..=j {
+                p.push(x_off(n) + i, x_off(n) + j, d.terminal[(i, j)]);
+            }
+        }
+        for k in 0..n {
+            for i in 0..NU {
+                p.push(u_off(k) + i, u_off(k) + i, cfg.r_diag[i]);
+            }
+        }
+        p.push(s_offset, s_offset, cfg.slack_quadratic_weight);
+        let (p_mat, _) = p.build(nvar, nvar);
+        let mut qvec = vec![0.0; nvar];
+        qvec[s_offset] = cfg.slack_linear_weight;
+        let mut a = SparseBuilder::default();
+        let mut b = Vec::new();
+        let mut row = 0;
+        let x0 = nalgebra::DVector::from_column_slice(xi0);
+        let rhs0 = &d.ad * x0;
+        for k in 0..n {
+            for i in 0..NX {
+                a.push(row + i, x_off(k + 1) + i, 1.0);
+                if k > 0 {
+                    for j in 0..NX {
+                        if d.ad[(i, j)] != 0.0 {
+                            a.push(row + i, x_off(k) + j, -d.ad[(i, j)]);
+                        }
+                    }
+                }
+                for j in 0..NU {
+                    if d.bd[(i, j)] != 0.0 {
+                        a.push(row + i, u_off(k) + j, -d.bd[(i, j)]);
+                    }
+                }
+                b.push(if k == 0 { rhs0[i] } else { 0.0 });
+            }
+            row += NX;
+        }
+        let n_eq = row;
+        for k in 0..n {
+            for (g, bound) in d.input_rows() {
+                for (j, gj) in g.iter().enumerate() {
+                    if *gj != 0.0 {
+                        a.push(row, u_off(k) + j, *gj);
+                    }
+                }
+                b.push(bound);
+                row += 1;
+            }
+        }
+        for k in 1..=n {
+            for (idx, bound) in [(6, cfg.limits.max_v_m_s), (7, cfg.limits.max_omega_rad_s)] {
+                for sign in [1.0, -1.0] {
+                    a.push(row, x_off(k) + idx, sign);
+                    b.push(bound);
+                    row += 1;
+                }
+            }
+            for sign in [1.0, -1.0] {
+                a.push(row, x_off(k) + 2, sign);
+                a.push(row, s_offset, -1.0);
+                b.push(cfg.pitch_soft_limit_rad);
+                row += 1;
+            }
+        }
+        a.push(row, s_offset, -1.0);
+        b.push(0.0);
+        row += 1;
+        let (a_mat, _) = a.build(row, nvar);
+        let cones = [ZeroConeT(n_eq), NonnegativeConeT(row - n_eq)];
+        let settings = DefaultSettings {
+            tol_gap_abs: 1e-10,
+            tol_gap_rel: 1e-10,
+            tol_feas: 1e-10,
+            tol_ktratio: 1e-8,
+            ..mpc_settings(200, 60.0)
+        };
+        let mut solver =
+            DefaultSolver::new(&p_mat, &qvec, &a_mat, &b, &cones, settings).expect("reference");
+        solver.solve();
+        assert!(
+            matches!(
+                solver.solution.status,
+                SolverStatus::Solved | SolverStatus::AlmostSolved
+            ),
+            "reference status {:?}",
+            solver.solution.status
+        );
+        let x = &solver.solution.x;
+        ([x[u_off(0)], x[u_off(0) + 1]], x[s_offset])
+    }
+
+    fn starts() -> Vec<[f64; NX]> {
+        let deg = 1f64.to_radians();
+        vec![
+            // Near the origin: no constraint active.
+            [0.01, 0.005, 0.5 * deg, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0174, 2.0 * deg, 0.0, 0.0, 0.0, 0.0, 0.0],
+            // Rate limits active.
+            [0.0, 0.0, 12.0 * deg, 2.0, 0.0, 0.8, 2.0, 0.0],
+            // Speed limit and soft pitch active.
+            [0.0, 0.0, 18.0 * deg, 2.6, 0.0, 1.5, 2.7, 0.0],
+            [0.0, 0.0, -8.0 * deg, -1.5, 0.5, -1.5, -1.5, 0.5],
+            // Yaw far from the setpoint, turning at the limit.
+            [3.0, 2.5, 5.0 * deg, 0.0, 1.5, 0.0, 0.0, 2.4],
+        ]
+    }
+
+    /// Known answer: the condensed QP gives the sparse QP's first move (and slack).
+    #[test]
+    fn condensed_first_move_matches_the_sparse_qp() {
+        let params = Parameters::rmp100();
+        for horizon in [1, 5, 20] {
+            let cfg = MpcBalanceConfig {
+                horizon,
+                max_solve_time_s: 60.0,
+                ..Default::default()
+            };
+            let d = Design::new(&cfg, &params).unwrap();
+            let mut mpc = MpcBalance::new(cfg, &params).unwrap();
+            for xi0 in starts() {
+                let (want, want_slack) = sparse_reference(&cfg, &d, &xi0);
+                mpc.qp.data_at(&xi0, &mut mpc.q, &mut mpc.b);
+                mpc.solver.update_q(&mpc.q).unwrap();
+                mpc.solver.update_b(&mpc.b).unwrap();
+                mpc.solver.solve();
+                assert_eq!(mpc.solver.solution.status, SolverStatus::Solved);
+                let got = mpc.qp.first_move(&mpc.solver.solution.x);
+                let slack = mpc.qp.slack_rad(&mpc.solver.solution.x);
+                println!(
+                    "N {horizon} ξ0 {xi0:?}: sparse {want:?} s {want_slack:.3e}, condensed {got:?} s {slack:.3e}"
+                );
+                for i in 0..2 {
+                    // Both solved to tolerance (1e-6 here, 1e-10 the reference): agree to 1e-4 relative.
+                    assert!(
+                        (got[i] - want[i]).abs() <= 1e-4 * (1.0 + want[i].abs()),
+                        "N {horizon}, ξ0 {xi0:?}: τ_0 {got:?} vs sparse {want:?}"
+                    );
+                }
+                assert!(
+                    (slack - want_slack).abs() <= 1e-5,
+                    "slack {slack} vs {want_slack}"
+                );
+            }
+        }
+    }
+
+    /// Known answer: with no constraint active the MPC is the DARE LQR (its terminal cost is the
+    /// DARE solution), τ_0 = −K_dare z.
+    #[test]
+    fn unconstrained_first_move_is_the_dare_lqr() {
+        let params = Parameters::rmp100();
+        let cfg = MpcBalanceConfig {
+            max_solve_time_s: 60.0,
+            ..Default::default()
+        };
+        let d = Design::new(&cfg, &params).unwrap();
+        let q6 = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&cfg.q_diag));
+        let r = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&cfg.r_diag));
+        let dare = solve_dare(
+            &d.ad.view((0, 0), (6, 6)).into_owned(),
+            &d.bd.view((0, 0), (6, 2)).into_owned(),
+            &q6,
+            &r,
+        )
+        .unwrap();
+        let mut mpc = MpcBalance::new(cfg, &params).unwrap();
+        for xi0 in [
+            [0.01, 0.005, 0.002, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [-0.02, 0.0, -0.004, 0.01, 0.02, 0.0, 0.01, 0.02],
+            [0.0, 0.01, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0],
+        ] {
+            let z = nalgebra::DVector::from_column_slice(&xi0[..6]);
+            let lqr = -(&dare.k * z);
+            mpc.qp.data_at(&xi0, &mut mpc.q, &mut mpc.b);
+            mpc.solver.update_q(&mpc.q).unwrap();
+            mpc.solver.update_b(&mpc.b).unwrap();
+            mpc.solver.solve();
+            assert_eq!(mpc.solver.solution.status, SolverStatus::Solved);
+            let got = mpc.qp.first_move(&mpc.solver.solution.x);
+            println!("ξ0 {xi0:?}: mpc {got:?}, dare lqr {:?}", lqr.as_slice());
+            for i in 0..2 {
+                assert!(
+                    (got[i] - lqr[i]).abs() <= 1e-3 * (1.0 + lqr[i].abs()),
+                    "τ_0 {got:?} vs −K_dare z {:?}",
+                    lqr.as_slice()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn condensed_qp_is_small_and_block_sparse() {
+        let params = Parameters::rmp100();
+        let cfg = MpcBalanceConfig::default();
+        let d = Design::new(&cfg, &params).unwrap();
+        let qp = CondensedQp::new(&cfg, &d);
+        println!(
+            "condensed: {} variables, {} rows, P nnz {}, A nnz {}",
+            qp.p.n,
+            qp.a.m,
+            qp.p.nzval.len(),
+            qp.a.nzval.len()
+        );
+        assert_eq!(qp.p.n, 41);
+        // Fore/aft and yaw decouple: two dense 20×20 upper triangles plus the slack.
+        assert_eq!(qp.p.nzval.len(), 2 * 210 + 1);
     }
 }
