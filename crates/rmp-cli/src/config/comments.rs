@@ -1,5 +1,10 @@
 //! `rmp config print-default`: the default [`Config`] as TOML, every table and field with a
 //! comment saying what it is, in which unit, and where the default comes from.
+//!
+//! The comments of this crate's own tables are written here ([`DOCS`], by dotted path). Every
+//! other field — controllers, robot, simulator, platform — is commented with the first
+//! paragraph of its Rust doc comment, which build.rs extracts from the workspace's sources;
+//! the path is resolved to a field by walking the types from [`Config`] down.
 
 use toml_edit::{DocumentMut, Item, Table};
 
@@ -247,6 +252,41 @@ const DOCS: &[(&str, &str)] = &[
     ),
 ];
 
+mod generated {
+    include!(concat!(env!("OUT_DIR"), "/field_docs.rs"));
+}
+
+/// The doc and type of `field` of the struct or enum `owner` (fields of `#[serde(flatten)]`
+/// members count as the owner's).
+fn field_doc(owner: &str, field: &str) -> Option<(&'static str, &'static str)> {
+    fn find(owner: &str, field: &str, depth: usize) -> Option<(&'static str, &'static str)> {
+        let rows = generated::FIELD_DOCS.iter().filter(|r| r.0 == owner);
+        if let Some(r) = rows.clone().find(|r| r.1 == field) {
+            return Some((r.2, r.3));
+        }
+        if depth == 0 {
+            return None;
+        }
+        rows.filter(|r| r.4)
+            .find_map(|r| find(r.3, field, depth - 1))
+    }
+    find(owner, field, 4)
+}
+
+/// The config struct of a controller: `oriolo-regulator` → `OrioloRegulatorConfig`.
+fn controller_config_type(name: &str) -> String {
+    let mut t = String::new();
+    for part in name.split('-') {
+        let mut c = part.chars();
+        if let Some(first) = c.next() {
+            t.extend(first.to_uppercase());
+            t.push_str(c.as_str());
+        }
+    }
+    t.push_str("Config");
+    t
+}
+
 fn doc(path: &str) -> Option<&'static str> {
     DOCS.iter().find(|(p, _)| *p == path).map(|(_, d)| *d)
 }
@@ -265,7 +305,8 @@ fn comment_block(text: &str) -> String {
     s
 }
 
-fn decorate(table: &mut Table, prefix: &str) {
+/// Comments every field and table of `table` (at dotted `prefix`, of Rust type `owner`).
+fn decorate(table: &mut Table, prefix: &str, owner: &str) {
     let keys: Vec<String> = table.iter().map(|(k, _)| k.to_string()).collect();
     for k in keys {
         let path = if prefix.is_empty() {
@@ -273,17 +314,26 @@ fn decorate(table: &mut Table, prefix: &str) {
         } else {
             format!("{prefix}.{k}")
         };
+        let (rust_doc, child_type) = if prefix == "controller" {
+            (None, controller_config_type(&k))
+        } else {
+            match field_doc(owner, &k) {
+                Some((d, t)) => ((!d.is_empty()).then_some(d), t.to_string()),
+                None => (None, String::new()),
+            }
+        };
+        let text = doc(&path).or(rust_doc);
         let Some((mut key, item)) = table.get_key_value_mut(&k) else {
             continue;
         };
         match item {
             Item::Table(t) => {
-                let block = doc(&path).map(comment_block).unwrap_or_default();
+                let block = text.map(comment_block).unwrap_or_default();
                 t.decor_mut().set_prefix(format!("\n{block}"));
-                decorate(t, &path);
+                decorate(t, &path, &child_type);
             }
             Item::Value(_) => {
-                if let Some(d) = doc(&path) {
+                if let Some(d) = text {
                     key.leaf_decor_mut().set_prefix(comment_block(d));
                 }
             }
@@ -350,7 +400,7 @@ pub fn print_default() -> String {
         sim.remove("platform");
         sim.remove("initial");
     }
-    decorate(doc.as_table_mut(), "");
+    decorate(doc.as_table_mut(), "", "Config");
     if let Some(ctrl) = doc.get_mut("controller").and_then(Item::as_table_mut) {
         ctrl.set_implicit(true);
         let mut first = true;
@@ -404,6 +454,7 @@ mod tests {
         let text = print_default();
         let doc: DocumentMut = text.parse().unwrap();
         for table in ["run", "executor", "supervisor", "limits"] {
+            // This crate's own tables: every field in DOCS.
             fn walk(t: &Table, prefix: &str, missing: &mut Vec<String>) {
                 for (k, item) in t.iter() {
                     let p = format!("{prefix}.{k}");
@@ -423,5 +474,43 @@ mod tests {
         }
         assert!(text.contains("# Control period, s."));
         assert!(text.contains("[controller.oriolo-tracker]"));
+    }
+
+    #[test]
+    fn every_printed_setting_has_a_comment() {
+        // Every `key = value` line and every `[table]` header of the printed default is
+        // directly preceded by a comment line (its doc), whichever crate the field lives in.
+        let text = print_default();
+        let lines: Vec<&str> = text.lines().collect();
+        let mut missing = Vec::new();
+        let mut table = String::new();
+        for (i, l) in lines.iter().enumerate() {
+            let l = l.trim();
+            if l.starts_with('[') {
+                table = l.to_string();
+            }
+            let is_setting = l.starts_with('[') || (!l.starts_with('#') && l.contains(" = "));
+            // Array values spanning lines continue the previous key.
+            let continuation = !l.starts_with('[')
+                && lines[..i].last().is_some_and(|p| {
+                    let p = p.trim_end();
+                    p.ends_with('[') || p.ends_with(',')
+                });
+            if is_setting && !continuation {
+                let above = if i > 0 { lines[i - 1].trim() } else { "" };
+                if !above.starts_with('#') {
+                    missing.push(format!("{table} {l}"));
+                }
+            }
+        }
+        assert!(
+            missing.is_empty(),
+            "{} uncommented:\n{}",
+            missing.len(),
+            missing.join("\n")
+        );
+        // Library docs arrive: a controller field, a robot field, a simulator field.
+        assert!(text.contains("# Prediction horizon N (steps)."), "{text}");
+        assert!(text.contains("# Command hold time of the watchdog, s (thesis 5.3.3: 0.4)."));
     }
 }
