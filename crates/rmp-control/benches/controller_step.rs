@@ -1,6 +1,8 @@
 //! `controller_step/<name>`: one control step of every controller, on a moving observation.
 //!
 //! Run: `cargo bench -p rmp-control --bench controller_step -- --warm-up-time 1 --measurement-time 3`.
+//! `controller_step/mpc-balance-solver` is `mpc-balance` with `unconstrained_shortcut = false`
+//! (an interior-point solve on every step).
 
 use std::hint::black_box;
 
@@ -48,6 +50,12 @@ fn bench_steps(c: &mut Criterion) {
                 k += 1;
                 let t = k as f64 * 0.01;
                 if name.starts_with("lqr") || *name == "mpc-balance" {
+                    if (k as usize).is_multiple_of(tractor.len()) {
+                        // The recording restarts: so does the controller (its command
+                        // integrators would otherwise drift, since the replayed plant does not
+                        // respond to them).
+                        ctrl.reset();
+                    }
                     let mut obs = tractor[(k as usize) % tractor.len()];
                     obs.time_s = t;
                     return black_box(ctrl.step(black_box(&obs)).ok());
@@ -62,6 +70,27 @@ fn bench_steps(c: &mut Criterion) {
             })
         });
     }
+    // mpc-balance with clarabel on every step (the default takes the unconstrained optimum
+    // whenever it satisfies every constraint, as on most of these observations): the cost of a
+    // step where a limit binds.
+    let mut mpc = build(
+        "mpc-balance",
+        Some("unconstrained_shortcut = false"),
+        &params,
+    )
+    .expect("mpc-balance without the shortcut builds");
+    let mut k: u64 = 0;
+    group.bench_function("mpc-balance-solver", |b| {
+        b.iter(|| {
+            k += 1;
+            if (k as usize).is_multiple_of(tractor.len()) {
+                mpc.reset();
+            }
+            let mut obs = tractor[(k as usize) % tractor.len()];
+            obs.time_s = k as f64 * 0.01;
+            black_box(mpc.step(black_box(&obs)).ok())
+        })
+    });
     group.finish();
 }
 

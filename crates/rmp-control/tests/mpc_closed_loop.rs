@@ -182,17 +182,24 @@ fn mpc_keeps_hard_limits_where_lqr_breaks_them() {
             lqr_v > 1.0 || lqr_rate > 1.0,
             "this start should make the LQR violate a limit"
         );
-        let c = run_mpc(no_time_limit(), z0, 10.0);
-        println!(
-            "  mpc: worst |v|/max {:.3}, rate/max {:.3}, box excess {:.1e}, fallbacks {}, final α {:.2e}",
-            c.worst_v,
-            c.worst_dv,
-            c.worst_box_excess,
-            c.fallbacks,
-            c.states.last().unwrap()[2]
-        );
-        assert_hard_limits(&c);
-        assert_eq!(c.fallbacks, 0);
+        for shortcut in [true, false] {
+            let cfg = MpcBalanceConfig {
+                unconstrained_shortcut: shortcut,
+                ..no_time_limit()
+            };
+            let c = run_mpc(cfg, z0, 10.0);
+            println!(
+                "  mpc (shortcut {shortcut}): worst |v|/max {:.3}, rate/max {:.3}, box excess {:.1e}, fallbacks {}, final α {:.2e}",
+                c.worst_v,
+                c.worst_dv,
+                c.worst_box_excess,
+                c.fallbacks,
+                c.states.last().unwrap()[2]
+            );
+            assert_hard_limits(&c);
+            assert_eq!(c.fallbacks, 0);
+            assert!(c.states.last().unwrap()[2].abs() < 1e-2, "balanced");
+        }
     }
 }
 
@@ -201,6 +208,7 @@ fn fallback_is_reported_and_still_within_limits() {
     // One interior-point iteration never reaches `Solved`: every step falls back to the LQR.
     let cfg = MpcBalanceConfig {
         max_iterations: 1,
+        unconstrained_shortcut: false,
         ..no_time_limit()
     };
     let z0 = State::from_column_slice(&[0.0, 0.0, 12f64.to_radians(), 2.0, 0.0, 0.8]);
@@ -219,4 +227,55 @@ fn mpc_is_deterministic() {
             assert_eq!(sa[i].to_bits(), sb[i].to_bits());
         }
     }
+}
+
+/// The unconstrained shortcut is the QP's exact optimum where it is taken: closed loops with and
+/// without it stay together (to the solver's tolerance), through saturated and free phases.
+#[test]
+fn shortcut_and_solver_give_the_same_closed_loop() {
+    let z0 = State::from_column_slice(&[0.0, 0.0, 12f64.to_radians(), 2.0, 0.0, 0.8]);
+    let with = run_mpc(no_time_limit(), z0, 5.0);
+    let without = run_mpc(
+        MpcBalanceConfig {
+            unconstrained_shortcut: false,
+            ..no_time_limit()
+        },
+        z0,
+        5.0,
+    );
+    assert_eq!(with.states.len(), without.states.len());
+    let worst = with
+        .states
+        .iter()
+        .zip(&without.states)
+        .map(|(a, b)| (a - b).amax())
+        .fold(0.0, f64::max);
+    println!("largest state difference with/without the shortcut over 5 s: {worst:.2e}");
+    assert!(worst < 1e-4, "{worst}");
+}
+
+/// The shortcut is taken once the robot is back near balance, and skipped while a limit binds.
+#[test]
+fn shortcut_is_taken_near_balance_only() {
+    let p = Parameters::rmp100();
+    let plant = Dynamics::rmp100();
+    let mut mpc = MpcBalance::new(no_time_limit(), &p).unwrap();
+    let mut z = State::from_column_slice(&[0.0, 0.0, 12f64.to_radians(), 2.0, 0.0, 0.8]);
+    let mut first_steps = 0;
+    for k in 0..500 {
+        mpc.step(&observe(k as f64 * DT, &z)).unwrap();
+        if k == 9 {
+            first_steps = mpc.unconstrained_steps();
+        }
+        let tau = mpc.torque_nm();
+        z = plant.rk4_step(&z, &Vector2::new(tau[0], tau[1]), DT);
+    }
+    // Leaning 12° forward at 2 m/s saturates the acceleration limit at first.
+    assert_eq!(first_steps, 0);
+    assert!(
+        mpc.unconstrained_steps() > 300,
+        "{}",
+        mpc.unconstrained_steps()
+    );
+    assert_eq!(mpc.stats().solves, 500);
 }

@@ -71,6 +71,10 @@ pub struct MpcBalanceConfig {
     pub max_solve_time_s: f64,
     /// Solver iteration limit.
     pub max_iterations: u32,
+    /// First try the QP's unconstrained optimum (a constant gain on ξ_0, no solver call) and
+    /// use it when it satisfies every constraint — it is then the QP's exact optimum. Off: every
+    /// step goes through clarabel.
+    pub unconstrained_shortcut: bool,
     /// Setpoint for x_r (m).
     pub setpoint_x_m: f64,
     /// Setpoint for θ (rad).
@@ -92,6 +96,7 @@ impl Default for MpcBalanceConfig {
             slack_quadratic_weight: 1e4,
             max_solve_time_s: 0.008,
             max_iterations: 50,
+            unconstrained_shortcut: true,
             setpoint_x_m: 0.0,
             setpoint_theta_rad: 0.0,
             limits: CommandLimits::RMP100,
@@ -294,6 +299,9 @@ pub(crate) struct CondensedQp {
     pub(crate) slack_unit: f64,
     /// Index of w_1 in the σ and δ blocks (u_0 = w_1).
     pub(crate) first: [usize; 2],
+    /// w* = gain·ξ_0 minimises the cost with s = 0 and no constraints (None: the Hessian
+    /// did not factor, no shortcut).
+    pub(crate) unconstrained_gain: Option<Vec<[f64; NX]>>,
 }
 
 impl CondensedQp {
@@ -406,6 +414,14 @@ impl CondensedQp {
             }
         }
         let (a, _) = ab.build(rows.len(), nv);
+        // The unconstrained optimum: H_ww w = −F_w ξ_0 (R > 0 makes H_ww positive definite).
+        let nw = 2 * n;
+        let unconstrained_gain = h.view((0, 0), (nw, nw)).into_owned().cholesky().map(|c| {
+            let g = -c.solve(&f.rows(0, nw).into_owned());
+            (0..nw)
+                .map(|i| core::array::from_fn(|j| g[(i, j)]))
+                .collect()
+        });
         let mut q_const = vec![0.0; nv];
         q_const[slack] = cfg.slack_linear_weight * slack_unit;
         let q_gain = (0..nv)
@@ -421,6 +437,7 @@ impl CondensedQp {
             slack,
             slack_unit,
             first: [w(1, 0), w(1, 1)],
+            unconstrained_gain,
         }
     }
 
@@ -432,6 +449,32 @@ impl CondensedQp {
         for (r, g) in &self.b_gain {
             b[*r] = self.b_const[*r] + dot(g, xi0);
         }
+    }
+
+    /// The unconstrained optimum w* (with s = 0) into `w` if it satisfies every row of
+    /// `A y ≤ b` (`ab`: scratch, one entry per row). It is then the QP's optimum: the KKT
+    /// conditions hold with zero multipliers on every row but `s ≥ 0`, whose multiplier is
+    /// ρ₁ ≥ 0 (the cost's slope in s at s = 0).
+    pub(crate) fn unconstrained_at(
+        &self,
+        xi0: &[f64; NX],
+        b: &[f64],
+        w: &mut [f64],
+        ab: &mut [f64],
+    ) -> bool {
+        let Some(gain) = &self.unconstrained_gain else {
+            return false;
+        };
+        for (wi, g) in w.iter_mut().zip(gain) {
+            *wi = dot(g, xi0);
+        }
+        ab.fill(0.0);
+        for (c, wc) in w.iter().enumerate() {
+            for k in self.a.colptr[c]..self.a.colptr[c + 1] {
+                ab[self.a.rowval[k]] += self.a.nzval[k] * wc;
+            }
+        }
+        ab.iter().zip(b).all(|(lhs, rhs)| lhs <= rhs)
     }
 
     /// The pitch slack (rad) from a solution vector.
@@ -470,6 +513,10 @@ pub struct MpcBalance {
     qp: CondensedQp,
     q: Vec<f64>,
     b: Vec<f64>,
+    /// Scratch for the unconstrained optimum and its constraint rows.
+    w: Vec<f64>,
+    ab: Vec<f64>,
+    unconstrained_steps: u64,
     lqr_k: SMatrix<f64, 2, 6>,
     input_box: InputBox,
     conv: TorqueToVelocity,
@@ -509,6 +556,9 @@ impl MpcBalance {
         Ok(Self {
             q: qp.q_const.clone(),
             b: qp.b_const.clone(),
+            w: vec![0.0; 2 * cfg.horizon],
+            ab: vec![0.0; qp.b_const.len()],
+            unconstrained_steps: 0,
             qp,
             lqr_k: design.lqr_k,
             input_box: design.input_box,
@@ -539,6 +589,12 @@ impl MpcBalance {
     /// Solver statistics (solves, fallbacks, last solve time).
     pub fn stats(&self) -> MpcStats {
         self.stats
+    }
+
+    /// Steps whose unconstrained optimum satisfied every constraint (no solver call; counted
+    /// in [`MpcStats::solves`] too).
+    pub fn unconstrained_steps(&self) -> u64 {
+        self.unconstrained_steps
     }
 
     /// The hard input box the QP enforces.
@@ -600,19 +656,32 @@ impl Controller for MpcBalance {
             cmd_now.omega_rad_s,
         ];
         self.qp.data_at(&xi0, &mut self.q, &mut self.b);
-        if self.solver.update_q(&self.q).is_err() || self.solver.update_b(&self.b).is_err() {
-            return Err(ControlFault::NonFiniteOutput { signal: "mpc data" });
-        }
-        self.apply_time_limit();
-        restart_solver_clock(&mut self.solver);
-        self.solver.solve();
-        let status = self.solver.solution.status;
-        let solve_time = self.solver.solution.solve_time;
         self.stats.solves += 1;
+        let shortcut = self.cfg.unconstrained_shortcut
+            && self
+                .qp
+                .unconstrained_at(&xi0, &self.b, &mut self.w, &mut self.ab);
+        let (status, solve_time, planned, planned_slack) = if shortcut {
+            self.unconstrained_steps += 1;
+            self.stats.last_iterations = 0;
+            (SolverStatus::Solved, 0.0, self.qp.first_move(&self.w), 0.0)
+        } else {
+            if self.solver.update_q(&self.q).is_err() || self.solver.update_b(&self.b).is_err() {
+                return Err(ControlFault::NonFiniteOutput { signal: "mpc data" });
+            }
+            self.apply_time_limit();
+            restart_solver_clock(&mut self.solver);
+            self.solver.solve();
+            let x = &self.solver.solution.x;
+            self.stats.last_iterations = self.solver.solution.iterations;
+            (
+                self.solver.solution.status,
+                self.solver.solution.solve_time,
+                self.qp.first_move(x),
+                self.qp.slack_rad(x),
+            )
+        };
         self.stats.last_solve_time_s = solve_time;
-        self.stats.last_iterations = self.solver.solution.iterations;
-        let x = &self.solver.solution.x;
-        let planned = self.qp.first_move(x);
         let fallback = status != SolverStatus::Solved || !planned.iter().all(|v| v.is_finite());
         let tau = if fallback {
             self.stats.fallbacks += 1;
@@ -631,7 +700,7 @@ impl Controller for MpcBalance {
         if !tau[0].is_finite() || !tau[1].is_finite() {
             return Err(ControlFault::NonFiniteOutput { signal: "tau" });
         }
-        let slack = if fallback { 0.0 } else { self.qp.slack_rad(x) };
+        let slack = if fallback { 0.0 } else { planned_slack };
         self.tau = tau;
         let cmd = self.conv.step(tau, dt);
         let vals = [
@@ -873,6 +942,17 @@ mod tests {
             assert_eq!(mpc.solver.solution.status, SolverStatus::Solved);
             let got = mpc.qp.first_move(&mpc.solver.solution.x);
             println!("ξ0 {xi0:?}: mpc {got:?}, dare lqr {:?}", lqr.as_slice());
+            // The shortcut's closed form is the DARE LQR to round-off.
+            let (mut w, mut ab) = (mpc.w.clone(), mpc.ab.clone());
+            assert!(mpc.qp.unconstrained_at(&xi0, &mpc.b, &mut w, &mut ab));
+            let exact = mpc.qp.first_move(&w);
+            for i in 0..2 {
+                assert!(
+                    (exact[i] - lqr[i]).abs() <= 1e-9 * (1.0 + lqr[i].abs()),
+                    "shortcut τ_0 {exact:?} vs −K_dare z {:?}",
+                    lqr.as_slice()
+                );
+            }
             for i in 0..2 {
                 assert!(
                     (got[i] - lqr[i]).abs() <= 1e-3 * (1.0 + lqr[i].abs()),
@@ -881,6 +961,49 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The shortcut is taken exactly when no constraint is active, and then agrees with
+    /// clarabel's solution of the same QP.
+    #[test]
+    fn unconstrained_shortcut_agrees_with_the_solver() {
+        let params = Parameters::rmp100();
+        let cfg = MpcBalanceConfig {
+            max_solve_time_s: 60.0,
+            ..Default::default()
+        };
+        let mut mpc = MpcBalance::new(cfg, &params).unwrap();
+        let (mut w, mut ab) = (mpc.w.clone(), mpc.ab.clone());
+        let mut taken = 0;
+        for (i, xi0) in starts().into_iter().enumerate() {
+            mpc.qp.data_at(&xi0, &mut mpc.q, &mut mpc.b);
+            let shortcut = mpc.qp.unconstrained_at(&xi0, &mpc.b, &mut w, &mut ab);
+            mpc.solver.update_q(&mpc.q).unwrap();
+            mpc.solver.update_b(&mpc.b).unwrap();
+            mpc.solver.solve();
+            assert_eq!(mpc.solver.solution.status, SolverStatus::Solved);
+            let x = &mpc.solver.solution.x;
+            // The first two starts are near the origin, the others saturate a limit.
+            assert_eq!(shortcut, i < 2, "start {i}: shortcut {shortcut}");
+            if shortcut {
+                taken += 1;
+                let (a, b) = (mpc.qp.first_move(&w), mpc.qp.first_move(x));
+                for k in 0..2 {
+                    assert!(
+                        (a[k] - b[k]).abs() <= 1e-5 * (1.0 + b[k].abs()),
+                        "{a:?} vs {b:?}"
+                    );
+                }
+                for (wi, xi) in w.iter().zip(x.iter()) {
+                    assert!(
+                        (wi - xi).abs() <= 1e-4 * (1.0 + xi.abs()),
+                        "plan {wi} vs {xi}"
+                    );
+                }
+                assert!(mpc.qp.slack_rad(x).abs() < 1e-8);
+            }
+        }
+        assert_eq!(taken, 2);
     }
 
     #[test]
