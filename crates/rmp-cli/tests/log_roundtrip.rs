@@ -224,3 +224,44 @@ fn every_compression_reads_back() {
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Every message through the standard mcap reader (which checks every CRC that is not 0),
+/// and the chunk CRCs: 0 ("not computed") by default, real and valid when asked for.
+#[test]
+fn standard_reader_accepts_both_chunk_crc_settings() {
+    use mcap::records::Record;
+    let dir = scratch_dir("crcs");
+    for crcs in [false, true] {
+        let path = dir.join(format!("crc-{crcs}.mcap"));
+        let opts = LogOptions::new()
+            .with_metadata(metadata())
+            .with_chunk_size(64 * 1024)
+            .with_chunk_crcs(crcs);
+        let (mut tx, handle) = LogWriter::create(&path, opts).expect("create");
+        send_run(&mut tx, 500);
+        drop(tx);
+        let stats = handle.finish().expect("finish");
+        let bytes = std::fs::read(&path).expect("read");
+        let mut n = 0u64;
+        for m in mcap::MessageStream::new(&bytes).expect("stream") {
+            m.expect("message");
+            n += 1;
+        }
+        assert_eq!(n, stats.messages);
+        let mut chunks = 0;
+        let mut data_end_crc = None;
+        for r in mcap::read::LinearReader::new(&bytes).expect("linear") {
+            match r.expect("record") {
+                Record::Chunk { header, .. } => {
+                    chunks += 1;
+                    assert_eq!(header.uncompressed_crc != 0, crcs, "{header:?}");
+                }
+                Record::DataEnd(d) => data_end_crc = Some(d.data_section_crc),
+                _ => {}
+            }
+        }
+        assert!(chunks > 1, "{chunks} chunks");
+        assert!(data_end_crc.is_some_and(|c| c != 0), "{data_end_crc:?}");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -45,6 +45,9 @@ pub enum Which {
         /// Directory for the logs (deleted afterwards).
         #[arg(long, value_name = "DIR")]
         log_dir: Option<PathBuf>,
+        /// Run without a log (the loop's own speed, for comparison).
+        #[arg(long)]
+        no_log: bool,
     },
     /// A simulated run at wall-clock speed: jitter, overruns, latency.
     Realtime {
@@ -196,6 +199,7 @@ fn virtual_bench(
     duration: f64,
     repeats: usize,
     log_dir: Option<PathBuf>,
+    no_log: bool,
 ) -> Result<VirtualReport, RunError> {
     let defaults = [
         "oriolo-tracker".to_string(),
@@ -241,7 +245,7 @@ fn virtual_bench(
             let opts = RunOptions {
                 bus: BusChoice::Sim,
                 realtime: false,
-                log_path: Some(path.clone()),
+                log_path: (!no_log).then(|| path.clone()),
                 progress: false,
                 signals: false,
                 duration_s: Some(duration),
@@ -384,8 +388,9 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
             duration,
             repeats,
             log_dir,
+            no_log,
         } => {
-            let r = virtual_bench(&controllers, duration, repeats, log_dir)?;
+            let r = virtual_bench(&controllers, duration, repeats, log_dir, no_log)?;
             if args.json {
                 println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
             } else {
@@ -404,6 +409,15 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
                         x.log_records,
                         x.log_dropped,
                         x.log_bytes as f64 / 1e6
+                    );
+                    println!(
+                        "{:<27} CPU per cycle: loop {:.2} µs, log writer {:.2} µs ({:.0} records/s of writer CPU); log open {:.1} ms, close {:.1} ms",
+                        "",
+                        x.loop_cpu_us_per_cycle,
+                        x.writer_cpu_us_per_cycle,
+                        x.writer_records_per_cpu_s,
+                        x.log_open_ms,
+                        x.log_close_ms
                     );
                 }
                 println!(

@@ -259,23 +259,55 @@ pub(crate) fn sim_truth(out: &mut Vec<u8>, s: &SimTruthRecord) {
     );
 }
 
+/// A byte as a JSON number, pushed digit by digit (a frame has eight of them: cheaper than a
+/// formatter and a copy each).
+#[inline]
+fn byte(out: &mut Vec<u8>, b: u8) {
+    if b >= 100 {
+        out.push(b'0' + b / 100);
+    }
+    if b >= 10 {
+        out.push(b'0' + (b / 10) % 10);
+    }
+    out.push(b'0' + b % 10);
+}
+
 /// `/can/rx` or `/can/tx`: the frames of one cycle and direction (at least one).
 pub(crate) fn can_batch(out: &mut Vec<u8>, frames: &[CanFrameRecord]) {
     let (t_ns, cycle) = frames.first().map_or((0, 0), |f| (f.t_ns, f.cycle));
-    object!(out;
-        "t_s" => ns_to_s(t_ns),
-        "cycle" => cycle,
-        "frames" => Obj(|out: &mut Vec<u8>| {
-            out.push(b'[');
-            for (i, f) in frames.iter().enumerate() {
-                if i > 0 {
-                    out.push(b',');
-                }
-                object!(out; "t_ns" => f.t_ns, "id" => f.id, "dlc" => f.dlc, "data" => f.payload());
+    object!(out; "t_s" => ns_to_s(t_ns), "cycle" => cycle);
+    out.pop();
+    out.extend_from_slice(b",\"frames\":[");
+    // Frames of one cycle often share their time (always in virtual time): format it once.
+    let mut t_buf = itoa::Buffer::new();
+    let mut last_t = t_ns;
+    let mut t_str: &[u8] = t_buf.format(t_ns).as_bytes();
+    let mut other = itoa::Buffer::new();
+    for (i, f) in frames.iter().enumerate() {
+        out.extend_from_slice(if i == 0 {
+            b"{\"t_ns\":"
+        } else {
+            b",{\"t_ns\":"
+        });
+        if f.t_ns != last_t {
+            last_t = f.t_ns;
+            t_str = other.format(f.t_ns).as_bytes();
+        }
+        out.extend_from_slice(t_str);
+        out.extend_from_slice(b",\"id\":");
+        f.id.put(out);
+        out.extend_from_slice(b",\"dlc\":");
+        byte(out, f.dlc);
+        out.extend_from_slice(b",\"data\":[");
+        for (k, &b) in f.payload().iter().enumerate() {
+            if k > 0 {
+                out.push(b',');
             }
-            out.push(b']');
-        }),
-    );
+            byte(out, b);
+        }
+        out.extend_from_slice(b"]}");
+    }
+    out.extend_from_slice(b"]}");
 }
 
 /// `/control/<controller>`: `t_s`, `cycle`, then every signal by name.

@@ -50,7 +50,15 @@ pub struct LogOptions {
     pub chunk_size: u64,
     /// Chunk compression.
     pub compression: LogCompression,
-    /// How long the writer thread sleeps when the queue is empty.
+    /// zstd worker threads (0: compress in the writer thread).
+    pub compression_threads: u32,
+    /// Compute each chunk's CRC of its uncompressed bytes (off by default: see
+    /// [`LogOptions::with_chunk_crcs`]).
+    pub chunk_crcs: bool,
+    /// Longest the writer thread sleeps (parked) on an empty queue. A sender in
+    /// [`LogSender::send_or_wait`] wakes it early once the queue is an eighth full, and
+    /// [`LogHandle::finish`] wakes it to end; [`LogSender::try_send`] (the real-time loop)
+    /// never does, so the writer polls at this interval there.
     pub poll_interval: Duration,
     /// What produced the run.
     pub metadata: RunMetadata,
@@ -64,6 +72,8 @@ impl Default for LogOptions {
             sync_on_flush: true,
             chunk_size: 1024 * 1024,
             compression: LogCompression::default(),
+            compression_threads: 0,
+            chunk_crcs: false,
             poll_interval: Duration::from_millis(1),
             metadata: RunMetadata::for_this_build(),
         }
@@ -98,6 +108,21 @@ impl LogOptions {
     /// Sets the chunk compression.
     pub fn with_compression(mut self, compression: LogCompression) -> Self {
         self.compression = compression;
+        self
+    }
+
+    /// Sets the number of zstd worker threads (0: the writer thread compresses).
+    pub fn with_compression_threads(mut self, threads: u32) -> Self {
+        self.compression_threads = threads;
+        self
+    }
+
+    /// Turns the per-chunk CRC of the uncompressed data on or off. Off by default: the mcap
+    /// writer updates it once per message field, which costs more than the JSON of the
+    /// message; a chunk's CRC of 0 means "not computed" to every MCAP reader, and the
+    /// data-section CRC (over the compressed chunks) is still written.
+    pub fn with_chunk_crcs(mut self, on: bool) -> Self {
+        self.chunk_crcs = on;
         self
     }
 
@@ -335,10 +360,16 @@ impl Encoder {
         let writer = mcap::WriteOptions::new()
             .compression(compression)
             .chunk_size(Some(options.chunk_size))
-            // Compress in the writer thread itself: no extra threads competing with the loop.
-            .compression_threads(0)
+            // By default the writer thread compresses itself: on 2 cores a zstd worker thread
+            // competes with the loop and measured slower (virtual time ~460× vs ~550×).
+            .compression_threads(options.compression_threads)
             // zstd level 1: about twice the speed of the default level 3 for ~10 % more bytes.
             .compression_level(1)
+            // The chunk CRC covers the uncompressed bytes, and mcap feeds it every field of
+            // every message separately (seven small updates a message): 1–2 µs of the writer's
+            // ~10 µs per cycle. Chunks carry 0 ("not computed", which readers skip); the
+            // data-section CRC (over the compressed bytes, large writes) stays.
+            .calculate_chunk_crcs(options.chunk_crcs)
             .library(format!("rmp {}", super::meta::RMP_VERSION))
             .create(out)
             .map_err(|source| LogError::Mcap {
