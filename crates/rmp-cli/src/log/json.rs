@@ -116,9 +116,18 @@ pub(crate) fn string(out: &mut Vec<u8>, s: &str) {
     out.push(b'"');
 }
 
-/// The escaped characters of a JSON string, without the quotes.
+/// Longest text (bytes) written for one string: longer ones are cut at a character boundary,
+/// which bounds every message's size (the loop encodes into a buffer that must never grow).
+pub(crate) const MAX_TEXT_BYTES: usize = 255;
+
+/// The escaped characters of a JSON string (at most [`MAX_TEXT_BYTES`] of it), without the
+/// quotes.
 fn string_contents(out: &mut Vec<u8>, s: &str) {
-    let bytes = s.as_bytes();
+    let mut n = s.len().min(MAX_TEXT_BYTES);
+    while !s.is_char_boundary(n) {
+        n -= 1;
+    }
+    let bytes = &s.as_bytes()[..n];
     let mut start = 0;
     for (i, &b) in bytes.iter().enumerate() {
         let esc: &[u8] = match b {
@@ -272,42 +281,47 @@ fn byte(out: &mut Vec<u8>, b: u8) {
     out.push(b'0' + b % 10);
 }
 
-/// `/can/rx` or `/can/tx`: the frames of one cycle and direction (at least one).
-pub(crate) fn can_batch(out: &mut Vec<u8>, frames: &[CanFrameRecord]) {
-    let (t_ns, cycle) = frames.first().map_or((0, 0), |f| (f.t_ns, f.cycle));
+/// One frame of a `/can/*` message: `{"t_ns":…,"id":…,"dlc":…,"data":[…]}`.
+pub(crate) fn can_frame(out: &mut Vec<u8>, f: &CanFrameRecord) {
+    out.extend_from_slice(b"{\"t_ns\":");
+    f.t_ns.put(out);
+    out.extend_from_slice(b",\"id\":");
+    f.id.put(out);
+    out.extend_from_slice(b",\"dlc\":");
+    byte(out, f.dlc);
+    out.extend_from_slice(b",\"data\":[");
+    for (k, &b) in f.payload().iter().enumerate() {
+        if k > 0 {
+            out.push(b',');
+        }
+        byte(out, b);
+    }
+    out.extend_from_slice(b"]}");
+}
+
+/// The start of a `/can/*` message, up to the frames: `{"t_s":…,"cycle":…,"frames":[`.
+pub(crate) fn can_batch_open(out: &mut Vec<u8>, t_ns: u64, cycle: u64) {
     object!(out; "t_s" => ns_to_s(t_ns), "cycle" => cycle);
     out.pop();
     out.extend_from_slice(b",\"frames\":[");
-    // Frames of one cycle often share their time (always in virtual time): format it once.
-    let mut t_buf = itoa::Buffer::new();
-    let mut last_t = t_ns;
-    let mut t_str: &[u8] = t_buf.format(t_ns).as_bytes();
-    let mut other = itoa::Buffer::new();
+}
+
+/// The end of a `/can/*` message, after the frames.
+pub(crate) const CAN_BATCH_CLOSE: &[u8] = b"]}";
+
+/// `/can/rx` or `/can/tx`: the frames of one cycle and direction (at least one), with the
+/// batch time and cycle of the first.
+#[cfg(test)]
+pub(crate) fn can_batch(out: &mut Vec<u8>, frames: &[CanFrameRecord]) {
+    let (t_ns, cycle) = frames.first().map_or((0, 0), |f| (f.t_ns, f.cycle));
+    can_batch_open(out, t_ns, cycle);
     for (i, f) in frames.iter().enumerate() {
-        out.extend_from_slice(if i == 0 {
-            b"{\"t_ns\":"
-        } else {
-            b",{\"t_ns\":"
-        });
-        if f.t_ns != last_t {
-            last_t = f.t_ns;
-            t_str = other.format(f.t_ns).as_bytes();
+        if i > 0 {
+            out.push(b',');
         }
-        out.extend_from_slice(t_str);
-        out.extend_from_slice(b",\"id\":");
-        f.id.put(out);
-        out.extend_from_slice(b",\"dlc\":");
-        byte(out, f.dlc);
-        out.extend_from_slice(b",\"data\":[");
-        for (k, &b) in f.payload().iter().enumerate() {
-            if k > 0 {
-                out.push(b',');
-            }
-            byte(out, b);
-        }
-        out.extend_from_slice(b"]}");
+        can_frame(out, f);
     }
-    out.extend_from_slice(b"]}");
+    out.extend_from_slice(CAN_BATCH_CLOSE);
 }
 
 /// `/control/<controller>`: `t_s`, `cycle`, then every signal by name.

@@ -2,8 +2,8 @@
 //! log writer thread.
 //!
 //! The loop side ([`LogSender`]) never blocks, never allocates and never makes a system call:
-//! [`LogSender::try_send`] encodes the record into a scratch buffer allocated up front (a
-//! CAN frame is 30 bytes, a status set ~190, see the `wire` module) and pushes those bytes
+//! [`LogSender::try_send`] encodes the record's JSON into a buffer allocated up front (see the
+//! `wire` module: ~90 bytes for a CAN frame, ~700 for a status set) and pushes those bytes
 //! into an `rtrb` byte ring; a full ring drops the record and counts it.
 
 use std::sync::Arc;
@@ -16,9 +16,10 @@ use super::wire::{self, MAX_WIRE_BYTES};
 /// Default queue capacity in records: about 4 s of a 100 Hz loop logging ~20 records a cycle.
 pub const DEFAULT_QUEUE_CAPACITY: usize = 8192;
 
-/// Ring bytes per record of capacity: records vary from 30 bytes (a CAN frame) to a few
-/// hundred (a status set, controller signals); a cycle of the default run averages ~60.
-pub(crate) const BYTES_PER_RECORD: usize = 64;
+/// Ring bytes per record of capacity: a record's JSON varies from ~90 bytes (a CAN frame) to
+/// ~700 (a status set); the default run averages ~200 a record, so the ring holds a little
+/// over half the records of its nominal capacity.
+pub(crate) const BYTES_PER_RECORD: usize = 128;
 
 /// Counters shared between the sender and the writer thread.
 #[derive(Debug, Default)]
@@ -43,7 +44,7 @@ pub struct LogSender {
     producer: rtrb::Producer<u8>,
     counters: Arc<QueueCounters>,
     writer: Option<Thread>,
-    scratch: Box<[u8]>,
+    scratch: Vec<u8>,
     capacity: usize,
     // Plain copies of the counters, so the hot path does no atomic read-modify-write.
     sent: u64,
@@ -91,7 +92,7 @@ pub(crate) fn log_queue(capacity: usize) -> (LogSender, LogReceiver) {
             producer,
             counters: Arc::clone(&counters),
             writer: None,
-            scratch: vec![0u8; MAX_WIRE_BYTES].into_boxed_slice(),
+            scratch: Vec::with_capacity(MAX_WIRE_BYTES),
             capacity,
             sent: 0,
             dropped: 0,
@@ -129,10 +130,10 @@ impl LogSender {
         if self.producer.is_abandoned() {
             return self.drop_one();
         }
-        let Some(n) = wire::encode(&record.into(), &mut self.scratch) else {
+        if !wire::encode(&record.into(), &mut self.scratch) {
             return self.drop_one();
-        };
-        match self.producer.push_entire_slice(&self.scratch[..n]) {
+        }
+        match self.producer.push_entire_slice(&self.scratch) {
             Ok(()) => self.sent_one(),
             Err(_) => self.drop_one(),
         }
@@ -146,14 +147,15 @@ impl LogSender {
     /// thread when it sleeps on a queue that is an eighth full (one atomic load otherwise).
     /// Gives up and counts the record as dropped if the writer thread has gone away.
     pub fn send_or_wait(&mut self, record: impl Into<LogRecord>) -> bool {
-        let Some(n) = wire::encode(&record.into(), &mut self.scratch) else {
+        if !wire::encode(&record.into(), &mut self.scratch) {
             return self.drop_one();
-        };
+        }
+        let n = self.scratch.len();
         loop {
             if self.producer.is_abandoned() {
                 return self.drop_one();
             }
-            if self.producer.push_entire_slice(&self.scratch[..n]).is_ok() {
+            if self.producer.push_entire_slice(&self.scratch).is_ok() {
                 self.wake_writer_if_behind();
                 return self.sent_one();
             }
@@ -196,7 +198,7 @@ impl LogSender {
     }
 
     /// Queue capacity in records of average size (the ring holds this many times
-    /// 64 bytes).
+    /// 128 bytes).
     pub fn capacity(&self) -> usize {
         self.capacity
     }
@@ -245,7 +247,7 @@ mod tests {
         let mut rest = &bytes[..];
         for i in 0..sent {
             match wire::decode(rest) {
-                wire::Decoded::Record(wire::WireRecord::Event(e), len) => {
+                wire::Decoded::Entry(e, len) if e.kind == wire::Kind::Event => {
                     assert_eq!(e.cycle, i);
                     rest = &rest[len..];
                 }

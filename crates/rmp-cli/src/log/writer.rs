@@ -21,9 +21,8 @@ use super::error::LogError;
 use super::json;
 use super::meta::{LOG_STATS_METADATA_NAME, RUN_METADATA_NAME, RunMetadata};
 use super::queue::{DEFAULT_QUEUE_CAPACITY, LogReceiver, LogSender, log_queue};
-use super::record::CanFrameRecord;
 use super::schema;
-use super::wire::{self, Decoded, EventView, SignalsView, WireRecord};
+use super::wire::{self, Decoded, Entry, Kind};
 
 /// Chunk compression of the log file.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -323,7 +322,7 @@ struct Encoder {
     sync_file: Option<File>,
     channels: Channels,
     sequences: Vec<u32>,
-    /// The JSON of the message being written.
+    /// The JSON of the writer's own `/log/stats` messages.
     buf: Vec<u8>,
     /// Queue bytes taken from the ring, not yet decoded.
     inbox: Vec<u8>,
@@ -338,11 +337,15 @@ const MAX_FRAMES_PER_MESSAGE: usize = 64;
 /// Most queue bytes the writer takes from the ring at once.
 const INBOX_BYTES: usize = 256 * 1024;
 
-/// Frames of one cycle and direction waiting to be written as one message.
+/// Frames of one cycle and direction waiting to be written as one message: the message's
+/// JSON so far (`{"t_s":…,"cycle":…,"frames":[` and the frames).
 #[derive(Default)]
 struct FrameBatch {
     tx: bool,
-    frames: Vec<CanFrameRecord>,
+    cycle: u64,
+    t_ns: u64,
+    frames: usize,
+    json: Vec<u8>,
 }
 
 impl Encoder {
@@ -387,8 +390,8 @@ impl Encoder {
             stats: LogStats::default(),
             last_t_ns: 0,
             batch: FrameBatch {
-                tx: false,
-                frames: Vec::with_capacity(MAX_FRAMES_PER_MESSAGE),
+                json: Vec::with_capacity(MAX_FRAMES_PER_MESSAGE * 96),
+                ..FrameBatch::default()
             },
         })
     }
@@ -436,8 +439,8 @@ impl Encoder {
         r.map_err(|e| self.mcap_err(e))
     }
 
-    /// Writes `self.buf` as one message on `channel`.
-    fn emit(&mut self, channel: u16, t_ns: u64) -> Result<(), LogError> {
+    /// Writes `data` as one message on `channel`.
+    fn emit(&mut self, channel: u16, t_ns: u64, data: &[u8]) -> Result<(), LogError> {
         let i = usize::from(channel);
         if self.sequences.len() <= i {
             self.sequences.resize(i + 1, 0);
@@ -450,9 +453,8 @@ impl Encoder {
             log_time: t_ns,
             publish_time: t_ns,
         };
-        let Self { writer, buf, .. } = self;
-        let r = match writer.as_mut() {
-            Some(w) => w.write_to_known_channel(&header, buf),
+        let r = match self.writer.as_mut() {
+            Some(w) => w.write_to_known_channel(&header, data),
             None => return Ok(()),
         };
         r.map_err(|e| self.mcap_err(e))?;
@@ -478,95 +480,90 @@ impl Encoder {
 
     /// Writes the pending frame batch as one message.
     fn flush_frames(&mut self) -> Result<(), LogError> {
-        let Some(first) = self.batch.frames.first().copied() else {
+        if self.batch.frames == 0 {
             return Ok(());
-        };
+        }
         let ch = if self.batch.tx {
             self.channel(|c| &mut c.can_tx, schema::TOPIC_CAN_TX, schema::can_frame)?
         } else {
             self.channel(|c| &mut c.can_rx, schema::TOPIC_CAN_RX, schema::can_frame)?
         };
-        self.buf.clear();
-        json::can_batch(&mut self.buf, &self.batch.frames);
-        self.batch.frames.clear();
-        self.emit(ch, first.t_ns)
+        let mut json = std::mem::take(&mut self.batch.json);
+        json.extend_from_slice(json::CAN_BATCH_CLOSE);
+        let r = self.emit(ch, self.batch.t_ns, &json);
+        json.clear();
+        self.batch.json = json;
+        self.batch.frames = 0;
+        r
     }
 
-    fn write_record(&mut self, record: &WireRecord<'_>) -> Result<(), LogError> {
-        let t_ns = record.t_ns();
+    fn write_entry(&mut self, e: &Entry<'_>) -> Result<(), LogError> {
         // Frames of one cycle and direction go out as one message: the mcap layer's cost is
         // per message, and a status set is nine frames.
-        if let WireRecord::CanRx(f) | WireRecord::CanTx(f) = record {
-            let tx = matches!(record, WireRecord::CanTx(_));
-            let same = self
-                .batch
-                .frames
-                .first()
-                .is_some_and(|b| b.cycle == f.cycle && self.batch.tx == tx);
-            if !same || self.batch.frames.len() >= MAX_FRAMES_PER_MESSAGE {
+        if let Kind::CanRx | Kind::CanTx = e.kind {
+            let tx = e.kind == Kind::CanTx;
+            let b = &self.batch;
+            if b.frames > 0
+                && (b.cycle != e.cycle || b.tx != tx || b.frames >= MAX_FRAMES_PER_MESSAGE)
+            {
                 self.flush_frames()?;
             }
-            self.batch.tx = tx;
-            self.batch.frames.push(*f);
+            let b = &mut self.batch;
+            if b.frames == 0 {
+                b.tx = tx;
+                b.cycle = e.cycle;
+                b.t_ns = e.t_ns;
+                json::can_batch_open(&mut b.json, e.t_ns, e.cycle);
+            } else {
+                b.json.push(b',');
+            }
+            b.json.extend_from_slice(e.json);
+            b.frames += 1;
             self.stats.written += 1;
             return Ok(());
         }
         self.flush_frames()?;
-        self.buf.clear();
-        let ch = match record {
-            WireRecord::CanRx(_) | WireRecord::CanTx(_) => return Ok(()),
-            WireRecord::Status(s) => {
-                json::status(&mut self.buf, s);
+        let ch = match e.kind {
+            Kind::CanRx | Kind::CanTx => return Ok(()),
+            Kind::Status => {
                 self.channel(|c| &mut c.status, schema::TOPIC_STATUS, schema::status)?
             }
-            WireRecord::Pose(p) => {
-                json::pose(&mut self.buf, p);
-                self.channel(|c| &mut c.pose, schema::TOPIC_POSE, schema::pose)?
-            }
-            WireRecord::Command(c) => {
-                json::command(&mut self.buf, c);
+            Kind::Pose => self.channel(|c| &mut c.pose, schema::TOPIC_POSE, schema::pose)?,
+            Kind::Command => {
                 self.channel(|c| &mut c.command, schema::TOPIC_COMMAND, schema::command)?
             }
-            WireRecord::Signals(s) => {
-                json::signals(&mut self.buf, s.t_ns, s.cycle, s.iter());
-                self.control_channel(s)?
-            }
-            WireRecord::Timing(t) => {
-                json::timing(&mut self.buf, t);
+            Kind::Signals => self.control_channel(e.controller, e.json)?,
+            Kind::Timing => {
                 self.channel(|c| &mut c.timing, schema::TOPIC_TIMING, schema::timing)?
             }
-            WireRecord::Event(e) => {
-                encode_event(&mut self.buf, e);
-                self.channel(|c| &mut c.events, schema::TOPIC_EVENTS, schema::events)?
-            }
-            WireRecord::SimTruth(s) => {
-                json::sim_truth(&mut self.buf, s);
-                self.channel(
-                    |c| &mut c.sim_truth,
-                    schema::TOPIC_SIM_TRUTH,
-                    schema::sim_truth,
-                )?
-            }
+            Kind::Event => self.channel(|c| &mut c.events, schema::TOPIC_EVENTS, schema::events)?,
+            Kind::SimTruth => self.channel(
+                |c| &mut c.sim_truth,
+                schema::TOPIC_SIM_TRUTH,
+                schema::sim_truth,
+            )?,
         };
-        self.emit(ch, t_ns)?;
+        self.emit(ch, e.t_ns, e.json)?;
         self.stats.written += 1;
         Ok(())
     }
 
-    fn control_channel(&mut self, s: &SignalsView<'_>) -> Result<u16, LogError> {
-        if let Some((_, id)) = self
-            .channels
-            .control
-            .iter()
-            .find(|(n, _)| n == s.controller)
-        {
+    /// The `/control/<controller>` channel, registered at the controller's first message
+    /// with a schema naming the signals that message carries.
+    fn control_channel(&mut self, controller: &str, json: &[u8]) -> Result<u16, LogError> {
+        if let Some((_, id)) = self.channels.control.iter().find(|(n, _)| n == controller) {
             return Ok(*id);
         }
-        let topic = format!("{}{}", schema::TOPIC_CONTROL_PREFIX, s.controller);
-        let (name, sch) = schema::control(s.controller, s.iter().map(|(n, _)| n));
-        // The schema is built before the message in `buf`: keep that message.
+        let topic = format!("{}{}", schema::TOPIC_CONTROL_PREFIX, controller);
+        let fields: serde_json::Map<String, serde_json::Value> =
+            serde_json::from_slice(json).unwrap_or_default();
+        let names = fields
+            .keys()
+            .map(String::as_str)
+            .filter(|k| *k != "t_s" && *k != "cycle");
+        let (name, sch) = schema::control(controller, names);
         let id = self.add_channel(&topic, &name, &sch)?;
-        self.channels.control.push((s.controller.to_string(), id));
+        self.channels.control.push((controller.to_string(), id));
         Ok(id)
     }
 
@@ -576,15 +573,18 @@ impl Encoder {
             schema::TOPIC_LOG_STATS,
             schema::log_stats,
         )?;
-        self.buf.clear();
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
         json::log_stats(
-            &mut self.buf,
+            &mut buf,
             self.last_t_ns,
             &self.stats,
             self.stats.flushes + 1,
         );
         let t = self.last_t_ns;
-        self.emit(ch, t)
+        let r = self.emit(ch, t, &buf);
+        self.buf = buf;
+        r
     }
 
     fn flush(&mut self) -> Result<(), LogError> {
@@ -623,9 +623,9 @@ impl Encoder {
         let mut result = Ok(());
         while at < inbox.len() {
             match wire::decode(&inbox[at..]) {
-                Decoded::Record(r, len) => {
+                Decoded::Entry(entry, len) => {
                     at += len;
-                    if let Err(e) = self.write_record(&r) {
+                    if let Err(e) = self.write_entry(&entry) {
                         result = Err(e);
                         break;
                     }
@@ -725,19 +725,4 @@ impl Encoder {
         self.stats.writer_cpu_ns = thread_cpu_ns();
         Ok(self.stats)
     }
-}
-
-fn encode_event(out: &mut Vec<u8>, e: &EventView<'_>) {
-    json::event(
-        out,
-        &json::EventFields {
-            t_ns: e.t_ns,
-            cycle: e.cycle,
-            level: e.level.foxglove_level(),
-            message: e.message,
-            detail: e.detail,
-            kind: e.kind,
-            values: e.values(),
-        },
-    );
 }
