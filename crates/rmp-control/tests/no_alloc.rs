@@ -1,5 +1,6 @@
 //! Controllers allocate nothing per step (the MPCs: at most the one allocation inside
-//! clarabel's solve): a counting global allocator around `step`.
+//! clarabel's solve — its "solve" timer drops and re-creates a sub-timer map on every call):
+//! a counting global allocator around `step`.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -64,9 +65,31 @@ fn steps_do_not_allocate() {
         let per_step = (ALLOCS.load(Ordering::Relaxed) - before) as f64 / 200.0;
         report.push((*name, per_step));
     }
-    println!("allocations per step: {report:?}");
+    // mpc-balance with the solver on every step (shortcut off, as when a limit binds): exactly
+    // the one allocation inside clarabel 0.11's `solve`, none in this crate. (In this test, not
+    // a separate one: the counter is global and tests run in parallel.)
+    let toml = "max_solve_time_s = 60.0\nunconstrained_shortcut = false";
+    let mut ctl = build("mpc-balance", Some(toml), &params).expect("builds");
+    for k in 0..5 {
+        ctl.step(&obs(k)).expect("step");
+    }
+    let before = ALLOCS.load(Ordering::Relaxed);
+    for k in 5..205 {
+        ctl.step(&obs(k)).expect("step");
+        let _ = ctl.signals();
+        let _ = ctl.take_event();
+    }
+    let solver_per_step = (ALLOCS.load(Ordering::Relaxed) - before) as f64 / 200.0;
+    println!("allocations per step: {report:?}; mpc-balance, solver every step: {solver_per_step}");
+    assert!(
+        solver_per_step <= 1.0,
+        "mpc-balance (solver every step) allocates {solver_per_step} times per step"
+    );
     for (name, per_step) in report {
-        if name.starts_with("mpc") {
+        if name == "mpc-balance" {
+            // Near balance every step takes the unconstrained shortcut: no solver call.
+            assert_eq!(per_step, 0.0, "{name} allocates {per_step} times per step");
+        } else if name.starts_with("mpc") {
             // One small allocation per solve happens inside clarabel 0.11's `solve` (not in
             // this crate's code); it is constant, not growing.
             assert!(

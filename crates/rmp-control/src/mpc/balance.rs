@@ -12,11 +12,32 @@
 //! subject to `ξ_{k+1} = A_d ξ_k + B_d τ_k` and, hard,
 //! `|τ_l|, |τ_r| ≤ τ_max` (peak wheel torque), `|τ_l + τ_r| ≤ a_max r m` and
 //! `|τ_r − τ_l| ≤ α_max r I_z / L` (the rate limits of v_c, ω_c), `|v_c| ≤ v_max`, `|ω_c| ≤ ω_max`;
-//! soft, `|α_k| ≤ α_soft + s`, `s ≥ 0` (one slack for the horizon). P solves the DARE of the 6-state (A_d, B_d, Q, R),
-//! so with inactive constraints the MPC is the discrete LQR. v_c and ω_c carry no weight: they
-//! integrate the same torques as ẋ, α̇ and θ̇, so one combination of each is conserved and
-//! cannot be regulated (the augmented pair is not stabilisable). τ = 0 always satisfies the hard
-//! constraints (v_c, ω_c stay where they are), so the QP is always feasible.
+//! soft, `|α_k| ≤ α_soft + s`, `s ≥ 0` (one slack for the horizon). P solves the DARE of the
+//! 6-state (A_d, B_d, Q, R), so with inactive constraints the MPC is the discrete LQR. v_c and
+//! ω_c carry no weight: they integrate the same torques as ẋ, α̇ and θ̇, so one combination of
+//! each is conserved and cannot be regulated (the augmented pair is not stabilisable). τ = 0
+//! always satisfies the hard constraints (v_c, ω_c stay where they are), so the QP is always
+//! feasible.
+//!
+//! # Condensed form
+//! The model is time-invariant and only ξ_0 changes from step to step, so the states are
+//! eliminated (`CondensedQp`): ξ_k is an affine function of ξ_0 and the inputs. The variables
+//! are the cumulative inputs `w_k = Σ_{j<k} u_j` (k = 1..N) in the sum/difference basis
+//! u = (τ_l + τ_r, τ_r − τ_l), then the slack: the rate rows touch two variables, the command
+//! rows one (v_c and ω_c at step k are ξ_0's plus a multiple of w_k), the pitch rows k + 1, and
+//! the Hessian is block diagonal (fore/aft–pitch and yaw decouple in this basis). P and A are
+//! constant; per step only `q = F ξ_0` and the ξ_0-dependent entries of `b` are written in place
+//! (`update_q`, `update_b`, no allocation). 41 variables, 201 rows at N = 20 (the sparse form
+//! had 181 and 441). The slack is scaled by √ρ₂ and clarabel's equilibration is off: 7–8
+//! interior-point iterations a solve. A unit test checks the first move against the sparse
+//! form.
+//!
+//! # Unconstrained shortcut
+//! With s = 0 and no constraints, the optimum is `w* = G ξ_0` (G constant, from a Cholesky
+//! factor of the Hessian). When `w*` satisfies every row it is the QP's exact optimum (the KKT
+//! conditions hold with zero multipliers, and ρ₁ ≥ 0 on `s ≥ 0`) and clarabel is not called; its
+//! first move is the DARE LQR's. Near balance this is every step (≈1.5 µs instead of ≈0.45 ms);
+//! `unconstrained_shortcut = false` sends every step through the solver.
 //!
 //! # Fallback
 //! Any status other than `Solved` (including `AlmostSolved` and `MaxTime`) uses the LQR

@@ -8,11 +8,13 @@
 //!   linearised along the reference (time-varying error model), hard limits on (v_c, ω_c) and
 //!   their rate.
 //!
-//! Both build one sparse QP (states and inputs of the whole horizon as variables, dynamics as
-//! equality rows) once, keep one persistent [`clarabel::solver::DefaultSolver`] with presolve
-//! off, and each cycle overwrite only numeric data in place (`update_b`, `update_A`) — the
-//! sparsity never changes. The solver's time limit is the time left in the cycle
-//! ([`crate::Controller::set_time_budget`]), capped by the config.
+//! Both keep one persistent [`clarabel::solver::DefaultSolver`] with presolve off, build its QP
+//! once and each cycle overwrite only numeric data in place — the sparsity never changes.
+//! `mpc-tracker` builds a sparse QP (states and inputs of the whole horizon as variables,
+//! dynamics as equality rows; `update_b`, `update_A`); `mpc-balance`, whose model is
+//! time-invariant, a condensed one (states eliminated; `update_q`, `update_b`) and skips the
+//! solver when the unconstrained optimum is feasible. The solver's time limit is the time left
+//! in the cycle ([`crate::Controller::set_time_budget`]), capped by the config.
 
 pub mod balance;
 pub mod tracker;
