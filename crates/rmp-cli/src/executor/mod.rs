@@ -727,12 +727,17 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         let cu = self.assembler.latest_cu_status().copied();
         let mut obs = None;
         let mut estimate_fault = None;
+        // The status, pose and signal records are sent after the command is written: their
+        // JSON (encoded by the sender) stays off the status-to-command path.
+        let mut status_rec = None;
+        let mut pose_rec = None;
+        let mut signals_rec = None;
         if let Some(s) = fresh.as_ref() {
-            self.log(status_record(k, t_ns, s, cu.as_ref()));
+            status_rec = Some(status_record(k, t_ns, s, cu.as_ref()));
             match self.control.observe(t_s, s) {
                 Ok(o) => {
                     obs = Some(o);
-                    self.log(PoseRecord {
+                    pose_rec = Some(PoseRecord {
                         cycle: k,
                         t_ns,
                         x_m: o.pose.x_m,
@@ -777,11 +782,20 @@ impl<B: Bus, C: Clock> Executor<B, C> {
 
         // ---- act
         let (cmd, source, requested) = match decision.action {
-            Action::Exit => return false,
+            Action::Exit => {
+                // No command this cycle, but what was received is still logged.
+                if let Some(r) = status_rec {
+                    self.log(r);
+                }
+                if let Some(r) = pose_rec {
+                    self.log(r);
+                }
+                return false;
+            }
             Action::Control => match obs {
                 Some(o) => match self.control_with_budget(&o, deadline_ns) {
                     Ok(out) => {
-                        self.log_signals(k, t_ns, &o);
+                        signals_rec = Some(self.controller_signals(k, t_ns, &o));
                         self.log_controller_event(k, t_ns);
                         (
                             Command::new(
@@ -870,6 +884,15 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         self.supervisor.note_sent(cmd.velocity_m_s, cmd.turn_rad_s);
 
         // ---- record
+        if let Some(r) = status_rec {
+            self.log(r);
+        }
+        if let Some(r) = pose_rec {
+            self.log(r);
+        }
+        if let Some(r) = signals_rec {
+            self.log(r);
+        }
         let (v_ctrl, w_ctrl) = requested.map_or((f64::NAN, f64::NAN), |r: VelocityCommand| {
             (r.v_m_s, r.omega_rad_s)
         });
@@ -1035,7 +1058,14 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         self.event(e);
     }
 
-    fn log_signals(&mut self, k: u64, t_ns: u64, o: &rmp_control::Observation) {
+    /// The controller's signals of this cycle as a record (sent after the command is
+    /// written), and the tracking statistics from its reference.
+    fn controller_signals(
+        &mut self,
+        k: u64,
+        t_ns: u64,
+        o: &rmp_control::Observation,
+    ) -> SignalsRecord {
         let sig = self.control.controller().signals();
         let mut xr = None;
         let mut yr = None;
@@ -1046,14 +1076,12 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 _ => {}
             }
         }
-        let list = SignalList::from_pairs(sig);
-        let name = self.control.controller().name();
-        self.log(SignalsRecord {
+        let record = SignalsRecord {
             cycle: k,
             t_ns,
-            controller: name,
-            signals: list,
-        });
+            controller: self.control.controller().name(),
+            signals: SignalList::from_pairs(sig),
+        };
         if let (Some(xr), Some(yr)) = (xr, yr) {
             let e = (o.pose.x_m - xr).hypot(o.pose.y_m - yr);
             let m = &mut self.motion;
@@ -1065,6 +1093,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 m.max_late = m.max_late.max(e);
             }
         }
+        record
     }
 }
 
