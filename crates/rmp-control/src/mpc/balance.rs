@@ -23,14 +23,16 @@
 //! The model is time-invariant and only ξ_0 changes from step to step, so the states are
 //! eliminated (`CondensedQp`): ξ_k is an affine function of ξ_0 and the inputs. The variables
 //! are the cumulative inputs `w_k = Σ_{j<k} u_j` (k = 1..N) in the sum/difference basis
-//! u = (τ_l + τ_r, τ_r − τ_l), then the slack: the rate rows touch two variables, the command
-//! rows one (v_c and ω_c at step k are ξ_0's plus a multiple of w_k), the pitch rows k + 1, and
-//! the Hessian is block diagonal (fore/aft–pitch and yaw decouple in this basis). P and A are
-//! constant; per step only `q = F ξ_0` and the ξ_0-dependent entries of `b` are written in place
-//! (`update_q`, `update_b`, no allocation). 41 variables, 201 rows at N = 20 (the sparse form
-//! had 181 and 441). The slack is scaled by √ρ₂ and clarabel's equilibration is off: 7–8
-//! interior-point iterations a solve. A unit test checks the first move against the sparse
-//! form.
+//! u = (τ_l + τ_r, τ_r − τ_l), the scaled pitch a_k = √ρ₂ α_k of each step (defined by one
+//! equality row with k + 1 entries, so the soft limit `±a_k − ŝ ≤ √ρ₂ α_soft` is two 2-entry
+//! rows), then the slack ŝ = √ρ₂ s: the rate rows touch two variables, the command rows one (v_c
+//! and ω_c at step k are ξ_0's plus a multiple of w_k), and the Hessian is block diagonal
+//! (fore/aft–pitch and yaw decouple in this basis). P and A are constant; per step only
+//! `q = F ξ_0` and the ξ_0-dependent entries of `b` are written in place (`update_q`,
+//! `update_b`, no allocation). 61 variables, 221 rows, 421 + 547 non-zeros at N = 20 (the
+//! sparse form had 181 variables and 441 rows). With the √ρ₂ scaling and clarabel's
+//! equilibration off a solve takes 7–8 interior-point iterations. A unit test checks the first
+//! move against the sparse form's.
 //!
 //! # Unconstrained shortcut
 //! With s = 0 and no constraints, the optimum is `w* = G ξ_0` (G constant, from a Cholesky
@@ -47,7 +49,9 @@
 //! limits hold on every step.
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
+use clarabel::solver::{
+    DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT,
+};
 use nalgebra::{DMatrix, SMatrix};
 use rmp_model::{InputMap, Parameters};
 use serde::{Deserialize, Serialize};
@@ -299,17 +303,20 @@ fn design_error(message: String) -> ConfigError {
 /// both linearly; the matrices are constant.
 ///
 /// Variables: the cumulative inputs `w_k = Σ_{j<k} u_j` (k = 1..N) in the sum/difference basis
-/// u = (σ, δ), τ = S·u, then the pitch slack s. In these coordinates the input rows
-/// (τ_k = S(w_{k+1} − w_k)) touch two variables, the command rows (v_c and ω_c at step k are
-/// ξ_0's plus B_c·S·w_k) one, and the Hessian is ≈ tridiagonal-dominated and well scaled.
+/// u = (σ, δ), τ = S·u, the scaled pitches a_k, then the scaled pitch slack ŝ. In these
+/// coordinates the input rows (τ_k = S(w_{k+1} − w_k)) touch two variables and the command rows
+/// (v_c and ω_c at step k are ξ_0's plus B_c·S·w_k) one.
 #[derive(Debug, Clone)]
 pub(crate) struct CondensedQp {
+    /// The first `n_eq` rows are equalities (the scaled pitch of each step), the others `≤`.
+    pub(crate) n_eq: usize,
     /// Cost Hessian (upper triangle, CSC).
     pub(crate) p: CscMatrix<f64>,
     /// q = q_const + q_gain·ξ_0.
     pub(crate) q_const: Vec<f64>,
     pub(crate) q_gain: Vec<[f64; NX]>,
-    /// Constraint matrix `A y ≤ b` (nonnegative cone `b − A y ≥ 0`).
+    /// Constraint matrix: `A y = b` (zero cone) on the first `n_eq` rows, `A y ≤ b`
+    /// (nonnegative cone `b − A y ≥ 0`) on the others.
     pub(crate) a: CscMatrix<f64>,
     /// b = b_const, plus `gain·ξ_0` on the listed rows.
     pub(crate) b_const: Vec<f64>,
@@ -328,9 +335,11 @@ pub(crate) struct CondensedQp {
 impl CondensedQp {
     pub(crate) fn new(cfg: &MpcBalanceConfig, d: &Design) -> Self {
         let n = cfg.horizon;
-        let nv = 2 * n + 1;
+        // Columns: w (σ block, δ block), the scaled pitch a_k = √ρ₂ α_k (k = 1..N), the slack.
+        let nv = 3 * n + 1;
         let w = |k: usize, j: usize| j * n + (k - 1); // w_k, component j (σ, δ), k = 1..N
-        let slack = 2 * n;
+        let pitch = |k: usize| 2 * n + (k - 1);
+        let slack = 3 * n;
         // Scaling (clarabel's equilibration is off, see `balance_settings`): the slack in units
         // of 1/√ρ₂ (its quadratic cost is then ½ŝ², like a torque's with R = 1) and the pitch rows
         // in the same units (slack coefficient −1). Same constraint set, 7–8 iterations a solve
@@ -361,6 +370,7 @@ impl CondensedQp {
         let mut f = DMatrix::<f64>::zeros(nv, NX);
         let q6 = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&cfg.q_diag));
         let mut rows: Vec<(Vec<f64>, f64, Option<[f64; NX]>)> = Vec::new();
+        let mut pitch_rows = Vec::new();
         // Input rows on every τ_k.
         for k in 0..n {
             let lk = l.rows(NU * k, NU);
@@ -380,31 +390,30 @@ impl CondensedQp {
             let oz = ok.rows(0, 6);
             h += xz.transpose() * weight * xz;
             f += xz.transpose() * weight * oz;
-            // Command bounds (ξ indices 6, 7) and the soft pitch (index 2).
-            for (idx, bound, soft) in [
-                (6, cfg.limits.max_v_m_s, false),
-                (7, cfg.limits.max_omega_rad_s, false),
-                (2, cfg.pitch_soft_limit_rad, true),
-            ] {
+            // Command bounds (ξ indices 6, 7).
+            for (idx, bound) in [(6, cfg.limits.max_v_m_s), (7, cfg.limits.max_omega_rad_s)] {
                 for sign in [1.0, -1.0] {
-                    let rs = if soft { pitch_scale } else { 1.0 };
-                    let mut coefs: Vec<f64> = xk.row(idx).iter().map(|v| rs * sign * v).collect();
-                    if soft {
-                        coefs[slack] = -rs * slack_unit;
-                    }
-                    let gain: [f64; NX] = core::array::from_fn(|j| -rs * sign * ok[(idx, j)]);
-                    state_rows.push((k, soft, (coefs, rs * bound, Some(gain))));
+                    let coefs: Vec<f64> = xk.row(idx).iter().map(|v| sign * v).collect();
+                    let gain: [f64; NX] = core::array::from_fn(|j| -sign * ok[(idx, j)]);
+                    state_rows.push((coefs, bound, Some(gain)));
                 }
             }
+            // The scaled pitch, an equality row `a_k − √ρ₂ X_k,α y = √ρ₂ O_k,α ξ_0` (one row
+            // with k + 1 entries instead of two in the ± inequalities), and the soft limit
+            // `±a_k − ŝ ≤ √ρ₂ α_soft`.
+            let mut coefs: Vec<f64> = xk.row(2).iter().map(|v| -pitch_scale * v).collect();
+            coefs[pitch(k)] = 1.0;
+            let gain: [f64; NX] = core::array::from_fn(|j| pitch_scale * ok[(2, j)]);
+            rows.insert(k - 1, (coefs, 0.0, Some(gain)));
+            for sign in [1.0, -1.0] {
+                let mut coefs = vec![0.0; nv];
+                coefs[pitch(k)] = sign;
+                coefs[slack] = -pitch_scale * slack_unit;
+                pitch_rows.push((coefs, pitch_scale * cfg.pitch_soft_limit_rad, None));
+            }
         }
-        // Commands first, then pitch, as in the sparse form (the order does not matter).
-        rows.extend(
-            state_rows
-                .iter()
-                .filter(|r| !r.1)
-                .chain(state_rows.iter().filter(|r| r.1))
-                .map(|r| r.2.clone()),
-        );
+        rows.extend(state_rows);
+        rows.extend(pitch_rows);
         let mut s_row = vec![0.0; nv];
         s_row[slack] = -1.0;
         rows.push((s_row, 0.0, None));
@@ -449,6 +458,7 @@ impl CondensedQp {
             .map(|i| core::array::from_fn(|j| f[(i, j)]))
             .collect();
         Self {
+            n_eq: n,
             p,
             q_const,
             q_gain,
@@ -472,10 +482,11 @@ impl CondensedQp {
         }
     }
 
-    /// The unconstrained optimum w* (with s = 0) into `w` if it satisfies every row of
-    /// `A y ≤ b` (`ab`: scratch, one entry per row). It is then the QP's optimum: the KKT
-    /// conditions hold with zero multipliers on every row but `s ≥ 0`, whose multiplier is
-    /// ρ₁ ≥ 0 (the cost's slope in s at s = 0).
+    /// The unconstrained optimum w* (with s = 0, and the pitch a* its equality rows give) into
+    /// `w` (3N entries) if it satisfies every inequality row (`ab`: scratch, one entry per row).
+    /// It is then the QP's optimum: the KKT conditions hold with zero multipliers on every
+    /// inequality but `s ≥ 0`, whose multiplier is ρ₁ ≥ 0 (the cost's slope in s at s = 0), and
+    /// zero multipliers on the pitch equalities (a_k carries no cost).
     pub(crate) fn unconstrained_at(
         &self,
         xi0: &[f64; NX],
@@ -486,16 +497,34 @@ impl CondensedQp {
         let Some(gain) = &self.unconstrained_gain else {
             return false;
         };
+        let nw = gain.len();
         for (wi, g) in w.iter_mut().zip(gain) {
             *wi = dot(g, xi0);
         }
         ab.fill(0.0);
-        for (c, wc) in w.iter().enumerate() {
+        for (c, wc) in w.iter().enumerate().take(nw) {
             for k in self.a.colptr[c]..self.a.colptr[c + 1] {
                 ab[self.a.rowval[k]] += self.a.nzval[k] * wc;
             }
         }
-        ab.iter().zip(b).all(|(lhs, rhs)| lhs <= rhs)
+        // The pitch columns: a_k from its equality row (coefficient 1), then its inequalities.
+        for (c, wc) in w.iter_mut().enumerate().skip(nw) {
+            let (start, end) = (self.a.colptr[c], self.a.colptr[c + 1]);
+            let Some(eq) = (start..end).find(|&k| self.a.rowval[k] < self.n_eq) else {
+                return false;
+            };
+            let r = self.a.rowval[eq];
+            *wc = (b[r] - ab[r]) / self.a.nzval[eq];
+            for k in start..end {
+                if k != eq {
+                    ab[self.a.rowval[k]] += self.a.nzval[k] * *wc;
+                }
+            }
+        }
+        ab.iter()
+            .zip(b)
+            .skip(self.n_eq)
+            .all(|(lhs, rhs)| lhs <= rhs)
     }
 
     /// The pitch slack (rad) from a solution vector.
@@ -564,7 +593,10 @@ impl MpcBalance {
     pub fn new(cfg: MpcBalanceConfig, params: &Parameters) -> Result<Self, ConfigError> {
         let design = Design::new(&cfg, params)?;
         let qp = CondensedQp::new(&cfg, &design);
-        let cones = [NonnegativeConeT(qp.b_const.len())];
+        let cones = [
+            ZeroConeT(qp.n_eq),
+            NonnegativeConeT(qp.b_const.len() - qp.n_eq),
+        ];
         let time_limit_s = quantised_time_limit(None, cfg.max_solve_time_s);
         let settings = balance_settings(cfg.max_iterations, time_limit_s);
         let solver = DefaultSolver::new(&qp.p, &qp.q_const, &qp.a, &qp.b_const, &cones, settings)
@@ -577,7 +609,7 @@ impl MpcBalance {
         Ok(Self {
             q: qp.q_const.clone(),
             b: qp.b_const.clone(),
-            w: vec![0.0; 2 * cfg.horizon],
+            w: vec![0.0; 3 * cfg.horizon],
             ab: vec![0.0; qp.b_const.len()],
             unconstrained_steps: 0,
             qp,
@@ -764,7 +796,6 @@ impl Controller for MpcBalance {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use clarabel::solver::ZeroConeT;
 
     /// The sparse QP this MPC used before the condensation (states and inputs of the whole
     /// horizon as variables, dynamics as equality rows), solved once from `xi0`: the reference
@@ -1040,7 +1071,8 @@ mod tests {
             qp.p.nzval.len(),
             qp.a.nzval.len()
         );
-        assert_eq!(qp.p.n, 41);
+        assert_eq!(qp.p.n, 61);
+        assert_eq!(qp.n_eq, 20);
         // Fore/aft and yaw decouple: two dense 20×20 upper triangles plus the slack.
         assert_eq!(qp.p.nzval.len(), 2 * 210 + 1);
     }
