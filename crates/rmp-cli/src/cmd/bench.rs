@@ -112,9 +112,12 @@ pub struct VirtualResult {
     /// Median wall time of opening the log (file, header, metadata, first sync), ms; not in
     /// `wall_s`.
     pub log_open_ms: f64,
-    /// Median wall time from the loop's end to the log being closed (drain, summary, final
-    /// sync), ms; part of `wall_s`.
+    /// Median wall time from the loop's end to the log being closed (the writer's backlog,
+    /// then the summary and final sync), ms; part of `wall_s`.
     pub log_close_ms: f64,
+    /// Of that, the median time of closing the file itself (summary section, footer, final
+    /// sync), ms.
+    pub log_finish_ms: f64,
     /// Controller compute (whole cycle) median / p99, µs.
     pub cycle_compute_median_us: f64,
     /// p99, µs.
@@ -239,6 +242,7 @@ fn virtual_bench(
         let mut writer_cpu = Vec::new();
         let mut opens = Vec::new();
         let mut closes = Vec::new();
+        let mut finishes = Vec::new();
         let mut last = None;
         for i in 0..repeats.max(1) {
             let path = dir.join(format!("{name}-{i}.mcap"));
@@ -258,6 +262,7 @@ fn virtual_bench(
             if let Some((_, s)) = &out.log {
                 writer_cpu.push(s.writer_cpu_ns as f64 * 1e-3 / cycles);
                 opens.push(s.open_ns as f64 * 1e-6);
+                finishes.push(s.finish_ns as f64 * 1e-6);
             }
             closes.push((out.wall_s - out.loop_wall_s) * 1e3);
             walls.push(out.wall_s);
@@ -303,6 +308,7 @@ fn virtual_bench(
             },
             log_open_ms: median(&mut opens),
             log_close_ms: median(&mut closes),
+            log_finish_ms: median(&mut finishes),
             cycle_compute_median_us: out.report.timing.compute.median_s * 1e6,
             cycle_compute_p99_us: out.report.timing.compute.p99_s * 1e6,
             safe_stops: out.report.counters.safe_stops,
@@ -411,13 +417,14 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
                         x.log_bytes as f64 / 1e6
                     );
                     println!(
-                        "{:<27} CPU per cycle: loop {:.2} µs, log writer {:.2} µs ({:.0} records/s of writer CPU); log open {:.1} ms, close {:.1} ms",
+                        "{:<27} CPU per cycle: loop {:.2} µs, log writer {:.2} µs ({:.0} records/s of writer CPU); log open {:.1} ms, close {:.1} ms (file {:.1} ms)",
                         "",
                         x.loop_cpu_us_per_cycle,
                         x.writer_cpu_us_per_cycle,
                         x.writer_records_per_cpu_s,
                         x.log_open_ms,
-                        x.log_close_ms
+                        x.log_close_ms,
+                        x.log_finish_ms
                     );
                 }
                 println!(

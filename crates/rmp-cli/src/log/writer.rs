@@ -168,6 +168,9 @@ pub struct LogStats {
     pub bytes: u64,
     /// Wall time [`LogWriter::create`] took (file, header, metadata, first flush and sync), ns.
     pub open_ns: u64,
+    /// Wall time of closing the file once the queue was drained (last messages, summary
+    /// section, footer, final sync), ns.
+    pub finish_ns: u64,
     /// CPU time the writer thread used, ns (its whole life: encoding, compression, I/O).
     pub writer_cpu_ns: u64,
 }
@@ -685,6 +688,7 @@ impl Encoder {
     }
 
     fn finish(mut self) -> Result<LogStats, LogError> {
+        let started = Instant::now();
         self.flush_frames()?;
         self.write_log_stats()?;
         let mut meta = BTreeMap::new();
@@ -723,6 +727,7 @@ impl Encoder {
         self.stats.flushes += 1;
         self.stats.bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
         self.stats.writer_cpu_ns = thread_cpu_ns();
+        self.stats.finish_ns = started.elapsed().as_nanos() as u64;
         Ok(self.stats)
     }
 }
