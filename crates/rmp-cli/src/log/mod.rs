@@ -2,9 +2,16 @@
 //! blocking the loop, and how the tools read it back.
 //!
 //! ```text
-//!  control loop ──try_send(LogRecord)──▶ rtrb SPSC queue ──▶ "rmp-log" thread ──▶ run.mcap
-//!  (no alloc, no syscall, drops counted)                     (JSON, zstd chunks, flush ≤ 0.5 s)
+//!  control loop ──try_send(LogRecord)──▶ rtrb byte ring ──▶ "rmp-log" thread ──▶ run.mcap
+//!  (record → its JSON into a buffer        (entries: header   (MCAP messages, a cycle's CAN
+//!   allocated up front; no alloc, no        + JSON)            frames joined, zstd-1 chunks,
+//!   syscall; full ring: drop + count)                          flush ≤ 0.5 s)
 //! ```
+//!
+//! The JSON is encoded on the loop's side (~5 µs a cycle for ~3 kB) so that the writer thread,
+//! which frames and compresses, keeps up with a virtual-time loop on the other core; the
+//! status, pose and signal records are sent after the cycle's command is written, so none of
+//! it lies between a status set and its command.
 //!
 //! The file opens in Foxglove without plugins: every channel is JSON with a `jsonschema`
 //! schema; `/rmp/pose` is a `foxglove.PoseInFrame` and `/events` a `foxglove.Log`. Channels:

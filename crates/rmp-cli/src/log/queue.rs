@@ -13,7 +13,8 @@ use std::thread::Thread;
 use super::record::LogRecord;
 use super::wire::{self, MAX_WIRE_BYTES};
 
-/// Default queue capacity in records: about 4 s of a 100 Hz loop logging ~20 records a cycle.
+/// Default queue capacity in records (a 1 MiB ring): about 3 s of the default 100 Hz run's
+/// ~3 kB of JSON a cycle.
 pub const DEFAULT_QUEUE_CAPACITY: usize = 8192;
 
 /// Ring bytes per record of capacity: a record's JSON varies from ~90 bytes (a CAN frame) to

@@ -1,4 +1,5 @@
-//! The log writer thread: records from the queue → JSON messages → chunked MCAP file.
+//! The log writer thread: queue entries (each a record's JSON, encoded by the loop) → MCAP
+//! messages (a cycle's CAN frames joined into one) → zstd-compressed, chunked MCAP file.
 //!
 //! The file is chunked and flushed (chunk closed, written through, and by default
 //! `fdatasync`ed) at least every [`LogOptions::flush_interval`] (default 0.5 s), so a run cut
