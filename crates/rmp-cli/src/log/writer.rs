@@ -55,7 +55,8 @@ pub struct LogOptions {
     /// Compute each chunk's CRC of its uncompressed bytes (off by default: see
     /// [`LogOptions::with_chunk_crcs`]).
     pub chunk_crcs: bool,
-    /// Longest the writer thread sleeps (parked) on an empty queue. A sender in
+    /// How long the writer thread first sleeps (parked) on an empty queue; each further empty
+    /// wake-up doubles it, up to 2 ms. A sender in
     /// [`LogSender::send_or_wait`] wakes it early once the queue is an eighth full, and
     /// [`LogHandle::finish`] wakes it to end; [`LogSender::try_send`] (the real-time loop)
     /// never does, so the writer polls at this interval there.
@@ -337,6 +338,10 @@ struct Encoder {
 
 /// Most frames batched into one `/can/*` message.
 const MAX_FRAMES_PER_MESSAGE: usize = 64;
+
+/// Longest sleep of an idle writer (unless `poll_interval` is longer): 2 ms is a fifth of a
+/// 100 Hz cycle, against a ring that holds seconds of records.
+const MAX_BACKOFF: Duration = Duration::from_millis(2);
 
 /// Most queue bytes the writer takes from the ring at once.
 const INBOX_BYTES: usize = 256 * 1024;
@@ -652,8 +657,15 @@ impl Encoder {
         poll: Duration,
     ) -> Result<LogStats, LogError> {
         let mut last_flush = Instant::now();
+        // The sleep on an empty queue doubles from `poll` at each empty wake-up, up to
+        // MAX_BACKOFF: an idle writer (a slow controller, a real-time run) does not wake every
+        // 20 µs, and a busy one still polls at `poll`.
+        let mut sleep = poll;
         loop {
             let n = self.drain(&mut rx)?;
+            if n > 0 {
+                sleep = poll;
+            }
             if last_flush.elapsed() >= flush_interval {
                 // A pending frame batch stays open: it is the frames of the cycle being
                 // received (the cycle's next record closes it), and writing it now would
@@ -677,7 +689,8 @@ impl Encoder {
                 rx.counters.writer_parked.0.store(true, Ordering::SeqCst);
                 if rx.consumer.is_empty() {
                     let to_flush = flush_interval.saturating_sub(last_flush.elapsed());
-                    std::thread::park_timeout(poll.min(to_flush));
+                    std::thread::park_timeout(sleep.min(to_flush));
+                    sleep = (sleep * 2).min(MAX_BACKOFF.max(poll));
                 }
                 rx.counters.writer_parked.0.store(false, Ordering::Relaxed);
             }
