@@ -66,8 +66,9 @@ fn steps_do_not_allocate() {
         report.push((*name, per_step));
     }
     // mpc-balance with the solver on every step (shortcut off, as when a limit binds): exactly
-    // the one allocation inside clarabel 0.11's `solve`, none in this crate. (In this test, not
-    // a separate one: the counter is global and tests run in parallel.)
+    // the one allocation inside clarabel 0.11's `solve` per QP — two with the default limits
+    // (fore/aft–pitch and yaw are solved separately) — none in this crate. (In this test, not a
+    // separate one: the counter is global and tests run in parallel.)
     let toml = "max_solve_time_s = 60.0\nunconstrained_shortcut = false";
     let mut ctl = build("mpc-balance", Some(toml), &params).expect("builds");
     for k in 0..5 {
@@ -82,7 +83,7 @@ fn steps_do_not_allocate() {
     let solver_per_step = (ALLOCS.load(Ordering::Relaxed) - before) as f64 / 200.0;
     println!("allocations per step: {report:?}; mpc-balance, solver every step: {solver_per_step}");
     assert!(
-        solver_per_step <= 1.0,
+        solver_per_step <= 2.0,
         "mpc-balance (solver every step) allocates {solver_per_step} times per step"
     );
     for (name, per_step) in report {

@@ -34,12 +34,21 @@
 //! equilibration off a solve takes 7–8 interior-point iterations. A unit test checks the first
 //! move against the sparse form's.
 //!
+//! # Two independent QPs
+//! In the sum/difference basis fore/aft–pitch (σ, the pitches, the slack) and yaw (δ) share no
+//! cost term and — unless the per-wheel torque rows are needed — no row, so
+//! `CondensedQp::split` makes them two QPs (21 + 20 input variables) with a solver each; their
+//! optima together are the whole QP's (unit-tested). A push fore/aft then needs the solver for
+//! the fore/aft QP only. Each solver gets half the step's time limit; the `iterations` and
+//! `solve_time_s` signals are the sums over the QPs solved; any QP not `Solved` means the
+//! fallback for the step.
+//!
 //! # Unconstrained shortcut
 //! With s = 0 and no constraints, the optimum is `w* = G ξ_0` (G constant, from a Cholesky
 //! factor of the Hessian). When `w*` satisfies every row it is the QP's exact optimum (the KKT
 //! conditions hold with zero multipliers, and ρ₁ ≥ 0 on `s ≥ 0`) and clarabel is not called; its
-//! first move is the DARE LQR's. Near balance this is every step (≈1.5 µs instead of ≈0.45 ms);
-//! `unconstrained_shortcut = false` sends every step through the solver.
+//! first move is the DARE LQR's. It is tried per QP: near balance every step takes it (≈1.5 µs
+//! instead of ≈0.4 ms); `unconstrained_shortcut = false` sends every step through the solvers.
 //!
 //! # Fallback
 //! Any status other than `Solved` (including `AlmostSolved` and `MaxTime`) uses the LQR
@@ -321,12 +330,12 @@ pub(crate) struct CondensedQp {
     /// b = b_const, plus `gain·ξ_0` on the listed rows.
     pub(crate) b_const: Vec<f64>,
     pub(crate) b_gain: Vec<(usize, [f64; NX])>,
-    /// Index of the slack variable.
-    pub(crate) slack: usize,
+    /// Index of the slack variable (None in a part without it).
+    pub(crate) slack: Option<usize>,
     /// The slack variable's unit (rad): s = slack_unit · x[slack].
     pub(crate) slack_unit: f64,
-    /// Index of w_1 in the σ and δ blocks (u_0 = w_1).
-    pub(crate) first: [usize; 2],
+    /// Index of w_1 in the σ and δ blocks (u_0 = w_1; None in a part without that block).
+    pub(crate) first: [Option<usize>; 2],
     /// w* = gain·ξ_0 minimises the cost with s = 0 and no constraints (None: the Hessian
     /// did not factor, no shortcut).
     pub(crate) unconstrained_gain: Option<Vec<[f64; NX]>>,
@@ -465,9 +474,9 @@ impl CondensedQp {
             a,
             b_const,
             b_gain,
-            slack,
+            slack: Some(slack),
             slack_unit,
-            first: [w(1, 0), w(1, 1)],
+            first: [Some(w(1, 0)), Some(w(1, 1))],
             unconstrained_gain,
         }
     }
@@ -529,16 +538,202 @@ impl CondensedQp {
 
     /// The pitch slack (rad) from a solution vector.
     pub(crate) fn slack_rad(&self, x: &[f64]) -> f64 {
-        self.slack_unit * x[self.slack]
+        self.slack.map_or(0.0, |i| self.slack_unit * x[i])
     }
 
-    /// τ_0 from a solution vector.
+    /// The (σ, δ) components of u_0 this QP holds (0 for a block it does not).
+    pub(crate) fn first_u(&self, x: &[f64]) -> [f64; 2] {
+        self.first.map(|i| i.map_or(0.0, |i| x[i]))
+    }
+
+    /// τ_0 from a solution vector of the unsplit QP.
+    #[cfg(test)]
     pub(crate) fn first_move(&self, x: &[f64]) -> [f64; 2] {
-        let u = [x[self.first[0]], x[self.first[1]]];
-        [
-            SUM_DIFF[0][0] * u[0] + SUM_DIFF[0][1] * u[1],
-            SUM_DIFF[1][0] * u[0] + SUM_DIFF[1][1] * u[1],
-        ]
+        torque_of(self.first_u(x))
+    }
+
+    /// Number of variables the shortcut's scratch holds (all but the slack).
+    pub(crate) fn scratch_len(&self) -> usize {
+        self.p.n - usize::from(self.slack.is_some())
+    }
+
+    /// Split into independent QPs when the variables fall into groups that share no cost term
+    /// and no row — with the default limits, fore/aft–pitch (σ, the pitches, the slack) and yaw
+    /// (δ): the model decouples in the sum/difference basis, and the per-wheel rows that would
+    /// couple them are left out. Solving the groups separately gives the same optimum; a yaw
+    /// group without active limits then takes the shortcut while the fore/aft group needs the
+    /// solver. One group: `[self]`.
+    pub(crate) fn split(&self) -> Vec<CondensedQp> {
+        let n = self.p.n;
+        let mut parent: Vec<usize> = (0..n).collect();
+        fn root(parent: &mut [usize], mut i: usize) -> usize {
+            while parent[i] != i {
+                parent[i] = parent[parent[i]];
+                i = parent[i];
+            }
+            i
+        }
+        let union = |parent: &mut Vec<usize>, a: usize, b: usize| {
+            let (ra, rb) = (root(parent, a), root(parent, b));
+            if ra != rb {
+                parent[ra.max(rb)] = ra.min(rb);
+            }
+        };
+        for c in 0..n {
+            for k in self.p.colptr[c]..self.p.colptr[c + 1] {
+                union(&mut parent, self.p.rowval[k], c);
+            }
+        }
+        let mut row_first = vec![None; self.a.m];
+        for c in 0..n {
+            for k in self.a.colptr[c]..self.a.colptr[c + 1] {
+                let r = self.a.rowval[k];
+                match row_first[r] {
+                    None => row_first[r] = Some(c),
+                    Some(c0) => union(&mut parent, c0, c),
+                }
+            }
+        }
+        let roots: Vec<usize> = (0..n).map(|c| root(&mut parent, c)).collect();
+        let mut groups: Vec<usize> = roots.clone();
+        groups.sort_unstable();
+        groups.dedup();
+        if groups.len() == 1 {
+            return vec![self.clone()];
+        }
+        let nw = self.unconstrained_gain.as_ref().map_or(0, Vec::len);
+        groups
+            .iter()
+            .map(|&g| {
+                let cols: Vec<usize> = (0..n).filter(|&c| roots[c] == g).collect();
+                let mut new_col = vec![None; n];
+                for (i, &c) in cols.iter().enumerate() {
+                    new_col[c] = Some(i);
+                }
+                let rows: Vec<usize> = (0..self.a.m)
+                    .filter(|&r| row_first[r].is_some_and(|c| roots[c] == g))
+                    .collect();
+                let mut new_row = vec![None; self.a.m];
+                for (i, &r) in rows.iter().enumerate() {
+                    new_row[r] = Some(i);
+                }
+                let mut pb = SparseBuilder::default();
+                let mut ab = SparseBuilder::default();
+                for &c in &cols {
+                    for k in self.p.colptr[c]..self.p.colptr[c + 1] {
+                        if let (Some(i), Some(j)) = (new_col[self.p.rowval[k]], new_col[c]) {
+                            pb.push(i, j, self.p.nzval[k]);
+                        }
+                    }
+                    for k in self.a.colptr[c]..self.a.colptr[c + 1] {
+                        if let (Some(i), Some(j)) = (new_row[self.a.rowval[k]], new_col[c]) {
+                            ab.push(i, j, self.a.nzval[k]);
+                        }
+                    }
+                }
+                let b_gain = self
+                    .b_gain
+                    .iter()
+                    .filter_map(|(r, gain)| new_row[*r].map(|i| (i, *gain)))
+                    .collect();
+                CondensedQp {
+                    n_eq: rows.iter().filter(|&&r| r < self.n_eq).count(),
+                    p: pb.build(cols.len(), cols.len()).0,
+                    q_const: cols.iter().map(|&c| self.q_const[c]).collect(),
+                    q_gain: cols.iter().map(|&c| self.q_gain[c]).collect(),
+                    a: ab.build(rows.len(), cols.len()).0,
+                    b_const: rows.iter().map(|&r| self.b_const[r]).collect(),
+                    b_gain,
+                    slack: self.slack.and_then(|c| new_col[c]),
+                    slack_unit: self.slack_unit,
+                    first: self.first.map(|f| f.and_then(|c| new_col[c])),
+                    // The Hessian is block diagonal across groups: the group's rows of the
+                    // full unconstrained gain are its own (its w columns come first, as in the
+                    // full layout).
+                    unconstrained_gain: self
+                        .unconstrained_gain
+                        .as_ref()
+                        .map(|gain| cols.iter().filter(|&&c| c < nw).map(|&c| gain[c]).collect()),
+                }
+            })
+            .collect()
+    }
+}
+
+/// τ = S·u.
+fn torque_of(u: [f64; 2]) -> [f64; 2] {
+    [
+        SUM_DIFF[0][0] * u[0] + SUM_DIFF[0][1] * u[1],
+        SUM_DIFF[1][0] * u[0] + SUM_DIFF[1][1] * u[1],
+    ]
+}
+
+/// One QP of the MPC with its persistent solver and its per-step data.
+struct Part {
+    qp: CondensedQp,
+    solver: DefaultSolver<f64>,
+    q: Vec<f64>,
+    b: Vec<f64>,
+    /// Scratch for the unconstrained optimum and its constraint rows.
+    w: Vec<f64>,
+    ab: Vec<f64>,
+    time_limit_s: f64,
+}
+
+impl Part {
+    fn new(qp: CondensedQp, max_iterations: u32, time_limit_s: f64) -> Result<Self, ConfigError> {
+        let cones = [
+            ZeroConeT(qp.n_eq),
+            NonnegativeConeT(qp.b_const.len() - qp.n_eq),
+        ];
+        let settings = balance_settings(max_iterations, time_limit_s);
+        let solver = DefaultSolver::new(&qp.p, &qp.q_const, &qp.a, &qp.b_const, &cones, settings)
+            .map_err(|e| design_error(e.to_string()))?;
+        if !solver.is_data_update_allowed() {
+            return Err(design_error(
+                "solver does not allow in-place data updates".into(),
+            ));
+        }
+        Ok(Self {
+            q: qp.q_const.clone(),
+            b: qp.b_const.clone(),
+            w: vec![0.0; qp.scratch_len()],
+            ab: vec![0.0; qp.b_const.len()],
+            qp,
+            solver,
+            time_limit_s,
+        })
+    }
+
+    fn set_time_limit(&mut self, want: f64) {
+        if want != self.time_limit_s {
+            // Clarabel's settings are updated by value (a clone: allocates), hence the
+            // quantisation that keeps this rare.
+            let mut s = self.solver.settings().clone();
+            s.time_limit = want;
+            if self.solver.update_settings(s).is_ok() {
+                self.time_limit_s = want;
+            }
+        }
+    }
+
+    /// Load ξ_0's data and try the shortcut: `true` if it was taken (the plan is in `w`).
+    fn load(&mut self, xi0: &[f64; NX], shortcut: bool) -> bool {
+        self.qp.data_at(xi0, &mut self.q, &mut self.b);
+        shortcut
+            && self
+                .qp
+                .unconstrained_at(xi0, &self.b, &mut self.w, &mut self.ab)
+    }
+
+    /// Solve the loaded QP: false if the data could not be handed to the solver.
+    fn solve(&mut self) -> bool {
+        if self.solver.update_q(&self.q).is_err() || self.solver.update_b(&self.b).is_err() {
+            return false;
+        }
+        restart_solver_clock(&mut self.solver);
+        self.solver.solve();
+        true
     }
 }
 
@@ -552,6 +747,13 @@ fn balance_settings(max_iter: u32, time_limit_s: f64) -> DefaultSettings<f64> {
     }
 }
 
+/// Each of `parts` QPs gets an equal share of the step's solver time limit (at least 100 µs,
+/// quantised like the limit, so that it rarely changes).
+fn time_limit_share(limit_s: f64, parts: usize) -> f64 {
+    let q = 50e-6;
+    ((limit_s / parts.max(1) as f64 / q).floor() * q).max(100e-6)
+}
+
 fn dot(a: &[f64; NX], b: &[f64; NX]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
@@ -559,13 +761,8 @@ fn dot(a: &[f64; NX], b: &[f64; NX]) -> f64 {
 /// Tractor-mode MPC. Factory name `mpc-balance`.
 pub struct MpcBalance {
     cfg: MpcBalanceConfig,
-    solver: DefaultSolver<f64>,
-    qp: CondensedQp,
-    q: Vec<f64>,
-    b: Vec<f64>,
-    /// Scratch for the unconstrained optimum and its constraint rows.
-    w: Vec<f64>,
-    ab: Vec<f64>,
+    /// The independent QPs (fore/aft–pitch and yaw with the default limits, else one).
+    parts: Vec<Part>,
     unconstrained_steps: u64,
     lqr_k: SMatrix<f64, 2, 6>,
     input_box: InputBox,
@@ -593,31 +790,20 @@ impl MpcBalance {
     pub fn new(cfg: MpcBalanceConfig, params: &Parameters) -> Result<Self, ConfigError> {
         let design = Design::new(&cfg, params)?;
         let qp = CondensedQp::new(&cfg, &design);
-        let cones = [
-            ZeroConeT(qp.n_eq),
-            NonnegativeConeT(qp.b_const.len() - qp.n_eq),
-        ];
         let time_limit_s = quantised_time_limit(None, cfg.max_solve_time_s);
-        let settings = balance_settings(cfg.max_iterations, time_limit_s);
-        let solver = DefaultSolver::new(&qp.p, &qp.q_const, &qp.a, &qp.b_const, &cones, settings)
-            .map_err(|e| design_error(e.to_string()))?;
-        if !solver.is_data_update_allowed() {
-            return Err(design_error(
-                "solver does not allow in-place data updates".into(),
-            ));
-        }
+        let qps = qp.split();
+        let share = time_limit_share(time_limit_s, qps.len());
+        let parts = qps
+            .into_iter()
+            .map(|qp| Part::new(qp, cfg.max_iterations, share))
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
-            q: qp.q_const.clone(),
-            b: qp.b_const.clone(),
-            w: vec![0.0; 3 * cfg.horizon],
-            ab: vec![0.0; qp.b_const.len()],
+            parts,
             unconstrained_steps: 0,
-            qp,
             lqr_k: design.lqr_k,
             input_box: design.input_box,
             conv: TorqueToVelocity::new(design.masses, cfg.limits, cfg.dt_s),
             cfg,
-            solver,
             budget_s: None,
             time_limit_s,
             last_time_s: None,
@@ -667,14 +853,10 @@ impl MpcBalance {
 
     fn apply_time_limit(&mut self) {
         let want = quantised_time_limit(self.budget_s, self.cfg.max_solve_time_s);
-        if want != self.time_limit_s {
-            // Clarabel's settings are updated by value (a clone: allocates), hence the
-            // quantisation that keeps this rare.
-            let mut s = self.solver.settings().clone();
-            s.time_limit = want;
-            if self.solver.update_settings(s).is_ok() {
-                self.time_limit_s = want;
-            }
+        self.time_limit_s = want;
+        let share = time_limit_share(want, self.parts.len());
+        for part in &mut self.parts {
+            part.set_time_limit(share);
         }
     }
 }
@@ -708,32 +890,38 @@ impl Controller for MpcBalance {
             cmd_now.v_m_s,
             cmd_now.omega_rad_s,
         ];
-        self.qp.data_at(&xi0, &mut self.q, &mut self.b);
         self.stats.solves += 1;
-        let shortcut = self.cfg.unconstrained_shortcut
-            && self
-                .qp
-                .unconstrained_at(&xi0, &self.b, &mut self.w, &mut self.ab);
-        let (status, solve_time, planned, planned_slack) = if shortcut {
+        self.apply_time_limit();
+        let shortcut = self.cfg.unconstrained_shortcut;
+        let mut status = SolverStatus::Solved;
+        let (mut solve_time, mut iterations) = (0.0, 0);
+        let (mut u, mut planned_slack) = ([0.0; 2], 0.0);
+        let mut solver_called = false;
+        for part in &mut self.parts {
+            let (pu, slack) = if part.load(&xi0, shortcut) {
+                (part.qp.first_u(&part.w), 0.0)
+            } else {
+                solver_called = true;
+                if !part.solve() {
+                    return Err(ControlFault::NonFiniteOutput { signal: "mpc data" });
+                }
+                let sol = &part.solver.solution;
+                solve_time += sol.solve_time;
+                iterations += sol.iterations;
+                if status == SolverStatus::Solved {
+                    status = sol.status;
+                }
+                (part.qp.first_u(&sol.x), part.qp.slack_rad(&sol.x))
+            };
+            u[0] += pu[0];
+            u[1] += pu[1];
+            planned_slack += slack;
+        }
+        if !solver_called {
             self.unconstrained_steps += 1;
-            self.stats.last_iterations = 0;
-            (SolverStatus::Solved, 0.0, self.qp.first_move(&self.w), 0.0)
-        } else {
-            if self.solver.update_q(&self.q).is_err() || self.solver.update_b(&self.b).is_err() {
-                return Err(ControlFault::NonFiniteOutput { signal: "mpc data" });
-            }
-            self.apply_time_limit();
-            restart_solver_clock(&mut self.solver);
-            self.solver.solve();
-            let x = &self.solver.solution.x;
-            self.stats.last_iterations = self.solver.solution.iterations;
-            (
-                self.solver.solution.status,
-                self.solver.solution.solve_time,
-                self.qp.first_move(x),
-                self.qp.slack_rad(x),
-            )
-        };
+        }
+        self.stats.last_iterations = iterations;
+        let planned = torque_of(u);
         self.stats.last_solve_time_s = solve_time;
         let fallback = status != SolverStatus::Solved || !planned.iter().all(|v| v.is_finite());
         let tau = if fallback {
@@ -932,7 +1120,7 @@ mod tests {
                 ..Default::default()
             };
             let d = Design::new(&cfg, &params).unwrap();
-            let mut mpc = MpcBalance::new(cfg, &params).unwrap();
+            let mut mpc = Part::new(CondensedQp::new(&cfg, &d), 50, 60.0).unwrap();
             for xi0 in starts() {
                 let (want, want_slack) = sparse_reference(&cfg, &d, &xi0);
                 mpc.qp.data_at(&xi0, &mut mpc.q, &mut mpc.b);
@@ -979,7 +1167,7 @@ mod tests {
             &r,
         )
         .unwrap();
-        let mut mpc = MpcBalance::new(cfg, &params).unwrap();
+        let mut mpc = Part::new(CondensedQp::new(&cfg, &d), 50, 60.0).unwrap();
         for xi0 in [
             [0.01, 0.005, 0.002, 0.0, 0.0, 0.0, 0.0, 0.0],
             [-0.02, 0.0, -0.004, 0.01, 0.02, 0.0, 0.01, 0.02],
@@ -1024,7 +1212,8 @@ mod tests {
             max_solve_time_s: 60.0,
             ..Default::default()
         };
-        let mut mpc = MpcBalance::new(cfg, &params).unwrap();
+        let d = Design::new(&cfg, &params).unwrap();
+        let mut mpc = Part::new(CondensedQp::new(&cfg, &d), 50, 60.0).unwrap();
         let (mut w, mut ab) = (mpc.w.clone(), mpc.ab.clone());
         let mut taken = 0;
         for (i, xi0) in starts().into_iter().enumerate() {
@@ -1056,6 +1245,74 @@ mod tests {
             }
         }
         assert_eq!(taken, 2);
+    }
+
+    /// With the default limits the QP splits into fore/aft–pitch and yaw; solved separately
+    /// (each with its shortcut) the parts give the unsplit QP's first move and slack. With the
+    /// per-wheel rows (which couple the two) it stays one QP.
+    #[test]
+    fn split_qp_gives_the_unsplit_optimum() {
+        let params = Parameters::rmp100();
+        let cfg = MpcBalanceConfig {
+            max_solve_time_s: 60.0,
+            ..Default::default()
+        };
+        let d = Design::new(&cfg, &params).unwrap();
+        let full_qp = CondensedQp::new(&cfg, &d);
+        let parts = full_qp.split();
+        assert_eq!(parts.len(), 2);
+        assert_eq!(parts[0].p.n + parts[1].p.n, full_qp.p.n);
+        assert_eq!(parts[0].a.m + parts[1].a.m, full_qp.a.m);
+        assert!(parts[0].slack.is_some() && parts[1].slack.is_none());
+        let mut full = Part::new(full_qp, 50, 60.0).unwrap();
+        let mut parts: Vec<Part> = parts
+            .into_iter()
+            .map(|qp| Part::new(qp, 50, 60.0).unwrap())
+            .collect();
+        for xi0 in starts() {
+            assert!(!full.load(&xi0, false) && full.solve());
+            assert_eq!(full.solver.solution.status, SolverStatus::Solved);
+            let want = full.qp.first_move(&full.solver.solution.x);
+            let want_slack = full.qp.slack_rad(&full.solver.solution.x);
+            for shortcut in [false, true] {
+                let (mut u, mut slack) = ([0.0; 2], 0.0);
+                for part in &mut parts {
+                    if part.load(&xi0, shortcut) {
+                        let pu = part.qp.first_u(&part.w);
+                        u = [u[0] + pu[0], u[1] + pu[1]];
+                    } else {
+                        assert!(part.solve());
+                        assert_eq!(part.solver.solution.status, SolverStatus::Solved);
+                        let pu = part.qp.first_u(&part.solver.solution.x);
+                        u = [u[0] + pu[0], u[1] + pu[1]];
+                        slack += part.qp.slack_rad(&part.solver.solution.x);
+                    }
+                }
+                let got = torque_of(u);
+                for i in 0..2 {
+                    assert!(
+                        (got[i] - want[i]).abs() <= 1e-4 * (1.0 + want[i].abs()),
+                        "ξ0 {xi0:?} shortcut {shortcut}: parts {got:?} vs whole {want:?}"
+                    );
+                }
+                assert!(
+                    (slack - want_slack).abs() <= 1e-5,
+                    "{slack} vs {want_slack}"
+                );
+            }
+        }
+        // Acceleration limits so loose that the wheel torque binds first: per-wheel rows.
+        let coupled = MpcBalanceConfig {
+            limits: CommandLimits {
+                max_accel_m_s2: 20.0,
+                max_yaw_accel_rad_s2: 40.0,
+                ..CommandLimits::RMP100
+            },
+            ..cfg
+        };
+        let d = Design::new(&coupled, &params).unwrap();
+        assert!(d.wheel_rows());
+        assert_eq!(CondensedQp::new(&coupled, &d).split().len(), 1);
     }
 
     #[test]
