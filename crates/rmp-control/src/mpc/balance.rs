@@ -1148,6 +1148,44 @@ mod tests {
         }
     }
 
+    /// The controller end to end (split QPs, shortcut, projection): its first torque from an
+    /// observation equals the sparse QP's first move, at every horizon.
+    #[test]
+    fn controller_first_torque_matches_the_sparse_qp() {
+        let params = Parameters::rmp100();
+        for horizon in [1, 5, 20] {
+            let cfg = MpcBalanceConfig {
+                horizon,
+                max_solve_time_s: 60.0,
+                ..Default::default()
+            };
+            let d = Design::new(&cfg, &params).unwrap();
+            // The first step starts the command integrators at the measured velocities.
+            for xi0 in starts()
+                .into_iter()
+                .filter(|x| x[6] == x[3] && x[7] == x[4])
+            {
+                let (want, _) = sparse_reference(&cfg, &d, &xi0);
+                let mut mpc = MpcBalance::new(cfg, &params).unwrap();
+                let mut obs = Observation::at_rest(0.0, rmp_model::Pose::new(0.0, 0.0, xi0[1]));
+                obs.forward_displacement_m = xi0[0];
+                obs.pitch_rad = xi0[2];
+                obs.forward_velocity_m_s = xi0[3];
+                obs.yaw_rate_rad_s = xi0[4];
+                obs.pitch_rate_rad_s = xi0[5];
+                mpc.step(&obs).unwrap();
+                assert!(mpc.take_event().is_none(), "no fallback");
+                let got = mpc.torque_nm();
+                for i in 0..2 {
+                    assert!(
+                        (got[i] - want[i]).abs() <= 1e-4 * (1.0 + want[i].abs()),
+                        "N {horizon}, ξ0 {xi0:?}: τ {got:?} vs sparse {want:?}"
+                    );
+                }
+            }
+        }
+    }
+
     /// Known answer: with no constraint active the MPC is the DARE LQR (its terminal cost is the
     /// DARE solution), τ_0 = −K_dare z.
     #[test]
