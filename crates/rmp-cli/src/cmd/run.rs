@@ -457,9 +457,13 @@ fn drive<B: Bus, C: Clock>(
                 .with_queue_capacity(cfg.executor.log_queue_capacity)
                 .with_metadata(metadata(cfg, opts, clock_name));
             if clock_name == "virtual" {
-                // The loop waits for the writer in virtual time: keep the writer busy.
-                o.poll_interval = Duration::from_micros(20);
+                // The loop waits for the writer in virtual time (a queue eighth full wakes it).
                 o.queue_capacity = o.queue_capacity.max(1 << 15);
+                // A virtual-time run re-runs bit for bit from its config and seed, so it skips
+                // the fdatasync of each flush and the final fsync (~10 ms of a 60 s run's
+                // ~80 ms). The periodic flush still hands every chunk to the kernel, so a
+                // kill -9 loses at most the last flush interval; a power loss may lose more.
+                o = o.with_sync_on_flush(false);
             }
             let (s, h) = LogWriter::create(p, o)?;
             (Some(s), Some(h))
@@ -753,12 +757,11 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
     };
     let outcome = execute(&cfg, &opts)?;
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&outcome.json()).unwrap_or_default()
-        );
+        let mut text = serde_json::to_string_pretty(&outcome.json()).unwrap_or_default();
+        text.push('\n');
+        print_stdout(&text);
     } else if !args.quiet {
-        print!("{}", outcome.text());
+        print_stdout(&outcome.text());
     }
     Ok(match outcome.report.end {
         RunEnd::Completed => ExitCode::SUCCESS,
@@ -768,4 +771,13 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
             ExitCode::from(2)
         }
     })
+}
+
+/// Writes `text` to stdout and flushes it. A reader that went away (`rmp run --json | head`:
+/// EPIPE) or any other write error ends the printing quietly instead of panicking like
+/// `print!`: the run and its log are done by then, and the exit status stays the run's.
+pub(crate) fn print_stdout(text: &str) {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    let _ = out.write_all(text.as_bytes()).and_then(|()| out.flush());
 }
