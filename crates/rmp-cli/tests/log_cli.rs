@@ -85,3 +85,36 @@ fn summary_export_and_plot_from_the_command_line() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// `rmp run --json | head`: a reader that closed its end before the summary is printed makes
+/// `rmp` stop printing, not panic; the exit status is still the run's.
+#[test]
+fn run_to_a_closed_stdout_exits_normally() {
+    use std::process::Stdio;
+    let dir = scratch_dir("cli-pipe");
+    let log = dir.join("run.mcap");
+    for json in [true, false] {
+        let mut args = vec![
+            "run",
+            "--duration",
+            "0.5",
+            "--log",
+            log.to_str().expect("utf-8"),
+        ];
+        if json {
+            args.push("--json");
+        }
+        let mut child = Command::new(env!("CARGO_BIN_EXE_rmp"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("run rmp");
+        // Close the read end at once: every write to stdout fails with EPIPE.
+        drop(child.stdout.take());
+        let out = child.wait_with_output().expect("wait");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!stderr.contains("panicked"), "json={json}: {stderr}");
+        assert!(out.status.success(), "json={json}: {stderr}");
+    }
+}
