@@ -2,7 +2,9 @@
 //!
 //! Run: `cargo bench -p rmp-control --bench controller_step -- --warm-up-time 1 --measurement-time 3`.
 //! `controller_step/mpc-balance-solver` is `mpc-balance` with `unconstrained_shortcut = false`
-//! (an interior-point solve on every step).
+//! (an interior-point solve on every step). `controller_step/mpc-tracker` is measured far off
+//! its path (the limits bind: a solver step); `mpc-tracker-on-path` on it (the unconstrained
+//! shortcut).
 
 use std::hint::black_box;
 
@@ -89,6 +91,29 @@ fn bench_steps(c: &mut Criterion) {
             let mut obs = tractor[(k as usize) % tractor.len()];
             obs.time_s = k as f64 * 0.01;
             black_box(mpc.step(black_box(&obs)).ok())
+        })
+    });
+    // mpc-tracker on its path (the observation follows the reference, a millimetre off): the
+    // limits do not bind, so the step is the Riccati recursion without a solver call. The
+    // `mpc-tracker` case above, far off the path, is a solver step.
+    let mut tracker = build("mpc-tracker", None, &params).expect("mpc-tracker builds");
+    let reference = rmp_control::trajectory::Trajectory::new(
+        &rmp_control::trajectory::TrajectoryConfig::default(),
+    )
+    .expect("default trajectory");
+    let mut k: u64 = 0;
+    group.bench_function("mpc-tracker-on-path", |b| {
+        b.iter(|| {
+            k += 1;
+            if (k as usize).is_multiple_of(5000) {
+                tracker.reset();
+            }
+            let t = (k % 5000) as f64 * 0.01;
+            let r = reference.sample(t);
+            let mut obs = Observation::at_rest(t, Pose::new(r.x_m + 1e-3, r.y_m, r.theta_rad));
+            obs.forward_velocity_m_s = r.v_m_s;
+            obs.yaw_rate_rad_s = r.omega_rad_s;
+            black_box(tracker.step(black_box(&obs)).ok())
         })
     });
     group.finish();

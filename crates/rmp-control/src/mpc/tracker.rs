@@ -38,11 +38,20 @@
 //! leaning onto its support; the platform's 5 m/s² is a limit of the command channel, not of
 //! what the balance loop can follow.
 //!
+//! # Unconstrained shortcut
+//! The QP's only inequalities are on the inputs (bounds and rates). Each step first solves the
+//! problem without them exactly — a backward Riccati recursion on the affine time-varying error
+//! model, then a forward pass — and, when that plan satisfies every inequality row, it is the
+//! QP's optimum and clarabel is not called (`unconstrained_shortcut`, default on). While
+//! tracking within the limits this is most steps; a start far off the path, or a reference near
+//! the limits, goes to the solver.
+//!
 //! # Fallback
 //! On any status other than `Solved` the last solved plan, shifted to the current time, is
 //! used (clipped to the limits and the rate from the last command); the event is reported.
 
 use clarabel::solver::{DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT};
+use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, non_negative, positive};
@@ -92,6 +101,9 @@ pub struct MpcTrackerConfig {
     pub trajectory: TrajectoryConfig,
     /// Upper bound on the solver time limit (s).
     pub max_solve_time_s: f64,
+    /// Skip the solver when the unconstrained optimum (Riccati recursion) satisfies every
+    /// inequality: it is then the QP's optimum.
+    pub unconstrained_shortcut: bool,
     /// Solver iteration limit.
     pub max_iterations: u32,
     /// Command limits: hard constraints.
@@ -112,6 +124,7 @@ impl Default for MpcTrackerConfig {
             velocity_correction_per_s: 0.5,
             trajectory: TrajectoryConfig::default(),
             max_solve_time_s: 0.008,
+            unconstrained_shortcut: true,
             max_iterations: 50,
             limits: CommandLimits {
                 max_accel_m_s2: 0.5,
@@ -163,6 +176,34 @@ fn velocity_lag_pole(dt_s: f64, lag_s: f64) -> f64 {
     }
 }
 
+type Mat4 = SMatrix<f64, NE, NE>;
+type Mat42 = SMatrix<f64, NE, NU>;
+type Mat24 = SMatrix<f64, NU, NE>;
+type Mat2 = SMatrix<f64, NU, NU>;
+type Vec4 = SVector<f64, NE>;
+type Vec2 = SVector<f64, NU>;
+
+/// One step of the affine error model `e_{k+1} = A_k e_k + B ũ_k + c_k` in explicit form (the
+/// QP's rows carry e_x,k+1's dependence on w_{k+1}; substituting w_{k+1} gives these).
+fn step_model(dt: f64, lag: f64, v_d: f64, w_d: f64, c_w: f64) -> (Mat4, Mat42, Vec4) {
+    #[rustfmt::skip]
+    let a = Mat4::new(
+        1.0,        dt * w_d, 0.0,      dt * lag,
+        -dt * w_d,  1.0,      dt * v_d, 0.0,
+        0.0,        0.0,      1.0,      0.0,
+        0.0,        0.0,      0.0,      lag,
+    );
+    #[rustfmt::skip]
+    let b = Mat42::new(
+        dt * (1.0 - lag), 0.0,
+        0.0,              0.0,
+        0.0,              dt,
+        1.0 - lag,        0.0,
+    );
+    let c = Vec4::new(dt * c_w, 0.0, 0.0, c_w);
+    (a, b, c)
+}
+
 /// Handles of the time-varying entries of −A_d,k in the constraint matrix.
 #[derive(Debug, Clone, Copy)]
 struct VaryingEntries {
@@ -187,6 +228,12 @@ pub struct MpcTracker {
     rate_row: usize,
     u_offset: usize,
     plan: Vec<[f64; 2]>,
+    /// Per step of the horizon: (v_d, ω_d, c_w) of the last data update.
+    steps: Vec<[f64; 3]>,
+    /// Riccati workspace: gains K_k, offsets d_k, and the unconstrained plan ũ_k.
+    gains: Vec<(Mat24, Vec2)>,
+    relaxed: Vec<[f64; 2]>,
+    shortcut_steps: u64,
     plan_time_s: Option<f64>,
     last_cmd: VelocityCommand,
     /// The lag model's estimate of the robot's forward velocity (m/s).
@@ -311,6 +358,10 @@ impl MpcTracker {
         })?;
         Ok(Self {
             plan: vec![[0.0; 2]; n],
+            steps: vec![[0.0; 3]; n],
+            gains: vec![(Mat24::zeros(), Vec2::zeros()); n],
+            relaxed: vec![[0.0; 2]; n],
+            shortcut_steps: 0,
             cfg,
             trajectory,
             solver,
@@ -355,6 +406,76 @@ impl MpcTracker {
     /// The reference trajectory.
     pub fn trajectory(&self) -> &Trajectory {
         &self.trajectory
+    }
+
+    /// Steps whose plan came from the unconstrained shortcut (no solver call).
+    pub fn unconstrained_steps(&self) -> u64 {
+        self.shortcut_steps
+    }
+
+    /// The QP without its inequalities, solved exactly into `self.relaxed`: backward Riccati
+    /// recursion of the affine model (value `eᵀP e + 2pᵀe`), then the forward pass from `e0`.
+    /// `false` if a step's Hessian is singular or a number is not finite.
+    fn relaxed_plan(&mut self, e0: &Vec4, lag: f64) -> bool {
+        let n = self.cfg.horizon;
+        let dt = self.cfg.dt_s;
+        let q = Mat4::from_diagonal(&Vec4::new(
+            self.cfg.q_diag[0],
+            self.cfg.q_diag[1],
+            self.cfg.q_diag[2],
+            self.cfg.velocity_weight,
+        ));
+        let r = Mat2::from_diagonal(&Vec2::new(self.cfg.r_diag[0], self.cfg.r_diag[1]));
+        // V_N(e) = eᵀ Q_N e.
+        let mut p_mat = q * self.cfg.terminal_weight;
+        let mut p_vec = Vec4::zeros();
+        for k in (0..n).rev() {
+            let [vk, wk, c_w] = self.steps[k];
+            let (a, b, c) = step_model(dt, lag, vk, wk, c_w);
+            let g = p_mat * c + p_vec;
+            let bt_s = b.transpose() * p_mat;
+            let h = r + bt_s * b;
+            let Some(h_inv) = h.try_inverse() else {
+                return false;
+            };
+            let gain = h_inv * bt_s * a;
+            let offset = h_inv * (b.transpose() * g);
+            self.gains[k] = (gain, offset);
+            let closed = a - b * gain;
+            // V_k = Q_k + the optimal cost-to-go (Q_0 is not part of the QP: e_0 is given).
+            let qk = if k > 0 { q } else { Mat4::zeros() };
+            p_mat = qk + a.transpose() * p_mat * closed;
+            p_mat = 0.5 * (p_mat + p_mat.transpose());
+            p_vec = closed.transpose() * g;
+        }
+        let mut e = *e0;
+        for k in 0..n {
+            let [vk, wk, c_w] = self.steps[k];
+            let (a, b, c) = step_model(dt, lag, vk, wk, c_w);
+            let (gain, offset) = &self.gains[k];
+            let u = -(gain * e) - offset;
+            if !(u[0].is_finite() && u[1].is_finite()) {
+                return false;
+            }
+            self.relaxed[k] = [u[0], u[1]];
+            e = a * e + b * u + c;
+        }
+        true
+    }
+
+    /// Whether `self.relaxed` satisfies every inequality row of the QP (bounds and rates, with
+    /// the right-hand sides of this step's data update).
+    fn relaxed_feasible(&self) -> bool {
+        let n = self.cfg.horizon;
+        (0..n).all(|k| {
+            (0..NU).all(|i| {
+                let u = self.relaxed[k][i];
+                let br = self.bound_row + 4 * k + 2 * i;
+                let rr = self.rate_row + 4 * k + 2 * i;
+                let du = if k > 0 { u - self.relaxed[k - 1][i] } else { u };
+                u <= self.b[br] && -u <= self.b[br + 1] && du <= self.b[rr] && -du <= self.b[rr + 1]
+            })
+        })
     }
 
     fn set_a(&mut self, e: Entry, v: f64) {
@@ -432,13 +553,16 @@ impl Controller for MpcTracker {
                 self.b[1] = -dt * wk * e0[0] + e0[1] + dt * vk * e0[2];
                 self.b[2] = e0[2];
                 self.b[3] = lag * w0;
+                self.steps[0] = [vk, wk, 0.0];
             } else {
                 let ve = self.varying[k - 1];
                 self.set_a(ve.xy, -dt * wk);
                 self.set_a(ve.yx, dt * wk);
                 self.set_a(ve.ytheta, -dt * vk);
                 // The reference's own change of speed between steps.
-                self.b[NE * k + 3] = lag * (ud_prev[0] - vk);
+                let c_w = lag * (ud_prev[0] - vk);
+                self.b[NE * k + 3] = c_w;
+                self.steps[k] = [vk, wk, c_w];
             }
             let ud = [vk, wk];
             let maxes = [lim.max_v_m_s, lim.max_omega_rad_s];
@@ -459,39 +583,44 @@ impl Controller for MpcTracker {
             }
             ud_prev = ud;
         }
-        if self.solver.update_A(&self.a_nz).is_err() || self.solver.update_b(&self.b).is_err() {
-            return Err(ControlFault::NonFiniteOutput { signal: "mpc data" });
-        }
-        let want = quantised_time_limit(self.budget_s, self.cfg.max_solve_time_s);
-        if want != self.time_limit_s {
-            let mut st = self.solver.settings().clone();
-            st.time_limit = want;
-            if self.solver.update_settings(st).is_ok() {
-                self.time_limit_s = want;
+        let e0v = Vec4::new(e0[0], e0[1], e0[2], w0);
+        let shortcut = self.cfg.unconstrained_shortcut
+            && self.relaxed_plan(&e0v, lag)
+            && self.relaxed_feasible();
+        let (status, solve_time) = if shortcut {
+            self.shortcut_steps += 1;
+            self.stats.last_iterations = 0;
+            (SolverStatus::Solved, 0.0)
+        } else {
+            if self.solver.update_A(&self.a_nz).is_err() || self.solver.update_b(&self.b).is_err() {
+                return Err(ControlFault::NonFiniteOutput { signal: "mpc data" });
             }
-        }
-        restart_solver_clock(&mut self.solver);
-        self.solver.solve();
-        let status = self.solver.solution.status;
-        let solve_time = self.solver.solution.solve_time;
+            let want = quantised_time_limit(self.budget_s, self.cfg.max_solve_time_s);
+            if want != self.time_limit_s {
+                let mut st = self.solver.settings().clone();
+                st.time_limit = want;
+                if self.solver.update_settings(st).is_ok() {
+                    self.time_limit_s = want;
+                }
+            }
+            restart_solver_clock(&mut self.solver);
+            self.solver.solve();
+            self.stats.last_iterations = self.solver.solution.iterations;
+            let x = &self.solver.solution.x;
+            for (k, r) in self.relaxed.iter_mut().enumerate() {
+                *r = [x[self.u_offset + NU * k], x[self.u_offset + NU * k + 1]];
+            }
+            (self.solver.solution.status, self.solver.solution.solve_time)
+        };
         self.stats.solves += 1;
         self.stats.last_solve_time_s = solve_time;
-        self.stats.last_iterations = self.solver.solution.iterations;
-        let x = &self.solver.solution.x;
-        let first = [x[self.u_offset], x[self.u_offset + 1]];
+        let first = self.relaxed[0];
         let solved = status == SolverStatus::Solved && first.iter().all(|v| v.is_finite());
         let u = if solved {
             // Store the plan as absolute commands for a shifted fallback.
             for k in 0..n {
-                let rk = if k == 0 {
-                    r0
-                } else {
-                    self.trajectory.sample(t + k as f64 * dt)
-                };
-                self.plan[k] = [
-                    rk.v_m_s + x[self.u_offset + NU * k],
-                    rk.omega_rad_s + x[self.u_offset + NU * k + 1],
-                ];
+                let [vk, wk, _] = self.steps[k];
+                self.plan[k] = [vk + self.relaxed[k][0], wk + self.relaxed[k][1]];
             }
             self.plan_time_s = Some(t);
             self.clip([r0.v_m_s + first[0], r0.omega_rad_s + first[1]], dt_c)
@@ -619,5 +748,117 @@ mod tests {
             .map(|(_, v)| *v)
             .expect("signal");
         assert!((w0 - (expected - v_d)).abs() < 1e-12, "{w0}");
+    }
+
+    /// Drives a kinematic unicycle with a first-order velocity lag (like the balancing robot)
+    /// for `steps` cycles from `start`, returning the commands.
+    fn drive(
+        cfg: MpcTrackerConfig,
+        start: Pose,
+        steps: usize,
+    ) -> (Vec<VelocityCommand>, MpcTracker) {
+        let mut mpc = MpcTracker::new(cfg).expect("builds");
+        let mut pose = start;
+        let mut v = 0.0;
+        let mut out = Vec::with_capacity(steps);
+        for k in 0..steps {
+            let mut obs = Observation::at_rest(k as f64 * 0.01, pose);
+            obs.forward_velocity_m_s = v;
+            let cmd = mpc.step(&obs).expect("step");
+            v += (cmd.v_m_s - v) * (1.0 - (-0.01f64 / 0.4).exp());
+            pose = pose.advanced_along_arc(v * 0.01, cmd.omega_rad_s * 0.01);
+            out.push(cmd);
+        }
+        (out, mpc)
+    }
+
+    #[test]
+    fn unconstrained_shortcut_agrees_with_the_solver() {
+        // Same closed loop with and without the shortcut: the commands agree to the solver's
+        // tolerance, the shortcut is taken on most steps once the limits no longer bind, and
+        // never while they do (the start from 0.5 m off the path saturates the rate limit).
+        let cfg = |shortcut: bool| MpcTrackerConfig {
+            unconstrained_shortcut: shortcut,
+            max_solve_time_s: 60.0,
+            ..Default::default()
+        };
+        let start = Pose::new(-0.5, 0.3, 0.5);
+        let (with, fast) = drive(cfg(true), start, 2000);
+        let (without, slow) = drive(cfg(false), start, 2000);
+        let worst = with
+            .iter()
+            .zip(&without)
+            .map(|(a, b)| {
+                (a.v_m_s - b.v_m_s)
+                    .abs()
+                    .max((a.omega_rad_s - b.omega_rad_s).abs())
+            })
+            .fold(0.0, f64::max);
+        println!(
+            "shortcut on {} of 2000 steps; worst command difference {worst:.2e}",
+            fast.unconstrained_steps()
+        );
+        // Clarabel stops at an absolute gap of 1e-6: near the path the objective is ~1e-8, so
+        // its plan is accurate to ~1e-4 m/s there; the recursion is exact.
+        assert!(worst < 1e-3, "{worst}");
+        assert_eq!(slow.unconstrained_steps(), 0);
+        assert!(
+            fast.unconstrained_steps() > 1500,
+            "{}",
+            fast.unconstrained_steps()
+        );
+        assert!(
+            fast.unconstrained_steps() < 2000,
+            "the start must need the solver"
+        );
+        assert_eq!(fast.stats().fallbacks, 0);
+    }
+
+    #[test]
+    fn relaxed_plan_is_the_qp_optimum_when_no_limit_binds() {
+        // On the path with the robot at the reference speed nothing binds: the Riccati plan and
+        // clarabel's solution of the same QP agree over the whole horizon.
+        // Generous rate limits keep every row inactive for a 2 cm start error, so clarabel's
+        // answer (to its tolerance) is the exact optimum the recursion computes.
+        let cfg = MpcTrackerConfig {
+            unconstrained_shortcut: false,
+            max_solve_time_s: 60.0,
+            limits: CommandLimits {
+                max_accel_m_s2: 50.0,
+                max_yaw_accel_rad_s2: 100.0,
+                ..CommandLimits::RMP100
+            },
+            ..Default::default()
+        };
+        let mut mpc = MpcTracker::new(cfg).expect("builds");
+        let r = mpc.trajectory().sample(0.0);
+        let mut obs = Observation::at_rest(0.0, Pose::new(0.02, -0.01, 0.01));
+        obs.forward_velocity_m_s = r.v_m_s;
+        obs.yaw_rate_rad_s = r.omega_rad_s;
+        mpc.step(&obs).expect("step");
+        let solver_plan = mpc.relaxed.clone();
+        let lag = velocity_lag_pole(mpc.cfg.dt_s, mpc.cfg.velocity_lag_s);
+        // The model state of that step: e_0 and w_0 from the signals.
+        let sig = |n: &str| {
+            mpc.signals()
+                .iter()
+                .find(|(k, _)| *k == n)
+                .map(|(_, v)| *v)
+                .unwrap()
+        };
+        let e0 = Vec4::new(
+            sig("e_x_m"),
+            sig("e_y_m"),
+            sig("e_theta_rad"),
+            sig("velocity_error_m_s"),
+        );
+        assert!(mpc.relaxed_plan(&e0, lag));
+        assert!(mpc.relaxed_feasible(), "{:?}", &mpc.relaxed[..3]);
+        for (k, (a, b)) in mpc.relaxed.iter().zip(&solver_plan).enumerate() {
+            assert!(
+                (a[0] - b[0]).abs() < 1e-6 && (a[1] - b[1]).abs() < 1e-6,
+                "step {k}: Riccati {a:?} vs clarabel {b:?}"
+            );
+        }
     }
 }
