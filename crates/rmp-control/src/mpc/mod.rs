@@ -5,15 +5,17 @@
 //!   change and on the wheel torques, a soft pitch limit (slack with an exact penalty), DARE
 //!   terminal cost; LQR fallback on any solver status other than `Solved`.
 //! - [`tracker`] (`mpc-tracker`): self-balance mode, trajectory tracking on the unicycle
-//!   linearised along the reference (time-varying error model), hard limits on (v_c, ω_c) and
-//!   their rate.
+//!   linearised along the reference (time-varying error model) plus the balancing robot's
+//!   forward-velocity lag, hard limits on (v_c, ω_c) and their rate.
 //!
 //! Both keep one persistent [`clarabel::solver::DefaultSolver`] with presolve off, build its QP
 //! once and each cycle overwrite only numeric data in place — the sparsity never changes.
 //! `mpc-tracker` builds a sparse QP (states and inputs of the whole horizon as variables,
 //! dynamics as equality rows; `update_b`, `update_A`); `mpc-balance`, whose model is
-//! time-invariant, a condensed one (states eliminated; `update_q`, `update_b`) and skips the
-//! solver when the unconstrained optimum is feasible. The solver's time limit is the time left
+//! time-invariant, a condensed one (states eliminated; `update_q`, `update_b`). Both skip the
+//! solver when the unconstrained optimum is feasible (it is then the QP's optimum): a fixed gain
+//! for `mpc-balance`, a Riccati recursion along the reference for `mpc-tracker`. The solver's
+//! time limit is the time left
 //! in the cycle ([`crate::Controller::set_time_budget`]), capped by the config.
 
 pub mod balance;
