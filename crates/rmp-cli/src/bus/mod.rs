@@ -99,6 +99,12 @@ pub trait Bus {
     /// Writes one frame. Never blocks: a full queue is [`SendError::QueueFull`].
     fn try_send(&mut self, frame: &RawFrame) -> Result<(), SendError>;
 
+    /// When the event the last [`Bus::try_recv`] returned reached the host (the kernel's
+    /// receive timestamp, wall clock), if the bus knows it. `None`: the read time is used.
+    fn last_receive_time(&self) -> Option<std::time::SystemTime> {
+        None
+    }
+
     /// Blocks until an event may be readable or `timeout` passed; `true` if readable. Buses
     /// that cannot wait (the in-process simulator) return `false` at once.
     fn wait_readable(&mut self, _timeout: std::time::Duration) -> bool {
@@ -143,6 +149,9 @@ impl<B: Bus + ?Sized> Bus for Box<B> {
     }
     fn try_send(&mut self, frame: &RawFrame) -> Result<(), SendError> {
         (**self).try_send(frame)
+    }
+    fn last_receive_time(&self) -> Option<std::time::SystemTime> {
+        (**self).last_receive_time()
     }
     fn wait_readable(&mut self, timeout: std::time::Duration) -> bool {
         (**self).wait_readable(timeout)

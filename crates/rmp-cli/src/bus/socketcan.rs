@@ -1,6 +1,8 @@
 //! The real bus: a SocketCAN raw socket on a named interface (`can0`, `vcan0`), non-blocking,
 //! with every error class enabled (`CAN_RAW_ERR_FILTER`) so bus-off and controller problems
-//! reach the supervisor as [`BusEvent::Error`].
+//! reach the supervisor as [`BusEvent::Error`], and kernel receive timestamps
+//! (`SO_TIMESTAMPNS`) so each frame is logged with the time it reached the host, not the time
+//! the loop read it.
 
 use std::io;
 
@@ -44,6 +46,10 @@ pub enum OpenError {
 pub struct SocketCanBus {
     socket: CanSocket,
     iface: String,
+    /// `SO_TIMESTAMPNS` is on (every read then carries the kernel's receive time).
+    timestamps: bool,
+    /// Kernel receive time of the event the last `try_recv` returned.
+    last_rx: Option<std::time::SystemTime>,
 }
 
 impl SocketCanBus {
@@ -67,10 +73,20 @@ impl SocketCanBus {
                 what: "CAN_RAW_ERR_FILTER",
                 source,
             })?;
+        // Receive timestamps are a refinement: a kernel without them still runs (frames are
+        // then stamped when read).
+        let timestamps = socket.set_recv_timestamp(true).is_ok();
         Ok(Self {
             socket,
             iface: iface.to_string(),
+            timestamps,
+            last_rx: None,
         })
+    }
+
+    /// Whether frames carry kernel receive timestamps.
+    pub fn has_receive_timestamps(&self) -> bool {
+        self.timestamps
     }
 
     /// The socket's file descriptor (to wait for frames with `poll`).
@@ -173,12 +189,27 @@ impl Bus for SocketCanBus {
     }
 
     fn try_recv(&mut self) -> Result<Option<BusEvent>, RecvError> {
-        match self.socket.read_frame() {
-            Ok(frame) => Ok(Some(event_from_socketcan(&frame))),
+        self.last_rx = None;
+        let read = if self.timestamps {
+            self.socket
+                .read_frame_with_timestamps()
+                .map(|(frame, ts)| (frame, ts.socket))
+        } else {
+            self.socket.read_frame().map(|frame| (frame, None))
+        };
+        match read {
+            Ok((frame, rx)) => {
+                self.last_rx = rx;
+                Ok(Some(event_from_socketcan(&frame)))
+            }
             Err(e) if e.kind() == io::ErrorKind::WouldBlock => Ok(None),
             Err(e) if e.kind() == io::ErrorKind::Interrupted => Ok(None),
             Err(e) => Err(RecvError::Io(e)),
         }
+    }
+
+    fn last_receive_time(&self) -> Option<std::time::SystemTime> {
+        self.last_rx
     }
 
     fn try_send(&mut self, frame: &RawFrame) -> Result<(), SendError> {

@@ -214,6 +214,9 @@ pub struct Executor<B: Bus, C: Clock> {
     period_s: f64,
     period_ns: Nanos,
     start_ns: Nanos,
+    /// Real time: wall clock minus the run's clock (ns), measured at the start of each
+    /// cycle's read, to place kernel receive timestamps (wall clock) on the run's time line.
+    wall_minus_run_ns: i128,
     stats: TimingStats,
     counters: RunCounters,
     tx_full_last: bool,
@@ -349,6 +352,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             period_s,
             period_ns,
             start_ns: 0,
+            wall_minus_run_ns: 0,
             stats: TimingStats::new(),
             counters: RunCounters::default(),
             tx_full_last: false,
@@ -420,12 +424,48 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         self.log(e);
     }
 
-    fn rx_time_s(&mut self, t_s: f64) -> f64 {
+    /// The receive time of the frame just read, ns since the start: in virtual time the
+    /// cycle's time `cycle_ns` (the simulator emits the set at the period boundary); in real
+    /// time the kernel's receive timestamp when the bus has one, mapped from the wall clock onto
+    /// the run's monotonic clock, else the time it was read.
+    fn frame_rx_ns(&mut self, cycle_ns: u64) -> u64 {
         if self.clock.is_virtual() {
-            t_s
-        } else {
-            (self.clock.now_ns().saturating_sub(self.start_ns)) as f64 * 1e-9
+            return cycle_ns;
         }
+        let now_ns = self.clock.now_ns().saturating_sub(self.start_ns);
+        let Some(rx) = self.bus.last_receive_time() else {
+            return now_ns;
+        };
+        let wall_ns = match rx.duration_since(std::time::UNIX_EPOCH) {
+            Ok(d) => d.as_nanos() as i128,
+            Err(_) => return now_ns,
+        };
+        // Never later than now (a frame cannot arrive after it is read), never before the
+        // start.
+        let run_ns = wall_ns - self.wall_minus_run_ns;
+        u64::try_from(run_ns.clamp(0, i128::from(now_ns))).unwrap_or(now_ns)
+    }
+
+    /// Wall clock minus the run's clock, ns: the tightest of three (wall, run, wall) reads,
+    /// so a preemption between the reads does not skew it.
+    fn measure_wall_minus_run_ns(&mut self) -> i128 {
+        let wall = || {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos() as i128)
+                .unwrap_or(0)
+        };
+        let mut best: Option<(i128, i128)> = None;
+        for _ in 0..3 {
+            let w1 = wall();
+            let run = i128::from(self.clock.now_ns().saturating_sub(self.start_ns));
+            let w2 = wall();
+            let spread = w2 - w1;
+            if best.is_none_or(|(s, _)| spread < s) {
+                best = Some((spread, (w1 + w2) / 2 - run));
+            }
+        }
+        best.map_or(0, |(_, offset)| offset)
     }
 
     /// Runs until the supervisor finishes: `duration_s` of robot time (then a controlled stop),
@@ -636,6 +676,9 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         self.bus.sync(t_s);
 
         // ---- read
+        if !self.clock.is_virtual() {
+            self.wall_minus_run_ns = self.measure_wall_minus_run_ns();
+        }
         let mut fresh: Option<RmpStatus> = None;
         let mut complete_sw = 0;
         let mut bus_fault = self.pending_fault.take();
@@ -969,9 +1012,10 @@ impl<B: Bus, C: Clock> Executor<B, C> {
     ) {
         let t_ns = t_s_ns(t_s);
         self.counters.rx_frames += 1;
+        let rx_ns = self.frame_rx_ns(t_ns);
         self.log(LogRecord::CanRx(CanFrameRecord::new(
             k,
-            t_ns,
+            rx_ns,
             f.id(),
             f.dlc(),
             f.data(),
@@ -993,7 +1037,14 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         if let Some(s) = p.status {
             self.counters.status_sets += 1;
             *complete_sw = monotonic_now_ns();
-            self.last_status_rx_s = Some(self.rx_time_s(t_s));
+            // The set's age counts from when its last frame reached the host (the kernel's
+            // timestamp on a real bus), so a status loss is judged from the bus, not from the
+            // cycle that happened to read the set.
+            self.last_status_rx_s = Some(if self.clock.is_virtual() {
+                t_s
+            } else {
+                rx_ns as f64 * 1e-9
+            });
             *fresh = Some(s);
         }
     }
