@@ -204,6 +204,17 @@ fn step_model(dt: f64, lag: f64, v_d: f64, w_d: f64, c_w: f64) -> (Mat4, Mat42, 
     (a, b, c)
 }
 
+/// One step of the Riccati recursion: the explicit model and the optimal affine law
+/// ũ_k = −K_k e_k − d_k.
+#[derive(Debug, Clone, Copy, Default)]
+struct RiccatiStep {
+    a: Mat4,
+    b: Mat42,
+    c: Vec4,
+    gain: Mat24,
+    offset: Vec2,
+}
+
 /// Handles of the time-varying entries of −A_d,k in the constraint matrix.
 #[derive(Debug, Clone, Copy)]
 struct VaryingEntries {
@@ -230,8 +241,11 @@ pub struct MpcTracker {
     plan: Vec<[f64; 2]>,
     /// Per step of the horizon: (v_d, ω_d, c_w) of the last data update.
     steps: Vec<[f64; 3]>,
-    /// Riccati workspace: gains K_k, offsets d_k, and the unconstrained plan ũ_k.
-    gains: Vec<(Mat24, Vec2)>,
+    /// Riccati workspace per step: the model (A_k, B_k, c_k), the gain K_k and offset d_k.
+    riccati: Vec<RiccatiStep>,
+    /// diag(Q) on [e_x, e_y, e_θ, w] and diag(R), fixed at construction.
+    q_err: Mat4,
+    r_input: Mat2,
     relaxed: Vec<[f64; 2]>,
     shortcut_steps: u64,
     plan_time_s: Option<f64>,
@@ -359,7 +373,14 @@ impl MpcTracker {
         Ok(Self {
             plan: vec![[0.0; 2]; n],
             steps: vec![[0.0; 3]; n],
-            gains: vec![(Mat24::zeros(), Vec2::zeros()); n],
+            riccati: vec![RiccatiStep::default(); n],
+            q_err: Mat4::from_diagonal(&Vec4::new(
+                cfg.q_diag[0],
+                cfg.q_diag[1],
+                cfg.q_diag[2],
+                cfg.velocity_weight,
+            )),
+            r_input: Mat2::from_diagonal(&Vec2::new(cfg.r_diag[0], cfg.r_diag[1])),
             relaxed: vec![[0.0; 2]; n],
             shortcut_steps: 0,
             cfg,
@@ -419,13 +440,7 @@ impl MpcTracker {
     fn relaxed_plan(&mut self, e0: &Vec4, lag: f64) -> bool {
         let n = self.cfg.horizon;
         let dt = self.cfg.dt_s;
-        let q = Mat4::from_diagonal(&Vec4::new(
-            self.cfg.q_diag[0],
-            self.cfg.q_diag[1],
-            self.cfg.q_diag[2],
-            self.cfg.velocity_weight,
-        ));
-        let r = Mat2::from_diagonal(&Vec2::new(self.cfg.r_diag[0], self.cfg.r_diag[1]));
+        let (q, r) = (self.q_err, self.r_input);
         // V_N(e) = eᵀ Q_N e.
         let mut p_mat = q * self.cfg.terminal_weight;
         let mut p_vec = Vec4::zeros();
@@ -440,7 +455,13 @@ impl MpcTracker {
             };
             let gain = h_inv * bt_s * a;
             let offset = h_inv * (b.transpose() * g);
-            self.gains[k] = (gain, offset);
+            self.riccati[k] = RiccatiStep {
+                a,
+                b,
+                c,
+                gain,
+                offset,
+            };
             let closed = a - b * gain;
             // V_k = Q_k + the optimal cost-to-go (Q_0 is not part of the QP: e_0 is given).
             let qk = if k > 0 { q } else { Mat4::zeros() };
@@ -449,16 +470,13 @@ impl MpcTracker {
             p_vec = closed.transpose() * g;
         }
         let mut e = *e0;
-        for k in 0..n {
-            let [vk, wk, c_w] = self.steps[k];
-            let (a, b, c) = step_model(dt, lag, vk, wk, c_w);
-            let (gain, offset) = &self.gains[k];
-            let u = -(gain * e) - offset;
+        for (step, planned) in self.riccati.iter().zip(self.relaxed.iter_mut()) {
+            let u = -(step.gain * e) - step.offset;
             if !(u[0].is_finite() && u[1].is_finite()) {
                 return false;
             }
-            self.relaxed[k] = [u[0], u[1]];
-            e = a * e + b * u + c;
+            *planned = [u[0], u[1]];
+            e = step.a * e + step.b * u + step.c;
         }
         true
     }
