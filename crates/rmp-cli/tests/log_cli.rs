@@ -118,3 +118,175 @@ fn run_to_a_closed_stdout_exits_normally() {
         assert!(out.status.success(), "json={json}: {stderr}");
     }
 }
+
+/// The compressions of a log's chunks, from its summary section.
+fn chunk_compressions(path: &std::path::Path) -> Vec<String> {
+    let bytes = std::fs::read(path).expect("read log");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("summary")
+        .expect("a finished log has a summary");
+    summary
+        .chunk_indexes
+        .iter()
+        .map(|c| c.compression.clone())
+        .collect()
+}
+
+/// `run.log_compression = "auto"` (the default) writes uncompressed chunks in virtual time
+/// and zstd chunks when a real clock paces the run; an explicit setting wins in both. The
+/// summary reports the choice.
+#[test]
+fn log_compression_follows_the_clock_unless_configured() {
+    let dir = scratch_dir("cli-compression");
+    let zstd_cfg = dir.join("zstd.toml");
+    std::fs::write(&zstd_cfg, "[run]\nlog_compression = \"zstd\"\n").expect("config");
+    let none_cfg = dir.join("none.toml");
+    std::fs::write(&none_cfg, "[run]\nlog_compression = \"none\"\n").expect("config");
+    let cases: [(&str, &[&str], &str, &str); 4] = [
+        ("virtual-auto", &[], "", "none"),
+        (
+            "virtual-zstd",
+            &["--config", zstd_cfg.to_str().expect("utf-8")],
+            "zstd",
+            "zstd",
+        ),
+        ("realtime-auto", &["--realtime"], "zstd", "zstd"),
+        (
+            "realtime-none",
+            &["--realtime", "--config", none_cfg.to_str().expect("utf-8")],
+            "",
+            "none",
+        ),
+    ];
+    for (name, extra, chunk_name, reported) in cases {
+        let log = dir.join(format!("{name}.mcap"));
+        let log_s = log.to_str().expect("utf-8");
+        let mut args = vec!["run", "--duration", "0.6", "--quiet", "--log", log_s];
+        args.extend_from_slice(extra);
+        let out = rmp(&args);
+        assert!(
+            out.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let chunks = chunk_compressions(&log);
+        assert!(!chunks.is_empty(), "{name}: no chunks");
+        assert!(
+            chunks.iter().all(|c| c == chunk_name),
+            "{name}: chunk compressions {chunks:?}, expected {chunk_name:?}"
+        );
+        let out = rmp(&["log", "summary", log_s, "--json"]);
+        let s: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        assert_eq!(s["compression"], reported, "{name}");
+        assert!(s["cycles"].as_u64().is_some_and(|c| c > 10), "{name}: {s}");
+    }
+}
+
+/// Every message of a log (topic, sequence, log time, publish time, bytes), in file order.
+fn messages(path: &std::path::Path) -> Vec<(String, u32, u64, u64, Vec<u8>)> {
+    let bytes = std::fs::read(path).expect("read log");
+    mcap::MessageStream::new(&bytes)
+        .expect("stream")
+        .map(|m| {
+            let m = m.expect("message");
+            (
+                m.channel.topic.clone(),
+                m.sequence,
+                m.log_time,
+                m.publish_time,
+                m.data.into_owned(),
+            )
+        })
+        .collect()
+}
+
+/// `rmp log compress`: the copy has zstd chunks, the same messages bit for bit, the run
+/// metadata (saying zstd now), and replays; in place it replaces the log; a log cut short
+/// is only copied to another file, never replaced.
+#[test]
+fn log_compress_keeps_every_message_and_replays() {
+    let dir = scratch_dir("cli-compress");
+    let log = dir.join("run.mcap");
+    let log_s = log.to_str().expect("utf-8");
+    let out = rmp(&["run", "--duration", "3", "--quiet", "--log", log_s]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(chunk_compressions(&log).iter().all(|c| c.is_empty()));
+    let original = messages(&log);
+    assert!(original.len() > 2000, "{}", original.len());
+
+    let copy = dir.join("copy.mcap");
+    let copy_s = copy.to_str().expect("utf-8");
+    let out = rmp(&["log", "compress", log_s, "-o", copy_s]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(chunk_compressions(&copy).iter().all(|c| c == "zstd"));
+    assert_eq!(messages(&copy), original);
+    assert!(
+        file_len(&copy) * 3 < file_len(&log),
+        "{} vs {}",
+        file_len(&copy),
+        file_len(&log)
+    );
+    let s: serde_json::Value =
+        serde_json::from_slice(&rmp(&["log", "summary", copy_s, "--json"]).stdout).expect("json");
+    assert_eq!(s["compression"], "zstd");
+    assert_eq!(s["finished"], true);
+    assert_eq!(s["controller"], "oriolo-tracker");
+    let out = rmp(&["replay", copy_s]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+
+    // -o naming the input itself is refused; the log is untouched.
+    let out = rmp(&["log", "compress", log_s, "-o", log_s]);
+    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(messages(&log), original);
+
+    // A log cut short: in place is refused (nothing replaced); -o copies what is readable.
+    let bytes = std::fs::read(&log).expect("read");
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).expect("write");
+    let cut_s = cut.to_str().expect("utf-8");
+    let out = rmp(&["log", "compress", cut_s]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("not finished cleanly"), "{err}");
+    assert_eq!(file_len(&cut), (bytes.len() * 2 / 3) as u64);
+    let cut_copy = dir.join("cut-copy.mcap");
+    let out = rmp(&[
+        "log",
+        "compress",
+        cut_s,
+        "-o",
+        cut_copy.to_str().expect("utf-8"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cut short"));
+    let salvaged = messages(&cut_copy);
+    assert!(!salvaged.is_empty() && salvaged.len() < original.len());
+    assert_eq!(salvaged[..], original[..salvaged.len()]);
+
+    // In place.
+    let out = rmp(&["log", "compress", log_s]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(chunk_compressions(&log).iter().all(|c| c == "zstd"));
+    assert_eq!(messages(&log), original);
+    assert!(!dir.join("run.mcap.compress-tmp").exists());
+}

@@ -490,14 +490,28 @@ impl Trajectory {
         }
     }
 
-    /// Check the reference against the platform limits over `[0, duration]`, sampled every
-    /// millisecond (and at the knots of a spline). Run this before a run starts.
-    pub fn check_limits(&self, limits: &CommandLimits) -> Result<(), TrajectoryError> {
+    /// The span from 0 over which the speed, yaw rate and their rates take every value they
+    /// take over the run: one period 2π/ω of a circle or a figure eight, an instant of a line
+    /// (all constant), the whole of a spline; never longer than the run.
+    fn limit_check_span_s(&self) -> f64 {
+        let span = match &self.shape {
+            Shape::Circle { w, .. } | Shape::Eight { w, .. } if *w != 0.0 => {
+                std::f64::consts::TAU / w.abs()
+            }
+            Shape::Line { .. } => 0.0,
+            _ => self.duration_s,
+        };
+        span.min(self.duration_s)
+    }
+
+    /// The largest speed, |yaw rate|, |dv/dt| and |dω/dt| over `[0, span_s]` sampled every
+    /// millisecond, each with its time (NaN wins).
+    fn worst_over(&self, span_s: f64) -> [(f64, f64); 4] {
         let dt = 1e-3;
-        let steps = (self.duration_s / dt).ceil() as usize;
+        let steps = (span_s / dt).ceil() as usize;
         let mut worst: [(f64, f64); 4] = [(0.0, 0.0); 4];
         for k in 0..=steps {
-            let t = (k as f64 * dt).min(self.duration_s);
+            let t = (k as f64 * dt).min(span_s);
             let s = self.sample(t);
             let vals = [
                 s.v_m_s,
@@ -511,6 +525,15 @@ impl Trajectory {
                 }
             }
         }
+        worst
+    }
+
+    /// Check the reference against the platform limits over `[0, duration]`, sampled every
+    /// millisecond. Periodic shapes are sampled over one period (the same values repeat), so
+    /// the check costs the same for a one-hour run as for one lap. Run this before a run
+    /// starts.
+    pub fn check_limits(&self, limits: &CommandLimits) -> Result<(), TrajectoryError> {
+        let worst = self.worst_over(self.limit_check_span_s());
         let checks = [
             ("v_d", limits.max_v_m_s),
             ("omega_d", limits.max_omega_rad_s),
@@ -711,6 +734,57 @@ mod tests {
         for tr in all_shapes() {
             assert!(tr.check_limits(&CommandLimits::RMP100).is_ok(), "{tr:?}");
         }
+    }
+
+    /// One period of a circle or a figure eight sees the same extremes as the whole run (to
+    /// the 1 ms sampling), a line's are constant, and a run shorter than a period is checked
+    /// over the run only.
+    #[test]
+    fn periodic_shapes_are_checked_over_one_period() {
+        for (w, duration_s) in [
+            (0.3, 100.0),
+            (2.0 * PI / 15.0, 60.0),
+            (1.7, 37.3),
+            (0.5, 4.0),
+        ] {
+            let shapes = [
+                TrajectoryConfig::Circle {
+                    radius_m: 0.8,
+                    angular_rate_rad_s: w,
+                    start_x_m: 0.1,
+                    start_y_m: -0.2,
+                    duration_s,
+                },
+                TrajectoryConfig::FigureEight {
+                    amplitude_m: 1.3,
+                    period_s: 2.0 * PI / w,
+                    duration_s,
+                },
+            ];
+            for cfg in shapes {
+                let tr = Trajectory::new(&cfg).unwrap();
+                let span = tr.limit_check_span_s();
+                assert!(
+                    span <= duration_s && span <= 2.0 * PI / w + 1e-12,
+                    "{cfg:?}"
+                );
+                let one = tr.worst_over(span);
+                let all = tr.worst_over(duration_s);
+                for (a, b) in one.iter().zip(all) {
+                    assert_relative_eq!(a.0, b.0, max_relative = 1e-5, epsilon = 1e-12);
+                }
+            }
+        }
+        let line = Trajectory::new(&TrajectoryConfig::Line {
+            start_x_m: 0.0,
+            start_y_m: 0.0,
+            heading_rad: 0.4,
+            speed_m_s: 0.7,
+            duration_s: 30.0,
+        })
+        .unwrap();
+        assert_eq!(line.limit_check_span_s(), 0.0);
+        assert_eq!(line.worst_over(0.0)[0].0, line.worst_over(30.0)[0].0);
     }
 
     #[test]

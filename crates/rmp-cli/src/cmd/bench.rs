@@ -14,6 +14,7 @@ use std::process::ExitCode;
 use serde::Serialize;
 
 use super::run::{Args as RunArgs, BusChoice, RunError, RunOptions, execute, prepare_config};
+use crate::log::LogCompressionSetting;
 use crate::supervisor::DriveMode;
 
 /// Arguments of `rmp bench`.
@@ -48,6 +49,10 @@ pub enum Which {
         /// Run without a log (the loop's own speed, for comparison).
         #[arg(long)]
         no_log: bool,
+        /// Chunk compression of the logs (`run.log_compression`; `auto` is none in virtual
+        /// time).
+        #[arg(long, value_enum, default_value_t = LogCompressionSetting::Auto)]
+        log_compression: LogCompressionSetting,
     },
     /// A simulated run at wall-clock speed: jitter, overruns, latency.
     Realtime {
@@ -84,6 +89,8 @@ pub struct VirtualResult {
     pub mode: String,
     /// Robot time per run, s.
     pub robot_time_s: f64,
+    /// Chunk compression of the logs (`none` for a run without a log).
+    pub log_compression: &'static str,
     /// Wall time of each run, s.
     pub wall_s: Vec<f64>,
     /// Median wall time, s.
@@ -203,6 +210,7 @@ fn virtual_bench(
     repeats: usize,
     log_dir: Option<PathBuf>,
     no_log: bool,
+    log_compression: LogCompressionSetting,
 ) -> Result<VirtualReport, RunError> {
     let defaults = [
         "oriolo-tracker".to_string(),
@@ -235,7 +243,8 @@ fn virtual_bench(
             x0: (mode == DriveMode::Tractor).then(|| "0,0,0,0.035".to_string()),
             ..RunArgs::default()
         };
-        let cfg = prepare_config(&args)?;
+        let mut cfg = prepare_config(&args)?;
+        cfg.run.log_compression = log_compression;
         let mut walls = Vec::new();
         let mut loops = Vec::new();
         let mut loop_cpu = Vec::new();
@@ -286,6 +295,11 @@ fn virtual_bench(
             controller: name,
             mode: mode.as_str().into(),
             robot_time_s: out.report.duration_s,
+            log_compression: if no_log {
+                "none"
+            } else {
+                log_compression.resolve(true).as_str()
+            },
             wall_s: walls,
             wall_median_s: w,
             speed_x_realtime: speed,
@@ -395,14 +409,22 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
             repeats,
             log_dir,
             no_log,
+            log_compression,
         } => {
-            let r = virtual_bench(&controllers, duration, repeats, log_dir, no_log)?;
+            let r = virtual_bench(
+                &controllers,
+                duration,
+                repeats,
+                log_dir,
+                no_log,
+                log_compression,
+            )?;
             if args.json {
                 println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
             } else {
                 for x in &r.runs {
                     println!(
-                        "{:<18} {:<8} {:>6.1} s robot in {:.3} s wall (median of {}): {:>7.0}x real time (loop alone {:.0}x; target {:.0}x, ratio {:.2}); log {} records, {} dropped, {:.1} MB",
+                        "{:<18} {:<8} {:>6.1} s robot in {:.3} s wall (median of {}): {:>7.0}x real time (loop alone {:.0}x; target {:.0}x, ratio {:.2}); log {} records, {} dropped, {:.1} MB ({})",
                         x.controller,
                         x.mode,
                         x.robot_time_s,
@@ -414,7 +436,8 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
                         x.ratio_to_target,
                         x.log_records,
                         x.log_dropped,
-                        x.log_bytes as f64 / 1e6
+                        x.log_bytes as f64 / 1e6,
+                        x.log_compression
                     );
                     println!(
                         "{:<27} CPU per cycle: loop {:.2} µs, log writer {:.2} µs ({:.0} records/s of writer CPU); log open {:.1} ms, close {:.1} ms (file {:.1} ms)",

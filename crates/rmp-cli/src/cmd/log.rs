@@ -1,13 +1,14 @@
-//! `rmp log summary|export`: read a run log back.
+//! `rmp log summary|export|compress`: read a run log back, or shrink it.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use crate::log::compress::{compress_log, compress_log_in_place};
 use crate::log::export::{cycle_table, write_csv};
 use crate::log::summary::LogSummary;
-use crate::log::{LogError, read_log};
+use crate::log::{LogCompression, LogError, read_log};
 
 /// Arguments of `rmp log`.
 #[derive(Debug, Clone, clap::Args)]
@@ -38,6 +39,16 @@ pub enum LogCommand {
         #[arg(long, required = true)]
         csv: bool,
         /// Output file (default: standard output).
+        #[arg(short, long, value_name = "FILE")]
+        output: Option<PathBuf>,
+    },
+    /// A copy with zstd chunks (virtual-time runs write uncompressed chunks; ~6x smaller).
+    /// Replaces LOG, atomically, unless `-o` names another file; a log that was cut short is
+    /// only copied to another file.
+    Compress {
+        /// The MCAP log.
+        log: PathBuf,
+        /// Write the copy here instead of replacing LOG.
         #[arg(short, long, value_name = "FILE")]
         output: Option<PathBuf>,
     },
@@ -106,5 +117,41 @@ fn run_inner(args: Args) -> Result<ExitCode, LogError> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        LogCommand::Compress { log, output } => {
+            let report = match &output {
+                Some(out) if same_file(&log, out) => {
+                    return Err(LogError::Missing {
+                        path: out.clone(),
+                        what: "-o names the input log itself; leave -o out to replace it".into(),
+                    });
+                }
+                Some(out) => compress_log(&log, out, LogCompression::Zstd)?,
+                None => compress_log_in_place(&log, LogCompression::Zstd)?,
+            };
+            let written = output.as_ref().unwrap_or(&log);
+            if let Some(reason) = &report.stop_reason {
+                eprintln!(
+                    "rmp: warning: {}: log cut short ({reason}); copied what was readable",
+                    log.display()
+                );
+            }
+            println!(
+                "{}: {} messages, {} metadata records; {:.1} MB -> {:.1} MB (zstd chunks)",
+                written.display(),
+                report.messages,
+                report.metadata,
+                report.bytes_in as f64 / 1e6,
+                report.bytes_out as f64 / 1e6
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+/// True when `a` and `b` name the same existing file.
+fn same_file(a: &std::path::Path, b: &std::path::Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
     }
 }

@@ -19,7 +19,7 @@ use crate::clock::{Clock, MonotonicClock, VirtualClock};
 use crate::config::{Config, ConfigError, LoadError};
 use crate::estimator::Estimator;
 use crate::executor::{ControlPath, Executor, RunEnd, RunReport, RunSignals};
-use crate::log::{LogError, LogOptions, LogStats, LogWriter, RunMetadata};
+use crate::log::{LogCompression, LogError, LogOptions, LogStats, LogWriter, RunMetadata};
 use crate::supervisor::{DriveMode, Supervisor};
 
 /// Arguments of `rmp run`.
@@ -372,6 +372,14 @@ fn metadata(cfg: &Config, opts: &RunOptions, clock: &str) -> RunMetadata {
         .map(|d| d.as_nanos() as u64);
     m.extra
         .insert("period_s".into(), cfg.executor.period_s.to_string());
+    m.extra.insert(
+        "log_compression".into(),
+        cfg.run
+            .log_compression
+            .resolve(clock == "virtual")
+            .as_str()
+            .into(),
+    );
     m
 }
 
@@ -455,6 +463,7 @@ fn drive<B: Bus, C: Clock>(
         Some(p) => {
             let mut o = LogOptions::new()
                 .with_queue_capacity(cfg.executor.log_queue_capacity)
+                .with_compression(cfg.run.log_compression.resolve(clock_name == "virtual"))
                 .with_metadata(metadata(cfg, opts, clock_name));
             if clock_name == "virtual" {
                 // The loop waits for the writer in virtual time (a queue eighth full wakes it).
@@ -709,12 +718,22 @@ impl RunOutcome {
         }
         if let Some((p, s)) = &self.log {
             o.push_str(&format!(
-                "  log: {} ({} records, {} dropped, {:.1} MB)\n",
+                "  log: {} ({} records, {} dropped, {:.1} MB, {} chunks)\n",
                 p.display(),
                 s.written,
                 s.dropped,
-                s.bytes as f64 / 1e6
+                s.bytes as f64 / 1e6,
+                match s.compression {
+                    LogCompression::None => "uncompressed",
+                    c => c.as_str(),
+                }
             ));
+            if s.compression == LogCompression::None {
+                o.push_str(&format!(
+                    "  shrink it (~6x): rmp log compress {}\n",
+                    p.display()
+                ));
+            }
             o.push_str(&format!(
                 "  plot it: rmp plot {} -o run.png    (or: rmp log summary {})\n",
                 p.display(),

@@ -38,6 +38,10 @@ const DOCS: &[(&str, &str)] = &[
         "run.log_dir",
         "Directory of the MCAP logs (runs/<timestamp>.mcap).",
     ),
+    (
+        "run.log_compression",
+        "Chunk compression of the log: \"auto\" = zstd when a real clock paces the run (robot, --bus, --realtime), none in virtual time (there zstd costs more CPU than the whole loop; logs are ~6x larger, ~20 MB a minute: `mcap compress` shrinks them); or \"zstd\", \"lz4\", \"none\".",
+    ),
     // ---- executor
     (
         "executor",

@@ -42,6 +42,9 @@ pub struct RunSettings {
     pub seed: u64,
     /// Directory of `runs/<timestamp>.mcap` logs.
     pub log_dir: PathBuf,
+    /// Chunk compression of the log: `auto` (zstd when paced by a real clock, none in virtual
+    /// time, where zstd would cost more CPU than the loop), `zstd`, `lz4` or `none`.
+    pub log_compression: crate::log::LogCompressionSetting,
 }
 
 impl Default for RunSettings {
@@ -53,6 +56,7 @@ impl Default for RunSettings {
             x0: [0.0; 4],
             seed: 1,
             log_dir: PathBuf::from("runs"),
+            log_compression: crate::log::LogCompressionSetting::Auto,
         }
     }
 }

@@ -4,9 +4,14 @@
 //! ```text
 //!  control loop ──try_send(LogRecord)──▶ rtrb byte ring ──▶ "rmp-log" thread ──▶ run.mcap
 //!  (record → its JSON into a buffer        (entries: header   (MCAP messages, a cycle's CAN
-//!   allocated up front; no alloc, no        + JSON)            frames joined, zstd-1 chunks,
+//!   allocated up front; no alloc, no        + JSON)            frames joined, 1 MiB chunks,
 //!   syscall; full ring: drop + count)                          flush ≤ 0.5 s)
 //! ```
+//!
+//! Chunks are zstd level 1 when a real clock paces the run and uncompressed in virtual time
+//! (`run.log_compression = "auto"`, see [`LogCompressionSetting`]): there zstd would cost the
+//! writer ~9 µs a cycle, more than the whole loop, and cap the run near 880× real time on two
+//! cores. [`compress::compress_log`] (`rmp log compress`) makes the small copy afterwards.
 //!
 //! The JSON is encoded on the loop's side (~5 µs a cycle for ~3 kB) so that the writer thread,
 //! which frames and compresses, keeps up with a virtual-time loop on the other core; the
@@ -24,6 +29,7 @@
 //!
 //! This module never touches the bus or the clock of the loop; it owns the file only.
 
+pub mod compress;
 mod error;
 pub mod export;
 mod json;
@@ -47,4 +53,7 @@ pub use record::{
     EventLevel, EventRecord, LogRecord, NS_PER_S, PoseRecord, SIGNAL_CAPACITY, SignalList,
     SignalsRecord, SimTruthRecord, StatusRecord, TimingRecord, ns_to_s,
 };
-pub use writer::{LogCompression, LogHandle, LogOptions, LogStats, LogWriter, thread_cpu_ns};
+pub use writer::{
+    LogCompression, LogCompressionSetting, LogHandle, LogOptions, LogStats, LogWriter,
+    thread_cpu_ns,
+};

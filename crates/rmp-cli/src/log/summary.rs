@@ -83,6 +83,8 @@ pub struct LogSummary {
     pub file: String,
     /// File size in bytes.
     pub bytes: u64,
+    /// Chunk compression the run chose (`zstd`, `lz4`, `none`), when the log says.
+    pub compression: Option<String>,
     /// The writer finished the file (summary and footer present).
     pub finished: bool,
     /// Why reading stopped early, when it did (e.g. cut short by `kill -9`).
@@ -209,6 +211,7 @@ impl LogSummary {
         Self {
             file: data.path.display().to_string(),
             bytes: data.bytes,
+            compression: run.and_then(|r| r.extra.get("log_compression").cloned()),
             finished: data.finished,
             stop_reason: data.stop_reason.clone(),
             rmp_version: run.and_then(|r| non_empty(&r.rmp_version)),
@@ -258,7 +261,14 @@ fn spread_line(f: &mut fmt::Formatter<'_>, name: &str, s: &Spread) -> fmt::Resul
 
 impl fmt::Display for LogSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "log       {} ({} bytes)", self.file, self.bytes)?;
+        match &self.compression {
+            Some(c) => writeln!(
+                f,
+                "log       {} ({} bytes, chunk compression {c})",
+                self.file, self.bytes
+            )?,
+            None => writeln!(f, "log       {} ({} bytes)", self.file, self.bytes)?,
+        }
         match (&self.finished, &self.stop_reason) {
             (true, _) => writeln!(f, "state     finished cleanly")?,
             (false, Some(r)) => writeln!(f, "state     cut short: {r} (read up to there)")?,

@@ -26,7 +26,8 @@ use super::schema;
 use super::wire::{self, Decoded, Entry, Kind};
 
 /// Chunk compression of the log file.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum LogCompression {
     /// No compression (largest files, least CPU).
     None,
@@ -35,6 +36,61 @@ pub enum LogCompression {
     /// Zstandard (smallest files; the default).
     #[default]
     Zstd,
+}
+
+impl LogCompression {
+    /// The name MCAP chunk records carry (`""` for none).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LogCompression::None => "none",
+            LogCompression::Lz4 => "lz4",
+            LogCompression::Zstd => "zstd",
+        }
+    }
+}
+
+/// The configured chunk compression of run logs (`run.log_compression`).
+///
+/// `auto` compresses with zstd when the run is paced by a real clock (on the robot, `--bus`,
+/// `--realtime`: the writer is idle 99.9 % of the time) and writes uncompressed chunks in
+/// virtual time, where the run is bounded by the CPU: zstd level 1 costs ~9 µs of the writer
+/// thread per cycle through mcap 0.26 (its per-field writes into the stream included), more
+/// than the whole loop. Uncompressed logs are ~6× larger (~20 MB a minute);
+/// `mcap compress` or `log_compression = "zstd"` gives the small file.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum LogCompressionSetting {
+    /// zstd in real time, none in virtual time.
+    #[default]
+    Auto,
+    /// Always zstd (level 1).
+    Zstd,
+    /// Always LZ4.
+    Lz4,
+    /// Never compress.
+    None,
+}
+
+impl LogCompressionSetting {
+    /// The compression a run uses: `virtual_time` is true for a lockstep simulated run.
+    pub fn resolve(self, virtual_time: bool) -> LogCompression {
+        match self {
+            LogCompressionSetting::Auto if virtual_time => LogCompression::None,
+            LogCompressionSetting::Auto | LogCompressionSetting::Zstd => LogCompression::Zstd,
+            LogCompressionSetting::Lz4 => LogCompression::Lz4,
+            LogCompressionSetting::None => LogCompression::None,
+        }
+    }
 }
 
 /// How the log is written. Build with [`LogOptions::new`] and the `with_*` methods.
@@ -175,6 +231,8 @@ pub struct LogStats {
     pub finish_ns: u64,
     /// CPU time the writer thread used, ns (its whole life: encoding, compression, I/O).
     pub writer_cpu_ns: u64,
+    /// Chunk compression of the file.
+    pub compression: LogCompression,
 }
 
 /// CPU time of the calling thread, ns (0 if the clock is unavailable).
@@ -396,7 +454,10 @@ impl Encoder {
             sequences: Vec::new(),
             buf: Vec::with_capacity(4096),
             inbox: Vec::with_capacity(INBOX_BYTES + wire::MAX_WIRE_BYTES),
-            stats: LogStats::default(),
+            stats: LogStats {
+                compression: options.compression,
+                ..LogStats::default()
+            },
             last_t_ns: 0,
             batch: FrameBatch {
                 json: Vec::with_capacity(MAX_FRAMES_PER_MESSAGE * 96),
@@ -743,5 +804,41 @@ impl Encoder {
         self.stats.writer_cpu_ns = thread_cpu_ns();
         self.stats.finish_ns = started.elapsed().as_nanos() as u64;
         Ok(self.stats)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{LogCompression, LogCompressionSetting};
+
+    #[test]
+    fn auto_compresses_only_runs_paced_by_a_real_clock() {
+        use LogCompressionSetting as S;
+        assert_eq!(S::default(), S::Auto);
+        assert_eq!(S::Auto.resolve(true), LogCompression::None);
+        assert_eq!(S::Auto.resolve(false), LogCompression::Zstd);
+        for virtual_time in [true, false] {
+            assert_eq!(S::Zstd.resolve(virtual_time), LogCompression::Zstd);
+            assert_eq!(S::Lz4.resolve(virtual_time), LogCompression::Lz4);
+            assert_eq!(S::None.resolve(virtual_time), LogCompression::None);
+        }
+    }
+
+    #[test]
+    fn the_setting_reads_from_lowercase_names() {
+        #[derive(serde::Deserialize)]
+        struct T {
+            c: LogCompressionSetting,
+        }
+        for (text, want) in [
+            ("auto", LogCompressionSetting::Auto),
+            ("zstd", LogCompressionSetting::Zstd),
+            ("lz4", LogCompressionSetting::Lz4),
+            ("none", LogCompressionSetting::None),
+        ] {
+            let t: T = toml::from_str(&format!("c = \"{text}\"")).expect(text);
+            assert_eq!(t.c, want);
+        }
+        assert!(toml::from_str::<T>("c = \"gzip\"").is_err());
     }
 }
