@@ -56,7 +56,7 @@ impl LogCompression {
 /// virtual time, where the run is bounded by the CPU: zstd level 1 costs ~9 µs of the writer
 /// thread per cycle through mcap 0.26 (its per-field writes into the stream included), more
 /// than the whole loop. Uncompressed logs are ~6× larger (~20 MB a minute);
-/// `mcap compress` or `log_compression = "zstd"` gives the small file.
+/// `rmp log compress` or `log_compression = "zstd"` gives the small file.
 #[derive(
     Clone,
     Copy,
