@@ -119,12 +119,6 @@ fn run_inner(args: Args) -> Result<ExitCode, LogError> {
         }
         LogCommand::Compress { log, output } => {
             let report = match &output {
-                Some(out) if same_file(&log, out) => {
-                    return Err(LogError::Missing {
-                        path: out.clone(),
-                        what: "-o names the input log itself; leave -o out to replace it".into(),
-                    });
-                }
                 Some(out) => compress_log(&log, out, LogCompression::Zstd)?,
                 None => compress_log_in_place(&log, LogCompression::Zstd)?,
             };
@@ -135,23 +129,20 @@ fn run_inner(args: Args) -> Result<ExitCode, LogError> {
                     log.display()
                 );
             }
-            println!(
+            writeln!(
+                std::io::stdout().lock(),
                 "{}: {} messages, {} metadata records; {:.1} MB -> {:.1} MB (zstd chunks)",
                 written.display(),
                 report.messages,
                 report.metadata,
                 report.bytes_in as f64 / 1e6,
                 report.bytes_out as f64 / 1e6
-            );
+            )
+            .map_err(|source| LogError::Io {
+                path: PathBuf::from("<stdout>"),
+                source,
+            })?;
             Ok(ExitCode::SUCCESS)
         }
-    }
-}
-
-/// True when `a` and `b` name the same existing file.
-fn same_file(a: &std::path::Path, b: &std::path::Path) -> bool {
-    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
-        (Ok(x), Ok(y)) => x == y,
-        _ => false,
     }
 }

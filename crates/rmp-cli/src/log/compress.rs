@@ -44,8 +44,8 @@ pub struct CompressReport {
 }
 
 /// Copies the log `input` to `output` with `compression` chunks (zstd level 1, 1 MiB chunks)
-/// and records the new compression in the `rmp.run` metadata. `output` must differ from
-/// `input`.
+/// and records the new compression in the `rmp.run` metadata. An `output` that is `input`
+/// itself (by any path) is refused before anything is written.
 pub fn compress_log(
     input: &Path,
     output: &Path,
@@ -59,6 +59,12 @@ pub fn compress_log(
         path: output.to_path_buf(),
         source,
     };
+    if same_file(input, output) {
+        return Err(LogError::Missing {
+            path: output.to_path_buf(),
+            what: "the output is the input log itself; compress in place instead (no -o)".into(),
+        });
+    }
     let mut source = File::open(input).map_err(io_in)?;
     let bytes_in = source.metadata().map_err(io_in)?.len();
     let sink = File::create(output).map_err(io_out)?;
@@ -257,4 +263,12 @@ pub fn compress_log_in_place(
         source,
     })?;
     Ok(report)
+}
+
+/// True when `a` and `b` name the same existing file (through links and relative paths).
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    }
 }
