@@ -119,6 +119,56 @@ fn run_to_a_closed_stdout_exits_normally() {
     }
 }
 
+/// The one-shot printing commands (`config print-default | head`, `bench … | head`, `log
+/// compress`) stop printing on a closed stdout instead of panicking.
+#[test]
+fn printing_commands_survive_a_closed_stdout() {
+    use std::process::Stdio;
+    let dir = scratch_dir("cli-pipe-others");
+    let log = dir.join("run.mcap");
+    let log_s = log.to_str().expect("utf-8");
+    let out = rmp(&["run", "--duration", "0.5", "--quiet", "--log", log_s]);
+    assert!(out.status.success());
+    let cases: [&[&str]; 4] = [
+        &["config", "print-default"],
+        &[
+            "bench",
+            "virtual",
+            "--duration",
+            "0.5",
+            "--repeats",
+            "1",
+            "--controller",
+            "oriolo-tracker",
+        ],
+        &[
+            "bench",
+            "virtual",
+            "--duration",
+            "0.5",
+            "--repeats",
+            "1",
+            "--controller",
+            "oriolo-tracker",
+            "--json",
+        ],
+        &["log", "compress", log_s],
+    ];
+    for args in cases {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_rmp"))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("run rmp");
+        drop(child.stdout.take());
+        let out = child.wait_with_output().expect("wait");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        assert!(out.status.success(), "{args:?}: {stderr}");
+    }
+}
+
 /// The compressions of a log's chunks, from its summary section.
 fn chunk_compressions(path: &std::path::Path) -> Vec<String> {
     let bytes = std::fs::read(path).expect("read log");

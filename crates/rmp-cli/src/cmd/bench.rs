@@ -13,7 +13,9 @@ use std::process::ExitCode;
 
 use serde::Serialize;
 
-use super::run::{Args as RunArgs, BusChoice, RunError, RunOptions, execute, prepare_config};
+use super::run::{
+    Args as RunArgs, BusChoice, RunError, RunOptions, execute, prepare_config, print_stdout,
+};
 use crate::log::LogCompressionSetting;
 use crate::supervisor::DriveMode;
 
@@ -419,12 +421,14 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
                 no_log,
                 log_compression,
             )?;
+            let mut text = String::new();
             if args.json {
-                println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
+                text = serde_json::to_string_pretty(&r).unwrap_or_default();
+                text.push('\n');
             } else {
                 for x in &r.runs {
-                    println!(
-                        "{:<18} {:<8} {:>6.1} s robot in {:.3} s wall (median of {}): {:>7.0}x real time (loop alone {:.0}x; target {:.0}x, ratio {:.2}); log {} records, {} dropped, {:.1} MB ({})",
+                    text.push_str(&format!(
+                        "{:<18} {:<8} {:>6.1} s robot in {:.3} s wall (median of {}): {:>7.0}x real time (loop alone {:.0}x; target {:.0}x, ratio {:.2}); log {} records, {} dropped, {:.1} MB ({})\n",
                         x.controller,
                         x.mode,
                         x.robot_time_s,
@@ -438,9 +442,9 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
                         x.log_dropped,
                         x.log_bytes as f64 / 1e6,
                         x.log_compression
-                    );
-                    println!(
-                        "{:<27} CPU per cycle: loop {:.2} µs, log writer {:.2} µs ({:.0} records/s of writer CPU); log open {:.1} ms, close {:.1} ms (file {:.1} ms)",
+                    ));
+                    text.push_str(&format!(
+                        "{:<27} CPU per cycle: loop {:.2} µs, log writer {:.2} µs ({:.0} records/s of writer CPU); log open {:.1} ms, close {:.1} ms (file {:.1} ms)\n",
                         "",
                         x.loop_cpu_us_per_cycle,
                         x.writer_cpu_us_per_cycle,
@@ -448,13 +452,14 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
                         x.log_open_ms,
                         x.log_close_ms,
                         x.log_finish_ms
-                    );
+                    ));
                 }
-                println!(
-                    "peak memory (VmHWM): {:.1} MB (target ≤ {:.0} MB)",
+                text.push_str(&format!(
+                    "peak memory (VmHWM): {:.1} MB (target ≤ {:.0} MB)\n",
                     r.peak_rss_mb, r.target_peak_rss_mb
-                );
+                ));
             }
+            print_stdout(&text);
         }
         Which::Realtime {
             controller,
@@ -474,11 +479,13 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
                 pitch,
                 log,
             )?;
-            if args.json {
-                println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
+            let text = if args.json {
+                let mut t = serde_json::to_string_pretty(&r).unwrap_or_default();
+                t.push('\n');
+                t
             } else {
-                println!(
-                    "{} ({}) {:.1} s real time, {} cycles: wake-up jitter median {:.0} µs, p99 {:.0} µs (target ≤ {:.0}), max {:.0} µs; overruns {} (skipped {}); status→command latency median {:.1} µs, p99 {:.1} µs (target ≤ {:.0}), max {:.1} µs; compute p99 {:.1} µs; log drops {}",
+                format!(
+                    "{} ({}) {:.1} s real time, {} cycles: wake-up jitter median {:.0} µs, p99 {:.0} µs (target ≤ {:.0}), max {:.0} µs; overruns {} (skipped {}); status→command latency median {:.1} µs, p99 {:.1} µs (target ≤ {:.0}), max {:.1} µs; compute p99 {:.1} µs; log drops {}\n",
                     r.controller,
                     r.mode,
                     r.duration_s,
@@ -495,8 +502,9 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
                     r.latency_max_us,
                     r.compute_p99_us,
                     r.log_dropped
-                );
-            }
+                )
+            };
+            print_stdout(&text);
         }
     }
     Ok(ExitCode::SUCCESS)

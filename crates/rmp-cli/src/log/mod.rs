@@ -4,8 +4,8 @@
 //! ```text
 //!  control loop ──try_send(LogRecord)──▶ rtrb byte ring ──▶ "rmp-log" thread ──▶ run.mcap
 //!  (record → its JSON into a buffer        (entries: header   (MCAP messages, a cycle's CAN
-//!   allocated up front; no alloc, no        + JSON)            frames joined, 1 MiB chunks,
-//!   syscall; full ring: drop + count)                          flush ≤ 0.5 s)
+//!   allocated up front; no alloc, no        + JSON; CAN        frames joined as JSON, 1 MiB
+//!   syscall; full ring: drop + count)       frames binary)     chunks, flush ≤ 0.5 s)
 //! ```
 //!
 //! Chunks are zstd level 1 when a real clock paces the run and uncompressed in virtual time
@@ -13,8 +13,9 @@
 //! writer ~9 µs a cycle, more than the whole loop, and cap the run near 880× real time on two
 //! cores. [`compress::compress_log`] (`rmp log compress`) makes the small copy afterwards.
 //!
-//! The JSON is encoded on the loop's side (~5 µs a cycle for ~3 kB) so that the writer thread,
-//! which frames and compresses, keeps up with a virtual-time loop on the other core; the
+//! The JSON is encoded on the loop's side (~4 µs a cycle for ~2.4 kB; the CAN frames' ~650 B
+//! by the writer) so that the writer thread, which frames and compresses, keeps up with a
+//! virtual-time loop on the other core; the
 //! status, pose and signal records are sent after the cycle's command is written, so none of
 //! it lies between a status set and its command.
 //!

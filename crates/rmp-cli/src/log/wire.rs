@@ -9,11 +9,13 @@
 //!
 //! An entry: kind (`u8`), entry length (`u32`, header included), log time `t_ns` (`u64`),
 //! `cycle` (`u64`), for `/control/*` the controller name (length byte, UTF-8), then the JSON.
-//! A CAN frame's JSON is the frame object alone; the writer joins the frames of one cycle and
-//! direction into one `/can/*` message.
+//! A CAN frame travels as its fields — id (`u16`), DLC (`u8`), 8 data bytes — and the writer
+//! writes its JSON while it joins the frames of one cycle and direction into one `/can/*`
+//! message: ten frames a cycle are the writer's cheapest work to take over from the loop, which
+//! bounds a virtual-time run (the writer, with uncompressed chunks, has CPU to spare).
 
 use super::json;
-use super::record::{EventRecord, LogRecord};
+use super::record::{CanFrameRecord, EventRecord, LogRecord};
 
 /// Bytes of an entry's header.
 pub(crate) const HEADER_BYTES: usize = 1 + 4 + 8 + 8;
@@ -91,7 +93,11 @@ pub(crate) fn encode(record: &LogRecord, buf: &mut Vec<u8>) -> bool {
     buf.extend_from_slice(&t_ns.to_le_bytes());
     buf.extend_from_slice(&cycle.to_le_bytes());
     match record {
-        LogRecord::CanRx(f) | LogRecord::CanTx(f) => json::can_frame(buf, f),
+        LogRecord::CanRx(f) | LogRecord::CanTx(f) => {
+            buf.extend_from_slice(&f.id.to_le_bytes());
+            buf.push(f.dlc);
+            buf.extend_from_slice(&f.data);
+        }
         LogRecord::Status(r) => json::status(buf, r),
         LogRecord::Pose(r) => json::pose(buf, r),
         LogRecord::Command(r) => json::command(buf, r),
@@ -124,8 +130,30 @@ pub(crate) struct Entry<'a> {
     pub cycle: u64,
     /// The controller of a `/control/*` entry (empty otherwise).
     pub controller: &'a str,
-    /// The message JSON (a frame object for CAN frames).
+    /// The message JSON; for a CAN frame its fields (see [`Entry::can_frame`]).
     pub json: &'a [u8],
+}
+
+/// Bytes of a CAN frame entry's body: id, DLC, data.
+const CAN_BODY_BYTES: usize = 2 + 1 + 8;
+
+impl Entry<'_> {
+    /// The frame of a `/can/*` entry (None for other kinds or a body of the wrong size).
+    pub(crate) fn can_frame(&self) -> Option<CanFrameRecord> {
+        if !matches!(self.kind, Kind::CanRx | Kind::CanTx) {
+            return None;
+        }
+        let b: &[u8; CAN_BODY_BYTES] = self.json.try_into().ok()?;
+        let mut data = [0u8; 8];
+        data.copy_from_slice(&b[3..]);
+        Some(CanFrameRecord {
+            cycle: self.cycle,
+            t_ns: self.t_ns,
+            id: u16::from_le_bytes([b[0], b[1]]),
+            dlc: b[2],
+            data,
+        })
+    }
 }
 
 /// What [`decode`] found at the start of a buffer.
@@ -230,12 +258,26 @@ mod tests {
         json::status(&mut want, &s);
         assert_eq!(json.as_bytes(), &want[..]);
 
-        let f = CanFrameRecord::new(3, 4, 0x401, 8, &[1, 2, 3, 4, 5, 6, 7, 255]);
-        let (bytes, kind, ..) = entry_of(LogRecord::CanTx(f));
+        // A CAN frame travels as its fields and comes back whole, a short or over-long DLC
+        // included.
+        for f in [
+            CanFrameRecord::new(3, 4, 0x401, 8, &[1, 2, 3, 4, 5, 6, 7, 255]),
+            CanFrameRecord::new(9, 99, 0x7ff, 3, &[0xaa, 0xbb, 0xcc]),
+            CanFrameRecord::new(1, 2, 0x680, 15, &[9; 8]),
+            CanFrameRecord::new(0, 0, 0, 0, &[]),
+        ] {
+            for r in [LogRecord::CanTx(f), LogRecord::CanRx(f)] {
+                let mut buf = Vec::with_capacity(MAX_WIRE_BYTES);
+                assert!(encode(&r, &mut buf));
+                assert_eq!(buf.len(), HEADER_BYTES + CAN_BODY_BYTES);
+                let Decoded::Entry(e, _) = decode(&buf) else {
+                    panic!("{r:?}");
+                };
+                assert_eq!(e.can_frame(), Some(f));
+            }
+        }
+        let (_, kind, ..) = entry_of(LogRecord::CanTx(CanFrameRecord::new(3, 4, 1, 0, &[])));
         assert_eq!(kind, Kind::CanTx);
-        assert!(
-            bytes.ends_with(b"{\"t_ns\":4,\"id\":1025,\"dlc\":8,\"data\":[1,2,3,4,5,6,7,255]}")
-        );
 
         let sig = SignalsRecord {
             cycle: 5,

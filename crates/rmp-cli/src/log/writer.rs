@@ -578,6 +578,10 @@ impl Encoder {
             {
                 self.flush_frames()?;
             }
+            // Cannot fail (the sender encodes every frame whole): skip a bad one.
+            let Some(frame) = e.can_frame() else {
+                return Ok(());
+            };
             let b = &mut self.batch;
             if b.frames == 0 {
                 b.tx = tx;
@@ -587,7 +591,7 @@ impl Encoder {
             } else {
                 b.json.push(b',');
             }
-            b.json.extend_from_slice(e.json);
+            json::can_frame(&mut b.json, &frame);
             b.frames += 1;
             self.stats.written += 1;
             return Ok(());
