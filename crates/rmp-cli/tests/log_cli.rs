@@ -14,6 +14,17 @@ fn rmp(args: &[&str]) -> std::process::Output {
         .expect("run rmp")
 }
 
+/// Runs `rmp` and fails the test, with its stderr, unless it exits 0.
+fn rmp_ok(args: &[&str]) -> std::process::Output {
+    let out = rmp(args);
+    assert!(
+        out.status.success(),
+        "rmp {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 #[test]
 fn summary_export_and_plot_from_the_command_line() {
     let dir = scratch_dir("cli");
@@ -25,12 +36,7 @@ fn summary_export_and_plot_from_the_command_line() {
     handle.finish().expect("finish");
     let log_s = log.to_str().expect("utf-8");
 
-    let out = rmp(&["log", "summary", log_s, "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = rmp_ok(&["log", "summary", log_s, "--json"]);
     let s: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert_eq!(s["cycles"], 500);
     assert_eq!(s["finished"], true);
@@ -44,7 +50,7 @@ fn summary_export_and_plot_from_the_command_line() {
     assert!(text.contains("jitter"), "{text}");
 
     let csv = dir.join("run.csv");
-    let out = rmp(&[
+    rmp_ok(&[
         "log",
         "export",
         log_s,
@@ -52,11 +58,6 @@ fn summary_export_and_plot_from_the_command_line() {
         "-o",
         csv.to_str().expect("utf-8"),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let text = std::fs::read_to_string(&csv).expect("csv");
     assert_eq!(text.lines().count(), 501);
     assert!(text.starts_with("cycle,t_s,x_m,y_m,theta_rad,pitch_rad"));
@@ -65,12 +66,7 @@ fn summary_export_and_plot_from_the_command_line() {
     assert!(!rmp(&["log", "export", log_s]).status.success());
 
     let png = dir.join("run.png");
-    let out = rmp(&["plot", log_s, "-o", png.to_str().expect("utf-8")]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    rmp_ok(&["plot", log_s, "-o", png.to_str().expect("utf-8")]);
     assert!(file_len(&png) > 10_000);
 
     // A file that is not a log is a clear error naming it, not a panic.
@@ -86,11 +82,24 @@ fn summary_export_and_plot_from_the_command_line() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// Runs `rmp` with the read end of its stdout closed at once: every write to stdout fails
+/// with EPIPE.
+fn rmp_with_closed_stdout(args: &[&str]) -> std::process::Output {
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rmp"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run rmp");
+    drop(child.stdout.take());
+    child.wait_with_output().expect("wait")
+}
+
 /// `rmp run --json | head`: a reader that closed its end before the summary is printed makes
 /// `rmp` stop printing, not panic; the exit status is still the run's.
 #[test]
 fn run_to_a_closed_stdout_exits_normally() {
-    use std::process::Stdio;
     let dir = scratch_dir("cli-pipe");
     let log = dir.join("run.mcap");
     for json in [true, false] {
@@ -104,15 +113,7 @@ fn run_to_a_closed_stdout_exits_normally() {
         if json {
             args.push("--json");
         }
-        let mut child = Command::new(env!("CARGO_BIN_EXE_rmp"))
-            .args(&args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("run rmp");
-        // Close the read end at once: every write to stdout fails with EPIPE.
-        drop(child.stdout.take());
-        let out = child.wait_with_output().expect("wait");
+        let out = rmp_with_closed_stdout(&args);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!stderr.contains("panicked"), "json={json}: {stderr}");
         assert!(out.status.success(), "json={json}: {stderr}");
@@ -123,46 +124,29 @@ fn run_to_a_closed_stdout_exits_normally() {
 /// compress`) stop printing on a closed stdout instead of panicking.
 #[test]
 fn printing_commands_survive_a_closed_stdout() {
-    use std::process::Stdio;
     let dir = scratch_dir("cli-pipe-others");
     let log = dir.join("run.mcap");
     let log_s = log.to_str().expect("utf-8");
-    let out = rmp(&["run", "--duration", "0.5", "--quiet", "--log", log_s]);
-    assert!(out.status.success());
+    rmp_ok(&["run", "--duration", "0.5", "--quiet", "--log", log_s]);
+    let bench = [
+        "bench",
+        "virtual",
+        "--duration",
+        "0.5",
+        "--repeats",
+        "1",
+        "--controller",
+        "oriolo-tracker",
+    ];
+    let bench_json = [&bench[..], &["--json"]].concat();
     let cases: [&[&str]; 4] = [
         &["config", "print-default"],
-        &[
-            "bench",
-            "virtual",
-            "--duration",
-            "0.5",
-            "--repeats",
-            "1",
-            "--controller",
-            "oriolo-tracker",
-        ],
-        &[
-            "bench",
-            "virtual",
-            "--duration",
-            "0.5",
-            "--repeats",
-            "1",
-            "--controller",
-            "oriolo-tracker",
-            "--json",
-        ],
+        &bench,
+        &bench_json,
         &["log", "compress", log_s],
     ];
     for args in cases {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_rmp"))
-            .args(args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("run rmp");
-        drop(child.stdout.take());
-        let out = child.wait_with_output().expect("wait");
+        let out = rmp_with_closed_stdout(args);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
         assert!(out.status.success(), "{args:?}: {stderr}");
@@ -258,24 +242,14 @@ fn log_compress_keeps_every_message_and_replays() {
     let dir = scratch_dir("cli-compress");
     let log = dir.join("run.mcap");
     let log_s = log.to_str().expect("utf-8");
-    let out = rmp(&["run", "--duration", "3", "--quiet", "--log", log_s]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    rmp_ok(&["run", "--duration", "3", "--quiet", "--log", log_s]);
     assert!(chunk_compressions(&log).iter().all(|c| c.is_empty()));
     let original = messages(&log);
     assert!(original.len() > 2000, "{}", original.len());
 
     let copy = dir.join("copy.mcap");
     let copy_s = copy.to_str().expect("utf-8");
-    let out = rmp(&["log", "compress", log_s, "-o", copy_s]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    rmp_ok(&["log", "compress", log_s, "-o", copy_s]);
     assert!(chunk_compressions(&copy).iter().all(|c| c == "zstd"));
     assert_eq!(messages(&copy), original);
     assert!(
@@ -312,30 +286,20 @@ fn log_compress_keeps_every_message_and_replays() {
     assert!(err.contains("not finished cleanly"), "{err}");
     assert_eq!(file_len(&cut), (bytes.len() * 2 / 3) as u64);
     let cut_copy = dir.join("cut-copy.mcap");
-    let out = rmp(&[
+    let out = rmp_ok(&[
         "log",
         "compress",
         cut_s,
         "-o",
         cut_copy.to_str().expect("utf-8"),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     assert!(String::from_utf8_lossy(&out.stderr).contains("cut short"));
     let salvaged = messages(&cut_copy);
     assert!(!salvaged.is_empty() && salvaged.len() < original.len());
     assert_eq!(salvaged[..], original[..salvaged.len()]);
 
     // In place.
-    let out = rmp(&["log", "compress", log_s]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    rmp_ok(&["log", "compress", log_s]);
     assert!(chunk_compressions(&log).iter().all(|c| c == "zstd"));
     assert_eq!(messages(&log), original);
     assert!(!dir.join("run.mcap.compress-tmp").exists());
