@@ -352,8 +352,11 @@ pub enum StartupError {
     /// The bus failed during start-up.
     #[error("bus fault during start-up: {0:?}")]
     Bus(BusFault),
-    /// Stopped by a signal before arming.
-    #[error("interrupted before the robot was armed")]
+    /// Stopped before arming: by a signal, or because the run's duration ended during the
+    /// start-up handshake (e.g. `--duration` shorter than the ~0.1 s it takes).
+    #[error(
+        "stopped before the robot was armed (a signal, or the run's duration ended during start-up)"
+    )]
     Interrupted,
 }
 

@@ -9,7 +9,15 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use log_common::*;
-use rmp_cli::log::{LogEntry, LogError, LogOptions, LogReader, LogWriter, read_log};
+use rmp_cli::log::{
+    LogCompression, LogEntry, LogError, LogOptions, LogReader, LogWriter, read_log,
+};
+
+/// Both chunk kinds a run writes: zstd (real time) and uncompressed (virtual time).
+const COMPRESSIONS: [LogCompression; 2] = [LogCompression::Zstd, LogCompression::None];
+
+/// The child writer's chunk compression (`none` or anything else for zstd).
+const CHILD_COMPRESSION_ENV: &str = "RMP_LOG_RECOVERY_CHILD_COMPRESSION";
 
 fn count_messages(bytes: &[u8]) -> Result<(usize, bool, Option<String>), LogError> {
     let mut reader = LogReader::new("cut.mcap", Cursor::new(bytes));
@@ -28,11 +36,18 @@ fn count_messages(bytes: &[u8]) -> Result<(usize, bool, Option<String>), LogErro
 
 #[test]
 fn truncated_at_any_length_reads_a_prefix() {
-    let dir = scratch_dir("truncate");
+    for compression in COMPRESSIONS {
+        truncated_at_any_length_reads_a_prefix_with(compression);
+    }
+}
+
+fn truncated_at_any_length_reads_a_prefix_with(compression: LogCompression) {
+    let dir = scratch_dir(&format!("truncate-{}", compression.as_str()));
     let path = dir.join("run.mcap");
     // Small chunks: many chunk boundaries to cut at.
     let opts = LogOptions::new()
         .with_chunk_size(4096)
+        .with_compression(compression)
         .with_sync_on_flush(false);
     let (mut tx, handle) = LogWriter::create(&path, opts).expect("create");
     send_run(&mut tx, 20);
@@ -52,14 +67,22 @@ fn truncated_at_any_length_reads_a_prefix() {
     for len in cut_points {
         match count_messages(&bytes[..len]) {
             Ok((n, finished, reason)) => {
-                assert!(n >= previous, "cut at {len}: {n} < {previous}");
+                assert!(
+                    n >= previous,
+                    "{compression:?}: cut at {len}: {n} < {previous}"
+                );
                 assert!(n <= full);
-                assert!(finished || reason.is_some(), "cut at {len}: no stop reason");
+                assert!(
+                    finished || reason.is_some(),
+                    "{compression:?}: cut at {len}: no stop reason"
+                );
                 previous = n;
             }
             // Only a cut inside the 8-byte magic or the header is "not an MCAP file".
-            Err(LogError::NotMcap { .. }) => assert!(len < 64, "cut at {len} rejected"),
-            Err(e) => panic!("cut at {len}: {e}"),
+            Err(LogError::NotMcap { .. }) => {
+                assert!(len < 64, "{compression:?}: cut at {len} rejected")
+            }
+            Err(e) => panic!("{compression:?}: cut at {len}: {e}"),
         }
     }
     // Everything but the summary section is in the data section: a cut right after the data
@@ -119,7 +142,12 @@ fn kill_child_writer() {
     let Some(path) = std::env::var_os(CHILD_ENV) else {
         return;
     };
-    let (mut tx, _handle) = LogWriter::create(&path, LogOptions::new()).expect("create");
+    let compression = match std::env::var(CHILD_COMPRESSION_ENV).as_deref() {
+        Ok("none") => LogCompression::None,
+        _ => LogCompression::Zstd,
+    };
+    let opts = LogOptions::new().with_compression(compression);
+    let (mut tx, _handle) = LogWriter::create(&path, opts).expect("create");
     let start = Instant::now();
     for cycle in 0u64.. {
         for r in cycle_records(cycle) {
@@ -137,7 +165,13 @@ fn kill_child_writer() {
 
 #[test]
 fn kill_minus_nine_loses_at_most_the_last_second() {
-    let dir = scratch_dir("kill9");
+    for compression in COMPRESSIONS {
+        kill_minus_nine_loses_at_most_the_last_second_with(compression);
+    }
+}
+
+fn kill_minus_nine_loses_at_most_the_last_second_with(compression: LogCompression) {
+    let dir = scratch_dir(&format!("kill9-{}", compression.as_str()));
     let path = dir.join("killed.mcap");
     let exe = std::env::current_exe().expect("test binary");
     let mut child = Command::new(exe)
@@ -149,6 +183,7 @@ fn kill_minus_nine_loses_at_most_the_last_second() {
             "1",
         ])
         .env(CHILD_ENV, &path)
+        .env(CHILD_COMPRESSION_ENV, compression.as_str())
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -182,7 +217,7 @@ fn kill_minus_nine_loses_at_most_the_last_second() {
     // At most one second of wall time lost (the writer flushes every 0.5 s).
     assert!(
         recovered + CHILD_CYCLES_PER_S >= sent_before_kill,
-        "recovered {recovered} cycles of {sent_before_kill} sent"
+        "{compression:?}: recovered {recovered} cycles of {sent_before_kill} sent"
     );
     assert!(data.run.is_some());
     // Recovered cycles are a gap-free prefix.
