@@ -298,9 +298,106 @@ fn log_compress_keeps_every_message_and_replays() {
     assert!(!salvaged.is_empty() && salvaged.len() < original.len());
     assert_eq!(salvaged[..], original[..salvaged.len()]);
 
-    // In place.
+    // The salvaged copy says where it came from and that the source was cut short.
+    let meta = metadata_records(&cut_copy);
+    let provenance = meta
+        .iter()
+        .find(|(name, _)| name == "rmp.compress")
+        .map(|(_, m)| m.clone())
+        .expect("rmp.compress metadata");
+    assert_eq!(provenance["source_finished"], "false");
+    assert!(provenance.contains_key("source_stop_reason"));
+
+    // In place, keeping the file's permissions.
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&log, std::fs::Permissions::from_mode(0o640)).expect("chmod");
     rmp_ok(&["log", "compress", log_s]);
     assert!(chunk_compressions(&log).iter().all(|c| c == "zstd"));
     assert_eq!(messages(&log), original);
-    assert!(!dir.join("run.mcap.compress-tmp").exists());
+    let mode = std::fs::metadata(&log).expect("stat").permissions().mode() & 0o777;
+    assert_eq!(mode, 0o640);
+    assert_no_temp_files(&dir);
+}
+
+/// Every metadata record of a finished log (name, entries), from its summary's indexes.
+fn metadata_records(
+    path: &std::path::Path,
+) -> Vec<(String, std::collections::BTreeMap<String, String>)> {
+    let bytes = std::fs::read(path).expect("read log");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("summary")
+        .expect("a finished log has a summary");
+    summary
+        .metadata_indexes
+        .iter()
+        .map(|i| {
+            let m = mcap::read::metadata(&bytes, i).expect("metadata record");
+            (m.name, m.metadata)
+        })
+        .collect()
+}
+
+/// No copy in progress was left behind in `dir`.
+fn assert_no_temp_files(dir: &std::path::Path) {
+    for e in std::fs::read_dir(dir).expect("read dir") {
+        let name = e.expect("entry").file_name();
+        let name = name.to_string_lossy();
+        assert!(!name.contains(".compress-"), "temporary file left: {name}");
+    }
+}
+
+/// `rmp log compress` never loses the input or leaves a partial output: a file that is not a
+/// log fails with no output, a symlinked log is compressed where it lives (the link stays), and
+/// a hard-linked log is refused in place and as its own `-o`.
+#[test]
+fn log_compress_protects_its_input() {
+    let dir = scratch_dir("cli-compress-protect");
+    let junk = dir.join("junk.mcap");
+    std::fs::write(&junk, b"not an mcap file at all").expect("junk");
+    let out_path = dir.join("out.mcap");
+    let out = rmp(&[
+        "log",
+        "compress",
+        junk.to_str().expect("utf-8"),
+        "-o",
+        out_path.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(!out_path.exists());
+    assert_no_temp_files(&dir);
+
+    let real = dir.join("real.mcap");
+    let real_s = real.to_str().expect("utf-8");
+    rmp_ok(&["run", "--duration", "1", "--quiet", "--log", real_s]);
+    let original = messages(&real);
+    let link = dir.join("link.mcap");
+    std::os::unix::fs::symlink(&real, &link).expect("symlink");
+    rmp_ok(&["log", "compress", link.to_str().expect("utf-8")]);
+    assert!(
+        std::fs::symlink_metadata(&link)
+            .expect("lstat")
+            .file_type()
+            .is_symlink()
+    );
+    assert!(chunk_compressions(&real).iter().all(|c| c == "zstd"));
+    assert_eq!(messages(&real), original);
+
+    let hard = dir.join("hard.mcap");
+    std::fs::hard_link(&real, &hard).expect("hard link");
+    let before = std::fs::read(&real).expect("read");
+    for args in [
+        vec!["log", "compress", real_s],
+        vec![
+            "log",
+            "compress",
+            real_s,
+            "-o",
+            hard.to_str().expect("utf-8"),
+        ],
+    ] {
+        let out = rmp(&args);
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        assert_eq!(std::fs::read(&real).expect("read"), before, "{args:?}");
+    }
+    assert_no_temp_files(&dir);
 }

@@ -13,9 +13,8 @@ use std::process::ExitCode;
 
 use serde::Serialize;
 
-use super::run::{
-    Args as RunArgs, BusChoice, RunError, RunOptions, execute, prepare_config, print_stdout,
-};
+use super::print_stdout;
+use super::run::{Args as RunArgs, BusChoice, RunError, RunOptions, execute, prepare_config};
 use crate::log::LogCompressionSetting;
 use crate::supervisor::DriveMode;
 

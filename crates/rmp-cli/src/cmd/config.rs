@@ -30,12 +30,12 @@ pub enum Action {
 pub fn run(args: Args) -> Result<ExitCode, LoadError> {
     match args.action {
         Action::PrintDefault => {
-            super::run::print_stdout(&comments::print_default());
+            super::print_stdout(&comments::print_default());
             Ok(ExitCode::SUCCESS)
         }
         Action::Check { file } => {
             Config::load(&file)?;
-            super::run::print_stdout(&format!("{}: ok\n", file.display()));
+            super::print_stdout(&format!("{}: ok\n", file.display()));
             Ok(ExitCode::SUCCESS)
         }
     }

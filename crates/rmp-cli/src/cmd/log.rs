@@ -129,12 +129,20 @@ fn run_inner(args: Args) -> Result<ExitCode, LogError> {
                     log.display()
                 );
             }
+            if report.skipped_records > 0 {
+                eprintln!(
+                    "rmp: warning: {}: {} private or unknown records not copied",
+                    log.display(),
+                    report.skipped_records
+                );
+            }
             writeln!(
                 std::io::stdout().lock(),
-                "{}: {} messages, {} metadata records; {:.1} MB -> {:.1} MB (zstd chunks)",
+                "{}: {} messages, {} metadata records, {} attachments; {:.1} MB -> {:.1} MB (zstd chunks)",
                 written.display(),
                 report.messages,
                 report.metadata,
+                report.attachments,
                 report.bytes_in as f64 / 1e6,
                 report.bytes_out as f64 / 1e6
             )

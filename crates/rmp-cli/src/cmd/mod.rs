@@ -16,6 +16,15 @@ pub mod sim;
 use rmp_can::{Platform, PlatformBase, PlatformConfig};
 use std::path::PathBuf;
 
+/// Writes `text` to stdout and flushes it. A reader that went away (`rmp run --json | head`:
+/// EPIPE) or any other write error ends the printing quietly instead of panicking like
+/// `print!`: the run and its log are done by then, and the exit status stays the run's.
+pub(crate) fn print_stdout(text: &str) {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    let _ = out.write_all(text.as_bytes()).and_then(|()| out.flush());
+}
+
 /// Why a `--platform` argument could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum PlatformArgError {

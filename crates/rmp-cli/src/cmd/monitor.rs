@@ -125,7 +125,7 @@ pub fn run(args: Args) -> Result<ExitCode, MonitorError> {
             }
         }
     }
-    super::run::print_stdout(&format!("{}\n", view.render(start.elapsed().as_secs_f64())));
+    super::print_stdout(&format!("{}\n", view.render(start.elapsed().as_secs_f64())));
     Ok(ExitCode::SUCCESS)
 }
 

@@ -150,11 +150,11 @@ pub fn run(args: Args) -> Result<ExitCode, ReplayError> {
     let report = replay(&data, args.max_listed)?;
     if args.json {
         match serde_json::to_string_pretty(&report) {
-            Ok(s) => super::run::print_stdout(&format!("{s}\n")),
+            Ok(s) => super::print_stdout(&format!("{s}\n")),
             Err(e) => eprintln!("rmp: error: report: {e}"),
         }
     } else {
-        super::run::print_stdout(&report.to_string());
+        super::print_stdout(&report.to_string());
     }
     Ok(if report.identical {
         ExitCode::SUCCESS

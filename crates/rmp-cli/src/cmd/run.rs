@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
+use super::print_stdout;
 use crate::bus::Bus;
 use crate::bus::sim::SimBus;
 use crate::bus::socketcan::{OpenError, SocketCanBus};
@@ -790,13 +791,4 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
             ExitCode::from(2)
         }
     })
-}
-
-/// Writes `text` to stdout and flushes it. A reader that went away (`rmp run --json | head`:
-/// EPIPE) or any other write error ends the printing quietly instead of panicking like
-/// `print!`: the run and its log are done by then, and the exit status stays the run's.
-pub(crate) fn print_stdout(text: &str) {
-    use std::io::Write as _;
-    let mut out = std::io::stdout().lock();
-    let _ = out.write_all(text.as_bytes()).and_then(|()| out.flush());
 }

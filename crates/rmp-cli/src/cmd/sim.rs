@@ -225,7 +225,7 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
     }
     if !args.quiet {
         let st = sim.stats();
-        super::run::print_stdout(&format!(
+        super::print_stdout(&format!(
             "rmp sim: {:.2} s, {} status sets, {} frames sent ({} dropped: queue full), {} received, {} commands applied, {} error frames sent\n",
             monotonic_now_ns().saturating_sub(start) as f64 * 1e-9,
             st.status_sets_sent,

@@ -40,7 +40,7 @@ const DOCS: &[(&str, &str)] = &[
     ),
     (
         "run.log_compression",
-        "Chunk compression of the log: \"auto\" = zstd when a real clock paces the run (robot, --bus, --realtime), none in virtual time (there zstd costs more CPU than the whole loop; logs are ~6x larger, ~20 MB a minute: `rmp log compress` shrinks them); or \"zstd\", \"lz4\", \"none\".",
+        "Chunk compression of the log: \"auto\" = zstd when a real clock paces the run (robot, --bus, --realtime), none in virtual time (there zstd would make the log writer, not the loop, bound the run: ~880x instead of ~1340x real time; logs are ~6x larger, ~20 MB a minute: `rmp log compress` shrinks them); or \"zstd\", \"lz4\", \"none\".",
     ),
     // ---- executor
     (

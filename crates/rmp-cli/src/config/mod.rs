@@ -43,7 +43,7 @@ pub struct RunSettings {
     /// Directory of `runs/<timestamp>.mcap` logs.
     pub log_dir: PathBuf,
     /// Chunk compression of the log: `auto` (zstd when paced by a real clock, none in virtual
-    /// time, where zstd would cost more CPU than the loop), `zstd`, `lz4` or `none`.
+    /// time, where zstd would make the log writer bound the run), `zstd`, `lz4` or `none`.
     pub log_compression: crate::log::LogCompressionSetting,
 }
 

@@ -1,38 +1,45 @@
 //! `rmp log compress`: a copy of a log with compressed chunks.
 //!
 //! Virtual-time runs write uncompressed chunks by default (`run.log_compression = "auto"`:
-//! compression would cost the run more CPU than the loop itself). This copies every record
-//! that matters — schemas, channels, messages (same sequence numbers and times, same bytes),
-//! metadata and attachments — into a new file with zstd chunks, streaming: memory stays small
-//! whatever the log's size. A log cut short (`kill -9`) is copied up to where it stops being
-//! readable, and the report says so.
+//! compression would cost the run more CPU than the loop itself). This copies the log's data
+//! section record by record into a new file with zstd chunks, streaming (memory stays small
+//! whatever the log's size): every schema and channel with its id, every message with its
+//! sequence, times and bytes, every metadata record and attachment, and the header's profile.
+//! The copy is written to a temporary file next to its destination and renamed over it only
+//! when complete, so a failure never leaves a partial file that looks whole. A log cut short
+//! (`kill -9`) is copied up to where it stops being readable, and the copy says so.
 
-use std::collections::HashMap;
-use std::fs::File;
+use std::collections::{BTreeMap, HashSet};
+use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Read};
+use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 
-use mcap::records::{MessageHeader, Record};
+use mcap::records::{Metadata, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use super::error::LogError;
+use super::meta::{RMP_VERSION, RUN_METADATA_NAME};
+use super::reader::RECORD_LENGTH_LIMIT;
 use super::writer::LogCompression;
 
 /// The key of `rmp.run` naming the chunk compression (`RunMetadata::extra["log_compression"]`).
 const LOG_COMPRESSION_KEY: &str = "extra.log_compression";
 
-/// Largest record accepted (as the reader's limit).
-const RECORD_LENGTH_LIMIT: usize = 1 << 30;
+/// Name of the metadata record a copy adds: where it came from and whether that was whole.
+pub const COMPRESS_METADATA_NAME: &str = "rmp.compress";
 
 /// What a copy wrote.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct CompressReport {
     /// Messages copied.
     pub messages: u64,
-    /// Metadata records copied.
+    /// Metadata records copied (the added `rmp.compress` not counted).
     pub metadata: u64,
     /// Attachments copied.
     pub attachments: u64,
+    /// Records of the data section not copied: private and unknown opcodes (rmp writes none).
+    pub skipped_records: u64,
     /// Size of the input, bytes.
     pub bytes_in: u64,
     /// Size of the output, bytes.
@@ -43,64 +50,165 @@ pub struct CompressReport {
     pub stop_reason: Option<String>,
 }
 
-/// Copies the log `input` to `output` with `compression` chunks (zstd level 1, 1 MiB chunks)
-/// and records the new compression in the `rmp.run` metadata. An `output` that is `input`
-/// itself (by any path) is refused before anything is written.
+/// Copies the log `input` to `output` with `compression` chunks (zstd level 1, 1 MiB chunks),
+/// recording the new compression in `rmp.run` and the copy's origin in an `rmp.compress`
+/// metadata record. `output` is replaced only once the copy is complete. An `output` that is
+/// `input` itself (by any path or hard link) is refused before anything is written.
 pub fn compress_log(
     input: &Path,
     output: &Path,
+    compression: LogCompression,
+) -> Result<CompressReport, LogError> {
+    if same_file(input, output) {
+        return Err(LogError::Refused {
+            path: output.to_path_buf(),
+            why: "the output is the input log itself; compress in place instead (no -o)".into(),
+        });
+    }
+    let (tmp, file) = create_temp_next_to(output)?;
+    let result = copy_log(input, file, &tmp, compression).and_then(|report| {
+        std::fs::rename(&tmp, output).map_err(|source| LogError::Io {
+            path: output.to_path_buf(),
+            source,
+        })?;
+        sync_parent(output);
+        Ok(report)
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Compresses `log` in place: a complete copy next to it, synced, with the original's
+/// permissions, renamed over it. A symlink is followed (the file it names is replaced). Refused
+/// for a log that was not finished cleanly (its unreadable tail would be gone) and for a file
+/// with other hard links (they would keep the old bytes); copy those with [`compress_log`].
+pub fn compress_log_in_place(
+    log: &Path,
+    compression: LogCompression,
+) -> Result<CompressReport, LogError> {
+    let io = |source| LogError::Io {
+        path: log.to_path_buf(),
+        source,
+    };
+    let real = std::fs::canonicalize(log).map_err(io)?;
+    let meta = std::fs::metadata(&real).map_err(io)?;
+    if meta.nlink() > 1 {
+        return Err(LogError::Refused {
+            path: log.to_path_buf(),
+            why: format!(
+                "the file has {} hard links, which would keep the uncompressed bytes; compress it to another file with -o",
+                meta.nlink()
+            ),
+        });
+    }
+    let (tmp, file) = create_temp_next_to(&real)?;
+    let result = (|| {
+        let report = copy_log(&real, file, &tmp, compression)?;
+        if !report.input_finished {
+            return Err(LogError::Refused {
+                path: log.to_path_buf(),
+                why: format!(
+                    "log not finished cleanly ({}); not replaced: compress it to another file with -o",
+                    report
+                        .stop_reason
+                        .as_deref()
+                        .unwrap_or("no data-end record")
+                ),
+            });
+        }
+        std::fs::set_permissions(&tmp, meta.permissions()).map_err(|source| LogError::Io {
+            path: tmp.clone(),
+            source,
+        })?;
+        std::fs::rename(&tmp, &real).map_err(io)?;
+        sync_parent(&real);
+        Ok(report)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// A new file next to `path` for a copy in progress (`.<name>.compress-<pid>-<n>`), created
+/// exclusively: never an existing file or a symlink planted at that name.
+fn create_temp_next_to(path: &Path) -> Result<(PathBuf, File), LogError> {
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    let mut last = None;
+    for n in 0..100u32 {
+        let tmp = path.with_file_name(format!(".{name}.compress-{}-{n}", std::process::id()));
+        match OpenOptions::new().write(true).create_new(true).open(&tmp) {
+            Ok(f) => return Ok((tmp, f)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some((tmp, e)),
+            Err(source) => return Err(LogError::Io { path: tmp, source }),
+        }
+    }
+    let (path, source) = last.unwrap_or_else(|| {
+        (
+            path.to_path_buf(),
+            std::io::Error::other("no free temporary name"),
+        )
+    });
+    Err(LogError::Io { path, source })
+}
+
+/// Makes a rename in `path`'s directory durable (best effort: not every file system can sync
+/// a directory).
+fn sync_parent(path: &Path) {
+    if let Some(dir) = path.parent() {
+        let dir = if dir.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            dir
+        };
+        if let Ok(d) = File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+}
+
+/// True when `a` and `b` are the same existing file (same device and inode: through symlinks,
+/// relative paths and hard links).
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
+        _ => false,
+    }
+}
+
+/// Streams the records of `input` into `out` (a new, empty file at `out_path`) and finishes
+/// and syncs it.
+fn copy_log(
+    input: &Path,
+    out: File,
+    out_path: &Path,
     compression: LogCompression,
 ) -> Result<CompressReport, LogError> {
     let io_in = |source| LogError::Io {
         path: input.to_path_buf(),
         source,
     };
-    let io_out = |source| LogError::Io {
-        path: output.to_path_buf(),
-        source,
-    };
-    if same_file(input, output) {
-        return Err(LogError::Missing {
-            path: output.to_path_buf(),
-            what: "the output is the input log itself; compress in place instead (no -o)".into(),
-        });
-    }
-    let mut source = File::open(input).map_err(io_in)?;
-    let bytes_in = source.metadata().map_err(io_in)?.len();
-    let sink = File::create(output).map_err(io_out)?;
     let mcap_out = |source| LogError::Mcap {
-        path: output.to_path_buf(),
+        path: out_path.to_path_buf(),
         source,
     };
-    let mut writer = mcap::WriteOptions::new()
-        .compression(match compression {
-            LogCompression::None => None,
-            LogCompression::Lz4 => Some(mcap::Compression::Lz4),
-            LogCompression::Zstd => Some(mcap::Compression::Zstd),
-        })
-        .chunk_size(Some(1024 * 1024))
-        .compression_threads(0)
-        // Level 1, as the run logs: on this JSON it is also the smallest of levels 1, 3, 6
-        // and 9 (3.2 MB against 3.5, 3.3 and 3.3 MB for a default 60 s run) and the fastest.
-        .compression_level(1)
-        .library(format!("rmp {} (log compress)", super::meta::RMP_VERSION))
-        .create(BufWriter::new(sink))
-        .map_err(mcap_out)?;
-
+    let mut source = File::open(input).map_err(io_in)?;
+    let mut report = CompressReport {
+        bytes_in: source.metadata().map_err(io_in)?.len(),
+        ..CompressReport::default()
+    };
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_skip_end_magic(true)
             .with_prevalidate_chunk_crcs(true)
             .with_record_length_limit(RECORD_LENGTH_LIMIT),
     );
-    let mut report = CompressReport {
-        bytes_in,
-        ..CompressReport::default()
-    };
-    // Input schema/channel ids → output ids.
-    let mut schemas: HashMap<u16, u16> = HashMap::new();
-    let mut channels: HashMap<u16, u16> = HashMap::new();
-    let mut header_seen = false;
+    // Created at the input's header record, with its profile.
+    let mut writer: Option<mcap::Writer<BufWriter<File>>> = None;
+    let mut out = Some(out);
+    let mut channels: HashSet<u16> = HashSet::new();
     loop {
         let event = match reader.next_event() {
             None => break,
@@ -137,58 +245,77 @@ pub fn compress_log(
                 break;
             }
         };
-        match record {
-            Record::Header(_) => header_seen = true,
-            Record::Schema { header, data } => {
-                let id = writer
-                    .add_schema(&header.name, &header.encoding, &data)
+        if let Record::Header(h) = &record {
+            if writer.is_none()
+                && let Some(file) = out.take()
+            {
+                let w = mcap::WriteOptions::new()
+                    .profile(h.profile.clone())
+                    .compression(match compression {
+                        LogCompression::None => None,
+                        LogCompression::Lz4 => Some(mcap::Compression::Lz4),
+                        LogCompression::Zstd => Some(mcap::Compression::Zstd),
+                    })
+                    .chunk_size(Some(1024 * 1024))
+                    .compression_threads(0)
+                    // Level 1, as the run logs: on this JSON it is also the smallest of levels
+                    // 1, 3, 6 and 9 (3.2 MB against 3.5, 3.3 and 3.3 MB for a default 60 s
+                    // run) and the fastest.
+                    .compression_level(1)
+                    .library(format!("rmp {RMP_VERSION} (log compress)"))
+                    .create(BufWriter::new(file))
                     .map_err(mcap_out)?;
-                schemas.insert(header.id, id);
+                writer = Some(w);
+            }
+            continue;
+        }
+        let Some(w) = writer.as_mut() else {
+            return Err(LogError::NotMcap {
+                path: input.to_path_buf(),
+                reason: format!("record (opcode {opcode:#04x}) before the header"),
+            });
+        };
+        match record {
+            Record::Schema { header, data } => {
+                if let Err(e) =
+                    w.add_schema_with_id(header.id, &header.name, &header.encoding, &data)
+                {
+                    report.stop_reason =
+                        Some(format!("schema {} ({}): {e}", header.id, header.name));
+                    break;
+                }
             }
             Record::Channel(ch) => {
-                // Schema 0 means "no schema" in MCAP.
-                let schema = match ch.schema_id {
-                    0 => 0,
-                    s => match schemas.get(&s) {
-                        Some(id) => *id,
-                        None => {
-                            report.stop_reason = Some(format!(
-                                "channel {} ({}) names unknown schema {s}",
-                                ch.id, ch.topic
-                            ));
-                            break;
-                        }
-                    },
-                };
-                let id = writer
-                    .add_channel(schema, &ch.topic, &ch.message_encoding, &ch.metadata)
-                    .map_err(mcap_out)?;
-                channels.insert(ch.id, id);
+                if let Err(e) = w.add_channel_with_id(
+                    ch.id,
+                    ch.schema_id,
+                    &ch.topic,
+                    &ch.message_encoding,
+                    &ch.metadata,
+                ) {
+                    report.stop_reason = Some(format!("channel {} ({}): {e}", ch.id, ch.topic));
+                    break;
+                }
+                channels.insert(ch.id);
             }
             Record::Message { header, data } => {
-                let Some(&channel_id) = channels.get(&header.channel_id) else {
+                if !channels.contains(&header.channel_id) {
                     report.stop_reason = Some(format!(
                         "message on unknown channel {} at log time {} ns",
                         header.channel_id, header.log_time
                     ));
                     break;
-                };
-                let header = MessageHeader {
-                    channel_id,
-                    ..header
-                };
-                writer
-                    .write_to_known_channel(&header, &data)
-                    .map_err(mcap_out)?;
+                }
+                w.write_to_known_channel(&header, &data).map_err(mcap_out)?;
                 report.messages += 1;
             }
             Record::Metadata(mut m) => {
-                if m.name == super::meta::RUN_METADATA_NAME {
+                if m.name == RUN_METADATA_NAME {
                     // The run metadata says how this file's chunks are compressed.
                     m.metadata
                         .insert(LOG_COMPRESSION_KEY.into(), compression.as_str().into());
                 }
-                writer.write_metadata(&m).map_err(mcap_out)?;
+                w.write_metadata(&m).map_err(mcap_out)?;
                 report.metadata += 1;
             }
             Record::Attachment { header, data, .. } => {
@@ -199,76 +326,50 @@ pub fn compress_log(
                     media_type: header.media_type,
                     data,
                 };
-                writer.attach(&attachment).map_err(mcap_out)?;
+                w.attach(&attachment).map_err(mcap_out)?;
                 report.attachments += 1;
             }
             Record::DataEnd(_) | Record::Footer(_) => {
                 report.input_finished = true;
                 break;
             }
+            Record::Unknown { .. } => report.skipped_records += 1,
+            // Chunk contents arrive as their records; indexes and summary records are rebuilt.
             _ => {}
         }
     }
-    if !header_seen {
-        let _ = std::fs::remove_file(output);
+    let Some(mut w) = writer else {
         return Err(LogError::NotMcap {
             path: input.to_path_buf(),
             reason: report
                 .stop_reason
                 .unwrap_or_else(|| "no MCAP header record".into()),
         });
+    };
+    let mut provenance = BTreeMap::new();
+    provenance.insert("source".to_string(), input.display().to_string());
+    provenance.insert(
+        "source_finished".to_string(),
+        report.input_finished.to_string(),
+    );
+    if let Some(r) = &report.stop_reason {
+        provenance.insert("source_stop_reason".to_string(), r.clone());
     }
-    writer.finish().map_err(mcap_out)?;
-    let file = writer
-        .into_inner()
-        .into_inner()
-        .map_err(|e| io_out(e.into_error()))?;
+    w.write_metadata(&Metadata {
+        name: COMPRESS_METADATA_NAME.into(),
+        metadata: provenance,
+    })
+    .map_err(mcap_out)?;
+    w.finish().map_err(mcap_out)?;
+    let file = w.into_inner().into_inner().map_err(|e| LogError::Io {
+        path: out_path.to_path_buf(),
+        source: e.into_error(),
+    })?;
+    let io_out = |source| LogError::Io {
+        path: out_path.to_path_buf(),
+        source,
+    };
     file.sync_all().map_err(io_out)?;
     report.bytes_out = file.metadata().map_err(io_out)?.len();
     Ok(report)
-}
-
-/// Compresses `log` in place: a copy next to it, synced, then renamed over it. Refused for a
-/// log that was not finished cleanly (its unreadable tail would be gone); copy those with
-/// [`compress_log`] to another file.
-pub fn compress_log_in_place(
-    log: &Path,
-    compression: LogCompression,
-) -> Result<CompressReport, LogError> {
-    let mut tmp_name = log.file_name().unwrap_or_default().to_os_string();
-    tmp_name.push(".compress-tmp");
-    let tmp: PathBuf = log.with_file_name(tmp_name);
-    let report = match compress_log(log, &tmp, compression) {
-        Ok(r) => r,
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(e);
-        }
-    };
-    if !report.input_finished {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(LogError::Missing {
-            path: log.to_path_buf(),
-            what: format!(
-                "log not finished cleanly ({}); not replaced: compress it to another file with -o",
-                report
-                    .stop_reason
-                    .as_deref()
-                    .unwrap_or("no data-end record")
-            ),
-        });
-    }
-    std::fs::rename(&tmp, log).map_err(|source| LogError::Io {
-        path: log.to_path_buf(),
-        source,
-    })?;
-    Ok(report)
-}
-
-/// True when `a` and `b` name the same existing file (through links and relative paths).
-fn same_file(a: &Path, b: &Path) -> bool {
-    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
-        (Ok(x), Ok(y)) => x == y,
-        _ => false,
-    }
 }

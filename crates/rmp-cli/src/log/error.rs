@@ -47,6 +47,15 @@ pub enum LogError {
         /// The log file.
         path: PathBuf,
     },
+    /// A tool refused to do what was asked, to protect a file (e.g. compressing a log that was
+    /// cut short in place, or onto itself).
+    #[error("{path}: {why}", path = .path.display())]
+    Refused {
+        /// The file concerned.
+        path: PathBuf,
+        /// Why, and what to do instead.
+        why: String,
+    },
     /// The log is readable but lacks what a tool needs (e.g. no run metadata for replay).
     #[error("{path}: {what}", path = .path.display())]
     Missing {

@@ -10,8 +10,8 @@
 //!
 //! Chunks are zstd level 1 when a real clock paces the run and uncompressed in virtual time
 //! (`run.log_compression = "auto"`, see [`LogCompressionSetting`]): there zstd would cost the
-//! writer ~9 µs a cycle, more than the whole loop, and cap the run near 880× real time on two
-//! cores. [`compress::compress_log`] (`rmp log compress`) makes the small copy afterwards.
+//! writer ~7 µs a cycle (11.8 µs with it, 4.8 µs without), put it past the ~9.8 µs a cycle two
+//! cores allow for 1000×, and cap the run near 880× real time. [`compress::compress_log`] (`rmp log compress`) makes the small copy afterwards.
 //!
 //! The JSON is encoded on the loop's side (~4 µs a cycle for ~2.4 kB; the CAN frames' ~650 B
 //! by the writer) so that the writer thread, which frames and compresses, keeps up with a

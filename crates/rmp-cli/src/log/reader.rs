@@ -24,7 +24,7 @@ use super::schema;
 
 /// Longest record the reader accepts (a damaged length field must not make it allocate
 /// gigabytes); far above the writer's 1 MiB chunks.
-const RECORD_LENGTH_LIMIT: usize = 256 * 1024 * 1024;
+pub(crate) const RECORD_LENGTH_LIMIT: usize = 256 * 1024 * 1024;
 
 /// Controller signals read back from `/control/<controller>`.
 #[derive(Clone, Debug, PartialEq)]

@@ -83,7 +83,8 @@ pub struct LogSummary {
     pub file: String,
     /// File size in bytes.
     pub bytes: u64,
-    /// Chunk compression the run chose (`zstd`, `lz4`, `none`), when the log says.
+    /// Chunk compression of the file's chunks (`zstd`, `lz4`, `none`) as recorded in its run
+    /// metadata (by the run, or by `rmp log compress`), when it says.
     pub compression: Option<String>,
     /// The writer finished the file (summary and footer present).
     pub finished: bool,

@@ -39,7 +39,8 @@ pub enum LogCompression {
 }
 
 impl LogCompression {
-    /// The name MCAP chunk records carry (`""` for none).
+    /// Its name in the config, the run metadata and reports (`none`, `lz4`, `zstd`; MCAP chunk
+    /// records carry `""` for none).
     pub fn as_str(self) -> &'static str {
         match self {
             LogCompression::None => "none",
@@ -53,9 +54,10 @@ impl LogCompression {
 ///
 /// `auto` compresses with zstd when the run is paced by a real clock (on the robot, `--bus`,
 /// `--realtime`: the writer is idle 99.9 % of the time) and writes uncompressed chunks in
-/// virtual time, where the run is bounded by the CPU: zstd level 1 costs ~9 µs of the writer
-/// thread per cycle through mcap 0.26 (its per-field writes into the stream included), more
-/// than the whole loop. Uncompressed logs are ~6× larger (~20 MB a minute);
+/// virtual time, where the run is bounded by the CPU: zstd level 1 through mcap 0.26 (its
+/// per-field writes into the stream included) costs the writer thread ~7 µs a cycle and
+/// pushes it past the ~9.8 µs two cores allow for 1000× real time (~880× measured; ~1340×
+/// uncompressed). Uncompressed logs are ~6× larger (~20 MB a minute);
 /// `rmp log compress` or `log_compression = "zstd"` gives the small file.
 #[derive(
     Clone,
@@ -433,7 +435,8 @@ impl Encoder {
             // By default the writer thread compresses itself: on 2 cores a zstd worker thread
             // competes with the loop and measured slower (virtual time ~460× vs ~550×).
             .compression_threads(options.compression_threads)
-            // zstd level 1: about twice the speed of the default level 3 for ~10 % more bytes.
+            // zstd level 1: about twice the speed of the default level 3, and on this JSON even
+            // smaller (3.2 MB against 3.5 MB for a default 60 s run).
             .compression_level(1)
             // The chunk CRC covers the uncompressed bytes, and mcap feeds it every field of
             // every message separately (seven small updates a message): 1–2 µs of the writer's
