@@ -1109,17 +1109,23 @@ mod tests {
         ]
     }
 
+    /// The default design at `horizon`, with a solver time limit no test reaches (a loaded
+    /// machine must not turn a known-answer test into a max-time fallback).
+    fn kat_design(horizon: usize) -> (MpcBalanceConfig, Design) {
+        let cfg = MpcBalanceConfig {
+            horizon,
+            max_solve_time_s: 60.0,
+            ..Default::default()
+        };
+        let d = Design::new(&cfg, &Parameters::rmp100()).unwrap();
+        (cfg, d)
+    }
+
     /// Known answer: the condensed QP gives the sparse QP's first move (and slack).
     #[test]
     fn condensed_first_move_matches_the_sparse_qp() {
-        let params = Parameters::rmp100();
         for horizon in [1, 5, 20] {
-            let cfg = MpcBalanceConfig {
-                horizon,
-                max_solve_time_s: 60.0,
-                ..Default::default()
-            };
-            let d = Design::new(&cfg, &params).unwrap();
+            let (cfg, d) = kat_design(horizon);
             let mut mpc = Part::new(CondensedQp::new(&cfg, &d), 50, 60.0).unwrap();
             for xi0 in starts() {
                 let (want, want_slack) = sparse_reference(&cfg, &d, &xi0);
@@ -1152,21 +1158,15 @@ mod tests {
     /// observation equals the sparse QP's first move, at every horizon.
     #[test]
     fn controller_first_torque_matches_the_sparse_qp() {
-        let params = Parameters::rmp100();
         for horizon in [1, 5, 20] {
-            let cfg = MpcBalanceConfig {
-                horizon,
-                max_solve_time_s: 60.0,
-                ..Default::default()
-            };
-            let d = Design::new(&cfg, &params).unwrap();
+            let (cfg, d) = kat_design(horizon);
             // The first step starts the command integrators at the measured velocities.
             for xi0 in starts()
                 .into_iter()
                 .filter(|x| x[6] == x[3] && x[7] == x[4])
             {
                 let (want, _) = sparse_reference(&cfg, &d, &xi0);
-                let mut mpc = MpcBalance::new(cfg, &params).unwrap();
+                let mut mpc = MpcBalance::new(cfg, &Parameters::rmp100()).unwrap();
                 let mut obs = Observation::at_rest(0.0, rmp_model::Pose::new(0.0, 0.0, xi0[1]));
                 obs.forward_displacement_m = xi0[0];
                 obs.pitch_rad = xi0[2];
@@ -1190,12 +1190,7 @@ mod tests {
     /// DARE solution), τ_0 = −K_dare z.
     #[test]
     fn unconstrained_first_move_is_the_dare_lqr() {
-        let params = Parameters::rmp100();
-        let cfg = MpcBalanceConfig {
-            max_solve_time_s: 60.0,
-            ..Default::default()
-        };
-        let d = Design::new(&cfg, &params).unwrap();
+        let (cfg, d) = kat_design(MpcBalanceConfig::default().horizon);
         let q6 = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&cfg.q_diag));
         let r = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&cfg.r_diag));
         let dare = solve_dare(
@@ -1245,12 +1240,7 @@ mod tests {
     /// clarabel's solution of the same QP.
     #[test]
     fn unconstrained_shortcut_agrees_with_the_solver() {
-        let params = Parameters::rmp100();
-        let cfg = MpcBalanceConfig {
-            max_solve_time_s: 60.0,
-            ..Default::default()
-        };
-        let d = Design::new(&cfg, &params).unwrap();
+        let (cfg, d) = kat_design(MpcBalanceConfig::default().horizon);
         let mut mpc = Part::new(CondensedQp::new(&cfg, &d), 50, 60.0).unwrap();
         let (mut w, mut ab) = (mpc.w.clone(), mpc.ab.clone());
         let mut taken = 0;
@@ -1290,12 +1280,7 @@ mod tests {
     /// per-wheel rows (which couple the two) it stays one QP.
     #[test]
     fn split_qp_gives_the_unsplit_optimum() {
-        let params = Parameters::rmp100();
-        let cfg = MpcBalanceConfig {
-            max_solve_time_s: 60.0,
-            ..Default::default()
-        };
-        let d = Design::new(&cfg, &params).unwrap();
+        let (cfg, d) = kat_design(MpcBalanceConfig::default().horizon);
         let full_qp = CondensedQp::new(&cfg, &d);
         let parts = full_qp.split();
         assert_eq!(parts.len(), 2);
@@ -1348,7 +1333,7 @@ mod tests {
             },
             ..cfg
         };
-        let d = Design::new(&coupled, &params).unwrap();
+        let d = Design::new(&coupled, &Parameters::rmp100()).unwrap();
         assert!(d.wheel_rows());
         assert_eq!(CondensedQp::new(&coupled, &d).split().len(), 1);
     }
