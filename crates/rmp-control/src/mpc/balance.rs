@@ -1109,6 +1109,22 @@ mod tests {
         ]
     }
 
+    /// Two first moves (wheel torques) agree to 1e-4 relative: both QPs are solved to
+    /// tolerance (1e-6 here, 1e-10 the sparse reference).
+    fn assert_same_move(got: [f64; 2], want: [f64; 2], ctx: &str) {
+        for i in 0..2 {
+            assert!(
+                (got[i] - want[i]).abs() <= 1e-4 * (1.0 + want[i].abs()),
+                "{ctx}: τ_0 {got:?} vs {want:?}"
+            );
+        }
+    }
+
+    /// Two soft-pitch slacks agree to 1e-5 rad.
+    fn assert_same_slack(got: f64, want: f64, ctx: &str) {
+        assert!((got - want).abs() <= 1e-5, "{ctx}: slack {got} vs {want}");
+    }
+
     /// The default design at `horizon`, with a solver time limit no test reaches (a loaded
     /// machine must not turn a known-answer test into a max-time fallback).
     fn kat_design(horizon: usize) -> (MpcBalanceConfig, Design) {
@@ -1139,17 +1155,9 @@ mod tests {
                 println!(
                     "N {horizon} ξ0 {xi0:?}: sparse {want:?} s {want_slack:.3e}, condensed {got:?} s {slack:.3e}"
                 );
-                for i in 0..2 {
-                    // Both solved to tolerance (1e-6 here, 1e-10 the reference): agree to 1e-4 relative.
-                    assert!(
-                        (got[i] - want[i]).abs() <= 1e-4 * (1.0 + want[i].abs()),
-                        "N {horizon}, ξ0 {xi0:?}: τ_0 {got:?} vs sparse {want:?}"
-                    );
-                }
-                assert!(
-                    (slack - want_slack).abs() <= 1e-5,
-                    "slack {slack} vs {want_slack}"
-                );
+                let ctx = format!("N {horizon}, ξ0 {xi0:?}: condensed vs sparse");
+                assert_same_move(got, want, &ctx);
+                assert_same_slack(slack, want_slack, &ctx);
             }
         }
     }
@@ -1176,12 +1184,7 @@ mod tests {
                 mpc.step(&obs).unwrap();
                 assert!(mpc.take_event().is_none(), "no fallback");
                 let got = mpc.torque_nm();
-                for i in 0..2 {
-                    assert!(
-                        (got[i] - want[i]).abs() <= 1e-4 * (1.0 + want[i].abs()),
-                        "N {horizon}, ξ0 {xi0:?}: τ {got:?} vs sparse {want:?}"
-                    );
-                }
+                assert_same_move(got, want, &format!("N {horizon}, ξ0 {xi0:?}: τ vs sparse"));
             }
         }
     }
@@ -1312,16 +1315,9 @@ mod tests {
                     }
                 }
                 let got = torque_of(u);
-                for i in 0..2 {
-                    assert!(
-                        (got[i] - want[i]).abs() <= 1e-4 * (1.0 + want[i].abs()),
-                        "ξ0 {xi0:?} shortcut {shortcut}: parts {got:?} vs whole {want:?}"
-                    );
-                }
-                assert!(
-                    (slack - want_slack).abs() <= 1e-5,
-                    "{slack} vs {want_slack}"
-                );
+                let ctx = format!("ξ0 {xi0:?} shortcut {shortcut}: parts vs whole");
+                assert_same_move(got, want, &ctx);
+                assert_same_slack(slack, want_slack, &ctx);
             }
         }
         // Acceleration limits so loose that the wheel torque binds first: per-wheel rows.
