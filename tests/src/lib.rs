@@ -6,3 +6,4 @@
 //! the guest's results back to pass/fail. It never decides what a test asserts.
 
 pub mod hil;
+pub mod python;

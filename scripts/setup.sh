@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Everything the test suite needs on a fresh machine, and nothing else: the HIL rig (vcan on a
+# CAN-capable host, else qemu and its parts) and a Python venv (.venv/) with the independent
+# tools the tests compare rmp against (scripts/requirements.txt). Idempotent; quick when done.
+# The README's test command runs it first, so `cargo test --workspace` never meets a bare machine.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+bash scripts/hil/setup.sh
+
+venv=.venv
+stamp=$venv/.requirements
+if [ ! -x "$venv/bin/python3" ]; then
+    if ! python3 -m venv "$venv" 2>/dev/null; then
+        echo "setup: python3 -m venv failed; installing python3-venv" >&2
+        if [ "$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq python3-venv >/dev/null
+        else sudo apt-get update -qq && sudo apt-get install -y -qq python3-venv >/dev/null; fi
+        python3 -m venv "$venv"
+    fi
+fi
+if ! cmp -s scripts/requirements.txt "$stamp"; then
+    "$venv/bin/python3" -m pip install -q --disable-pip-version-check -r scripts/requirements.txt
+    cp scripts/requirements.txt "$stamp"
+fi
+echo "setup: python tools ready ($("$venv/bin/python3" --version), $(grep -c '^[a-z]' scripts/requirements.txt) packages)"

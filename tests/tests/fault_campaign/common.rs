@@ -1,0 +1,10 @@
+//! Helpers shared by the campaign's areas: the `rmp` binary and a scratch directory.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+/// The `rmp` binary under test: the static release build the HIL harness makes (built once per
+/// test process into its own target directory, so it never waits on the running build).
+pub fn rmp_bin() -> PathBuf {
+    rmp_tests::hil::build::rmp_binary().unwrap_or_else(|e| panic!("build rmp: {e}"))
+}
