@@ -4,7 +4,8 @@
 //! (status 0x400–0x407, CU status 0x680, UI heartbeat 0x688, shutdown 0x412, command 0x413),
 //! the per-platform scale tables and the wire's sign convention ([`Platform`]), wrap-safe
 //! handling of the 32-bit integrators ([`Unwrapper`]), command quantisation ([`Command`]) and
-//! assembly of status sets into snapshots ([`StatusAssembler`] → [`RmpStatus`]).
+//! assembly of status sets into snapshots ([`StatusAssembler`] → [`RmpStatus`]), and the factory
+//! USB link's 18-byte frame and streaming deframer ([`usb`]: [`UsbFrame`], [`Deframer`]).
 //!
 //! **Never does:** I/O, clocks, threads or allocation. It is `#![no_std]`, decodes
 //! [`RawFrame`]s you give it and returns frames for you to send; sockets live in `rmp-cli`.
@@ -50,6 +51,7 @@ mod integrator;
 mod platform;
 mod raw;
 mod status;
+pub mod usb;
 
 pub use command::{
     BalanceLockout, Command, CommandFrame, ConfigCommand, EncodedCommand, GainSchedule,
@@ -72,6 +74,7 @@ pub use status::{
     AssemblerStats, AssemblyEvent, IntegratedCounts, Pushed, RmpStatus, StatusAssembler,
     StatusFrames,
 };
+pub use usb::{Deframed, Deframer, DeframerStats, Origin, Resync, UsbError, UsbFrame};
 
 /// The README's example runs as a doc test.
 #[cfg(doctest)]

@@ -46,6 +46,7 @@ pub mod balance;
 pub mod config;
 pub mod fault;
 pub mod firmware;
+pub mod link;
 pub mod noise;
 pub mod plant;
 pub mod sensors;

@@ -1,9 +1,11 @@
 //! Buses behind one interface: the executor reads events and writes frames without knowing
-//! whether a kernel CAN socket ([`socketcan::SocketCanBus`]) or the in-process virtual RMP
-//! ([`sim::SimBus`]) is on the other side. Reads and writes never block.
+//! whether a kernel CAN socket ([`socketcan::SocketCanBus`]), the RMP's USB serial link
+//! ([`usb::UsbBus`]) or the in-process virtual RMP ([`sim::SimBus`]) is on the other side.
+//! Reads and writes never block.
 
 pub mod sim;
 pub mod socketcan;
+pub mod usb;
 
 use rmp_can::RawFrame;
 
@@ -45,6 +47,15 @@ pub enum BusEvent {
         class: u32,
         /// Error details (controller status, protocol location, counters).
         data: [u8; 8],
+    },
+    /// The USB link lost frame boundaries and found them again (bytes skipped, a checksum
+    /// error): what replaces CAN error frames on USB. Counted and logged; never a stop by
+    /// itself (frames it cost show as incomplete status sets).
+    LinkResync {
+        /// Bytes discarded.
+        discarded_bytes: u32,
+        /// `true` for a checksum error, `false` for skipped bytes.
+        checksum_error: bool,
     },
     /// A frame the RMP protocol never uses (29-bit id, remote request): counted, not decoded.
     Foreign {

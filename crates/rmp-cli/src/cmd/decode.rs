@@ -1,5 +1,6 @@
 //! `rmp decode [FILE]`: candump log (either format) in, one JSON object per frame out (JSON
-//! Lines), every value in SI with its unit in the key.
+//! Lines), every value in SI with its unit in the key. `--usb`: the input is a raw byte capture
+//! of the RMP's USB link instead ([`super::decode_usb`]), decoded to the same records.
 
 use super::{PlatformArgError, load_platform};
 use crate::candump::{CandumpError, parse_line};
@@ -20,6 +21,9 @@ pub struct Args {
     /// Scale table: rmp100 (default), rmp200, or a TOML file (`base` plus overrides).
     #[arg(long, default_value = "rmp100")]
     pub platform: String,
+    /// The input is a raw byte capture of the USB link (18-byte frames), not a candump log.
+    #[arg(long)]
+    pub usb: bool,
 }
 
 /// Errors of `rmp decode`; each names the input and line.
@@ -72,30 +76,30 @@ pub enum DecodeError {
 }
 
 #[derive(Serialize)]
-struct Record<'a> {
-    t: Option<f64>,
-    iface: &'a str,
-    id: u16,
-    name: &'static str,
+pub(super) struct Record<'a> {
+    pub(super) t: Option<f64>,
+    pub(super) iface: &'a str,
+    pub(super) id: u16,
+    pub(super) name: &'static str,
     #[serde(flatten)]
-    fields: Fields,
+    pub(super) fields: Fields,
 }
 
 #[derive(Serialize)]
-struct ErrorRecord<'a> {
-    id: u32,
-    error: &'a str,
+pub(super) struct ErrorRecord<'a> {
+    pub(super) id: u32,
+    pub(super) error: &'a str,
 }
 
 #[derive(Serialize)]
-struct ConfigJson {
+pub(super) struct ConfigJson {
     command: &'static str,
     value: u16,
 }
 
 #[derive(Serialize)]
 #[serde(untagged)]
-enum Fields {
+pub(super) enum Fields {
     Raw {
         raw: [u16; 4],
     },
@@ -163,7 +167,7 @@ fn flag_names(w1: StatusWord1, w2: StatusWord2) -> Vec<String> {
         .collect()
 }
 
-fn fields(frame: &RmpFrame, p: &Platform) -> Fields {
+pub(super) fn fields(frame: &RmpFrame, p: &Platform) -> Fields {
     match frame {
         RmpFrame::SetStart(m) => Fields::Raw { raw: m.raw },
         RmpFrame::PitchRoll(m) => Fields::PitchRoll {
@@ -249,7 +253,12 @@ pub fn run(args: Args) -> Result<ExitCode, DecodeError> {
         }
     };
     let stdout = std::io::stdout().lock();
-    match decode_stream(BufReader::new(input), stdout, &path, &platform, args.strict) {
+    let decoded = if args.usb {
+        super::decode_usb::decode_usb_stream(input, stdout, &path, &platform, args.strict)
+    } else {
+        decode_stream(BufReader::new(input), stdout, &path, &platform, args.strict)
+    };
+    match decoded {
         // `rmp decode log | head` closes the pipe early: that is not an error.
         Err(DecodeError::Write(e)) if e.kind() == std::io::ErrorKind::BrokenPipe => {
             Ok(ExitCode::SUCCESS)

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod config;
 pub mod decode;
+pub mod decode_usb;
 pub mod encode;
 pub mod log;
 pub mod model;
@@ -12,6 +13,7 @@ pub mod plot;
 pub mod replay;
 pub mod run;
 pub mod sim;
+pub mod sim_usb;
 
 use rmp_can::{Platform, PlatformBase, PlatformConfig};
 use std::path::PathBuf;

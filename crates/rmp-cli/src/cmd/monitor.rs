@@ -1,4 +1,5 @@
-//! `rmp monitor --bus IFACE`: a live, decoded view of an RMP bus for bring-up.
+//! `rmp monitor --bus IFACE`: a live, decoded view of an RMP bus for bring-up
+//! (`--bus usb:PATH`: the robot's USB serial link, with its resynchronisations counted).
 //!
 //! Listens only (never sends): per-id frame counts and rates with the last payload, the last
 //! complete status set in SI units, the CU status flags, the host's last 0x413 command as the
@@ -15,13 +16,15 @@ use std::time::{Duration, Instant};
 use rmp_can::{Command, CuStatus, Platform, RawFrame, RmpFrame, RmpStatus, StatusAssembler};
 
 use crate::bus::socketcan::{OpenError, SocketCanBus};
+use crate::bus::usb::{UsbBus, UsbOpenError, usb_path};
 use crate::bus::{Bus, BusEvent};
 
 /// Arguments of `rmp monitor`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
-    /// SocketCAN interface to listen on (e.g. `can0`, `vcan0`).
-    #[arg(long, value_name = "IFACE")]
+    /// SocketCAN interface to listen on (e.g. `can0`, `vcan0`), or `usb:PATH` for the
+    /// robot's USB serial link (`usb:/dev/ttyUSB0`).
+    #[arg(long, value_name = "IFACE|usb:PATH")]
     pub bus: String,
     /// Scale table: `rmp100`, `rmp200` or a platform TOML file.
     #[arg(long, default_value = "rmp100", value_name = "rmp100|rmp200|FILE")]
@@ -46,6 +49,9 @@ pub enum MonitorError {
     /// The interface could not be opened.
     #[error(transparent)]
     Open(#[from] OpenError),
+    /// The USB serial device could not be opened.
+    #[error(transparent)]
+    OpenUsb(#[from] UsbOpenError),
     /// `--rate` or `--duration` is out of range.
     #[error("{option}: {message}")]
     Arg {
@@ -79,7 +85,16 @@ pub fn run(args: Args) -> Result<ExitCode, MonitorError> {
         });
     }
     let platform = super::load_platform(&args.platform)?;
-    let mut bus = SocketCanBus::open(&args.bus)?;
+    let mut bus: Box<dyn Bus> = match usb_path(&args.bus) {
+        Some(path) => {
+            let usb = UsbBus::open(path)?;
+            if let Some(m) = usb.latency_timer().message(&path.display().to_string()) {
+                eprintln!("{m}");
+            }
+            Box::new(usb)
+        }
+        None => Box::new(SocketCanBus::open(&args.bus)?),
+    };
     let mut view = MonitorView::new(platform, &args.bus);
     let redraw = !args.plain && std::io::stdout().is_terminal();
     let refresh = Duration::from_secs_f64(1.0 / args.rate);
@@ -177,6 +192,8 @@ pub struct MonitorView {
     error_frames: u64,
     last_error: Option<(f64, u32)>,
     foreign: u64,
+    link_resyncs: u64,
+    link_discarded_bytes: u64,
 }
 
 impl MonitorView {
@@ -200,6 +217,8 @@ impl MonitorView {
             error_frames: 0,
             last_error: None,
             foreign: 0,
+            link_resyncs: 0,
+            link_discarded_bytes: 0,
         }
     }
 
@@ -212,6 +231,12 @@ impl MonitorView {
                 self.last_error = Some((t_s, *class));
             }
             BusEvent::Foreign { .. } => self.foreign += 1,
+            BusEvent::LinkResync {
+                discarded_bytes, ..
+            } => {
+                self.link_resyncs += 1;
+                self.link_discarded_bytes += u64::from(*discarded_bytes);
+            }
         }
     }
 
@@ -396,6 +421,13 @@ impl MonitorView {
         );
         if let Some((t, class)) = self.last_error {
             let _ = write!(o, "; last error class 0x{class:03X} at {t:.2} s");
+        }
+        if self.link_resyncs > 0 {
+            let _ = write!(
+                o,
+                "; USB: {} resyncs, {} bytes discarded",
+                self.link_resyncs, self.link_discarded_bytes
+            );
         }
         o.push('\n');
         if let Some(e) = &self.last_assembly_event {

@@ -26,8 +26,10 @@ use crate::supervisor::{DriveMode, Supervisor};
 /// Arguments of `rmp run`.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct Args {
-    /// Drive a SocketCAN interface (a robot, or `rmp sim --bus IFACE`) in real time.
-    #[arg(long, value_name = "IFACE", conflicts_with = "sim")]
+    /// Drive a SocketCAN interface (a robot, or `rmp sim --bus IFACE`) in real time, or the
+    /// robot's USB serial link with `usb:PATH` (`usb:/dev/ttyUSB0`, or the pty `rmp sim --usb
+    /// pty` printed).
+    #[arg(long, value_name = "IFACE|usb:PATH", conflicts_with = "sim")]
     pub bus: Option<String>,
     /// Drive the in-process simulator (the default).
     #[arg(long)]
@@ -112,6 +114,9 @@ pub enum RunError {
     /// The CAN interface could not be opened.
     #[error(transparent)]
     Bus(#[from] OpenError),
+    /// The USB serial device could not be opened.
+    #[error(transparent)]
+    UsbBus(#[from] crate::bus::usb::UsbOpenError),
     /// The log could not be created or finished.
     #[error(transparent)]
     Log(#[from] LogError),
@@ -133,6 +138,23 @@ pub enum BusChoice {
     Sim,
     /// A SocketCAN interface.
     Can(String),
+    /// A USB serial device (the tty path).
+    Usb(PathBuf),
+}
+
+impl BusChoice {
+    /// The bus a `--bus` value names: `usb:PATH` or a CAN interface.
+    pub fn from_arg(bus: &str) -> Self {
+        match crate::bus::usb::usb_path(bus) {
+            Some(p) => BusChoice::Usb(p.to_path_buf()),
+            None => BusChoice::Can(bus.to_string()),
+        }
+    }
+
+    /// `true` for a real bus (CAN or USB), which always runs in real time.
+    pub fn is_real(&self) -> bool {
+        !matches!(self, BusChoice::Sim)
+    }
 }
 
 /// How to run a prepared configuration.
@@ -364,6 +386,7 @@ fn metadata(cfg: &Config, opts: &RunOptions, clock: &str) -> RunMetadata {
     m.bus = match &opts.bus {
         BusChoice::Sim => "sim".into(),
         BusChoice::Can(i) => i.clone(),
+        BusChoice::Usb(p) => format!("usb:{}", p.display()),
     };
     m.clock = clock.to_string();
     m.seed = matches!(opts.bus, BusChoice::Sim).then_some(cfg.run.seed);
@@ -548,6 +571,14 @@ pub fn execute(cfg: &Config, opts: &RunOptions) -> Result<RunOutcome, RunError> 
             bus.drain();
             drive(bus, MonotonicClock::with_spin(spin), cfg, opts, "realtime")
         }
+        BusChoice::Usb(path) => {
+            let mut bus = crate::bus::usb::UsbBus::open(path)?;
+            if let Some(m) = bus.latency_timer().message(&path.display().to_string()) {
+                eprintln!("{m}");
+            }
+            bus.drain();
+            drive(bus, MonotonicClock::with_spin(spin), cfg, opts, "realtime")
+        }
     }
 }
 
@@ -702,6 +733,7 @@ impl RunOutcome {
             + c.tx_queue_full
             + c.bus_failures
             + c.control_faults
+            + c.link_resyncs
             > 0
         {
             o.push_str(&format!(
@@ -715,6 +747,12 @@ impl RunOutcome {
                 c.bus_failures,
                 c.control_faults,
                 c.degraded_cycles
+            ));
+        }
+        if c.link_resyncs > 0 {
+            o.push_str(&format!(
+                "  usb: {} resyncs ({} checksum errors), {} bytes discarded\n",
+                c.link_resyncs, c.link_checksum_errors, c.link_discarded_bytes
             ));
         }
         if let Some((p, s)) = &self.log {
@@ -749,12 +787,12 @@ impl RunOutcome {
 pub fn run(args: Args) -> Result<ExitCode, RunError> {
     let cfg = prepare_config(&args)?;
     let bus = match &args.bus {
-        Some(i) => BusChoice::Can(i.clone()),
+        Some(b) => BusChoice::from_arg(b),
         None => BusChoice::Sim,
     };
     let duration_s = match (&bus, args.duration, cfg.run.duration_s) {
         // a bus run without --duration runs until SIGINT
-        (BusChoice::Can(_), None, _) if args.config.is_none() => None,
+        (BusChoice::Can(_) | BusChoice::Usb(_), None, _) if args.config.is_none() => None,
         (_, _, d) if d > 0.0 => Some(d),
         _ => None,
     };
@@ -768,7 +806,7 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
         )
     };
     let opts = RunOptions {
-        realtime: args.realtime || matches!(bus, BusChoice::Can(_)),
+        realtime: args.realtime || bus.is_real(),
         bus,
         log_path,
         progress: !args.quiet && !args.json && std::io::stderr().is_terminal(),

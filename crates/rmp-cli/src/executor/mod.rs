@@ -130,6 +130,12 @@ pub struct RunCounters {
     pub error_frames: u64,
     /// 29-bit or remote frames (not part of the protocol).
     pub foreign_frames: u64,
+    /// USB link resynchronisations (bytes skipped, checksum errors; 0 on CAN).
+    pub link_resyncs: u64,
+    /// USB link checksum errors.
+    pub link_checksum_errors: u64,
+    /// Bytes the USB link discarded while resynchronising.
+    pub link_discarded_bytes: u64,
     /// Writes refused because the transmit queue was full.
     pub tx_queue_full: u64,
     /// Bus read/write failures.
@@ -719,6 +725,10 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                                 .with_value(f64::from(class));
                                 self.event(e);
                             }
+                            BusEvent::LinkResync {
+                                discarded_bytes,
+                                checksum_error,
+                            } => self.on_link_resync(k, t_ns, discarded_bytes, checksum_error),
                             BusEvent::Foreign { id, .. } => {
                                 self.counters.foreign_frames += 1;
                                 let e = EventRecord::new(
@@ -1000,6 +1010,21 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             missed_cycles: self.stats.skipped_cycles,
         });
         true
+    }
+
+    /// Counts and logs a USB resynchronisation (no effect on the supervisor).
+    fn on_link_resync(&mut self, k: u64, t_ns: u64, discarded_bytes: u32, checksum_error: bool) {
+        self.counters.link_resyncs += 1;
+        self.counters.link_checksum_errors += u64::from(checksum_error);
+        self.counters.link_discarded_bytes += u64::from(discarded_bytes);
+        let what = if checksum_error {
+            "USB frame checksum error: slid one byte"
+        } else {
+            "USB bytes skipped to the next start of frame"
+        };
+        let e = EventRecord::new(k, t_ns, EventLevel::Warning, "link-resync", what)
+            .with_value(f64::from(discarded_bytes));
+        self.event(e);
     }
 
     fn on_frame(
