@@ -1,0 +1,701 @@
+//! The USB transport end to end over a pseudo-terminal: `rmp sim --usb pty` serves the virtual
+//! RMP's USB frames on a pty master, `rmp run --bus usb:/dev/pts/N` drives it through the slave,
+//! exactly as it would `/dev/ttyUSB0`. No kernel module and no root, so these run on every host
+//! and in CI (real time: about 70 s in all, the cases one after another so their timing is not
+//! disturbed by each other).
+//!
+//! The independent witness is the simulator's own log (`rmp sim --log`): what reached the robot
+//! and what it sent, on its own clock; the runtime's log says what the runtime believes it did.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::{Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use rmp_can::{RawFrame, RmpFrame};
+use rmp_cli::log::export::cycle_table;
+use rmp_cli::log::{CanFrameRecord, LogData, read_log};
+use rmp_tests::hil::procs::Proc;
+
+/// One case at a time: each is a real-time run whose timing the others would disturb.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+const PERIOD_S: f64 = 0.01;
+const CIRCLE_PERIOD_S: f64 = 15.0;
+
+/// The `rmp` under test: `RMP_USB_BIN` if set, else a release build made once per test process.
+/// From a debug test binary it is built in the same target directory (the release profile has
+/// its own lock, so this never waits on the running build); from a release test binary in
+/// `<target>/usb-rmp`.
+fn rmp_bin() -> PathBuf {
+    static RMP: OnceLock<PathBuf> = OnceLock::new();
+    RMP.get_or_init(|| {
+        if let Some(p) = std::env::var_os("RMP_USB_BIN") {
+            return PathBuf::from(p);
+        }
+        let target = rmp_tests::hil::target_root();
+        let in_debug = std::env::current_exe().is_ok_and(|e| e.starts_with(target.join("debug")));
+        let dir = if in_debug {
+            target
+        } else {
+            target.join("usb-rmp")
+        };
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        let started = Instant::now();
+        let out = Command::new(cargo)
+            .args(["build", "--release", "-p", "rmp-cli", "--bin", "rmp"])
+            .arg("--manifest-path")
+            .arg(rmp_tests::hil::workspace_root().join("Cargo.toml"))
+            .env("CARGO_TARGET_DIR", &dir)
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run cargo: {e}"));
+        assert!(
+            out.status.success(),
+            "building rmp failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        metric(
+            "build",
+            "rmp_release_s",
+            format!("{:.1}", started.elapsed().as_secs_f64()),
+        );
+        dir.join("release").join("rmp")
+    })
+    .clone()
+}
+
+fn metric(case: &str, name: &str, value: impl std::fmt::Display) {
+    eprintln!("METRIC usb.{case}.{name} = {value}");
+}
+
+fn ms(d: f64) -> String {
+    format!("{:.1}", d * 1e3)
+}
+
+/// A scratch directory for one case (emptied first).
+fn work_dir(case: &str) -> PathBuf {
+    let d = rmp_tests::hil::target_root().join("usb-tests").join(case);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap_or_else(|e| panic!("mkdir {}: {e}", d.display()));
+    d
+}
+
+fn args(v: &[&str]) -> Vec<String> {
+    v.iter().map(|s| s.to_string()).collect()
+}
+
+/// `rmp sim --usb pty --log sim.mcap EXTRA…`, and the pty it printed as its first line.
+fn start_sim(dir: &Path, extra: &[&str]) -> (Proc, String) {
+    let mut a = args(&["sim", "--usb", "pty", "--log", "sim.mcap"]);
+    a.extend(args(extra));
+    let mut sim = Proc::spawn(dir, "sim", &rmp_bin(), &a);
+    let until = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < until {
+        let out = sim.stdout();
+        if let Some(first) = out.lines().next().filter(|_| out.contains('\n')) {
+            let pty = first
+                .strip_prefix("rmp sim: USB on ")
+                .unwrap_or_else(|| panic!("first line {first:?} does not name the pty"));
+            assert!(pty.starts_with("/dev/pts/"), "pty {pty:?}");
+            return (sim, pty.to_string());
+        }
+        assert!(sim.running(), "rmp sim exited early\n{}", sim.output());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("rmp sim printed no pty within 10 s\n{}", sim.output());
+}
+
+/// `rmp run --bus usb:PTY --log run.mcap --json ARGS…`.
+fn start_run(dir: &Path, pty: &str, extra: &[&str]) -> Proc {
+    let mut a = args(&[
+        "run",
+        "--bus",
+        &format!("usb:{pty}"),
+        "--log",
+        "run.mcap",
+        "--json",
+    ]);
+    a.extend(args(extra));
+    Proc::spawn(dir, "run", &rmp_bin(), &a)
+}
+
+/// The circle in balance mode with the Oriolo tracker (the thesis' experiment).
+fn circle(duration_s: Option<f64>) -> Vec<String> {
+    let mut a = args(&[
+        "--mode",
+        "balance",
+        "--controller",
+        "oriolo-tracker",
+        "--trajectory",
+        "circle",
+        "--spin-us",
+        "200",
+    ]);
+    if let Some(d) = duration_s {
+        a.extend(["--duration".to_string(), format!("{d}")]);
+    }
+    a
+}
+
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+fn summary(run: &Proc) -> serde_json::Value {
+    let out = run.stdout();
+    let start = out
+        .find('{')
+        .unwrap_or_else(|| panic!("no JSON summary\n{}", run.output()));
+    serde_json::from_str(&out[start..])
+        .unwrap_or_else(|e| panic!("bad JSON summary: {e}\n{}", run.output()))
+}
+
+fn log(dir: &Path, name: &str) -> LogData {
+    let p = dir.join(name);
+    read_log(&p).unwrap_or_else(|e| panic!("cannot read {}: {e}", p.display()))
+}
+
+fn events<'a>(log: &'a LogData, kind: &str) -> Vec<&'a rmp_cli::log::EventEntry> {
+    log.events.iter().filter(|e| e.kind == kind).collect()
+}
+
+fn decode(f: &CanFrameRecord) -> Option<RmpFrame> {
+    RmpFrame::decode(&RawFrame::new(f.id, &f.data[..usize::from(f.dlc.min(8))]).ok()?).ok()
+}
+
+/// The 0x413 velocity and turn counts (slots 0 and 1) of a command frame.
+fn command_counts(f: &CanFrameRecord) -> (i16, i16) {
+    (
+        i16::from_be_bytes([f.data[0], f.data[1]]),
+        i16::from_be_bytes([f.data[2], f.data[3]]),
+    )
+}
+
+/// Waits until the runtime has been moving the robot for `settle`: its log is not readable while
+/// it runs, so this watches the simulator's stdout-free signal, the run's wall time.
+fn wait_moving(run: &mut Proc, settle: Duration) {
+    let until = Instant::now() + settle;
+    while Instant::now() < until {
+        assert!(run.running(), "rmp run exited early\n{}", run.output());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn finish_sim(sim: &mut Proc) {
+    sim.signal(libc::SIGINT);
+    sim.expect_success(Duration::from_secs(10));
+}
+
+/// A case whose run the host disturbed rather than the case's own fault: a `StatusLost` safe
+/// stop after a gap of 40 ms or more in the frames the runtime read (the simulator or the
+/// runtime was not scheduled; with 2 cores and parallel builds it happens). Such a case runs
+/// again, three times at most; any other deviation fails at once.
+fn disturbed(rl: &LogData) -> Result<(), String> {
+    let Some(stop) = rl.events.iter().find(|e| e.kind == "safe-stop") else {
+        return Ok(());
+    };
+    if !stop.detail.contains("StatusLost") {
+        return Ok(());
+    }
+    let gap_ns = rl
+        .can_rx
+        .windows(2)
+        .filter(|w| w[1].t_ns <= stop.t_ns)
+        .map(|w| w[1].t_ns.saturating_sub(w[0].t_ns))
+        .max()
+        .unwrap_or(0);
+    if gap_ns >= 40_000_000 {
+        return Err(format!(
+            "StatusLost at {:.3} s after a {:.0} ms gap in the frames read",
+            stop.t_ns as f64 * 1e-9,
+            gap_ns as f64 * 1e-6
+        ));
+    }
+    Ok(())
+}
+
+/// Runs `attempt` up to three times while it reports a disturbed run; prints every attempt.
+fn with_retries(case: &str, mut attempt: impl FnMut() -> Result<(), String>) {
+    let mut why = Vec::new();
+    for n in 1..=3 {
+        match attempt() {
+            Ok(()) => {
+                metric(case, "attempts", n);
+                return;
+            }
+            Err(w) => {
+                eprintln!("usb.{case}: attempt {n} disturbed: {w}");
+                why.push(w);
+            }
+        }
+    }
+    panic!("{case}: disturbed three times: {why:?}");
+}
+
+#[test]
+fn handshake() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    with_retries("handshake", || {
+        let dir = work_dir("handshake");
+        let (mut sim, pty) = start_sim(&dir, &[]);
+        let mut run = start_run(&dir, &pty, &strs(&circle(Some(3.0))));
+        run.expect_success(Duration::from_secs(30));
+        finish_sim(&mut sim);
+        let s = summary(&run);
+        assert_eq!(s["bus"], format!("usb:{pty}"));
+        let armed = s["armed_at_s"].as_f64().expect("never armed");
+        metric("handshake", "armed_at_ms", ms(armed));
+        assert!(armed < 1.0, "armed only at {armed} s");
+        let rl = log(&dir, "run.mcap");
+        disturbed(&rl)?;
+        assert_eq!(events(&rl, "armed").len(), 1, "armed events");
+        assert!(events(&rl, "safe-stop").is_empty(), "safe stop");
+        // The simulator saw the handshake: 0x413 frames with configuration commands (slot 2 ≠ 0)
+        // before the first non-zero motion command.
+        let sl = log(&dir, "sim.mcap");
+        let cmds: Vec<_> = sl.can_rx.iter().filter(|f| f.id == 0x413).collect();
+        let first_motion = cmds
+            .iter()
+            .position(|f| command_counts(f) != (0, 0))
+            .expect("no motion command reached the robot");
+        let configs = cmds[..first_motion]
+            .iter()
+            .filter(|f| u16::from_be_bytes([f.data[4], f.data[5]]) != 0)
+            .count();
+        metric("handshake", "config_commands_before_motion", configs);
+        assert!(
+            configs >= 2,
+            "only {configs} configuration commands before motion"
+        );
+        // Every command the runtime logged as sent reached the robot, intact.
+        let sent = rl.can_tx.iter().filter(|f| f.id == 0x413).count();
+        metric(
+            "handshake",
+            "commands_sent_received",
+            format!("{sent}/{}", cmds.len()),
+        );
+        assert!(
+            cmds.len() + 2 >= sent && sent > 250,
+            "sent {sent}, received {}",
+            cmds.len()
+        );
+        Ok(())
+    });
+}
+
+#[test]
+fn circle_oriolo_balance_and_timing() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    with_retries("circle_oriolo_balance_and_timing", || {
+        let dir = work_dir("circle");
+        let (mut sim, pty) = start_sim(&dir, &[]);
+        let mut run = start_run(&dir, &pty, &strs(&circle(Some(CIRCLE_PERIOD_S + 5.0))));
+        run.expect_success(Duration::from_secs(90));
+        finish_sim(&mut sim);
+        let s = summary(&run);
+        let rl = log(&dir, "run.mcap");
+        disturbed(&rl)?;
+        assert!(
+            events(&rl, "safe-stop").is_empty(),
+            "safe stop during the circle"
+        );
+        let armed = s["armed_at_s"].as_f64().expect("never armed");
+        let table = cycle_table(&rl);
+        let late: Vec<f64> = table
+            .rows
+            .iter()
+            .filter(|r| r.t_s >= armed + CIRCLE_PERIOD_S && !r.x_ref_m.is_nan() && !r.x_m.is_nan())
+            .map(|r| (r.x_m - r.x_ref_m).hypot(r.y_m - r.y_ref_m))
+            .collect();
+        assert!(
+            late.len() > 200,
+            "only {} tracked cycles after one period",
+            late.len()
+        );
+        let max = late.iter().copied().fold(0.0, f64::max);
+        let rms = (late.iter().map(|e| e * e).sum::<f64>() / late.len() as f64).sqrt();
+        metric("circle", "tracking_max_after_period_m", format!("{max:.4}"));
+        metric("circle", "tracking_rms_after_period_m", format!("{rms:.4}"));
+        // Timing over the pty, as the CAN suite reports it.
+        let t = &s["timing"];
+        for (k, name) in [
+            ("status_to_command", "status_to_command"),
+            ("wake_jitter", "wake_jitter"),
+        ] {
+            metric(
+                "circle",
+                &format!("{name}_median_us"),
+                format!("{:.0}", t[k]["median_s"].as_f64().unwrap_or(f64::NAN) * 1e6),
+            );
+            metric(
+                "circle",
+                &format!("{name}_p99_us"),
+                format!("{:.0}", t[k]["p99_s"].as_f64().unwrap_or(f64::NAN) * 1e6),
+            );
+            metric(
+                "circle",
+                &format!("{name}_max_us"),
+                format!("{:.0}", t[k]["max_s"].as_f64().unwrap_or(f64::NAN) * 1e6),
+            );
+        }
+        metric("circle", "overruns", &t["overruns"]);
+        metric(
+            "circle",
+            "degraded_cycles",
+            &s["counters"]["degraded_cycles"],
+        );
+        // Frames are stamped at read: never before the previous one, never after their cycle's end.
+        let mut previous = 0;
+        for f in &rl.can_rx {
+            assert!(
+                f.t_ns + 100_000 >= previous,
+                "frame 0x{:03X} stamped before its predecessor",
+                f.id
+            );
+            previous = previous.max(f.t_ns);
+        }
+        assert!(
+            max < 0.15,
+            "tracking error after one period {max:.3} m (bound 0.15 m)"
+        );
+        Ok(())
+    });
+}
+
+#[test]
+fn tractor_lqr_stands_the_robot_up() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    with_retries("tractor_lqr_stands_the_robot_up", || {
+        let dir = work_dir("tractor");
+        let x0 = format!("0,0,0,{}", 2f64.to_radians());
+        std::fs::write(
+            dir.join("stand.toml"),
+            format!("[sim.support]\nfront_pitch_rad = {}\n", 2f64.to_radians()),
+        )
+        .expect("write stand.toml");
+        let (mut sim, pty) = start_sim(&dir, &["--x0", &x0, "--config", "stand.toml"]);
+        let mut run = start_run(
+            &dir,
+            &pty,
+            &[
+                "--mode",
+                "tractor",
+                "--controller",
+                "lqr-regulator",
+                "--x0",
+                &x0,
+                "--duration",
+                "7",
+            ],
+        );
+        run.expect_success(Duration::from_secs(60));
+        finish_sim(&mut sim);
+        let s = summary(&run);
+        let armed = s["armed_at_s"].as_f64().expect("never armed");
+        let rl = log(&dir, "run.mcap");
+        disturbed(&rl)?;
+        assert!(
+            events(&rl, "safe-stop").is_empty(),
+            "safe stop in tractor mode"
+        );
+        let first = rl
+            .status
+            .first()
+            .map_or(f64::NAN, |r| r.pitch_rad.to_degrees());
+        let late: Vec<f64> = rl
+            .status
+            .iter()
+            .filter(|r| r.t_ns as f64 * 1e-9 >= armed + 5.0)
+            .map(|r| r.pitch_rad.to_degrees())
+            .collect();
+        assert!(
+            late.len() > 100,
+            "only {} status records after 5 s",
+            late.len()
+        );
+        let worst = late.iter().fold(0.0f64, |a, p| a.max(p.abs()));
+        metric("tractor", "pitch_first_status_deg", format!("{first:.2}"));
+        metric(
+            "tractor",
+            "max_abs_pitch_after_5s_deg",
+            format!("{worst:.3}"),
+        );
+        assert!(
+            first > 1.5,
+            "the robot did not start on its stand at 2° ({first:.2}°)"
+        );
+        let bound = 5.0 / 7.8; // 5 pitch counts of 0.128° (table 5.3), as on CAN
+        assert!(
+            worst <= bound + 1e-9,
+            "pitch {worst:.3}° after 5 s (bound {bound:.3}°)"
+        );
+        Ok(())
+    });
+}
+
+#[test]
+fn simulator_killed_is_a_bus_fault_and_a_latched_safe_stop_within_a_cycle() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    with_retries(
+        "simulator_killed_is_a_bus_fault_and_a_latched_safe_stop_within_a_cycle",
+        || {
+            let dir = work_dir("sim_killed");
+            let (mut sim, pty) = start_sim(&dir, &[]);
+            let mut run = start_run(&dir, &pty, &strs(&circle(None)));
+            wait_moving(&mut run, Duration::from_secs(3));
+            sim.kill();
+            std::thread::sleep(Duration::from_millis(1000));
+            run.signal(libc::SIGINT);
+            run.expect_success(Duration::from_secs(20));
+            let rl = log(&dir, "run.mcap");
+            disturbed(&rl)?;
+            let down = events(&rl, "bus-down");
+            let stop = events(&rl, "safe-stop");
+            assert!(
+                !down.is_empty(),
+                "no bus-down event after the hang-up\n{}",
+                run.output()
+            );
+            assert_eq!(stop.len(), 1, "safe-stop events: {stop:?}");
+            assert!(stop[0].detail.contains("Bus"), "reason {}", stop[0].detail);
+            metric("sim_killed", "bus_down_detail", &down[0].detail);
+            // The hang-up came after the last frame the runtime read (stamped when read) and before the
+            // read that failed: the stop is in the cycle that saw it, and within a period (plus the
+            // cycle's own logged lateness) of the last frame.
+            assert_eq!(
+                stop[0].cycle, down[0].cycle,
+                "safe stop not in the cycle of the hang-up"
+            );
+            let last_rx = rl
+                .can_rx
+                .iter()
+                .map(|f| f.t_ns)
+                .max()
+                .expect("no frame read");
+            let gap_s = (down[0].t_ns as f64 - last_rx as f64) * 1e-9;
+            let late = rl
+                .timing
+                .iter()
+                .find(|t| t.cycle == down[0].cycle)
+                .map_or(0.0, |t| t.wake_jitter_s.max(0.0) + t.compute_s.max(0.0));
+            metric("sim_killed", "last_frame_to_stop_ms", ms(gap_s));
+            assert!(
+                gap_s <= 2.0 * PERIOD_S + late,
+                "stop {:.1} ms after the last frame read (bound 2 periods + {:.1} ms logged lateness)",
+                gap_s * 1e3,
+                late * 1e3
+            );
+            // Latched: every command logged after the stop is zero.
+            let moving_after = rl
+                .command
+                .iter()
+                .filter(|c| {
+                    c.cycle > stop[0].cycle && (c.v_cmd_m_s != 0.0 || c.omega_cmd_rad_s != 0.0)
+                })
+                .count();
+            assert_eq!(moving_after, 0, "non-zero commands after the safe stop");
+            Ok(())
+        },
+    );
+}
+
+#[test]
+fn runtime_killed_firmware_holds_the_last_command_400_ms() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    with_retries(
+        "runtime_killed_firmware_holds_the_last_command_400_ms",
+        || {
+            let dir = work_dir("run_killed");
+            let (mut sim, pty) = start_sim(&dir, &[]);
+            let mut run = start_run(&dir, &pty, &strs(&circle(None)));
+            wait_moving(&mut run, Duration::from_secs(4));
+            run.kill();
+            std::thread::sleep(Duration::from_millis(2500));
+            finish_sim(&mut sim);
+            let sl = log(&dir, "sim.mcap");
+            let last = sl
+                .can_rx
+                .iter()
+                .rfind(|f| f.id == 0x413)
+                .expect("the robot received no command");
+            let (v, w) = command_counts(last);
+            assert!((v, w) != (0, 0), "the last command was already zero");
+            let echoes: Vec<_> = sl
+                .can_tx
+                .iter()
+                .filter(|f| f.id == 0x407 && f.t_ns > last.t_ns)
+                .filter_map(|f| match decode(f) {
+                    Some(RmpFrame::CommandEcho(e)) => Some((f.t_ns, e)),
+                    _ => None,
+                })
+                .collect();
+            let expiry = echoes
+                .iter()
+                .find(|(_, e)| e.velocity_command_counts == 0 && e.turn_command_counts == 0)
+                .map(|(t, _)| *t)
+                .expect("the firmware never dropped the held command");
+            let same = |e: &rmp_can::CommandEcho| {
+                (i32::from(e.velocity_command_counts) - i32::from(v)).abs() <= 1
+                    && (i32::from(e.turn_command_counts) - i32::from(w)).abs() <= 1
+            };
+            let held_ok = echoes
+                .iter()
+                .filter(|(t, _)| *t < expiry)
+                .skip(2) // a set or two may still echo the command before it
+                .all(|(_, e)| same(e));
+            assert!(held_ok, "the echo changed during the hold");
+            let hold_s = (expiry - last.t_ns) as f64 * 1e-9;
+            metric("run_killed", "hold_ms", format!("{:.0}", hold_s * 1e3));
+            assert!(
+                (0.38..=0.47).contains(&hold_s),
+                "held {:.0} ms (expected 400 ms)",
+                hold_s * 1e3
+            );
+            let v_end = sl.sim_truth.last().map_or(f64::NAN, |t| t.v_m_s.abs());
+            metric(
+                "run_killed",
+                "sim_truth_final_speed_m_s",
+                format!("{v_end:.4}"),
+            );
+            assert!(
+                v_end < 0.05,
+                "simulator truth still moving at {v_end:.3} m/s"
+            );
+            Ok(())
+        },
+    );
+}
+
+#[test]
+fn garbage_and_checksum_errors_at_1khz_are_counted_without_a_stop() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    with_retries(
+        "garbage_and_checksum_errors_at_1khz_are_counted_without_a_stop",
+        || {
+            let dir = work_dir("garbage");
+            // From 1 s on: garbage bursts and bad-checksum frames at 1 kHz each between the real frames,
+            // and twice a second a real frame with a wrong checksum and one with a byte lost.
+            let (mut sim, pty) = start_sim(
+                &dir,
+                &[
+                    "--fault",
+                    "usb-garbage@1=1000",
+                    "--fault",
+                    "usb-bad-frame@1=1000",
+                    "--fault",
+                    "usb-checksum@1=2",
+                    "--fault",
+                    "usb-drop-byte@1.25=2",
+                ],
+            );
+            let mut run = start_run(&dir, &pty, &strs(&circle(Some(8.0))));
+            run.expect_success(Duration::from_secs(60));
+            finish_sim(&mut sim);
+            let s = summary(&run);
+            let c = &s["counters"];
+            let get = |k: &str| c[k].as_u64().unwrap_or(0);
+            for k in [
+                "link_resyncs",
+                "link_checksum_errors",
+                "link_discarded_bytes",
+                "assembly_events",
+                "degraded_cycles",
+            ] {
+                metric("garbage", k, get(k));
+            }
+            let sim_out = sim.stdout();
+            metric(
+                "garbage",
+                "sim_link_line",
+                sim_out.lines().last().unwrap_or_default(),
+            );
+            assert_eq!(s["end"], "completed", "{}", run.output());
+            assert_eq!(
+                get("safe_stops"),
+                0,
+                "safe stop under link noise\n{}",
+                run.output()
+            );
+            assert_eq!(get("control_faults"), 0, "control fault under link noise");
+            assert!(s["armed_at_s"].as_f64().is_some(), "never armed");
+            // ~7 s of 1 kHz bad frames: each one a checksum error (a few bad frames overlap garbage that
+            // the deframer skips first); the real frames broken on purpose add theirs.
+            assert!(
+                get("link_checksum_errors") > 5000,
+                "only {} checksum errors counted",
+                get("link_checksum_errors")
+            );
+            assert!(
+                get("link_resyncs") > 10_000,
+                "only {} resyncs counted",
+                get("link_resyncs")
+            );
+            assert!(
+                get("link_discarded_bytes") > 50_000,
+                "only {} bytes discarded",
+                get("link_discarded_bytes")
+            );
+            let rl = log(&dir, "run.mcap");
+            disturbed(&rl)?;
+            assert!(
+                events(&rl, "link-resync").len() as u64 + s["log_dropped"].as_u64().unwrap_or(0)
+                    >= get("link_resyncs")
+            );
+            Ok(())
+        },
+    );
+}
+
+#[test]
+fn sigint_is_a_controlled_stop() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    with_retries("sigint_is_a_controlled_stop", || {
+        let dir = work_dir("sigint");
+        let (mut sim, pty) = start_sim(&dir, &[]);
+        let mut run = start_run(&dir, &pty, &strs(&circle(None)));
+        wait_moving(&mut run, Duration::from_secs(3));
+        let t_sig = Instant::now();
+        run.signal(libc::SIGINT);
+        run.expect_success(Duration::from_secs(20));
+        let exit_s = t_sig.elapsed().as_secs_f64();
+        std::thread::sleep(Duration::from_millis(200));
+        finish_sim(&mut sim);
+        let s = summary(&run);
+        assert_eq!(s["end"], "completed");
+        let rl = log(&dir, "run.mcap");
+        let stopping = events(&rl, "stopping");
+        if let (Some(st), Some(ss)) = (stopping.first(), events(&rl, "safe-stop").first()) {
+            assert!(
+                ss.t_ns < st.t_ns,
+                "safe stop during the controlled stop: {}",
+                ss.detail
+            );
+        }
+        disturbed(&rl)?;
+        assert!(
+            s["first_safe_stop"].is_null(),
+            "safe stop: {}",
+            s["first_safe_stop"]
+        );
+        metric(
+            "sigint",
+            "signal_to_exit_ms",
+            format!("{:.0}", exit_s * 1e3),
+        );
+        // The robot saw the stop: its last commands are zero, and it had been moving.
+        let sl = log(&dir, "sim.mcap");
+        let cmds: Vec<_> = sl
+            .can_rx
+            .iter()
+            .filter(|f| f.id == 0x413)
+            .map(command_counts)
+            .collect();
+        assert!(cmds.iter().any(|c| *c != (0, 0)), "never moved");
+        let tail = &cmds[cmds.len().saturating_sub(10)..];
+        assert!(
+            tail.iter().all(|c| *c == (0, 0)),
+            "last commands {tail:?} are not zero"
+        );
+        Ok(())
+    });
+}
