@@ -11,11 +11,32 @@
 //! ```
 //!
 //! Monitors feed it one [`Inputs`] per cycle (status freshness, bus errors, transmit queue,
-//! pitch, controller faults, the robot's safety bits, stop and re-arm requests); it answers with
-//! one [`Decision`]: what to send, and the transition (if any) to log. Time is an argument; the
-//! machine owns no clock and allocates nothing.
+//! pitch and pitch rate, controller faults, the robot's 0x680 status words, missed deadlines,
+//! stop and re-arm requests); it answers with one [`Decision`]: what to send, the transition
+//! (if any) to log, and what changed in the robot's hazard bits and in the loop's timing.
+//! While a hazard of reaction "degrade" is set or the timing is degraded,
+//! [`Supervisor::degraded_limits`] gives the reduced command limits the executor applies to
+//! every command it sends. Time is an argument; the machine owns no clock and allocates
+//! nothing.
+//!
+//! This is the whole interface: whatever produces commands (a controller, a live client) goes
+//! through [`Action::Control`] and the limits; whatever can stop the robot arrives as an
+//! [`Inputs`] field (a stop request carries its [`StopRequest`] cause).
+//!
+//! Policies (README "Safety"): every bit of 0x680 has a reaction ([`hazard::HAZARDS`]); in
+//! tractor mode a body that stays tilted past `fall_pitch_rad` without rotating back towards
+//! upright for `fall_confirm_s` has fallen onto its support (safe stop); more than
+//! `overrun_degrade_cycles` missed deadlines within the last `overrun_window_cycles` periods
+//! degrade the limits, `overrun_stop_cycles` safe-stop; faults during the controlled stop are
+//! judged like any other and turn the ramp into zero at once.
+
+pub mod hazard;
+
+use std::fmt;
 
 use serde::{Deserialize, Serialize};
+
+use hazard::{BALANCE_MODE, HazardWords, MOTORS_ENABLED, Reaction};
 
 /// The RMP operational mode the runtime runs in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -111,6 +132,24 @@ pub struct SupervisorConfig {
     pub stop_turn_decel_rad_s2: f64,
     /// Zero commands are sent for this long after the ramp reaches zero.
     pub stop_hold_s: f64,
+    /// Tractor mode: a body tilted at least this far (either side) is on or near its support
+    /// (the simulated supports are at ±0.26 rad), rad.
+    pub fall_pitch_rad: f64,
+    /// Tractor mode: tilted past `fall_pitch_rad` for this long without rotating back towards
+    /// upright (faster than 0.3 rad/s) is a fall: safe stop. A body that has not been upright
+    /// since arming (a start on the support) gets 1 s more to stand up.
+    pub fall_confirm_s: f64,
+    /// Reduced limit on |v| while a "degrade" hazard bit is set or the timing is degraded, m/s.
+    pub hazard_speed_limit_m_s: f64,
+    /// Reduced limit on |ω| while degraded, rad/s.
+    pub hazard_turn_limit_rad_s: f64,
+    /// The window of the overrun policy, in periods.
+    pub overrun_window_cycles: u32,
+    /// More than this many missed deadlines (skipped cycles) within the window: timing
+    /// degraded (reduced limits, a warning).
+    pub overrun_degrade_cycles: u32,
+    /// This many missed deadlines within the window: safe stop (at most 64).
+    pub overrun_stop_cycles: u32,
     /// Scales sent during the handshake.
     pub scales: ScaleSettings,
 }
@@ -131,8 +170,66 @@ impl Default for SupervisorConfig {
             stop_decel_m_s2: 1.0,
             stop_turn_decel_rad_s2: 2.0,
             stop_hold_s: 0.5,
+            fall_pitch_rad: 0.20,
+            fall_confirm_s: 0.25,
+            hazard_speed_limit_m_s: 1.0,
+            hazard_turn_limit_rad_s: 1.0,
+            overrun_window_cycles: 100,
+            overrun_degrade_cycles: 5,
+            overrun_stop_cycles: 30,
             scales: ScaleSettings::default(),
         }
+    }
+}
+
+impl SupervisorConfig {
+    /// Checks the fields of the safety policies: the dotted field and what is wrong.
+    pub fn check_policies(&self) -> Result<(), (&'static str, String)> {
+        let positive = [
+            ("supervisor.fall_pitch_rad", self.fall_pitch_rad),
+            ("supervisor.fall_confirm_s", self.fall_confirm_s),
+            (
+                "supervisor.hazard_speed_limit_m_s",
+                self.hazard_speed_limit_m_s,
+            ),
+            (
+                "supervisor.hazard_turn_limit_rad_s",
+                self.hazard_turn_limit_rad_s,
+            ),
+        ];
+        for (f, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err((f, format!("must be finite and > 0, got {v}")));
+            }
+        }
+        if self.fall_pitch_rad >= std::f64::consts::FRAC_PI_2 {
+            return Err((
+                "supervisor.fall_pitch_rad",
+                format!("must be < pi/2, got {}", self.fall_pitch_rad),
+            ));
+        }
+        if self.overrun_window_cycles < 1 {
+            return Err(("supervisor.overrun_window_cycles", "must be >= 1".into()));
+        }
+        if !(1..=OVERRUN_EVENTS as u32).contains(&self.overrun_stop_cycles) {
+            return Err((
+                "supervisor.overrun_stop_cycles",
+                format!(
+                    "must be within 1..={OVERRUN_EVENTS}, got {}",
+                    self.overrun_stop_cycles
+                ),
+            ));
+        }
+        if self.overrun_degrade_cycles >= self.overrun_stop_cycles {
+            return Err((
+                "supervisor.overrun_degrade_cycles",
+                format!(
+                    "must be < overrun_stop_cycles ({}), got {}",
+                    self.overrun_stop_cycles, self.overrun_degrade_cycles
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -144,14 +241,14 @@ pub struct StatusView {
     pub mode_406: Option<DriveMode>,
     /// Controller mode reported in 0x680, if it is a known one.
     pub mode_680: Option<DriveMode>,
-    /// Safety shutdown type 1 or 2 (status word 1, 0x0001 / 0x0004).
-    pub safety_shutdown: bool,
-    /// System integrity fault (status word 1, 0x0040).
-    pub integrity_fault: bool,
-    /// E-stop switch open, side A or B (status word 2, 0x0002 / 0x0200).
-    pub estop: bool,
+    /// 0x680 status word 1, raw (0 before the first 0x680).
+    pub status_word1: u16,
+    /// 0x680 status word 2, raw.
+    pub status_word2: u16,
     /// Pitch, rad.
     pub pitch_rad: f64,
+    /// Pitch rate, rad/s.
+    pub pitch_rate_rad_s: f64,
     /// Left wheel integrated displacement, m.
     pub left_wheel_m: f64,
     /// Right wheel integrated displacement, m.
@@ -187,8 +284,10 @@ pub struct Inputs {
     /// The controller reported a fault this cycle (set by the executor after running it; a
     /// fault is acted on in the same cycle through [`Supervisor::controller_fault`]).
     pub controller_fault: bool,
-    /// SIGINT/SIGTERM arrived.
-    pub stop_requested: bool,
+    /// Deadlines missed (cycles skipped) since the previous cycle: an overrun.
+    pub missed_cycles: u32,
+    /// A controlled stop is asked for, and why (persists: set every cycle once asked).
+    pub stop_requested: Option<StopRequest>,
     /// The operator asked to re-arm after a safe stop.
     pub rearm_requested: bool,
 }
@@ -212,6 +311,42 @@ pub enum HandshakeCommand {
     BalanceLockout(bool),
     /// Operational mode.
     OperationalMode(DriveMode),
+}
+
+/// Why a controlled stop was asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopRequest {
+    /// The run's duration ended.
+    DurationEnd,
+    /// A terminating signal arrived (its number: SIGINT, SIGTERM, SIGHUP, SIGQUIT).
+    Signal(i32),
+    /// Asked through the API ([`crate::executor::RunSignals::request_stop`]).
+    Operator,
+}
+
+/// The name of a terminating signal (`SIGHUP`, …), or `signal N`.
+pub fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        libc::SIGINT => "SIGINT",
+        libc::SIGTERM => "SIGTERM",
+        libc::SIGHUP => "SIGHUP",
+        libc::SIGQUIT => "SIGQUIT",
+        libc::SIGUSR1 => "SIGUSR1",
+        _ => "signal",
+    }
+}
+
+impl fmt::Display for StopRequest {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StopRequest::DurationEnd => f.write_str("duration end"),
+            StopRequest::Signal(s) => match signal_name(*s) {
+                "signal" => write!(f, "signal {s}"),
+                name => write!(f, "signal {name}"),
+            },
+            StopRequest::Operator => f.write_str("operator request"),
+        }
+    }
 }
 
 /// What to put on the bus this cycle.
@@ -271,20 +406,79 @@ pub enum SafeStopReason {
     },
     /// The controller reported a fault.
     ControllerFault,
-    /// The robot reported e-stop, safety shutdown or integrity fault.
+    /// The robot set a 0x680 bit whose reaction is a safe stop (e-stop, safety shutdown,
+    /// integrity fault, empty battery, …).
     RobotFault {
-        /// E-stop switch open.
-        estop: bool,
-        /// Safety shutdown.
-        safety_shutdown: bool,
-        /// Integrity fault.
-        integrity_fault: bool,
+        /// The bits of reaction "safe stop" that were set.
+        bits: HazardWords,
     },
-    /// The robot left the commanded operational mode.
+    /// The robot left the commanded operational mode (0x406), switched its motors off or its
+    /// balance-mode bit disagrees with the mode (0x680 word 1).
     ModeLost {
         /// Mode reported by 0x406.
         reported: Option<DriveMode>,
+        /// 0x680 status word 1.
+        status_word1: u16,
     },
+    /// Tractor mode: the body stayed tilted past `fall_pitch_rad` without recovering (fallen
+    /// onto its support).
+    Fall {
+        /// Pitch, rad.
+        pitch_rad: f64,
+        /// How long it had been tilted without recovering, s.
+        tilted_s: f64,
+    },
+    /// Too many missed deadlines (overruns) within the window.
+    Overruns {
+        /// Missed deadlines within the window.
+        missed_cycles: u32,
+        /// The window, periods.
+        window_cycles: u32,
+    },
+}
+
+impl fmt::Display for SafeStopReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SafeStopReason::StatusLost { age_s } => {
+                write!(f, "no complete status set for {:.0} ms", age_s * 1e3)
+            }
+            SafeStopReason::Bus(BusFault::ErrorFrame(c)) => {
+                write!(f, "CAN error frame (class 0x{c:03X})")
+            }
+            SafeStopReason::Bus(BusFault::Down) => f.write_str("bus down (read or write failed)"),
+            SafeStopReason::TxQueueFull { cycles } => {
+                write!(f, "transmit queue full for {cycles} cycles")
+            }
+            SafeStopReason::PitchLimit { pitch_rad } => {
+                write!(f, "pitch {pitch_rad:.3} rad beyond the tractor-mode limit")
+            }
+            SafeStopReason::ControllerFault => f.write_str("controller or estimator fault"),
+            SafeStopReason::RobotFault { bits } => write!(f, "robot reports {bits}"),
+            SafeStopReason::ModeLost {
+                reported,
+                status_word1,
+            } => write!(
+                f,
+                "robot left the commanded mode: 0x406 reports {}, word1 0x{status_word1:04X}",
+                reported.map_or("no known mode", |m| m.as_str())
+            ),
+            SafeStopReason::Fall {
+                pitch_rad,
+                tilted_s,
+            } => write!(
+                f,
+                "fall: pitch {pitch_rad:.3} rad for {tilted_s:.2} s without recovering"
+            ),
+            SafeStopReason::Overruns {
+                missed_cycles,
+                window_cycles,
+            } => write!(
+                f,
+                "{missed_cycles} missed deadlines within {window_cycles} cycles"
+            ),
+        }
+    }
 }
 
 /// Why start-up failed (the runtime refuses to arm).
@@ -334,30 +528,19 @@ pub enum StartupError {
         /// Mode in 0x680.
         mode_680: Option<DriveMode>,
     },
-    /// A safety bit is set: refusing to arm.
-    #[error(
-        "refusing to arm: the robot reports{}{}{} (0x680 status words)",
-        if *estop { " e-stop switch open" } else { "" },
-        if *safety_shutdown { " safety shutdown" } else { "" },
-        if *integrity_fault { " system integrity fault" } else { "" }
-    )]
+    /// A 0x680 bit of reaction "safe stop" is set: refusing to arm.
+    #[error("refusing to arm: the robot reports {bits} (0x680 status words)")]
     SafetyBits {
-        /// E-stop open.
-        estop: bool,
-        /// Safety shutdown.
-        safety_shutdown: bool,
-        /// Integrity fault.
-        integrity_fault: bool,
+        /// The bits of reaction "safe stop" that were set.
+        bits: HazardWords,
     },
     /// The bus failed during start-up.
     #[error("bus fault during start-up: {0:?}")]
     Bus(BusFault),
     /// Stopped before arming: by a signal, or because the run's duration ended during the
     /// start-up handshake (e.g. `--duration` shorter than the ~0.1 s it takes).
-    #[error(
-        "stopped before the robot was armed (a signal, or the run's duration ended during start-up)"
-    )]
-    Interrupted,
+    #[error("stopped before the robot was armed: {0} (during the start-up handshake)")]
+    Interrupted(StopRequest),
 }
 
 /// Supervisor state.
@@ -411,12 +594,54 @@ pub enum Transition {
     TxQueueFull(u32),
     /// Re-armed by the operator: handshake again.
     Rearmed,
-    /// Controlled stop begun.
-    Stopping,
+    /// Controlled stop begun, and why.
+    Stopping(StopRequest),
     /// Start-up failed.
     Failed(StartupError),
     /// The run is over.
     Finished,
+}
+
+/// What changed in the robot's hazard bits this cycle (reactions "warn" and "degrade").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct HazardChange {
+    /// Bits of reaction "warn" that appeared.
+    pub warn_raised: HazardWords,
+    /// Bits of reaction "degrade" that appeared.
+    pub degrade_raised: HazardWords,
+    /// Bits of either reaction that cleared.
+    pub cleared: HazardWords,
+}
+
+/// What changed in the loop's timing this cycle (the overrun policy).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TimingChange {
+    /// More than `overrun_degrade_cycles` missed deadlines within the window: reduced limits.
+    Degraded {
+        /// Missed deadlines within the window.
+        missed_cycles: u32,
+    },
+    /// Back at or below `overrun_degrade_cycles`: full limits.
+    Recovered,
+}
+
+/// The reduced command limits of a degraded run (hazard bits or timing).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DegradedLimits {
+    /// Limit on |v|, m/s.
+    pub v_max_m_s: f64,
+    /// Limit on |ω|, rad/s.
+    pub omega_max_rad_s: f64,
+}
+
+impl DegradedLimits {
+    /// `(v, ω)` clipped to the limits (a NaN stays NaN: the filter and the encoder judge it).
+    pub fn clamp(&self, v_m_s: f64, omega_rad_s: f64) -> (f64, f64) {
+        (
+            v_m_s.clamp(-self.v_max_m_s, self.v_max_m_s),
+            omega_rad_s.clamp(-self.omega_max_rad_s, self.omega_max_rad_s),
+        )
+    }
 }
 
 /// What the supervisor decided this cycle.
@@ -426,7 +651,33 @@ pub struct Decision {
     pub action: Action,
     /// The transition this cycle made, if any.
     pub transition: Option<Transition>,
+    /// Hazard bits (warn, degrade) that appeared or cleared this cycle, if any.
+    pub hazard: Option<HazardChange>,
+    /// The overrun policy changed state this cycle, if it did.
+    pub timing: Option<TimingChange>,
 }
+
+impl Decision {
+    /// A decision with no hazard or timing change.
+    pub const fn new(action: Action, transition: Option<Transition>) -> Self {
+        Self {
+            action,
+            transition,
+            hazard: None,
+            timing: None,
+        }
+    }
+}
+
+/// Overrun events remembered for the window (each misses at least one deadline, so this
+/// bounds `overrun_stop_cycles`).
+const OVERRUN_EVENTS: usize = 64;
+
+/// A body rotating back towards upright faster than this is recovering, not fallen, rad/s.
+const FALL_RECOVERING_RATE_RAD_S: f64 = 0.3;
+
+/// Extra time to stand up for a body that has not been upright since arming, s.
+const STAND_UP_GRACE_S: f64 = 1.0;
 
 /// The supervisor state machine. See the module doc.
 #[derive(Debug, Clone)]
@@ -445,6 +696,18 @@ pub struct Supervisor {
     last_sent: (f64, f64),
     hold_until_s: Option<f64>,
     failed_exit_s: f64,
+    /// Stopping: the monitors still judge the inputs (false once a fault was seen).
+    stop_monitors: bool,
+    /// Hazard bits of reactions "warn" and "degrade" set in the last status set.
+    hazards_seen: (HazardWords, HazardWords),
+    /// Tractor mode: when the present tilted, not-recovering episode began.
+    tilted_since_s: Option<f64>,
+    /// Tractor mode: the body has been within `fall_pitch_rad` since arming.
+    upright_since_armed: bool,
+    /// Ring of recent overruns: (cycle time, missed deadlines).
+    overruns: [(f64, u32); OVERRUN_EVENTS],
+    overrun_next: usize,
+    timing_degraded: bool,
 }
 
 const SCALE_STEPS: u8 = 6;
@@ -467,7 +730,24 @@ impl Supervisor {
             last_sent: (0.0, 0.0),
             hold_until_s: None,
             failed_exit_s: f64::INFINITY,
+            stop_monitors: false,
+            hazards_seen: (HazardWords::default(), HazardWords::default()),
+            tilted_since_s: None,
+            upright_since_armed: false,
+            overruns: [(f64::NEG_INFINITY, 0); OVERRUN_EVENTS],
+            overrun_next: 0,
+            timing_degraded: false,
         }
+    }
+
+    /// The reduced command limits while a "degrade" hazard bit is set or the timing is
+    /// degraded; `None` at full limits. The executor clips every command it sends to them.
+    pub fn degraded_limits(&self) -> Option<DegradedLimits> {
+        let hazard = !self.hazards_seen.1.is_empty();
+        (hazard || self.timing_degraded).then_some(DegradedLimits {
+            v_max_m_s: self.cfg.hazard_speed_limit_m_s,
+            omega_max_rad_s: self.cfg.hazard_turn_limit_rad_s,
+        })
     }
 
     /// Current state.
@@ -517,10 +797,7 @@ impl Supervisor {
     fn fail(&mut self, e: StartupError, t_s: f64) -> Decision {
         self.state = State::Failed(e);
         self.failed_exit_s = t_s + self.cfg.stop_hold_s;
-        Decision {
-            action: Action::Zero,
-            transition: Some(Transition::Failed(e)),
-        }
+        Decision::new(Action::Zero, Some(Transition::Failed(e)))
     }
 
     fn scale_command(&self, i: u8) -> HandshakeCommand {
@@ -535,8 +812,92 @@ impl Supervisor {
         }
     }
 
-    fn bits_set(s: &StatusView) -> bool {
-        s.estop || s.safety_shutdown || s.integrity_fault
+    /// The bits of reaction "safe stop" in a status set.
+    fn stop_bits(s: &StatusView) -> HazardWords {
+        HazardWords::with_reaction(Reaction::SafeStop, s.status_word1, s.status_word2)
+    }
+
+    /// Notes the warn/degrade bits of a fresh set; what appeared or cleared.
+    fn note_hazards(&mut self, s: &StatusView) -> Option<HazardChange> {
+        let warn = HazardWords::with_reaction(Reaction::Warn, s.status_word1, s.status_word2);
+        let degrade = HazardWords::with_reaction(Reaction::Degrade, s.status_word1, s.status_word2);
+        let (old_warn, old_degrade) = self.hazards_seen;
+        self.hazards_seen = (warn, degrade);
+        let old_both = HazardWords {
+            word1: old_warn.word1 | old_degrade.word1,
+            word2: old_warn.word2 | old_degrade.word2,
+        };
+        let both = HazardWords {
+            word1: warn.word1 | degrade.word1,
+            word2: warn.word2 | degrade.word2,
+        };
+        let change = HazardChange {
+            warn_raised: warn.minus(old_warn),
+            degrade_raised: degrade.minus(old_degrade),
+            cleared: old_both.minus(both),
+        };
+        (change != HazardChange::default()).then_some(change)
+    }
+
+    /// Records this cycle's missed deadlines; the overrun policy's change, if any.
+    fn note_overruns(&mut self, i: &Inputs) -> Option<TimingChange> {
+        if i.missed_cycles > 0 {
+            self.overruns[self.overrun_next] = (i.t_s, i.missed_cycles);
+            self.overrun_next = (self.overrun_next + 1) % OVERRUN_EVENTS;
+        }
+        let missed = self.missed_in_window(i.t_s);
+        let degraded = missed > self.cfg.overrun_degrade_cycles;
+        if degraded == self.timing_degraded {
+            return None;
+        }
+        self.timing_degraded = degraded;
+        Some(if degraded {
+            TimingChange::Degraded {
+                missed_cycles: missed,
+            }
+        } else {
+            TimingChange::Recovered
+        })
+    }
+
+    /// Missed deadlines within the last `overrun_window_cycles` periods.
+    fn missed_in_window(&self, t_s: f64) -> u32 {
+        let window_s = f64::from(self.cfg.overrun_window_cycles) * self.period_s;
+        self.overruns
+            .iter()
+            .filter(|(t, _)| t_s - t < window_s - 1e-9)
+            .map(|&(_, n)| n)
+            .fold(0u32, u32::saturating_add)
+    }
+
+    /// Tractor mode: a fall (tilted past `fall_pitch_rad`, not rotating back towards upright,
+    /// for `fall_confirm_s`; a body not yet upright since arming gets `STAND_UP_GRACE_S` more).
+    fn fall(&mut self, s: &StatusView, t_s: f64) -> Option<SafeStopReason> {
+        if self.mode != DriveMode::Tractor {
+            return None;
+        }
+        let tilt = s.pitch_rad.abs();
+        if tilt < self.cfg.fall_pitch_rad {
+            self.upright_since_armed = true;
+            self.tilted_since_s = None;
+            return None;
+        }
+        let towards_upright = -s.pitch_rate_rad_s * s.pitch_rad.signum();
+        if towards_upright > FALL_RECOVERING_RATE_RAD_S {
+            self.tilted_since_s = None;
+            return None;
+        }
+        let since = *self.tilted_since_s.get_or_insert(t_s);
+        let grace = if self.upright_since_armed {
+            0.0
+        } else {
+            STAND_UP_GRACE_S
+        };
+        let tilted_s = t_s - since;
+        (tilted_s >= self.cfg.fall_confirm_s + grace - 1e-9).then_some(SafeStopReason::Fall {
+            pitch_rad: s.pitch_rad,
+            tilted_s,
+        })
     }
 
     fn integrators_zero(&self, s: &StatusView) -> bool {
@@ -549,6 +910,15 @@ impl Supervisor {
 
     /// One cycle: judge the inputs, move the state, say what to send.
     pub fn step(&mut self, i: &Inputs) -> Decision {
+        let hazard = i.status.as_ref().and_then(|s| self.note_hazards(s));
+        let timing = self.note_overruns(i);
+        let mut d = self.step_state(i);
+        d.hazard = hazard;
+        d.timing = timing;
+        d
+    }
+
+    fn step_state(&mut self, i: &Inputs) -> Decision {
         if self.start_s.is_none() {
             self.start_s = Some(i.t_s);
             self.step_started_s = i.t_s;
@@ -570,46 +940,32 @@ impl Supervisor {
         }
 
         match self.state {
-            State::Finished => Decision {
-                action: Action::Exit,
-                transition: None,
-            },
+            State::Finished => Decision::new(Action::Exit, None),
             State::Failed(_) => {
-                if i.t_s >= self.failed_exit_s || i.stop_requested {
+                if i.t_s >= self.failed_exit_s || i.stop_requested.is_some() {
                     self.state = State::Finished;
-                    Decision {
-                        action: Action::Exit,
-                        transition: Some(Transition::Finished),
-                    }
+                    Decision::new(Action::Exit, Some(Transition::Finished))
                 } else {
-                    Decision {
-                        action: Action::Zero,
-                        transition: None,
-                    }
+                    Decision::new(Action::Zero, None)
                 }
             }
             State::Stopping => self.step_stopping(i),
             State::SafeStop(_) => {
-                if i.stop_requested {
-                    return self.begin_stop(i);
+                if let Some(why) = i.stop_requested {
+                    // the fault was reported when it latched: hold zero, then finish
+                    return self.begin_stop(i, why, false);
                 }
                 if i.rearm_requested {
                     self.consecutive_sets = u32::from(i.status.is_some());
                     self.tx_full_cycles = 0;
                     self.enter_step(StartStep::WaitStatus, i.t_s);
-                    return Decision {
-                        action: Action::Zero,
-                        transition: Some(Transition::Rearmed),
-                    };
+                    return Decision::new(Action::Zero, Some(Transition::Rearmed));
                 }
-                Decision {
-                    action: Action::Zero,
-                    transition: tx_transition,
-                }
+                Decision::new(Action::Zero, tx_transition)
             }
             State::Starting(step) => {
-                if i.stop_requested {
-                    return self.fail(StartupError::Interrupted, i.t_s);
+                if let Some(why) = i.stop_requested {
+                    return self.fail(StartupError::Interrupted(why), i.t_s);
                 }
                 if let Some(f) = i.bus_fault {
                     return self.fail(StartupError::Bus(f), i.t_s);
@@ -617,27 +973,24 @@ impl Supervisor {
                 self.step_starting(step, i)
             }
             State::Running | State::Degraded => {
-                if i.stop_requested {
-                    return self.begin_stop(i);
+                if let Some(why) = i.stop_requested {
+                    return self.begin_stop(i, why, true);
                 }
-                if let Some(reason) = self.running_fault(i) {
-                    return Decision {
-                        action: Action::Zero,
-                        transition: Some(self.safe_stop(reason)),
-                    };
+                if let Some(reason) = self.running_fault(i, false) {
+                    return Decision::new(Action::Zero, Some(self.safe_stop(reason)));
                 }
                 match i.status {
                     Some(_) => {
                         let was_degraded = self.state == State::Degraded;
                         self.state = State::Running;
-                        Decision {
-                            action: Action::Control,
-                            transition: if was_degraded {
+                        Decision::new(
+                            Action::Control,
+                            if was_degraded {
                                 Some(Transition::Recovered)
                             } else {
                                 tx_transition
                             },
-                        }
+                        )
                     }
                     None => {
                         let age = self.status_age(i);
@@ -649,10 +1002,7 @@ impl Supervisor {
                         } else {
                             tx_transition
                         };
-                        Decision {
-                            action: Action::RepeatLast,
-                            transition,
-                        }
+                        Decision::new(Action::RepeatLast, transition)
                     }
                 }
             }
@@ -666,7 +1016,10 @@ impl Supervisor {
         }
     }
 
-    fn running_fault(&self, i: &Inputs) -> Option<SafeStopReason> {
+    /// The monitors of an armed robot, in order; the first that trips. During the controlled
+    /// stop (`stopping`) the fall monitor is off: in tractor mode the stop ramp itself lets the
+    /// body settle onto its support with the command going to zero.
+    fn running_fault(&mut self, i: &Inputs, stopping: bool) -> Option<SafeStopReason> {
         if let Some(f) = i.bus_fault {
             return Some(SafeStopReason::Bus(f));
         }
@@ -678,17 +1031,27 @@ impl Supervisor {
         if i.controller_fault {
             return Some(SafeStopReason::ControllerFault);
         }
+        let missed = self.missed_in_window(i.t_s);
+        if missed >= self.cfg.overrun_stop_cycles {
+            return Some(SafeStopReason::Overruns {
+                missed_cycles: missed,
+                window_cycles: self.cfg.overrun_window_cycles,
+            });
+        }
         if let Some(s) = i.status {
-            if Self::bits_set(&s) {
-                return Some(SafeStopReason::RobotFault {
-                    estop: s.estop,
-                    safety_shutdown: s.safety_shutdown,
-                    integrity_fault: s.integrity_fault,
-                });
+            let bits = Self::stop_bits(&s);
+            if !bits.is_empty() {
+                return Some(SafeStopReason::RobotFault { bits });
             }
-            if s.mode_406 != Some(self.mode) {
+            let motors_on = s.status_word1 & MOTORS_ENABLED != 0;
+            let balance_bit = s.status_word1 & BALANCE_MODE != 0;
+            if s.mode_406 != Some(self.mode)
+                || !motors_on
+                || balance_bit != (self.mode == DriveMode::Balance)
+            {
                 return Some(SafeStopReason::ModeLost {
                     reported: s.mode_406,
+                    status_word1: s.status_word1,
                 });
             }
             let within = s.pitch_rad.abs() <= self.cfg.tractor_pitch_limit_rad;
@@ -697,6 +1060,9 @@ impl Supervisor {
                 return Some(SafeStopReason::PitchLimit {
                     pitch_rad: s.pitch_rad,
                 });
+            }
+            if !stopping && let Some(fall) = self.fall(&s, i.t_s) {
+                return Some(fall);
             }
         } else {
             // Waiting one more cycle would let the zero command go out later than
@@ -710,27 +1076,35 @@ impl Supervisor {
         None
     }
 
-    fn begin_stop(&mut self, i: &Inputs) -> Decision {
+    /// Begins the controlled stop; `monitors`: keep judging faults during it (false when it
+    /// starts from a latched safe stop, whose fault was already reported).
+    fn begin_stop(&mut self, i: &Inputs, why: StopRequest, monitors: bool) -> Decision {
         self.state = State::Stopping;
         self.hold_until_s = None;
+        self.stop_monitors = monitors;
         let mut d = self.step_stopping(i);
-        d.transition = Some(Transition::Stopping);
+        if d.transition.is_none() {
+            d.transition = Some(Transition::Stopping(why));
+        }
         d
     }
 
     fn step_stopping(&mut self, i: &Inputs) -> Decision {
+        // A fault during the ramp or the hold is reported like any other and ends the ramp:
+        // zero at once, held for stop_hold_s.
+        if self.stop_monitors
+            && let Some(reason) = self.running_fault(i, true)
+        {
+            self.stop_monitors = false;
+            self.hold_until_s = Some(i.t_s + self.cfg.stop_hold_s);
+            return Decision::new(Action::Zero, Some(Transition::SafeStop(reason)));
+        }
         if let Some(until) = self.hold_until_s {
             if i.t_s >= until - 1e-9 {
                 self.state = State::Finished;
-                return Decision {
-                    action: Action::Exit,
-                    transition: Some(Transition::Finished),
-                };
+                return Decision::new(Action::Exit, Some(Transition::Finished));
             }
-            return Decision {
-                action: Action::Zero,
-                transition: None,
-            };
+            return Decision::new(Action::Zero, None);
         }
         let (v, w) = self.last_sent;
         let dv = self.cfg.stop_decel_m_s2 * self.period_s;
@@ -746,18 +1120,15 @@ impl Supervisor {
         if v == 0.0 && w == 0.0 {
             // first zero goes out now; hold for stop_hold_s from here
             self.hold_until_s = Some(i.t_s + self.cfg.stop_hold_s);
-            return Decision {
-                action: Action::Zero,
-                transition: None,
-            };
+            return Decision::new(Action::Zero, None);
         }
-        Decision {
-            action: Action::Send {
+        Decision::new(
+            Action::Send {
                 v_m_s: v,
                 omega_rad_s: w,
             },
-            transition: None,
-        }
+            None,
+        )
     }
 
     fn step_starting(&mut self, step: StartStep, i: &Inputs) -> Decision {
@@ -765,26 +1136,21 @@ impl Supervisor {
         self.cycles_in_step += 1;
         let in_step = t - self.step_started_s;
         if let Some(s) = i.status
-            && Self::bits_set(&s)
             && step != StartStep::WaitStatus
         {
-            return self.fail(
-                StartupError::SafetyBits {
-                    estop: s.estop,
-                    safety_shutdown: s.safety_shutdown,
-                    integrity_fault: s.integrity_fault,
-                },
-                t,
-            );
+            let bits = Self::stop_bits(&s);
+            if !bits.is_empty() {
+                return self.fail(StartupError::SafetyBits { bits }, t);
+            }
         }
         match step {
             StartStep::WaitStatus => {
                 if self.consecutive_sets >= self.cfg.settle_sets.max(1) {
                     let tr = self.enter_step(StartStep::ResetIntegrators, t);
-                    return Decision {
-                        action: Action::Configure(HandshakeCommand::ResetIntegrators(0x0F)),
-                        transition: Some(tr),
-                    };
+                    return Decision::new(
+                        Action::Configure(HandshakeCommand::ResetIntegrators(0x0F)),
+                        Some(tr),
+                    );
                 }
                 if in_step >= self.cfg.startup_timeout_s {
                     return self.fail(
@@ -795,10 +1161,7 @@ impl Supervisor {
                         t,
                     );
                 }
-                Decision {
-                    action: Action::Zero,
-                    transition: None,
-                }
+                Decision::new(Action::Zero, None)
             }
             StartStep::ResetIntegrators => {
                 // a status from at least one cycle after the command counts
@@ -807,10 +1170,7 @@ impl Supervisor {
                     && self.integrators_zero(&s)
                 {
                     let tr = self.enter_step(StartStep::SetScales(0), t);
-                    return Decision {
-                        action: Action::Configure(self.scale_command(0)),
-                        transition: Some(tr),
-                    };
+                    return Decision::new(Action::Configure(self.scale_command(0)), Some(tr));
                 }
                 if in_step >= self.cfg.step_timeout_s {
                     let s = self.last_status.unwrap_or_default();
@@ -831,16 +1191,13 @@ impl Supervisor {
                 let next = k + 1;
                 if next < SCALE_STEPS {
                     self.state = State::Starting(StartStep::SetScales(next));
-                    Decision {
-                        action: Action::Configure(self.scale_command(next)),
-                        transition: None,
-                    }
+                    Decision::new(Action::Configure(self.scale_command(next)), None)
                 } else {
                     let tr = self.enter_step(StartStep::SetMode, t);
-                    Decision {
-                        action: Action::Configure(HandshakeCommand::OperationalMode(self.mode)),
-                        transition: Some(tr),
-                    }
+                    Decision::new(
+                        Action::Configure(HandshakeCommand::OperationalMode(self.mode)),
+                        Some(tr),
+                    )
                 }
             }
             StartStep::SetMode => {
@@ -851,10 +1208,9 @@ impl Supervisor {
                 {
                     self.state = State::Running;
                     self.tx_full_cycles = 0;
-                    return Decision {
-                        action: Action::Zero,
-                        transition: Some(Transition::Armed),
-                    };
+                    self.tilted_since_s = None;
+                    self.upright_since_armed = false;
+                    return Decision::new(Action::Zero, Some(Transition::Armed));
                 }
                 if in_step >= self.cfg.step_timeout_s {
                     let s = self.last_status.unwrap_or_default();
@@ -880,10 +1236,7 @@ impl Supervisor {
         } else {
             Action::Zero
         };
-        Decision {
-            action,
-            transition: None,
-        }
+        Decision::new(action, None)
     }
 }
 
@@ -949,6 +1302,12 @@ mod tests {
                 Action::Configure(HandshakeCommand::OperationalMode(m)) => {
                     self.robot.mode_406 = Some(m);
                     self.robot.mode_680 = Some(m);
+                    self.robot.status_word1 = MOTORS_ENABLED
+                        | if m == DriveMode::Balance {
+                            BALANCE_MODE
+                        } else {
+                            0
+                        };
                 }
                 Action::Send { v_m_s, omega_rad_s } => self.sup.note_sent(v_m_s, omega_rad_s),
                 Action::Zero | Action::Configure(_) => self.sup.note_sent(0.0, 0.0),
@@ -1082,9 +1441,9 @@ mod tests {
         for which in 0..3 {
             let mut r = Rig::new(DriveMode::Tractor);
             match which {
-                0 => r.robot.estop = true,
-                1 => r.robot.safety_shutdown = true,
-                _ => r.robot.integrity_fault = true,
+                0 => r.robot.status_word2 = 0x0002,
+                1 => r.robot.status_word1 = 0x0001,
+                _ => r.robot.status_word1 = 0x0040,
             }
             let mut failed = false;
             for _ in 0..100 {
@@ -1266,15 +1625,17 @@ mod tests {
 
         let mut r = Rig::new(DriveMode::Balance);
         r.arm();
-        r.robot.estop = true;
+        r.robot.status_word2 |= 0x0200;
         let d = r.cycle();
-        assert!(matches!(
+        assert_eq!(
             d.transition,
             Some(Transition::SafeStop(SafeStopReason::RobotFault {
-                estop: true,
-                ..
+                bits: HazardWords {
+                    word1: 0,
+                    word2: 0x0200
+                }
             }))
-        ));
+        );
     }
 
     #[test]
@@ -1315,8 +1676,11 @@ mod tests {
         r.arm();
         r.cycle(); // sent (1.0, 0.5)
         let t_stop = r.t();
-        let d = r.cycle_with(true, |i| i.stop_requested = true);
-        assert_eq!(d.transition, Some(Transition::Stopping));
+        let d = r.cycle_with(true, |i| i.stop_requested = Some(StopRequest::Signal(1)));
+        assert_eq!(
+            d.transition,
+            Some(Transition::Stopping(StopRequest::Signal(1)))
+        );
         assert_eq!(
             d.action,
             Action::Send {
@@ -1359,7 +1723,7 @@ mod tests {
         let mut r = Rig::new(DriveMode::Balance);
         r.arm();
         r.cycle_with(true, |i| i.bus_fault = Some(BusFault::Down));
-        let d = r.cycle_with(true, |i| i.stop_requested = true);
+        let d = r.cycle_with(true, |i| i.stop_requested = Some(StopRequest::DurationEnd));
         assert_eq!(d.action, Action::Zero);
         let mut n = 0;
         while r.cycle().action != Action::Exit {
@@ -1368,5 +1732,304 @@ mod tests {
         }
         // the stop cycle's zero plus 49: zero for 0.5 s
         assert_eq!(n, 49);
+    }
+    #[test]
+    fn a_fault_during_the_stop_ramp_is_a_safe_stop_and_zero_at_once() {
+        let mut r = Rig::new(DriveMode::Balance);
+        r.arm();
+        r.cycle(); // sent (1.0, 0.5)
+        let stop = Some(StopRequest::DurationEnd);
+        let d = r.cycle_with(true, |i| i.stop_requested = stop);
+        assert!(matches!(d.action, Action::Send { .. }));
+        r.cycle_with(true, |i| i.stop_requested = stop);
+        r.robot.status_word2 |= 0x0002; // e-stop during the ramp
+        let d = r.cycle_with(true, |i| i.stop_requested = stop);
+        assert_eq!(d.action, Action::Zero);
+        assert!(matches!(
+            d.transition,
+            Some(Transition::SafeStop(SafeStopReason::RobotFault { .. }))
+        ));
+        // reported once; zero for the hold time, then the end
+        let mut n = 0;
+        loop {
+            let d = r.cycle_with(true, |i| i.stop_requested = stop);
+            assert!(!matches!(d.transition, Some(Transition::SafeStop(_))));
+            if d.action == Action::Exit {
+                break;
+            }
+            assert_eq!(d.action, Action::Zero);
+            n += 1;
+            assert!(n < 100);
+        }
+        assert_eq!(n, 49);
+    }
+
+    #[test]
+    fn a_status_loss_during_the_hold_is_reported() {
+        let mut r = Rig::new(DriveMode::Balance);
+        r.arm();
+        r.cycle_with(true, |i| i.stop_requested = Some(StopRequest::Signal(15)));
+        let mut stopped = false;
+        for _ in 0..20 {
+            let d = r.cycle_with(false, |i| i.stop_requested = Some(StopRequest::Signal(15)));
+            if let Some(Transition::SafeStop(SafeStopReason::StatusLost { .. })) = d.transition {
+                stopped = true;
+                break;
+            }
+        }
+        assert!(stopped);
+    }
+
+    /// Tractor-mode rig at rest upright, then the pitch (and rate) a test sets.
+    fn tractor_armed() -> Rig {
+        let mut r = Rig::new(DriveMode::Tractor);
+        r.arm();
+        r.cycle();
+        r
+    }
+
+    #[test]
+    fn resting_on_the_support_is_a_fall_after_the_confirm_time() {
+        let mut r = tractor_armed();
+        r.robot.pitch_rad = -0.262;
+        let t0 = r.t();
+        for _ in 0..100 {
+            let t = r.t();
+            let d = r.cycle();
+            if let Some(Transition::SafeStop(SafeStopReason::Fall { tilted_s, .. })) = d.transition
+            {
+                assert_eq!(d.action, Action::Zero);
+                assert!((t - t0 - 0.25).abs() < 1e-9, "{}", t - t0);
+                assert!((tilted_s - 0.25).abs() < 1e-9);
+                return;
+            }
+            assert_eq!(d.action, Action::Control);
+        }
+        panic!("no fall");
+    }
+
+    #[test]
+    fn a_body_rotating_back_to_upright_is_not_a_fall() {
+        let mut r = tractor_armed();
+        r.robot.pitch_rad = 0.25;
+        r.robot.pitch_rate_rad_s = -0.5; // towards upright
+        for _ in 0..100 {
+            assert_eq!(r.cycle().action, Action::Control);
+        }
+        // slower than 0.3 rad/s back is not recovering
+        r.robot.pitch_rate_rad_s = -0.2;
+        let stopped =
+            (0..30).any(|_| matches!(r.cycle().transition, Some(Transition::SafeStop(_))));
+        assert!(stopped);
+    }
+
+    #[test]
+    fn a_start_on_the_support_gets_time_to_stand_up() {
+        let mut r = Rig::new(DriveMode::Tractor);
+        r.robot.pitch_rad = -0.26;
+        r.arm();
+        let armed = r.t();
+        let mut fell_at = None;
+        for _ in 0..200 {
+            let t = r.t();
+            if let Some(Transition::SafeStop(SafeStopReason::Fall { .. })) = r.cycle().transition {
+                fell_at = Some(t);
+                break;
+            }
+        }
+        let dt = fell_at.expect("never stood up: a fall") - armed;
+        assert!((dt - 1.25).abs() < 0.011, "{dt}");
+        // balance mode has no fall monitor (the firmware balances, or trips)
+        let mut r = Rig::new(DriveMode::Balance);
+        r.arm();
+        r.robot.pitch_rad = 0.3;
+        for _ in 0..200 {
+            assert_eq!(r.cycle().action, Action::Control);
+        }
+    }
+
+    #[test]
+    fn the_fall_monitor_is_off_during_the_controlled_stop() {
+        let mut r = tractor_armed();
+        let stop = Some(StopRequest::DurationEnd);
+        r.cycle_with(true, |i| i.stop_requested = stop);
+        r.robot.pitch_rad = -0.26;
+        loop {
+            let d = r.cycle_with(true, |i| i.stop_requested = stop);
+            assert!(
+                !matches!(d.transition, Some(Transition::SafeStop(_))),
+                "{d:?}"
+            );
+            if d.action == Action::Exit {
+                break;
+            }
+        }
+    }
+
+    #[test]
+    fn every_safe_stop_bit_refuses_to_arm_and_stops_a_running_robot() {
+        for h in hazard::HAZARDS
+            .iter()
+            .filter(|h| h.reaction == Reaction::SafeStop)
+        {
+            let set = |r: &mut Rig| match h.word {
+                hazard::Word::One => r.robot.status_word1 |= h.mask,
+                hazard::Word::Two => r.robot.status_word2 |= h.mask & 0x00FF,
+            };
+            let mut r = Rig::new(DriveMode::Balance);
+            r.arm();
+            set(&mut r);
+            let d = r.cycle();
+            assert_eq!(d.action, Action::Zero, "{}", h.name);
+            match d.transition {
+                Some(Transition::SafeStop(SafeStopReason::RobotFault { bits })) => {
+                    assert!(bits.to_string().contains(h.name), "{bits}")
+                }
+                other => panic!("{}: {other:?}", h.name),
+            }
+            let mut r = Rig::new(DriveMode::Balance);
+            set(&mut r);
+            let refused = (0..100).any(|_| {
+                matches!(
+                    r.cycle().transition,
+                    Some(Transition::Failed(StartupError::SafetyBits { .. }))
+                )
+            });
+            assert!(refused, "{}", h.name);
+        }
+    }
+
+    #[test]
+    fn degrade_bits_reduce_the_limits_while_set_and_warn_bits_only_log() {
+        for h in hazard::HAZARDS.iter() {
+            if !matches!(h.reaction, Reaction::Degrade | Reaction::Warn) {
+                continue;
+            }
+            let mut r = Rig::new(DriveMode::Balance);
+            r.arm();
+            assert_eq!(r.sup.degraded_limits(), None);
+            match h.word {
+                hazard::Word::One => r.robot.status_word1 |= h.mask,
+                hazard::Word::Two => r.robot.status_word2 |= h.mask & 0xFF00,
+            }
+            let d = r.cycle();
+            assert_eq!(d.action, Action::Control, "{}", h.name);
+            let change = d.hazard.expect("a hazard change");
+            let raised = match h.reaction {
+                Reaction::Degrade => change.degrade_raised,
+                _ => change.warn_raised,
+            };
+            assert!(raised.to_string().contains(h.name), "{raised}");
+            let limits = r.sup.degraded_limits();
+            if h.reaction == Reaction::Degrade {
+                assert_eq!(
+                    limits,
+                    Some(DegradedLimits {
+                        v_max_m_s: 1.0,
+                        omega_max_rad_s: 1.0
+                    })
+                );
+            } else {
+                assert_eq!(limits, None, "{}", h.name);
+            }
+            assert_eq!(r.cycle().hazard, None, "logged once while it stays");
+            r.robot.status_word1 &= !h.mask;
+            r.robot.status_word2 = 0;
+            let d = r.cycle();
+            assert!(
+                d.hazard
+                    .expect("cleared")
+                    .cleared
+                    .to_string()
+                    .contains(h.name)
+            );
+            assert_eq!(r.sup.degraded_limits(), None);
+        }
+    }
+
+    #[test]
+    fn motors_off_or_a_wrong_balance_bit_is_mode_lost() {
+        let mut r = Rig::new(DriveMode::Balance);
+        r.arm();
+        r.robot.status_word1 &= !hazard::MOTORS_ENABLED;
+        assert!(matches!(
+            r.cycle().transition,
+            Some(Transition::SafeStop(SafeStopReason::ModeLost { .. }))
+        ));
+        let mut r = Rig::new(DriveMode::Tractor);
+        r.arm();
+        r.robot.status_word1 |= hazard::BALANCE_MODE;
+        assert!(matches!(
+            r.cycle().transition,
+            Some(Transition::SafeStop(SafeStopReason::ModeLost { .. }))
+        ));
+    }
+
+    #[test]
+    fn overruns_degrade_then_safe_stop_and_recover_when_the_window_clears() {
+        let mut r = Rig::new(DriveMode::Balance);
+        r.arm();
+        // 5 missed deadlines in the window: still full limits
+        for _ in 0..5 {
+            let d = r.cycle_with(true, |i| i.missed_cycles = 1);
+            assert_eq!(d.timing, None);
+        }
+        let d = r.cycle_with(true, |i| i.missed_cycles = 1);
+        assert_eq!(d.timing, Some(TimingChange::Degraded { missed_cycles: 6 }));
+        assert!(r.sup.degraded_limits().is_some());
+        assert_eq!(d.action, Action::Control);
+        // a clean second: back to full limits
+        let mut recovered = false;
+        for _ in 0..100 {
+            if r.cycle().timing == Some(TimingChange::Recovered) {
+                recovered = true;
+                break;
+            }
+        }
+        assert!(recovered);
+        assert_eq!(r.sup.degraded_limits(), None);
+        for _ in 0..100 {
+            r.cycle();
+        }
+        // one stall of 30 cycles: safe stop
+        let d = r.cycle_with(true, |i| i.missed_cycles = 30);
+        assert_eq!(
+            d.transition,
+            Some(Transition::SafeStop(SafeStopReason::Overruns {
+                missed_cycles: 30,
+                window_cycles: 100
+            }))
+        );
+        assert_eq!(d.action, Action::Zero);
+    }
+
+    #[test]
+    fn the_policies_reject_bad_settings_by_field() {
+        let ok = SupervisorConfig::default();
+        assert_eq!(ok.check_policies(), Ok(()));
+        let mut c = ok;
+        c.overrun_stop_cycles = 65;
+        assert_eq!(
+            c.check_policies().unwrap_err().0,
+            "supervisor.overrun_stop_cycles"
+        );
+        let mut c = ok;
+        c.overrun_degrade_cycles = 30;
+        assert_eq!(
+            c.check_policies().unwrap_err().0,
+            "supervisor.overrun_degrade_cycles"
+        );
+        let mut c = ok;
+        c.fall_pitch_rad = f64::NAN;
+        assert_eq!(
+            c.check_policies().unwrap_err().0,
+            "supervisor.fall_pitch_rad"
+        );
+        let mut c = ok;
+        c.hazard_speed_limit_m_s = 0.0;
+        assert_eq!(
+            c.check_policies().unwrap_err().0,
+            "supervisor.hazard_speed_limit_m_s"
+        );
     }
 }

@@ -213,7 +213,7 @@ fn estop_bit_safe_stops() {
     let (report, rig) = run(&cfg, sim_rig(&cfg));
     let (t, reason) = report.first_safe_stop.expect("safe stop");
     assert!(
-        matches!(reason, SafeStopReason::RobotFault { estop: true, .. }),
+        matches!(reason, SafeStopReason::RobotFault { bits } if bits.word2 & 0x0202 != 0),
         "{reason:?}"
     );
     assert!((2.0..2.05).contains(&t), "{t}");

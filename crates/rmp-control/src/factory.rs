@@ -33,6 +33,43 @@ pub const CONTROLLER_NAMES: &[&str] = &[
     "mpc-tracker",
 ];
 
+/// The operational mode of the RMP a controller is designed for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModeNeeded {
+    /// The firmware balances the body; the controller commands a unicycle's (v, ω).
+    Balance,
+    /// The firmware does not balance; the controller balances the body itself through the
+    /// wheel velocity (thesis ch. 4: the tractor-mode laws).
+    Tractor,
+}
+
+impl ModeNeeded {
+    /// The `--mode` value (`balance`, `tractor`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ModeNeeded::Balance => "balance",
+            ModeNeeded::Tractor => "tractor",
+        }
+    }
+}
+
+/// The mode the controller called `name` needs, `None` for an unknown name. A body-balancing
+/// law in balance mode would balance on top of the firmware's own balancing (the two fight:
+/// 17.7° of pitch and a lost mode were measured); a unicycle law in tractor mode commands
+/// (v, ω) to a body nobody balances, which falls onto its support and drives on it. Neither
+/// combination is meant, so the run refuses both before anything is sent.
+pub fn mode_needed(name: &str) -> Option<ModeNeeded> {
+    match name {
+        "oriolo-regulator" | "tanner-regulator" | "oriolo-tracker" | "mpc-tracker" => {
+            Some(ModeNeeded::Balance)
+        }
+        "lqr-regulator" | "lqr-tracker" | "lqr-integral" | "mpc-balance" => {
+            Some(ModeNeeded::Tractor)
+        }
+        _ => None,
+    }
+}
+
 fn parse<T: DeserializeOwned + Default>(
     name: &str,
     toml_text: Option<&str>,
@@ -103,6 +140,16 @@ mod tests {
             let c = build(name, Some(""), &p).unwrap();
             assert_eq!(c.name(), *name);
         }
+    }
+
+    #[test]
+    fn every_controller_names_the_mode_it_needs() {
+        for name in CONTROLLER_NAMES {
+            assert!(mode_needed(name).is_some(), "{name}");
+        }
+        assert_eq!(mode_needed("lqr-regulator"), Some(ModeNeeded::Tractor));
+        assert_eq!(mode_needed("oriolo-tracker"), Some(ModeNeeded::Balance));
+        assert_eq!(mode_needed("no-such"), None);
     }
 
     #[test]

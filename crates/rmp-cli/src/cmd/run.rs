@@ -129,6 +129,44 @@ pub enum RunError {
     /// Signal handlers could not be installed.
     #[error("cannot install signal handlers: {0}")]
     Signals(std::io::Error),
+    /// The controller is not meant for the operational mode.
+    #[error(
+        "controller {controller} needs --mode {needed} ({why}); refusing to run it in {mode} mode"
+    )]
+    ModeMismatch {
+        /// The controller.
+        controller: String,
+        /// The mode asked for.
+        mode: &'static str,
+        /// The mode the controller needs.
+        needed: &'static str,
+        /// Why.
+        why: &'static str,
+    },
+}
+
+/// Refuses a controller in a mode it is not designed for (before anything is sent):
+/// body-balancing laws need tractor mode, unicycle laws balance mode
+/// ([`rmp_control::factory::mode_needed`]).
+pub fn check_controller_mode(controller: &str, mode: DriveMode) -> Result<(), RunError> {
+    use rmp_control::factory::{ModeNeeded, mode_needed};
+    let (needed, why) = match (mode_needed(controller), mode) {
+        (Some(ModeNeeded::Tractor), DriveMode::Balance) => (
+            ModeNeeded::Tractor,
+            "it balances the body itself; in balance mode it would fight the firmware's balancing",
+        ),
+        (Some(ModeNeeded::Balance), DriveMode::Tractor) => (
+            ModeNeeded::Balance,
+            "it commands a unicycle and relies on the firmware to balance; in tractor mode nothing balances the body",
+        ),
+        _ => return Ok(()),
+    };
+    Err(RunError::ModeMismatch {
+        controller: controller.to_string(),
+        mode: mode.as_str(),
+        needed: needed.as_str(),
+        why,
+    })
 }
 
 /// Where the frames go.
@@ -556,6 +594,7 @@ fn drive<B: Bus, C: Clock>(
 
 /// Runs a prepared configuration.
 pub fn execute(cfg: &Config, opts: &RunOptions) -> Result<RunOutcome, RunError> {
+    check_controller_mode(&cfg.run.controller, cfg.run.mode)?;
     let spin = cfg.executor.spin_us * 1000;
     match &opts.bus {
         BusChoice::Sim => {
@@ -607,6 +646,11 @@ pub struct SummaryJson<'a> {
     pub first_safe_stop: Option<String>,
     /// Time of the first safe stop, s.
     pub first_safe_stop_s: Option<f64>,
+    /// Why the robot was stopped: `signal SIGHUP`, `duration end`, `operator request`,
+    /// `fault: ...`, `start-up failed: ...` (null only for a run aborted before any stop).
+    pub stop_reason: Option<String>,
+    /// When, s.
+    pub stop_reason_s: Option<f64>,
     /// Tracking and attitude.
     pub motion: crate::executor::MotionSummary,
     /// Timing.
@@ -645,6 +689,8 @@ impl RunOutcome {
             armed_at_s: r.armed_at_s,
             first_safe_stop: r.first_safe_stop.map(|(_, s)| format!("{s:?}")),
             first_safe_stop_s: r.first_safe_stop.map(|(t, _)| t),
+            stop_reason: r.stop_cause.map(|(_, c)| c.to_string()),
+            stop_reason_s: r.stop_cause.map(|(t, _)| t),
             motion: r.motion,
             timing: r.timing,
             counters: r.counters,
@@ -722,10 +768,19 @@ impl RunOutcome {
         let c = &r.counters;
         match r.first_safe_stop {
             Some((t, reason)) => o.push_str(&format!(
-                "  faults: {} safe stop(s), first at {t:.2} s: {reason:?}\n",
+                "  faults: {} safe stop(s), first at {t:.2} s: {reason}\n",
                 c.safe_stops
             )),
             None => o.push_str("  faults: no safe stop\n"),
+        }
+        if let Some((t, cause)) = r.stop_cause {
+            o.push_str(&format!("  stopped at {t:.2} s: {cause}\n"));
+        }
+        if c.hazard_warnings + c.timing_degradations > 0 {
+            o.push_str(&format!(
+                "  warnings: {} robot hazard bit(s) raised, {} timing degradation(s), {} cycles at degraded limits\n",
+                c.hazard_warnings, c.timing_degradations, c.degraded_limit_cycles
+            ));
         }
         if c.assembly_events
             + c.error_frames

@@ -141,6 +141,34 @@ const DOCS: &[(&str, &str)] = &[
         "After the ramp, zero commands are sent for this long before exiting, s.",
     ),
     (
+        "supervisor.fall_pitch_rad",
+        "Tractor mode: a body tilted at least this far is on or near its support (sim supports at 0.26), rad.",
+    ),
+    (
+        "supervisor.fall_confirm_s",
+        "Tractor mode: tilted past fall_pitch_rad this long without rotating back to upright = a fall: safe stop, s.",
+    ),
+    (
+        "supervisor.hazard_speed_limit_m_s",
+        "Limit on |v| while a 0x680 'degrade' bit (low battery, 4 mph, ...) is set or the timing is degraded, m/s.",
+    ),
+    (
+        "supervisor.hazard_turn_limit_rad_s",
+        "Limit on |omega| while degraded, rad/s.",
+    ),
+    (
+        "supervisor.overrun_window_cycles",
+        "Window of the overrun policy, periods.",
+    ),
+    (
+        "supervisor.overrun_degrade_cycles",
+        "More missed deadlines than this within the window: timing degraded (reduced limits).",
+    ),
+    (
+        "supervisor.overrun_stop_cycles",
+        "This many missed deadlines within the window: safe stop (1..=64).",
+    ),
+    (
         "supervisor.scales",
         "Configuration commands sent during the handshake (thesis table 5.2).",
     ),

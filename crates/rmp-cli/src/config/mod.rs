@@ -396,6 +396,9 @@ impl Config {
             ));
         }
         let s = &self.supervisor;
+        if let Err((field, message)) = s.check_policies() {
+            return Err(e(file, text, field, message));
+        }
         let pos = [
             ("supervisor.startup_timeout_s", s.startup_timeout_s),
             ("supervisor.step_timeout_s", s.step_timeout_s),

@@ -18,7 +18,7 @@ pub mod signals;
 pub mod timing;
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU64, AtomicUsize, Ordering};
 
 use rmp_can::{
     Command, ConfigCommand, CuStatus, OperationalMode, Platform, RawFrame, RmpStatus,
@@ -34,8 +34,8 @@ use crate::log::{
     PoseRecord, SignalList, SignalsRecord, SimTruthRecord, StatusRecord, TimingRecord,
 };
 use crate::supervisor::{
-    Action, BusFault, DriveMode, HandshakeCommand, Inputs, SafeStopReason, StartupError,
-    StatusView, Supervisor, Transition,
+    Action, BusFault, Decision, DriveMode, HandshakeCommand, Inputs, SafeStopReason, StartupError,
+    StatusView, StopRequest, Supervisor, TimingChange, Transition,
 };
 
 pub use control_path::{ControlError, ControlOutput, ControlPath};
@@ -79,8 +79,11 @@ impl Default for ExecutorSettings {
 /// Requests from outside the loop (signal handlers, the operator): lock-free flags.
 #[derive(Debug, Default)]
 pub struct RunSignals {
-    /// SIGINT/SIGTERM count: 1 = controlled stop, 2 or more = exit at once.
+    /// Stop requests (terminating signals and [`RunSignals::request_stop`]): 1 = controlled
+    /// stop, 2 or more = exit at once.
     pub stops: AtomicUsize,
+    /// The first stop request's signal number (0: none yet, or asked through the API).
+    pub first_signal: AtomicI32,
     /// Re-arm request after a safe stop (SIGUSR1).
     pub rearm: AtomicBool,
     /// Cycles run so far (for a progress display).
@@ -93,14 +96,56 @@ impl RunSignals {
         Arc::new(Self::default())
     }
 
-    /// Asks for a controlled stop (what the first SIGINT does).
+    /// Asks for a controlled stop (what the first SIGINT does), as the operator.
     pub fn request_stop(&self) {
         self.stops.fetch_add(1, Ordering::SeqCst);
+    }
+
+    /// A terminating signal's stop request (async-signal-safe: atomics only). The first
+    /// request's signal is kept as the stop cause.
+    pub fn signal_stop(&self, sig: i32) {
+        let _ = self
+            .first_signal
+            .compare_exchange(0, sig, Ordering::SeqCst, Ordering::SeqCst);
+        self.stops.fetch_add(1, Ordering::SeqCst);
+    }
+
+    /// Why a stop was asked for, if it was.
+    pub fn stop_request(&self) -> Option<StopRequest> {
+        if self.stops.load(Ordering::Relaxed) == 0 {
+            return None;
+        }
+        Some(match self.first_signal.load(Ordering::Relaxed) {
+            0 => StopRequest::Operator,
+            sig => StopRequest::Signal(sig),
+        })
     }
 
     /// Asks for a re-arm.
     pub fn request_rearm(&self) {
         self.rearm.store(true, Ordering::SeqCst);
+    }
+}
+
+/// Why the robot was stopped: the first of a safe stop, a stop request (signal, duration end,
+/// operator) and a refused start-up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StopCause {
+    /// A controlled stop was asked for.
+    Requested(StopRequest),
+    /// A monitor latched a safe stop.
+    Fault(SafeStopReason),
+    /// Start-up was refused (the robot was never armed).
+    StartupFailed(StartupError),
+}
+
+impl std::fmt::Display for StopCause {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StopCause::Requested(r) => write!(f, "{r}"),
+            StopCause::Fault(r) => write!(f, "fault: {r}"),
+            StopCause::StartupFailed(e) => write!(f, "start-up failed: {e}"),
+        }
     }
 }
 
@@ -150,6 +195,12 @@ pub struct RunCounters {
     pub command_saturations: u64,
     /// Cycles that hit `max_frames_per_cycle`.
     pub read_limit_hits: u64,
+    /// 0x680 bits of reaction "warn" or "degrade" that appeared (each bit each time).
+    pub hazard_warnings: u64,
+    /// Cycles whose command was clipped to the supervisor's degraded limits.
+    pub degraded_limit_cycles: u64,
+    /// Times the overrun policy degraded the timing.
+    pub timing_degradations: u64,
 }
 
 /// Tracking and attitude numbers for the run summary.
@@ -184,6 +235,9 @@ pub struct RunReport {
     pub armed_at_s: Option<f64>,
     /// The first safe stop: when and why.
     pub first_safe_stop: Option<(f64, SafeStopReason)>,
+    /// Why the robot was stopped, and when (None: the loop ended without a stop, e.g. the
+    /// second signal before the first was acted on).
+    pub stop_cause: Option<(f64, StopCause)>,
     /// Timing.
     pub timing: TimingSummary,
     /// Counters.
@@ -232,7 +286,10 @@ pub struct Executor<B: Bus, C: Clock> {
     prev_wake_ns: Option<Nanos>,
     armed_at_s: Option<f64>,
     first_safe_stop: Option<(f64, SafeStopReason)>,
+    stop_cause: Option<(f64, StopCause)>,
     startup_error: Option<StartupError>,
+    /// Deadlines the last overrun skipped, for the next cycle's supervisor inputs.
+    missed_cycles: u32,
     motion: MotionAcc,
     late_after_s: f64,
 }
@@ -256,13 +313,10 @@ pub fn status_view(s: &RmpStatus, cu: Option<&CuStatus>) -> StatusView {
     StatusView {
         mode_406: drive_mode_of(s.operational_mode),
         mode_680: cu.and_then(cu_mode),
-        safety_shutdown: cu.is_some_and(|c| c.safety_shutdown()),
-        integrity_fault: cu.is_some_and(|c| {
-            c.status_word1
-                .contains(rmp_can::StatusWord1::SYSTEM_INTEGRITY_FAULT)
-        }),
-        estop: cu.is_some_and(|c| c.estop_open()),
+        status_word1: cu.map_or(0, |c| c.status_word1.bits()),
+        status_word2: cu.map_or(0, |c| c.status_word2.bits()),
         pitch_rad: s.pitch_rad,
+        pitch_rate_rad_s: s.pitch_rate_rad_s,
         left_wheel_m: s.left_wheel_displacement_m,
         right_wheel_m: s.right_wheel_displacement_m,
         fore_aft_m: s.fore_aft_displacement_m,
@@ -368,7 +422,9 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             prev_wake_ns: None,
             armed_at_s: None,
             first_safe_stop: None,
+            stop_cause: None,
             startup_error: None,
+            missed_cycles: 0,
             motion: MotionAcc::default(),
             late_after_s: f64::INFINITY,
         }
@@ -500,6 +556,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             }
             let done = self.clock.now_ns();
             let next = schedule.next_after(k, done);
+            self.missed_cycles = u32::try_from(next.skipped).unwrap_or(u32::MAX);
             if next.skipped > 0 {
                 self.stats.overruns += 1;
                 self.stats.skipped_cycles += next.skipped;
@@ -556,6 +613,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             duration_s: k as f64 * self.period_s,
             armed_at_s: self.armed_at_s,
             first_safe_stop: self.first_safe_stop,
+            stop_cause: self.stop_cause,
             timing: self.stats.summary(),
             counters: self.counters,
             motion: MotionSummary {
@@ -621,9 +679,11 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 if self.first_safe_stop.is_none() {
                     self.first_safe_stop = Some((t_s, reason));
                 }
+                self.stop_cause
+                    .get_or_insert((t_s, StopCause::Fault(reason)));
                 let (msg, v) = safe_stop_text(&reason);
                 EventRecord::new(k, t_ns, EventLevel::Error, "safe-stop", msg)
-                    .with_detail(format_args!("{reason:?}"))
+                    .with_detail(format_args!("{reason}"))
                     .with_value(v)
             }
             Transition::TxQueueFull(n) => EventRecord::new(
@@ -641,15 +701,22 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 "rearm",
                 "re-armed by the operator: start-up handshake again",
             ),
-            Transition::Stopping => EventRecord::new(
-                k,
-                t_ns,
-                EventLevel::Info,
-                "stopping",
-                "controlled stop: ramping to zero, then zero for the hold time",
-            ),
+            Transition::Stopping(why) => {
+                self.stop_cause
+                    .get_or_insert((t_s, StopCause::Requested(why)));
+                EventRecord::new(
+                    k,
+                    t_ns,
+                    EventLevel::Info,
+                    "stopping",
+                    "controlled stop: ramping to zero, then zero for the hold time",
+                )
+                .with_detail(format_args!("cause: {why}"))
+            }
             Transition::Failed(e) => {
                 self.startup_error = Some(e);
+                self.stop_cause
+                    .get_or_insert((t_s, StopCause::StartupFailed(e)));
                 EventRecord::new(
                     k,
                     t_ns,
@@ -660,7 +727,11 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 .with_detail(format_args!("{e}"))
             }
             Transition::Finished => {
-                EventRecord::new(k, t_ns, EventLevel::Info, "finished", "run finished")
+                let ev = EventRecord::new(k, t_ns, EventLevel::Info, "finished", "run finished");
+                match self.stop_cause {
+                    Some((_, cause)) => ev.with_detail(format_args!("stop cause: {cause}")),
+                    None => ev,
+                }
             }
         };
         self.event(e);
@@ -810,7 +881,6 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         }
 
         // ---- supervise
-        let stops = self.signals.stops.load(Ordering::Relaxed);
         let duration_over = duration_s.is_some_and(|d| t_s >= d - 1e-9);
         let inputs = Inputs {
             t_s,
@@ -819,10 +889,15 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             bus_fault,
             tx_full: self.tx_full_last,
             controller_fault: estimate_fault.is_some() && self.armed_at_s.is_some(),
-            stop_requested: stops >= 1 || duration_over,
+            missed_cycles: std::mem::take(&mut self.missed_cycles),
+            stop_requested: self
+                .signals
+                .stop_request()
+                .or(duration_over.then_some(StopRequest::DurationEnd)),
             rearm_requested: self.signals.rearm.swap(false, Ordering::Relaxed),
         };
         let decision = self.supervisor.step(&inputs);
+        self.on_notices(k, t_ns, &decision);
         if let Some(tr) = decision.transition {
             self.on_transition(k, t_s, tr);
         }
@@ -850,11 +925,12 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                     Ok(out) => {
                         signals_rec = Some(self.controller_signals(k, t_ns, &o));
                         self.log_controller_event(k, t_ns);
+                        let (v, w) = self.within_degraded_limits(
+                            out.filtered.command.v_m_s,
+                            out.filtered.command.omega_rad_s,
+                        );
                         (
-                            Command::new(
-                                out.filtered.command.v_m_s,
-                                out.filtered.command.omega_rad_s,
-                            ),
+                            Command::new(v, w),
                             CommandSource::Controller,
                             Some(out.requested),
                         )
@@ -878,11 +954,8 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             },
             Action::RepeatLast => {
                 self.counters.degraded_cycles += 1;
-                (
-                    Command::new(self.last_command.0, self.last_command.1),
-                    CommandSource::Hold,
-                    None,
-                )
+                let (v, w) = self.within_degraded_limits(self.last_command.0, self.last_command.1);
+                (Command::new(v, w), CommandSource::Hold, None)
             }
             Action::Zero => (Command::STOP, CommandSource::Zero, None),
             Action::Configure(h) => {
@@ -1025,6 +1098,84 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         let e = EventRecord::new(k, t_ns, EventLevel::Warning, "link-resync", what)
             .with_value(f64::from(discarded_bytes));
         self.event(e);
+    }
+
+    /// `(v, ω)` clipped to the supervisor's degraded limits while it has them (counted).
+    fn within_degraded_limits(&mut self, v_m_s: f64, omega_rad_s: f64) -> (f64, f64) {
+        let Some(lim) = self.supervisor.degraded_limits() else {
+            return (v_m_s, omega_rad_s);
+        };
+        let (v, w) = lim.clamp(v_m_s, omega_rad_s);
+        if v != v_m_s || w != omega_rad_s {
+            self.counters.degraded_limit_cycles += 1;
+        }
+        (v, w)
+    }
+
+    /// Logs the hazard bits that appeared or cleared and the overrun policy's changes.
+    fn on_notices(&mut self, k: u64, t_ns: u64, d: &Decision) {
+        if let Some(h) = d.hazard {
+            if !h.degrade_raised.is_empty() {
+                self.counters.hazard_warnings += h.degrade_raised.rows().count() as u64;
+                let e = EventRecord::new(
+                    k,
+                    t_ns,
+                    EventLevel::Warning,
+                    "hazard-degrade",
+                    "robot hazard bit: command limits reduced while it is set",
+                )
+                .with_detail(format_args!("{}", h.degrade_raised));
+                self.event(e);
+            }
+            if !h.warn_raised.is_empty() {
+                self.counters.hazard_warnings += h.warn_raised.rows().count() as u64;
+                let e = EventRecord::new(
+                    k,
+                    t_ns,
+                    EventLevel::Warning,
+                    "hazard",
+                    "robot hazard bit set",
+                )
+                .with_detail(format_args!("{}", h.warn_raised));
+                self.event(e);
+            }
+            if !h.cleared.is_empty() {
+                let e = EventRecord::new(
+                    k,
+                    t_ns,
+                    EventLevel::Info,
+                    "hazard-cleared",
+                    "robot hazard bit cleared",
+                )
+                .with_detail(format_args!("{}", h.cleared));
+                self.event(e);
+            }
+        }
+        match d.timing {
+            Some(TimingChange::Degraded { missed_cycles }) => {
+                self.counters.timing_degradations += 1;
+                let e = EventRecord::new(
+                    k,
+                    t_ns,
+                    EventLevel::Warning,
+                    "timing-degraded",
+                    "too many missed deadlines: command limits reduced",
+                )
+                .with_value(f64::from(missed_cycles));
+                self.event(e);
+            }
+            Some(TimingChange::Recovered) => {
+                let e = EventRecord::new(
+                    k,
+                    t_ns,
+                    EventLevel::Info,
+                    "timing-recovered",
+                    "missed deadlines back within the policy: full limits",
+                );
+                self.event(e);
+            }
+            None => {}
+        }
     }
 
     fn on_frame(
@@ -1196,13 +1347,21 @@ fn safe_stop_text(r: &SafeStopReason) -> (&'static str, f64) {
             *pitch_rad,
         ),
         SafeStopReason::ControllerFault => ("controller fault: safe stop (latched)", 0.0),
-        SafeStopReason::RobotFault { .. } => (
-            "robot reports e-stop / safety shutdown / integrity fault: safe stop (latched)",
-            0.0,
+        SafeStopReason::RobotFault { bits } => (
+            "robot reports a 0x680 fault bit (e-stop, shutdown, battery, ...): safe stop (latched)",
+            f64::from(u32::from(bits.word1) << 16 | u32::from(bits.word2)),
         ),
-        SafeStopReason::ModeLost { .. } => (
+        SafeStopReason::ModeLost { status_word1, .. } => (
             "robot left the commanded operational mode: safe stop (latched)",
-            0.0,
+            f64::from(*status_word1),
+        ),
+        SafeStopReason::Fall { pitch_rad, .. } => (
+            "tractor mode: fallen onto the support (tilted, not recovering): safe stop (latched)",
+            *pitch_rad,
+        ),
+        SafeStopReason::Overruns { missed_cycles, .. } => (
+            "too many missed deadlines (overruns): safe stop (latched)",
+            f64::from(*missed_cycles),
         ),
     }
 }
