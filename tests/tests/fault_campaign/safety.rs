@@ -310,6 +310,83 @@ fn low_battery_degrades_the_command_limits_and_warns() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Item 2, the simulator's own status words: a velocity scale of 0 sets "speed limited to 0
+/// mph" (refuse to arm), a scale of 4 "speed limited to 4 mph" (degrade), a 150 N·s push in
+/// balance mode the firmware's position-error bits (safe stop).
+#[test]
+fn the_simulators_speed_limit_and_position_error_bits_get_their_reactions() {
+    let dir = scratch("sim-bits");
+    let scale = |v: u16| {
+        let p = dir.join(format!("scale_{v}.toml"));
+        std::fs::write(&p, format!("[supervisor.scales]\nmax_velocity = {v}\n")).expect("config");
+        p
+    };
+    let zero = scale(0);
+    let out = rmp(
+        &[
+            "run",
+            "--json",
+            "--no-log",
+            "--duration",
+            "4",
+            "--config",
+            zero.to_str().unwrap_or_default(),
+        ],
+        &dir,
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let j = json_of(&out);
+    let reason = j["stop_reason"].as_str().unwrap_or_default();
+    assert!(
+        reason.contains("refusing to arm") && reason.contains("speed limited to 0 mph"),
+        "{reason}"
+    );
+
+    let four = scale(4);
+    let out = rmp(
+        &[
+            "run",
+            "--json",
+            "--no-log",
+            "--duration",
+            "4",
+            "--config",
+            four.to_str().unwrap_or_default(),
+        ],
+        &dir,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j = json_of(&out);
+    assert!(j["first_safe_stop"].is_null(), "{j}");
+    assert_eq!(j["counters"]["hazard_warnings"], 1, "{j}");
+
+    let out = rmp(
+        &[
+            "run",
+            "--json",
+            "--no-log",
+            "--duration",
+            "5",
+            "--fault",
+            "impulse@3=150",
+        ],
+        &dir,
+    );
+    let j = json_of(&out);
+    let reason = j["stop_reason"].as_str().unwrap_or_default();
+    assert!(
+        reason.starts_with("fault: robot reports position error limit exceeded"),
+        "{reason}"
+    );
+    let t = j["first_safe_stop_s"].as_f64().unwrap_or(0.0);
+    assert!((3.0..3.5).contains(&t), "{t}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Item 3: `--duration 3 --fault estop@3.1`: the e-stop arrives during the controlled stop. It
 /// is a safe stop like any other (before: "finished cleanly", faults 0).
 #[test]
