@@ -8,10 +8,23 @@
 
 use rmp_can::{ConfigCommand, Platform, RawFrame, RmpFrame, StatusAssembler, StatusFrames};
 
+/// How far one input got through the check (the corpus replay asserts that the snapshot check
+/// was reached, not only that nothing failed).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Reached {
+    /// Records fed to the decoders and the assembler.
+    pub frames: usize,
+    /// Records that decoded and were re-encoded.
+    pub decoded: usize,
+    /// Status snapshots the assembler produced and the check rebuilt.
+    pub snapshots: usize,
+}
+
 /// Runs the check on one fuzz input; panics (which the fuzzer reports) on a violation.
-pub fn check(data: &[u8]) {
+pub fn check(data: &[u8]) -> Reached {
     let platform = Platform::rmp100();
     let mut assembler = StatusAssembler::new(platform);
+    let mut reached = Reached::default();
     for rec in data.chunks(11) {
         if rec.len() < 3 {
             break;
@@ -25,7 +38,9 @@ pub fn check(data: &[u8]) {
             Ok(f) => f,
             Err(e) => panic!("in-range id {id:#x} and dlc {dlc} were rejected: {e}"),
         };
+        reached.frames += 1;
         if let Ok(decoded) = RmpFrame::try_from(&frame) {
+            reached.decoded += 1;
             let again = decoded.to_raw();
             match decoded {
                 // The CU ignores a shutdown's payload; it re-encodes as 8 zero bytes.
@@ -45,6 +60,7 @@ pub fn check(data: &[u8]) {
             );
         }
         if let Some(status) = assembler.push(&frame).status {
+            reached.snapshots += 1;
             let rebuilt =
                 rmp_can::RmpStatus::with_integrated(&status.raw, status.integrated, &platform);
             assert_eq!(rebuilt, status, "snapshot not built from its own frames");
@@ -59,4 +75,5 @@ pub fn check(data: &[u8]) {
         stats.frames as usize,
         data.chunks(11).filter(|r| r.len() >= 3).count()
     );
+    reached
 }

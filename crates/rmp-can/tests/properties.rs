@@ -46,6 +46,52 @@ fn any_raw_frame() -> impl Strategy<Value = RawFrame> {
         .prop_map(|(id, dlc, data)| RawFrame::with_dlc(id, dlc, data).unwrap())
 }
 
+/// The eight frames of status set number `n`: every field carries `n`, so a snapshot that mixes
+/// sets shows it in some field.
+fn numbered_set(n: u16) -> [RawFrame; 8] {
+    let k = n as i16;
+    StatusFrames {
+        set_start: SetStart { raw: [n; 4] },
+        pitch_roll: PitchRoll {
+            pitch_counts: k,
+            pitch_rate_counts: k,
+            roll_counts: k,
+            roll_rate_counts: k,
+        },
+        wheel_velocity_yaw_rate: WheelVelocityYawRate {
+            left_wheel_velocity_counts: k,
+            right_wheel_velocity_counts: k,
+            yaw_rate_counts: k,
+            servo_frames: n,
+        },
+        wheel_displacement: WheelDisplacement {
+            left_wheel_counts: k.into(),
+            right_wheel_counts: k.into(),
+        },
+        fore_aft_yaw_displacement: ForeAftYawDisplacement {
+            fore_aft_counts: k.into(),
+            yaw_counts: k.into(),
+        },
+        motor_torque: MotorTorque {
+            left_motor_torque_counts: k,
+            right_motor_torque_counts: k,
+            unused: [n; 2],
+        },
+        mode_battery: ModeBattery {
+            operational_mode_raw: n,
+            gain_schedule_raw: n,
+            ui_battery_counts: n,
+            powerbase_battery_counts: n,
+        },
+        command_echo: CommandEcho {
+            velocity_command_counts: k,
+            turn_command_counts: k,
+            unused: [n; 2],
+        },
+    }
+    .to_raw()
+}
+
 proptest! {
     #[test]
     fn decoding_arbitrary_frames_never_panics_and_round_trips(data in proptest::collection::vec(any::<u8>(), 0..200)) {
@@ -179,33 +225,36 @@ proptest! {
 
     #[test]
     fn assembled_snapshots_never_mix_sets(
-        ops in proptest::collection::vec((0u16..8, 0u8..10), 0..300),
+        sets in 1usize..40,
+        ops in proptest::collection::vec(0u8..24, 8 * 40),
     ) {
-        // Frames of numbered sets, with random drops, repeats and swaps: every snapshot must
-        // carry one set's number in every field.
-        let mut a = StatusAssembler::default();
-        let mut set_no: u16 = 0;
-        let mut frames = Vec::new();
-        for (slot, action) in &ops {
-            if *slot == 0 { set_no = set_no.wrapping_add(1); }
-            let k = set_no as i16;
-            let all = StatusFrames {
-                set_start: SetStart { raw: [set_no; 4] },
-                pitch_roll: PitchRoll { pitch_counts: k, pitch_rate_counts: k, roll_counts: k, roll_rate_counts: k },
-                wheel_velocity_yaw_rate: WheelVelocityYawRate { left_wheel_velocity_counts: k, right_wheel_velocity_counts: k, yaw_rate_counts: k, servo_frames: set_no },
-                wheel_displacement: WheelDisplacement { left_wheel_counts: k.into(), right_wheel_counts: k.into() },
-                fore_aft_yaw_displacement: ForeAftYawDisplacement { fore_aft_counts: k.into(), yaw_counts: k.into() },
-                motor_torque: MotorTorque { left_motor_torque_counts: k, right_motor_torque_counts: k, unused: [set_no; 2] },
-                mode_battery: ModeBattery { operational_mode_raw: set_no, gain_schedule_raw: set_no, ui_battery_counts: set_no, powerbase_battery_counts: set_no },
-                command_echo: CommandEcho { velocity_command_counts: k, turn_command_counts: k, unused: [set_no; 2] },
-            }.to_raw();
-            match action {
+        // Whole numbered sets in order (the first one untouched), then frames dropped (op 0),
+        // repeated (1) or swapped with the next frame (2), across set boundaries too: every
+        // snapshot must carry one set's number in every field, and every set that still arrives
+        // whole and in order must give its snapshot.
+        let stream: Vec<(u16, RawFrame)> = (1..=sets as u16)
+            .flat_map(|n| numbered_set(n).into_iter().map(move |f| (n, f)))
+            .collect();
+        let mut frames: Vec<(u16, RawFrame)> = Vec::with_capacity(stream.len() + 8);
+        let mut i = 0;
+        while i < stream.len() {
+            let op = if i < 8 { 99 } else { ops[i % ops.len()] };
+            match op {
                 0 => {}
-                1 => { frames.push(all[usize::from(*slot)]); frames.push(all[usize::from(*slot)]); }
-                _ => frames.push(all[usize::from(*slot)]),
+                1 => { frames.push(stream[i]); frames.push(stream[i]); }
+                2 if i + 1 < stream.len() => { frames.push(stream[i + 1]); frames.push(stream[i]); i += 1; }
+                _ => frames.push(stream[i]),
             }
+            i += 1;
         }
-        for f in &frames {
+        let whole: Vec<u16> = frames
+            .windows(8)
+            .filter(|w| w.iter().all(|(n, _)| *n == w[0].0) && w.iter().map(|(_, f)| *f).eq(numbered_set(w[0].0)))
+            .map(|w| w[0].0)
+            .collect();
+        let mut a = StatusAssembler::default();
+        let mut snapshots = Vec::new();
+        for (_, f) in &frames {
             if let Some(s) = a.push(f).status {
                 let n = s.raw.set_start.raw[0];
                 let k = n as i16;
@@ -216,7 +265,13 @@ proptest! {
                 prop_assert_eq!(s.raw.motor_torque.unused[1], n);
                 prop_assert_eq!(s.raw.mode_battery.powerbase_battery_counts, n);
                 prop_assert_eq!(s.raw.command_echo.unused[1], n);
+                snapshots.push(n);
             }
+        }
+        prop_assert!(!snapshots.is_empty(), "no snapshot from {} frames", frames.len());
+        prop_assert_eq!(snapshots[0], 1);
+        for n in &whole {
+            prop_assert!(snapshots.contains(n), "set {} arrived whole but gave no snapshot", n);
         }
     }
 }

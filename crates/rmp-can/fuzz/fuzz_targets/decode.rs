@@ -8,4 +8,6 @@ use libfuzzer_sys::fuzz_target;
 #[path = "../check.rs"]
 mod check;
 
-fuzz_target!(|data: &[u8]| check::check(data));
+fuzz_target!(|data: &[u8]| {
+    check::check(data);
+});
