@@ -1,10 +1,12 @@
 //! The tractor MPC against rmp-model's nonlinear dynamics: it balances, and its hard limits
-//! (wheel torque, command, command rate) hold on every step — also from states where the
-//! unconstrained LQR breaks them.
+//! (wheel torque, command, command rate) hold on every step — also from states where the LQR's
+//! demand breaks them. The limits are checked on the solver's plan before the projection onto
+//! the input box and before (7.2)'s clamping (both of which hold the applied output within the
+//! limits whatever the plan says); the LQR gets the same projection and clamping when compared.
 
 use nalgebra::Vector2;
 use rmp_control::controller::{Controller, ControllerEvent};
-use rmp_control::mpc::balance::{MpcBalance, MpcBalanceConfig};
+use rmp_control::mpc::balance::{InputBox, MpcBalance, MpcBalanceConfig};
 use rmp_control::observation::Observation;
 use rmp_control::safety::CommandLimits;
 use rmp_control::tractor::lqr::{LqrRegulator, LqrRegulatorConfig};
@@ -26,6 +28,11 @@ fn observe(t: f64, z: &State) -> Observation {
 struct Checked {
     states: Vec<State>,
     fallbacks: u64,
+    /// The plan's first move, before projection: worst excess over the box (N·m) and worst
+    /// unclamped command and command rate, as fractions of their limits.
+    plan_box_excess: f64,
+    plan_v: f64,
+    plan_rate: f64,
     worst_box_excess: f64,
     worst_v: f64,
     worst_w: f64,
@@ -52,18 +59,33 @@ fn run_mpc(cfg: MpcBalanceConfig, z0: State, seconds: f64) -> Checked {
     let mut out = Checked {
         states: vec![z],
         fallbacks: 0,
+        plan_box_excess: 0.0,
+        plan_v: 0.0,
+        plan_rate: 0.0,
         worst_box_excess: 0.0,
         worst_v: 0.0,
         worst_w: 0.0,
         worst_dv: 0.0,
         worst_dw: 0.0,
     };
+    let masses = ConversionMasses::from_parameters(&p);
     let mut prev = None;
     for k in 0..(seconds / DT) as usize {
+        let before = prev.map_or(
+            rmp_control::VelocityCommand::new(
+                z[3].clamp(-lim.max_v_m_s, lim.max_v_m_s),
+                z[4].clamp(-lim.max_omega_rad_s, lim.max_omega_rad_s),
+            ),
+            |(v, w)| rmp_control::VelocityCommand::new(v, w),
+        );
         let cmd = mpc.step(&observe(k as f64 * DT, &z)).unwrap();
         if let Some(ControllerEvent::MpcFallback { .. }) = mpc.take_event() {
             out.fallbacks += 1;
         }
+        let demand = demand(&bx, &masses, &lim, before, mpc.planned_torque_nm());
+        out.plan_box_excess = out.plan_box_excess.max(demand.box_excess_nm);
+        out.plan_v = out.plan_v.max(demand.command);
+        out.plan_rate = out.plan_rate.max(demand.rate);
         let tau = mpc.torque_nm();
         let excess = [
             tau[0].abs() - bx.torque_nm,
@@ -96,6 +118,63 @@ fn run_mpc(cfg: MpcBalanceConfig, z0: State, seconds: f64) -> Checked {
     out
 }
 
+/// What a torque asks for before any projection or clamping: its excess over the input box
+/// (N·m), and the command and command rate (7.2) would give from `before` without clamping, as
+/// fractions of their limits.
+struct Demand {
+    box_excess_nm: f64,
+    command: f64,
+    rate: f64,
+}
+
+fn demand(
+    bx: &InputBox,
+    masses: &ConversionMasses,
+    lim: &CommandLimits,
+    before: rmp_control::VelocityCommand,
+    tau: [f64; 2],
+) -> Demand {
+    let (sum, diff) = (tau[0] + tau[1], tau[1] - tau[0]);
+    let box_excess_nm = [
+        tau[0].abs() - bx.torque_nm,
+        tau[1].abs() - bx.torque_nm,
+        sum.abs() - bx.sum_nm,
+        diff.abs() - bx.diff_nm,
+    ]
+    .into_iter()
+    .fold(f64::NEG_INFINITY, f64::max);
+    let dv = masses.accel_per_torque_sum() * sum;
+    let dw = masses.yaw_accel_per_torque_diff() * diff;
+    let v = before.v_m_s + DT * dv;
+    let w = before.omega_rad_s + DT * dw;
+    Demand {
+        box_excess_nm,
+        command: (v.abs() / lim.max_v_m_s).max(w.abs() / lim.max_omega_rad_s),
+        rate: (dv.abs() / lim.max_accel_m_s2).max(dw.abs() / lim.max_yaw_accel_rad_s2),
+    }
+}
+
+/// Tolerances of the plan against the limits: the interior-point solution sits within its
+/// feasibility tolerance of the constraints (measured: 1.1e-6 N·m beyond a box side of tens of
+/// N·m, command and rate within 1e-6 of their limits; the LQR's demand from the same starts
+/// exceeds the box by 43–68 N·m and the rate limit 2.1–3.7×).
+const PLAN_BOX_TOL_NM: f64 = 1e-5;
+const PLAN_LIMIT_TOL: f64 = 1e-5;
+
+fn assert_plan_within_limits(c: &Checked) {
+    assert!(
+        c.plan_box_excess <= PLAN_BOX_TOL_NM,
+        "the plan's torque leaves the box by {:.3e} N·m",
+        c.plan_box_excess
+    );
+    assert!(
+        c.plan_v <= 1.0 + PLAN_LIMIT_TOL && c.plan_rate <= 1.0 + PLAN_LIMIT_TOL,
+        "the plan asks for {:.6}× a command limit, {:.6}× a rate limit",
+        c.plan_v,
+        c.plan_rate
+    );
+}
+
 fn assert_hard_limits(c: &Checked) {
     assert!(
         c.worst_box_excess <= 1e-9,
@@ -125,41 +204,45 @@ fn mpc_balances_from_the_thesis_start() {
         "mpc 2°: end x {:.2e} θ {:.2e} α {:.2e}; fallbacks {}",
         end[0], end[1], end[2], c.fallbacks
     );
+    assert_plan_within_limits(&c);
     assert_hard_limits(&c);
     assert_eq!(c.fallbacks, 0);
     assert!(end[0].abs() < 0.01 && end[1].abs() < 1e-3 && end[2].abs() < 1e-3);
 }
 
-/// (7.2) driven by the unconstrained LQR torque, no clamping at all: how far past the limits the
-/// plain LQR goes from `z0`.
-fn lqr_violation(z0: State, seconds: f64) -> (f64, f64) {
+/// The LQR under the MPC's own safeguards: its torque projected onto the same input box and
+/// converted by (7.2) with the same clamped command limits. Returns the worst demand before the
+/// projection (box excess N·m, command and rate as fractions of their limits) and the final
+/// pitch (rad) of the clipped closed loop.
+fn clipped_lqr(z0: State, seconds: f64) -> (Demand, f64) {
     let p = Parameters::rmp100();
     let plant = Dynamics::rmp100();
     let lqr = LqrRegulator::new(LqrRegulatorConfig::default(), &p).unwrap();
+    let bx = MpcBalance::new(no_time_limit(), &p).unwrap().input_box();
     let masses = ConversionMasses::from_parameters(&p);
-    let free = CommandLimits {
-        max_v_m_s: 1e9,
-        max_omega_rad_s: 1e9,
-        ..CommandLimits::RMP100
-    };
-    let mut conv = TorqueToVelocity::new(masses, free, DT);
+    let lim = CommandLimits::RMP100;
+    let mut conv = TorqueToVelocity::new(masses, lim, DT);
     conv.set(rmp_control::VelocityCommand::new(z0[3], z0[4]));
     let mut z = z0;
-    let (mut worst_v, mut worst_rate): (f64, f64) = (0.0, 0.0);
+    let mut worst = Demand {
+        box_excess_nm: f64::NEG_INFINITY,
+        command: 0.0,
+        rate: 0.0,
+    };
     for k in 0..(seconds / DT) as usize {
-        let tau = lqr.torque_law(&observe(k as f64 * DT, &z));
-        let before = conv.command();
-        let cmd = conv.step(tau, DT);
-        let lim = CommandLimits::RMP100;
-        worst_v = worst_v
-            .max(cmd.v_m_s.abs() / lim.max_v_m_s)
-            .max(cmd.omega_rad_s.abs() / lim.max_omega_rad_s);
-        worst_rate = worst_rate
-            .max((cmd.v_m_s - before.v_m_s).abs() / DT / lim.max_accel_m_s2)
-            .max((cmd.omega_rad_s - before.omega_rad_s).abs() / DT / lim.max_yaw_accel_rad_s2);
+        let raw = lqr.torque_law(&observe(k as f64 * DT, &z));
+        let d = demand(&bx, &masses, &lim, conv.command(), raw);
+        worst.box_excess_nm = worst.box_excess_nm.max(d.box_excess_nm);
+        worst.command = worst.command.max(d.command);
+        worst.rate = worst.rate.max(d.rate);
+        let tau = bx.project(raw);
+        conv.step(tau, DT);
         z = plant.rk4_step(&z, &Vector2::new(tau[0], tau[1]), DT);
+        if z[2].abs() > 1.2 {
+            break;
+        }
     }
-    (worst_v, worst_rate)
+    (worst, z[2])
 }
 
 #[test]
@@ -173,14 +256,17 @@ fn mpc_keeps_hard_limits_where_lqr_breaks_them() {
         [3.0, 2.5, 5f64.to_radians(), 0.0, 1.5, 0.0],
     ] {
         let z0 = State::from_column_slice(&z0);
-        let (lqr_v, lqr_rate) = lqr_violation(z0, 3.0);
+        let (lqr, lqr_end_pitch) = clipped_lqr(z0, 3.0);
         println!(
-            "from {:?}: unconstrained LQR reaches {lqr_v:.2}× a command limit, {lqr_rate:.2}× a rate limit",
-            z0.as_slice()
+            "from {:?}: the LQR (projected and clamped like the MPC) asks for {:.2}× a command limit, {:.2}× a rate limit, {:.1} N·m beyond the box; final α {lqr_end_pitch:.2e}",
+            z0.as_slice(),
+            lqr.command,
+            lqr.rate,
+            lqr.box_excess_nm
         );
         assert!(
-            lqr_v > 1.0 || lqr_rate > 1.0,
-            "this start should make the LQR violate a limit"
+            lqr.command > 1.0 + 1e-3 || lqr.rate > 1.0 + 1e-3 || lqr.box_excess_nm > 1e-3,
+            "this start should make the LQR's demand break a limit"
         );
         for shortcut in [true, false] {
             let cfg = MpcBalanceConfig {
@@ -189,13 +275,14 @@ fn mpc_keeps_hard_limits_where_lqr_breaks_them() {
             };
             let c = run_mpc(cfg, z0, 10.0);
             println!(
-                "  mpc (shortcut {shortcut}): worst |v|/max {:.3}, rate/max {:.3}, box excess {:.1e}, fallbacks {}, final α {:.2e}",
-                c.worst_v,
-                c.worst_dv,
-                c.worst_box_excess,
+                "  mpc (shortcut {shortcut}): plan before projection: worst command/max {:.8}, rate/max {:.8}, box excess {:.1e} N·m; fallbacks {}, final α {:.2e}",
+                c.plan_v,
+                c.plan_rate,
+                c.plan_box_excess,
                 c.fallbacks,
                 c.states.last().unwrap()[2]
             );
+            assert_plan_within_limits(&c);
             assert_hard_limits(&c);
             assert_eq!(c.fallbacks, 0);
             assert!(c.states.last().unwrap()[2].abs() < 1e-2, "balanced");

@@ -124,9 +124,15 @@ fn lqr_integral_balances_from_minus_ten_degrees() {
         a3.to_degrees(),
         a8.to_degrees()
     );
-    // Figure 7.6 (experiment): oscillation of ±0.5° about upright after ~2 s.
-    assert!(a3 < deg(1.0));
-    assert!(a8 < deg(0.1));
+    // Figure 7.6 (the real robot): an oscillation of ±0.5° about upright after ~2 s. The ideal
+    // model from −10° is still decaying then (measured |α| ≤ 0.73° from 3 s, 0.55° from 4 s,
+    // 0.39° from 4.5 s, 0.037° from 8 s): the 3 s bound is that with ~10 % margin, the thesis'
+    // ±0.5° is asserted from 4.5 s, and 0.05° from 8 s.
+    let a45 = max_abs_after(&tr, 2, 4.5);
+    println!("lqr-integral −10°: |α|(t≥4.5) ≤ {:.3}°", a45.to_degrees());
+    assert!(a3 < deg(0.8), "|α|(t≥3) = {:.3}°", a3.to_degrees());
+    assert!(a45 < deg(0.5), "|α|(t≥4.5) = {:.3}°", a45.to_degrees());
+    assert!(a8 < deg(0.05), "|α|(t≥8) = {:.4}°", a8.to_degrees());
     assert!(x15 < 0.01);
 }
 

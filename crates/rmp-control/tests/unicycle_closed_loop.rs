@@ -4,7 +4,7 @@
 
 use core::f64::consts::PI;
 
-use rmp_control::controller::Controller;
+use rmp_control::controller::{Controller, ControllerEvent};
 use rmp_control::mpc::tracker::{MpcTracker, MpcTrackerConfig};
 use rmp_control::observation::Observation;
 use rmp_control::safety::{CommandLimits, SafetyFilter};
@@ -20,6 +20,10 @@ const DT: f64 = 0.01;
 struct Run {
     poses: Vec<(f64, Pose)>,
     signals: Vec<Vec<(&'static str, f64)>>,
+    /// The controller's own (v_c, ω_c) each step, before the safety filter.
+    raw: Vec<(f64, f64)>,
+    /// Steps at which the controller reported a singularity-guard event.
+    guard_events: Vec<usize>,
 }
 
 /// Ideal unicycle: the filtered command is held for one period and integrated exactly.
@@ -31,6 +35,8 @@ fn simulate(ctrl: &mut dyn Controller, start: Pose, seconds: f64) -> Run {
     let mut out = Run {
         poses: Vec::with_capacity(steps + 1),
         signals: Vec::with_capacity(steps + 1),
+        raw: Vec::with_capacity(steps + 1),
+        guard_events: Vec::new(),
     };
     for k in 0..=steps {
         let t = k as f64 * DT;
@@ -38,6 +44,10 @@ fn simulate(ctrl: &mut dyn Controller, start: Pose, seconds: f64) -> Run {
         obs.forward_velocity_m_s = v;
         obs.yaw_rate_rad_s = w;
         let cmd = ctrl.step(&obs).expect("controller fault");
+        out.raw.push((cmd.v_m_s, cmd.omega_rad_s));
+        if let Some(ControllerEvent::SingularityGuard { .. }) = ctrl.take_event() {
+            out.guard_events.push(k);
+        }
         let f = filter.apply(t, cmd);
         assert!(f.fault.is_none());
         out.poses.push((t, pose));
@@ -126,19 +136,55 @@ fn oriolo_regulator_a2_sign_rule() {
 
 #[test]
 fn oriolo_regulator_singularity_guard_bounds_yaw_rate() {
-    // A start where ε must pass through zero (moving away from the goal first) never yields a
-    // non-finite or out-of-limit yaw rate.
-    let mut ctrl = OrioloRegulator::new(OrioloRegulatorConfig::default()).unwrap();
-    let run = simulate(&mut ctrl, Pose::new(1.0, 0.0, 0.0), 60.0);
+    // A start facing away from the goal (A2 drives forward, away from it, first): ε is driven
+    // down to zero with a large turning demand, so the guard engages (signal and event) where
+    // the unguarded law u/ε would exceed the platform limit; while it is active the
+    // controller's own yaw rate is at most what (3.8) gives with |ε| held at ε_min, and always
+    // finite and within the platform limit.
+    let cfg = OrioloRegulatorConfig::default();
+    let eps_min = cfg.epsilon_min_m_s;
+    let max_omega = CommandLimits::RMP100.max_omega_rad_s;
+    let mut ctrl = OrioloRegulator::new(cfg).unwrap();
+    let run = simulate(&mut ctrl, Pose::new(-1.0, 0.5, PI), 60.0);
     let mut guarded = 0;
-    for k in 0..run.signals.len() {
+    let mut unguarded_would_exceed = 0;
+    let mut worst_ratio: f64 = 0.0;
+    for (k, &(_, w)) in run.raw.iter().enumerate() {
+        assert!(
+            w.is_finite() && w.abs() <= max_omega + 1e-12,
+            "step {k}: ω_c = {w}"
+        );
+        let eps = signal(&run, k, "epsilon_m_s");
         if signal(&run, k, "guard") > 0.0 {
             guarded += 1;
+            assert!(eps.abs() < eps_min, "step {k}: guard active at |ε| = {eps}");
+            let th = signal(&run, k, "theta_err_rad");
+            let (s, c) = th.sin_cos();
+            let num = signal(&run, k, "u2_m_s2") * c - signal(&run, k, "u1_m_s2") * s;
+            let bound = (num.abs() / eps_min).min(max_omega);
+            if num.abs() / eps.abs() > max_omega {
+                unguarded_would_exceed += 1;
+            }
+            worst_ratio = worst_ratio.max(w.abs() / bound.max(1e-300));
+            assert!(
+                w.abs() <= bound * (1.0 + 1e-12),
+                "step {k}: guarded ω_c = {w} beyond |u₂cosθ − u₁sinθ|/ε_min = {bound}"
+            );
         }
     }
     let end = run.poses.last().unwrap().1;
+    println!(
+        "guard active in {guarded} steps ({unguarded_would_exceed} where u/ε would pass the limit), {} guard events (first at step {:?}); worst |ω_c| / guard bound {worst_ratio:.3}",
+        run.guard_events.len(),
+        run.guard_events.first()
+    );
+    assert!(guarded > 0, "the guard never engaged");
+    assert!(
+        unguarded_would_exceed > 0,
+        "the unguarded law never exceeded the limit while the guard was active: the start does not test the guard"
+    );
+    assert!(!run.guard_events.is_empty(), "no SingularityGuard event");
     assert!(end.x_m.hypot(end.y_m) < 0.01);
-    println!("guard active in {guarded} steps");
 }
 
 #[test]

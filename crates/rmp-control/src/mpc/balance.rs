@@ -771,6 +771,7 @@ pub struct MpcBalance {
     time_limit_s: f64,
     last_time_s: Option<f64>,
     tau: [f64; 2],
+    planned_tau: [f64; 2],
     stats: MpcStats,
     event: Option<ControllerEvent>,
     signals: [Signal; 10],
@@ -808,6 +809,7 @@ impl MpcBalance {
             time_limit_s,
             last_time_s: None,
             tau: [0.0; 2],
+            planned_tau: [0.0; 2],
             stats: MpcStats::default(),
             event: None,
             signals: [
@@ -844,6 +846,13 @@ impl MpcBalance {
     /// The (applied) wheel torques of the last step (N·m).
     pub fn torque_nm(&self) -> [f64; 2] {
         self.tau
+    }
+
+    /// The wheel torques of the last step before the projection onto the input box (N·m): the
+    /// QP plan's first move, or on a fallback the LQR's `−K z`. Tests check the plan itself
+    /// against the limits — the applied torque is inside the box by construction.
+    pub fn planned_torque_nm(&self) -> [f64; 2] {
+        self.planned_tau
     }
 
     /// The fallback LQR gain.
@@ -933,9 +942,11 @@ impl Controller for MpcBalance {
             });
             let zv = SMatrix::<f64, 6, 1>::from_column_slice(&z);
             let t = -(self.lqr_k * zv);
+            self.planned_tau = [t[0], t[1]];
             self.input_box.project([t[0], t[1]])
         } else {
             // Interior-point solutions sit within tolerance of the box: project the last ulp.
+            self.planned_tau = planned;
             self.input_box.project(planned)
         };
         if !tau[0].is_finite() || !tau[1].is_finite() {
@@ -965,6 +976,7 @@ impl Controller for MpcBalance {
     fn reset(&mut self) {
         self.last_time_s = None;
         self.tau = [0.0; 2];
+        self.planned_tau = [0.0; 2];
         self.event = None;
     }
 
