@@ -1,39 +1,153 @@
 //! Properties: no input frame sequence panics or breaks the plant; the fault grammar round-trips.
 
 use proptest::prelude::*;
-use rmp_can::RawFrame;
-use rmp_sim::{Fault, FaultPlan, Simulator};
+use rmp_can::{
+    BalanceLockout, CommandFrame, ConfigCommand, GainSchedule, ModeRequest, RawFrame,
+    ResetIntegrators, RmpFrame, Scale16, Scale256,
+};
+use rmp_sim::firmware::FirmwareEvent;
+use rmp_sim::{Fault, FaultPlan, SimEventKind, Simulator};
 
+/// A configuration command of thesis table 5.2 with a valid value (mode changes included).
+fn valid_config() -> impl Strategy<Value = ConfigCommand> {
+    prop_oneof![
+        2 => Just(ConfigCommand::None),
+        1 => (0u16..=16).prop_map(|v| ConfigCommand::MaxVelocityScale(Scale16::new(v).unwrap())),
+        1 => (0u16..=16).prop_map(|v| ConfigCommand::MaxAccelerationScale(Scale16::new(v).unwrap())),
+        1 => (0u16..=16).prop_map(|v| ConfigCommand::MaxTurnRateScale(Scale16::new(v).unwrap())),
+        1 => (0u16..=2).prop_map(|v| ConfigCommand::GainSchedule(GainSchedule::from_value(v).unwrap())),
+        1 => (0u16..=256).prop_map(|v| ConfigCommand::CurrentLimitScale(Scale256::new(v).unwrap())),
+        1 => any::<bool>().prop_map(|b| ConfigCommand::BalanceLockout(if b {
+            BalanceLockout::LockedOut
+        } else {
+            BalanceLockout::Allowed
+        })),
+        4 => prop_oneof![
+            3 => Just(ModeRequest::Tractor),
+            3 => Just(ModeRequest::Balance),
+            1 => Just(ModeRequest::PowerDown)
+        ]
+        .prop_map(ConfigCommand::OperationalMode),
+        1 => (0u16..=15)
+            .prop_map(|v| ConfigCommand::ResetIntegrators(ResetIntegrators::from_bits(v).unwrap())),
+    ]
+}
+
+/// Mostly well-formed 0x413 commands (moderate motion, a valid configuration request), some
+/// shutdowns, and arbitrary frames of any id and DLC 0–15.
 fn frame() -> impl Strategy<Value = RawFrame> {
-    (
-        prop_oneof![Just(0x412u16), Just(0x413u16), 0u16..0x800],
-        0u8..16,
-        any::<[u8; 8]>(),
-    )
-        .prop_map(|(id, dlc, data)| RawFrame::with_dlc(id, dlc, data).unwrap())
+    prop_oneof![
+        8 => (-300i16..=300, -300i16..=300, valid_config()).prop_map(|(v, w, config)| {
+            RmpFrame::Command(CommandFrame { velocity_counts: v, turn_counts: w, config }).to_raw()
+        }),
+        1 => Just(RmpFrame::Shutdown(Default::default()).to_raw()),
+        3 => (
+            prop_oneof![Just(0x412u16), Just(0x413u16), 0u16..0x800],
+            0u8..16,
+            any::<[u8; 8]>(),
+        )
+            .prop_map(|(id, dlc, data)| RawFrame::with_dlc(id, dlc, data).unwrap()),
+    ]
+}
+
+/// What one case reached inside the firmware.
+#[derive(Debug, Default, Clone, Copy)]
+struct Reached {
+    commands: u64,
+    mode_changes: u64,
+    balance_refusals: u64,
+    integrator_resets: u64,
+}
+
+/// Feeds `frames` (one every 25 ms) to a simulator starting in tractor or balance mode: no
+/// panic, a finite plant that never diverges, every frame counted.
+fn feed(frames: &[RawFrame], balance: bool) -> Result<Reached, TestCaseError> {
+    let mut c = rmp_sim::SimConfig::default();
+    if balance {
+        c.firmware.initial_mode = rmp_sim::OperationalMode::Balance;
+    }
+    let mut sim = Simulator::new(c, 3).unwrap();
+    let mut reached = Reached::default();
+    for (k, f) in frames.iter().enumerate() {
+        let _ = sim.receive(f);
+        sim.advance_to_ns((k as u64 + 1) * 25_000_000).unwrap();
+        while sim.poll_transmit().is_some() {}
+        while let Some(e) = sim.poll_event() {
+            match e.kind {
+                SimEventKind::Firmware(FirmwareEvent::ModeChanged(_)) => reached.mode_changes += 1,
+                SimEventKind::Firmware(FirmwareEvent::BalanceRefused(_)) => {
+                    reached.balance_refusals += 1
+                }
+                SimEventKind::Firmware(FirmwareEvent::IntegratorsReset(_)) => {
+                    reached.integrator_resets += 1
+                }
+                _ => {}
+            }
+        }
+    }
+    let t = sim.truth();
+    prop_assert!(t.pitch_rad.is_finite() && t.pose.x_m.is_finite() && t.velocity_m_s.is_finite());
+    prop_assert!(t.pitch_rad.abs() < 1.6);
+    prop_assert_eq!(sim.stats().plant_diverged, 0);
+    prop_assert_eq!(sim.stats().frames_received, frames.len() as u64);
+    reached.commands = sim.stats().commands;
+    Ok(reached)
+}
+
+/// Cases of [`arbitrary_frames_never_panic`].
+const CASES: u32 = 256;
+
+#[test]
+fn arbitrary_frames_never_panic() {
+    let config = ProptestConfig {
+        cases: CASES,
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    };
+    let mut runner = proptest::test_runner::TestRunner::new(config);
+    let totals = std::cell::Cell::new((0u32, 0u32, 0u32, 0u32));
+    let strategy = (proptest::collection::vec(frame(), 1..40), any::<bool>());
+    runner
+        .run(&strategy, |(frames, balance)| {
+            let r = feed(&frames, balance)?;
+            let (a, b, c, d) = totals.get();
+            totals.set((
+                a + u32::from(r.commands > 0),
+                b + u32::from(r.mode_changes > 0),
+                c + u32::from(r.balance_refusals > 0),
+                d + u32::from(r.integrator_resets > 0),
+            ));
+            Ok(())
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
+    let (commands, modes, refusals, resets) = totals.get();
+    println!(
+        "{CASES} cases: {commands} applied commands, {modes} changed the mode, {refusals} had a balance request refused, {resets} reset integrators"
+    );
+    // The generator must reach the firmware's configuration paths, not only its rejections
+    // (measured with 256 cases: 253 applied commands, 130 mode changes, 135 refused balance
+    // requests, 144 integrator resets; the earlier uniform id/DLC generator, 48 cases: 13 applied
+    // commands and none of the others).
+    assert!(
+        commands * 10 >= CASES * 8,
+        "only {commands} of {CASES} cases applied a command"
+    );
+    assert!(
+        modes * 4 >= CASES,
+        "only {modes} of {CASES} cases changed the mode"
+    );
+    assert!(
+        refusals * 4 >= CASES,
+        "only {refusals} of {CASES} cases had balance refused"
+    );
+    assert!(
+        resets * 4 >= CASES,
+        "only {resets} of {CASES} cases reset integrators"
+    );
 }
 
 proptest! {
     #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
-
-    #[test]
-    fn arbitrary_frames_never_panic(frames in proptest::collection::vec(frame(), 1..40), balance in any::<bool>()) {
-        let mut c = rmp_sim::SimConfig::default();
-        if balance {
-            c.firmware.initial_mode = rmp_sim::OperationalMode::Balance;
-        }
-        let mut sim = Simulator::new(c, 3).unwrap();
-        for (k, f) in frames.iter().enumerate() {
-            let _ = sim.receive(f);
-            sim.advance_to_ns((k as u64 + 1) * 25_000_000).unwrap();
-            while sim.poll_transmit().is_some() {}
-        }
-        let t = sim.truth();
-        prop_assert!(t.pitch_rad.is_finite() && t.pose.x_m.is_finite() && t.velocity_m_s.is_finite());
-        prop_assert!(t.pitch_rad.abs() < 1.6);
-        prop_assert_eq!(sim.stats().plant_diverged, 0);
-        prop_assert_eq!(sim.stats().frames_received, frames.len() as u64);
-    }
 
     #[test]
     fn fault_specs_round_trip(
