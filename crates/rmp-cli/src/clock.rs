@@ -285,9 +285,20 @@ mod tests {
         let mut s = MonotonicClock::with_spin(500_000);
         let d = s.now_ns() + 1_000_000;
         assert!(s.wait_until(d) >= d);
-        // a deadline in the past returns at once
-        let past = s.now_ns() - 1;
-        assert!(s.wait_until(past) >= past);
+        // a deadline in the past returns at once, with the present time (not the deadline)
+        let before = s.now_ns();
+        let past = before - 1_000_000;
+        let woke = s.wait_until(past);
+        let after = s.now_ns();
+        assert!(
+            woke >= before && woke <= after,
+            "woke {woke}, called at {before}, back at {after}"
+        );
+        assert!(
+            after - before < 100_000_000,
+            "a past deadline slept {} ns",
+            after - before
+        );
     }
 
     #[test]

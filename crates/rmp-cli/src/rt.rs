@@ -197,21 +197,63 @@ mod tests {
         assert_eq!(r.unwrap().cpu, Some(cpu));
     }
 
+    /// Whether this process may set SCHED_FIFO priority `priority`, decided without trying:
+    /// root, CAP_SYS_NICE in the effective set, or an RLIMIT_RTPRIO that allows it.
+    fn fifo_permitted(priority: u8) -> bool {
+        // SAFETY: geteuid has no preconditions.
+        if unsafe { libc::geteuid() } == 0 {
+            return true;
+        }
+        let cap_sys_nice = std::fs::read_to_string("/proc/self/status")
+            .ok()
+            .and_then(|s| {
+                let hex = s
+                    .lines()
+                    .find_map(|l| l.strip_prefix("CapEff:"))?
+                    .trim()
+                    .to_string();
+                u64::from_str_radix(&hex, 16).ok()
+            })
+            .is_some_and(|caps| caps & (1 << 23) != 0);
+        let mut lim = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        // SAFETY: getrlimit writes into the struct we pass.
+        let rc = unsafe { libc::getrlimit(libc::RLIMIT_RTPRIO, &mut lim) };
+        cap_sys_nice || (rc == 0 && lim.rlim_cur >= libc::rlim_t::from(priority))
+    }
+
     #[test]
-    fn refused_fifo_priority_explains_how_to_permit_it() {
-        // Unprivileged: refused with advice; privileged: granted. Either way no panic, and in a
-        // scratch thread so the harness is not made real-time.
+    fn fifo_priority_is_granted_exactly_when_permitted() {
+        // Privileged (decided independently, above): granted and in force on the thread;
+        // unprivileged: refused with advice. In a scratch thread so the harness is not made
+        // real-time.
+        let permitted = fifo_permitted(10);
         let r = std::thread::spawn(|| {
-            apply(&RtOptions {
+            let r = apply(&RtOptions {
                 fifo_priority: Some(10),
                 ..Default::default()
-            })
+            });
+            // SAFETY: plain queries of the calling thread.
+            let policy = unsafe { libc::sched_getscheduler(0) };
+            let mut param = libc::sched_param { sched_priority: 0 };
+            let rc = unsafe { libc::sched_getparam(0, &mut param) };
+            assert_eq!(rc, 0, "sched_getparam");
+            (r, policy, param.sched_priority)
         })
         .join()
         .unwrap();
-        match r {
-            Ok(a) => assert_eq!(a.fifo_priority, Some(10)),
-            Err(e) => assert!(e.to_string().contains("CAP_SYS_NICE"), "{e}"),
+        match (permitted, r) {
+            (true, (Ok(a), policy, prio)) => {
+                assert_eq!(a.fifo_priority, Some(10));
+                assert_eq!((policy, prio), (libc::SCHED_FIFO, 10), "not in force");
+            }
+            (false, (Err(e), policy, _)) => {
+                assert!(e.to_string().contains("CAP_SYS_NICE"), "{e}");
+                assert_ne!(policy, libc::SCHED_FIFO);
+            }
+            (p, (r, _, _)) => panic!("permitted {p}, but apply returned {r:?}"),
         }
     }
 }

@@ -134,14 +134,16 @@ fn a_copy_taken_mid_run_reads_up_to_the_last_flush() {
 const CHILD_ENV: &str = "RMP_LOG_TEST_KILL_CHILD";
 const CHILD_CYCLES_PER_S: u64 = 1000;
 
-/// The child half of `kill_minus_nine_loses_at_most_the_last_second`: only does something
-/// when started by it (with the log path in the environment); writes cycles at a steady wall
-/// rate forever and reports progress on stdout.
+/// The child half of `kill_minus_nine_loses_at_most_the_last_second`, started by it (with
+/// `--ignored` and the log path in the environment): writes cycles at a steady wall rate forever
+/// and reports progress on stdout. Ignored in a normal run, so it never reports a pass it did
+/// not earn; started without the parent's environment, it fails.
 #[test]
+#[ignore = "the child process of kill_minus_nine_loses_at_most_the_last_second, which starts it"]
 fn kill_child_writer() {
-    let Some(path) = std::env::var_os(CHILD_ENV) else {
-        return;
-    };
+    let path = std::env::var_os(CHILD_ENV).unwrap_or_else(|| {
+        panic!("kill_child_writer runs only as the child of kill_minus_nine_loses_at_most_the_last_second ({CHILD_ENV} unset)")
+    });
     let compression = match std::env::var(CHILD_COMPRESSION_ENV).as_deref() {
         Ok("none") => LogCompression::None,
         _ => LogCompression::Zstd,
@@ -178,6 +180,7 @@ fn kill_minus_nine_loses_at_most_the_last_second_with(compression: LogCompressio
         .args([
             "--exact",
             "kill_child_writer",
+            "--ignored",
             "--nocapture",
             "--test-threads",
             "1",

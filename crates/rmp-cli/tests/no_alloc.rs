@@ -1,8 +1,11 @@
 //! The control path allocates nothing after start-up: a counting global allocator counts every
 //! allocation made on the control thread while the executor runs armed cycles (status
 //! assembly, estimator, controller, safety filter, supervisor, encoding, the log's
-//! `try_send`/`send_or_wait` into a real MCAP writer). Only the simulator's own calls (the
-//! other side of the bus, not the control path) are excluded.
+//! `try_send`/`send_or_wait` into a real MCAP writer), for all eight controllers. Only the
+//! simulator's own calls (the other side of the bus, not the control path) are excluded. The
+//! MPCs' one documented allocation — inside clarabel 0.11's `solve`, one per QP solved — is
+//! counted: their total must lie between the solver calls the log shows and that times the QPs
+//! per step.
 
 mod executor_common;
 
@@ -90,10 +93,42 @@ impl<B: Bus> Bus for Uncounted<B> {
     }
 }
 
-fn allocations_in_armed_cycles(controller: &str, mode: rmp_cli::supervisor::DriveMode) -> u64 {
+/// Allocations counted in the armed window (1–5 s) and the cycles of that window in which the
+/// controller called its QP solver (its `iterations` signal > 0), from the run's log.
+struct Counted {
+    allocations: u64,
+    /// Cycles with a solver call, strictly inside the window (first and last cycle excluded).
+    solver_cycles_inner: u64,
+    /// Cycles with a solver call, the window widened by a cycle on each side.
+    solver_cycles_outer: u64,
+}
+
+/// Whether the controller called its QP solver in this cycle: mpc-balance logs the interior-point
+/// `iterations` (0 when the unconstrained shortcut served every QP), both MPCs the solver's
+/// `solve_time_s`.
+fn solver_called(s: &rmp_cli::log::SignalsEntry) -> bool {
+    s.get("iterations").is_some_and(|i| i > 0.0) || s.get("solve_time_s").is_some_and(|t| t > 0.0)
+}
+
+/// `controller` armed in `mode` for 6 s of virtual time; `solver_every_step` turns mpc-balance's
+/// unconstrained shortcut off (near balance it otherwise never calls the solver).
+fn allocations_in_armed_cycles(
+    controller: &str,
+    mode: rmp_cli::supervisor::DriveMode,
+    solver_every_step: bool,
+) -> Counted {
     let mut cfg = config(6.0);
     cfg.run.controller = controller.to_string();
     cfg.run.mode = mode;
+    if controller.starts_with("mpc") {
+        // Tests must not depend on the machine's load: no solve may time out.
+        let mut t = toml::Table::new();
+        t.insert("max_solve_time_s".into(), toml::Value::Float(60.0));
+        if solver_every_step {
+            t.insert("unconstrained_shortcut".into(), toml::Value::Boolean(false));
+        }
+        cfg.controller.insert(controller.to_string(), t);
+    }
     let dir = std::env::temp_dir().join(format!("rmp-noalloc-{}-{controller}", std::process::id()));
     let path = dir.join("run.mcap");
     let (sender, handle) =
@@ -135,8 +170,20 @@ fn allocations_in_armed_cycles(controller: &str, mode: rmp_cli::supervisor::Driv
     drop(exec.take_log());
     let stats = handle.finish().expect("log finished");
     assert!(stats.written > 10_000, "{stats:?}");
+    let log = rmp_cli::log::read_log(&path).expect("read the log back");
+    let solver_cycles = |from: u64, to: u64| {
+        log.signals
+            .iter()
+            .filter(|s| s.cycle >= from && s.cycle < to && solver_called(s))
+            .count() as u64
+    };
+    let counted = Counted {
+        allocations: n,
+        solver_cycles_inner: solver_cycles(101, 499),
+        solver_cycles_outer: solver_cycles(99, 501),
+    };
     let _ = std::fs::remove_dir_all(&dir);
-    n
+    counted
 }
 
 #[test]
@@ -150,13 +197,48 @@ fn armed_cycles_allocate_nothing() {
     drop(v);
     assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 1);
     // counting runs in one test so the global counter is not shared between threads' tests
-    for (name, mode) in [
-        ("oriolo-tracker", DriveMode::Balance),
-        ("oriolo-regulator", DriveMode::Balance),
-        ("tanner-regulator", DriveMode::Balance),
-        ("lqr-regulator", DriveMode::Tractor),
+    let mut report = Vec::new();
+    for (name, mode, solver_every_step) in [
+        ("oriolo-tracker", DriveMode::Balance, false),
+        ("oriolo-regulator", DriveMode::Balance, false),
+        ("tanner-regulator", DriveMode::Balance, false),
+        ("lqr-regulator", DriveMode::Tractor, false),
+        ("lqr-tracker", DriveMode::Tractor, false),
+        ("lqr-integral", DriveMode::Tractor, false),
+        ("mpc-balance", DriveMode::Tractor, false),
+        ("mpc-balance", DriveMode::Tractor, true),
+        ("mpc-tracker", DriveMode::Balance, false),
     ] {
-        let n = allocations_in_armed_cycles(name, mode);
-        assert_eq!(n, 0, "{name}: {n} allocations in 400 armed cycles");
+        let c = allocations_in_armed_cycles(name, mode, solver_every_step);
+        report.push(format!(
+            "{name}{}: {} allocations, solver in {}–{} cycles",
+            if solver_every_step {
+                " (no shortcut)"
+            } else {
+                ""
+            },
+            c.allocations,
+            c.solver_cycles_inner,
+            c.solver_cycles_outer
+        ));
+        println!("{}", report[report.len() - 1]);
+        // mpc-balance solves its fore/aft–pitch and yaw QPs separately (at most two solver
+        // calls a step), mpc-tracker one QP; the other controllers never call a solver.
+        let qps_per_step = match name {
+            "mpc-balance" => 2,
+            "mpc-tracker" => 1,
+            _ => 0,
+        };
+        let (low, high) = (
+            c.solver_cycles_inner
+                .min(c.solver_cycles_inner * qps_per_step),
+            qps_per_step * c.solver_cycles_outer,
+        );
+        assert!(
+            (low..=high).contains(&c.allocations),
+            "{name}: {} allocations in 400 armed cycles; clarabel's one per QP solved allows {low}–{high}",
+            c.allocations
+        );
     }
+    println!("armed cycles 1–5 s: {}", report.join("; "));
 }
