@@ -340,4 +340,7 @@ fn tractor_lqr_tracker_and_mpc_balance_in_the_simulator() {
         late_pitch.to_degrees()
     );
     assert!(late_pitch < 0.5f64.to_radians());
+    // No solve may fall back to the LQR here (the time limit is lifted): a fallback is a
+    // solver failure, not a timing artefact.
+    assert_eq!(fallbacks, Some(0.0), "mpc-balance fell back to the LQR");
 }
