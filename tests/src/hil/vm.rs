@@ -523,8 +523,25 @@ fn shell_quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', r"'\''"))
 }
 
+/// Host variables that change what a case asserts, passed on to the guest's test binary when
+/// set on the host (the guest's `/init` otherwise starts the cases with only its own variables).
+pub const FORWARDED_ENV: [&str; 1] = ["RMP_HIL_STRICT_TIMING"];
+
+/// `NAME='value' ` for each of [`FORWARDED_ENV`] set on the host, for the guest's command line.
+fn forwarded_env() -> String {
+    FORWARDED_ENV
+        .iter()
+        .filter_map(|k| {
+            std::env::var(k)
+                .ok()
+                .map(|v| format!("{k}={} ", shell_quote(&v)))
+        })
+        .collect()
+}
+
 /// The guest's `/init`: modules, vcan0, the test binary, the exit marker, power-off.
-fn init_script(test_args: &[String]) -> String {
+/// `env` is put before the test binary's command (see [`forwarded_env`]).
+fn init_script(test_args: &[String], env: &str) -> String {
     let inserts: String = MODULES
         .iter()
         .map(|m| format!("insmod /lib/modules/{m}.ko || fail \"insmod {m}.ko\"\n"))
@@ -547,13 +564,13 @@ echo "{MARK} BOOTED $(cat /proc/uptime)" > $R
 ip link set vcan0 up || fail "ip link set vcan0 up"
 ulimit -c 0
 echo "{MARK} NPROC $(nproc) $(uname -r)" > $R
-RMP_HIL_INSIDE=1 RMP_HIL_BUS=vcan0 RMP_BIN=/bin/rmp RUST_BACKTRACE=1 \
+{env}RMP_HIL_INSIDE=1 RMP_HIL_BUS=vcan0 RMP_BIN=/bin/rmp RUST_BACKTRACE=1 \
   /bin/hil --nocapture --test-threads=1 {args} > $R 2>&1
 echo "{MARK} EXIT $?" > $R
 sync
 poweroff -f
 "#,
-        args = args.join(" ")
+        args = args.join(" "),
     )
 }
 
@@ -584,7 +601,7 @@ fn initramfs(
         std::fs::copy(src, &dst).map_err(|e| io(src, e))?;
     }
     let init = root.join("init");
-    std::fs::write(&init, init_script(test_args)).map_err(|e| io(&init, e))?;
+    std::fs::write(&init, init_script(test_args, &forwarded_env())).map_err(|e| io(&init, e))?;
     use std::os::unix::fs::PermissionsExt;
     std::fs::set_permissions(&init, std::fs::Permissions::from_mode(0o755))
         .map_err(|e| io(&init, e))?;
@@ -877,5 +894,25 @@ fn run(cmd: &mut Command) -> Result<(), String> {
             out.status,
             String::from_utf8_lossy(&out.stderr)
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn init_passes_forwarded_variables_to_the_test_binary() {
+        let env = format!("{}={} ", FORWARDED_ENV[0], shell_quote("1"));
+        let script = init_script(&["timing_60s".into()], &env);
+        let line = script
+            .lines()
+            .find(|l| l.contains("RMP_HIL_INSIDE=1"))
+            .expect("the test binary's command line");
+        assert!(
+            line.starts_with("RMP_HIL_STRICT_TIMING='1' RMP_HIL_INSIDE=1"),
+            "{line}"
+        );
+        assert!(script.contains("/bin/hil --nocapture --test-threads=1 'timing_60s'"));
     }
 }
