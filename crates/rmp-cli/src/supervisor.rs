@@ -437,6 +437,25 @@ pub enum SafeStopReason {
     },
 }
 
+impl SafeStopReason {
+    /// The variant's name (`StatusLost`, `Bus`, `RobotFault`, `Fall`, …): what log readers
+    /// match on.
+    pub fn name(&self) -> &'static str {
+        match self {
+            SafeStopReason::StatusLost { .. } => "StatusLost",
+            SafeStopReason::Bus(BusFault::ErrorFrame(_)) => "ErrorFrame",
+            SafeStopReason::Bus(BusFault::Down) => "BusDown",
+            SafeStopReason::TxQueueFull { .. } => "TxQueueFull",
+            SafeStopReason::PitchLimit { .. } => "PitchLimit",
+            SafeStopReason::ControllerFault => "ControllerFault",
+            SafeStopReason::RobotFault { .. } => "RobotFault",
+            SafeStopReason::ModeLost { .. } => "ModeLost",
+            SafeStopReason::Fall { .. } => "Fall",
+            SafeStopReason::Overruns { .. } => "Overruns",
+        }
+    }
+}
+
 impl fmt::Display for SafeStopReason {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

@@ -205,7 +205,7 @@ fn pushes_never_leave_a_tractor_controller_driving_on_its_support() {
             assert!(
                 view.events
                     .iter()
-                    .any(|e| e.0 == "safe-stop" && e.1.starts_with("fall")),
+                    .any(|e| e.0 == "safe-stop" && e.1.starts_with("Fall: fall")),
                 "{c} {p}: no safe-stop event for the fall"
             );
         }

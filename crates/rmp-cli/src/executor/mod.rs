@@ -682,8 +682,10 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 self.stop_cause
                     .get_or_insert((t_s, StopCause::Fault(reason)));
                 let (msg, v) = safe_stop_text(&reason);
+                // the variant's name first (readers match on it), then the plain words (the
+                // detail is cut at 64 bytes; the value carries the number)
                 EventRecord::new(k, t_ns, EventLevel::Error, "safe-stop", msg)
-                    .with_detail(format_args!("{reason}"))
+                    .with_detail(format_args!("{}: {reason}", reason.name()))
                     .with_value(v)
             }
             Transition::TxQueueFull(n) => EventRecord::new(
