@@ -481,10 +481,11 @@ impl RmpMessage for CommandFrame {
     const NAME: &'static str = "command";
 
     fn from_payload(p: &[u8; 8]) -> Result<Self, Error> {
+        let slots = CommandSlots::from_payload(p);
         Ok(Self {
-            velocity_counts: slot_i16(p, 0),
-            turn_counts: slot_i16(p, 1),
-            config: ConfigCommand::from_parts(slot_u16(p, 2), slot_u16(p, 3))?,
+            velocity_counts: slots.velocity_counts,
+            turn_counts: slots.turn_counts,
+            config: slots.config()?,
         })
     }
 
@@ -495,6 +496,68 @@ impl RmpMessage for CommandFrame {
             self.config.id(),
             self.config.value(),
         ])
+    }
+}
+
+/// Frame 0x413 slot by slot, the configuration command not yet validated.
+///
+/// [`CommandFrame`] refuses a frame whose configuration command the CU would reject (unknown
+/// id, value out of range) and drops the value that rides beside id 0. A reader of logs needs
+/// the motion fields of such a frame all the same, and the raw id and value to show what was
+/// sent: this is that view. [`CommandSlots::config`] gives the typed command, or why not.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct CommandSlots {
+    /// Slot 0: velocity command, counts (forward positive).
+    pub velocity_counts: i16,
+    /// Slot 1: turn command, counts, in the wire's sign convention.
+    pub turn_counts: i16,
+    /// Slot 2: configuration command id, raw.
+    pub config_id: u16,
+    /// Slot 3: configuration command value, raw (also for id 0, whose value the CU ignores).
+    pub config_value: u16,
+}
+
+impl CommandSlots {
+    /// The four slots of a 0x413 payload; never fails.
+    pub const fn from_payload(p: &[u8; 8]) -> Self {
+        Self {
+            velocity_counts: slot_i16(p, 0),
+            turn_counts: slot_i16(p, 1),
+            config_id: slot_u16(p, 2),
+            config_value: slot_u16(p, 3),
+        }
+    }
+
+    /// Decodes a frame, checking only its id (0x413) and DLC (8).
+    pub fn decode(frame: &RawFrame) -> Result<Self, Error> {
+        if frame.id() != id::COMMAND {
+            return Err(Error::UnexpectedId {
+                id: frame.id(),
+                expected: id::COMMAND,
+            });
+        }
+        if frame.dlc() != 8 {
+            return Err(Error::WrongDlc {
+                id: frame.id(),
+                dlc: frame.dlc(),
+            });
+        }
+        Ok(Self::from_payload(frame.payload()))
+    }
+
+    /// The configuration command, validated as the CU does ([`ConfigCommand::from_parts`]).
+    pub fn config(&self) -> Result<ConfigCommand, Error> {
+        ConfigCommand::from_parts(self.config_id, self.config_value)
+    }
+
+    /// Velocity command, m/s, forward positive.
+    pub fn velocity_m_s(&self, platform: &Platform) -> f64 {
+        platform.to_si(Quantity::VelocityCommand, self.velocity_counts.into())
+    }
+
+    /// Turn command, rad/s, counter-clockwise positive.
+    pub fn turn_rad_s(&self, platform: &Platform) -> f64 {
+        platform.to_si(Quantity::TurnCommand, self.turn_counts.into())
     }
 }
 

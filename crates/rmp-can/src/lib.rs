@@ -54,8 +54,8 @@ mod status;
 pub mod usb;
 
 pub use command::{
-    BalanceLockout, Command, CommandFrame, ConfigCommand, EncodedCommand, GainSchedule,
-    ModeRequest, Scale16, Scale256, Shutdown,
+    BalanceLockout, Command, CommandFrame, CommandSlots, ConfigCommand, EncodedCommand,
+    GainSchedule, ModeRequest, Scale16, Scale256, Shutdown,
 };
 pub use error::{Error, ShortText};
 pub use flags::{ResetIntegrators, StatusWord1, StatusWord2};

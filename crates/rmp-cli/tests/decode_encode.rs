@@ -236,7 +236,7 @@ can0 413#00C900530032000F
     );
     assert_eq!(
         v[11]["config"],
-        serde_json::json!({"command": "reset_integrators", "value": 15})
+        serde_json::json!({"command": "reset_integrators", "id": 50, "value": 15})
     );
     let turn = v[11]["turn_rad_s"].as_f64().unwrap();
     assert!((turn + 83.0 / 413.6755).abs() < 1e-12);
@@ -258,7 +258,8 @@ fn unknown_modes_are_named_unknown() {
 fn bad_frames_print_an_error_object_and_decoding_goes_on() {
     let log = "can0 401#0011\ncan0 123#00\ncan0 413#000000000063000\ncan0 413#0000000000630000\ncan0 401#0000000000000000\n";
     let out = rmp(&["decode"], log);
-    assert!(out.status.success());
+    // every line was read, but three failed: the run says so and exits 1
+    assert_eq!(out.status.code(), Some(1));
     let v = json_lines(&out);
     assert_eq!(v.len(), 4, "the malformed line 3 prints nothing on stdout");
     assert_eq!(line_keys(&out)[0], ["id", "error"]);
@@ -266,9 +267,13 @@ fn bad_frames_print_an_error_object_and_decoding_goes_on() {
     assert!(v[0]["error"].as_str().unwrap().contains("line 1"));
     assert!(v[0]["error"].as_str().unwrap().contains("DLC 2"));
     assert_eq!(v[1]["id"], 0x123);
-    assert_eq!(v[2]["id"], 0x413);
+    // an unknown configuration command keeps the frame's motion fields
+    assert_eq!(v[2]["name"], "command");
+    assert_eq!(v[2]["velocity_m_s"], 0.0);
+    assert_eq!(v[2]["config"]["command"], "unknown");
+    assert_eq!(v[2]["config"]["id"], 99);
     assert!(
-        v[2]["error"]
+        v[2]["config"]["error"]
             .as_str()
             .unwrap()
             .contains("configuration command id 99")
@@ -276,6 +281,10 @@ fn bad_frames_print_an_error_object_and_decoding_goes_on() {
     assert_eq!(v[3]["name"], "pitch_roll");
     let err = stderr(&out);
     assert!(err.contains("<stdin>:3:"), "{err}");
+    assert!(
+        err.contains("<stdin>: 3 of 5 lines did not decode"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -292,8 +301,11 @@ fn strict_stops_at_the_first_error_with_its_line_number() {
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains(":2:"));
     assert!(stderr(&out).contains("0x7ff"));
-    // Without --strict the same input exits 0.
-    assert!(rmp(&["decode"], log).status.success());
+    // Without --strict the whole input is read, and the bad line still makes the exit 1.
+    let out = rmp(&["decode"], log);
+    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(json_lines(&out).len(), 2);
+    assert!(stderr(&out).contains("1 of 4 lines"), "{}", stderr(&out));
 }
 
 #[test]
@@ -324,6 +336,18 @@ fn platform_selects_the_scale_table() {
     assert!(stderr(&out).contains("wheel_velocity"), "{}", stderr(&out));
     let out = rmp(&["decode", "--platform", "/nonexistent/rmp.toml"], log);
     assert!(stderr(&out).contains("/nonexistent/rmp.toml"));
+    // a mistyped profile name lists the profiles, not "No such file"
+    for cmd in [
+        &["decode", "--platform", "bogus"][..],
+        &["encode", "command", "--platform", "bogus"],
+    ] {
+        let out = rmp(cmd, log);
+        assert_eq!(out.status.code(), Some(1));
+        let err = stderr(&out);
+        assert!(err.contains("--platform bogus: unknown platform"), "{err}");
+        assert!(err.contains("rmp100") && err.contains("rmp200"), "{err}");
+        assert!(!err.contains("No such file"), "{err}");
+    }
 }
 
 #[test]
@@ -481,6 +505,61 @@ fn decode_reads_back_what_encode_wrote() {
     assert!((turn - 0.75).abs() <= 0.5 / 413.6755);
     assert_eq!(
         v[0]["config"],
-        serde_json::json!({"command": "gain_schedule", "value": 2})
+        serde_json::json!({"command": "gain_schedule", "id": 13, "value": 2})
     );
+}
+
+#[test]
+fn every_0x413_gives_its_motion_fields_and_its_raw_configuration_command() {
+    // unknown id 7, value 0x1234; id 0 with a value beside it; a value out of range for id 10
+    let log = "can0 413#00C9FFAD00071234\ncan0 413#00C9FFAD0000BEEF\ncan0 413#00C9FFAD000A0011\n";
+    let out = rmp(&["decode"], log);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v = json_lines(&out);
+    assert_eq!(v.len(), 3);
+    for o in &v {
+        assert_eq!(o["name"], "command");
+        assert!((o["velocity_m_s"].as_f64().unwrap() - 201.0 / 401.0).abs() < 1e-12);
+        assert!((o["turn_rad_s"].as_f64().unwrap() - 83.0 / 413.6755).abs() < 1e-12);
+    }
+    assert_eq!(v[0]["config"]["command"], "unknown");
+    assert_eq!(v[0]["config"]["id"], 7);
+    assert_eq!(v[0]["config"]["value"], 0x1234);
+    assert!(v[0]["config"]["error"].is_string());
+    assert_eq!(
+        v[1]["config"],
+        serde_json::json!({"command": "none", "id": 0, "value": 0xBEEF})
+    );
+    assert_eq!(v[2]["config"]["command"], "max_velocity_scale");
+    assert_eq!(v[2]["config"]["value"], 17);
+    assert!(v[2]["config"]["error"].as_str().unwrap().contains("17"));
+}
+
+#[test]
+fn invalid_utf8_and_overlong_lines_are_skipped_and_counted() {
+    let good = "can0 401#0000000000000000\n";
+    let mut input = Vec::new();
+    input.extend_from_slice(good.as_bytes());
+    input.extend_from_slice(b"can0 401#\xff\xfe00\n");
+    input.extend_from_slice(good.as_bytes());
+    input.extend(std::iter::repeat_n(b'A', 1 << 20));
+    input.push(b'\n');
+    input.extend_from_slice(good.as_bytes());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rmp"))
+        .arg("decode")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run rmp");
+    let mut stdin = child.stdin.take().expect("stdin");
+    let writer = std::thread::spawn(move || stdin.write_all(&input));
+    let out = child.wait_with_output().expect("wait");
+    writer.join().expect("writer").expect("write stdin");
+    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(json_lines(&out).len(), 3, "every good line after a bad one");
+    let err = stderr(&out);
+    assert!(err.contains("<stdin>:2: not UTF-8"), "{err}");
+    assert!(err.contains("<stdin>:4: line of 1048576 bytes"), "{err}");
+    assert!(err.contains("2 of 5 lines did not decode"), "{err}");
 }

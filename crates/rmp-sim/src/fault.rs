@@ -7,19 +7,22 @@
 //! fault    := kind [ ':' target ] '@' start [ '+' duration ] [ '=' value ]
 //! start    := seconds of simulated time (decimal, >= 0)
 //! duration := seconds (decimal, >= 0)
-//! value    := decimal number in the SI unit named below
+//! value    := decimal number in the SI unit named below, within its physical range
 //! ```
+//!
+//! An empty plan (nothing, or only blanks) is an error, like an empty item: a `--fault ""` that
+//! does nothing must not pass for a fault campaign.
 //!
 //! | fault | target | duration | value | effect |
 //! |---|---|---|---|---|
 //! | `drop-status` | — | required | — | no status frame (0x400–0x407, 0x680) leaves the robot in `[start, start+duration)` |
 //! | `freeze:SENSOR` | sensor | optional (forever) | — | the reported field keeps the value it had at `start` |
-//! | `bias:SENSOR` | continuous sensor | optional (forever) | required, SI unit of the sensor | the sensor reads `value` too high; the firmware sees it too |
+//! | `bias:SENSOR` | continuous sensor | optional (forever) | required, SI unit of the sensor, \|value\| ≤ [`Sensor::bias_limit`] | the sensor reads `value` too high; the firmware sees it too |
 //! | `corrupt:dlc` | — | optional (one status set) | optional DLC `0..=15`, default 4 | status frames go out with a wrong DLC |
 //! | `corrupt:payload` | — | optional (one status set) | — | status payloads replaced by seeded random bytes |
 //! | `corrupt:unknown-id` | — | optional (one status set) | optional id `0..=0x7FF`, default `0x4F0` | an extra frame with that id follows each status set |
 //! | `bus-off` | — | optional (instant) | — | a bus-off error item; during `duration` no frame moves either way, then a restarted item |
-//! | `impulse` | — | — | required, N·s, + forward | a horizontal push at the body's centre of mass |
+//! | `impulse` | — | — | required, N·s, + forward, \|value\| ≤ [`MAX_IMPULSE_N_S`] | a horizontal push at the body's centre of mass |
 //! | `watchdog-stop` | — | optional (forever) | — | the firmware's command watchdog clock stops: the last command never expires |
 //! | `estop` | — | — | — | the e-stop switch opens: motors off, latched |
 //!
@@ -122,6 +125,28 @@ impl Sensor {
         )
     }
 
+    /// The SI unit of the sensor's reading.
+    pub const fn unit(self) -> &'static str {
+        match self {
+            Sensor::Pitch | Sensor::Roll | Sensor::YawPosition => "rad",
+            Sensor::PitchRate | Sensor::RollRate | Sensor::YawRate => "rad/s",
+            Sensor::LeftWheelVelocity | Sensor::RightWheelVelocity => "m/s",
+            Sensor::LeftWheelPosition | Sensor::RightWheelPosition | Sensor::ForeAftPosition => "m",
+            Sensor::LeftTorque | Sensor::RightTorque => "N·m",
+        }
+    }
+
+    /// Largest bias magnitude, SI unit of the sensor: a quarter turn for angles, 50 rad/s for
+    /// rates, 10 m/s for wheel speeds — past these a reading is not biased but meaningless
+    /// (the RMP-100's wire carries ±73 rad and ±81 m/s, so a larger bias would only saturate).
+    pub const fn bias_limit(self) -> f64 {
+        match self {
+            Sensor::Pitch | Sensor::Roll => core::f64::consts::FRAC_PI_2,
+            Sensor::PitchRate | Sensor::RollRate | Sensor::YawRate => 50.0,
+            _ => 10.0,
+        }
+    }
+
     pub(crate) const fn index(self) -> usize {
         self as usize
     }
@@ -161,6 +186,11 @@ pub enum Corruption {
     /// An extra frame with this unknown 11-bit id follows each status set.
     UnknownId(u16),
 }
+
+/// Largest impulse magnitude, N·s. 300 N·s changes a 57 kg RMP-100's speed by 5 m/s — more
+/// than a hard shove or a collision at walking speed; beyond it the simulator would only fling
+/// the body around (10¹⁰ N·s gave 73 rad of pitch) or overflow.
+pub const MAX_IMPULSE_N_S: f64 = 300.0;
 
 /// Default DLC of `corrupt:dlc` when no value is given.
 pub const DEFAULT_CORRUPT_DLC: u8 = 4;
@@ -256,6 +286,18 @@ pub enum FaultSpecErrorKind {
         /// Why.
         reason: &'static str,
     },
+    /// A value beyond its physical range.
+    #[error("{what} {value} is beyond its physical range of ±{limit} {unit}")]
+    OutOfRange {
+        /// What the value is (`impulse`, `bias of pitch`).
+        what: String,
+        /// The value given.
+        value: f64,
+        /// The largest magnitude.
+        limit: f64,
+        /// Its unit.
+        unit: &'static str,
+    },
     /// The kind needs a `:target`.
     #[error("`{0}` needs a `:target`")]
     MissingTarget(&'static str),
@@ -324,6 +366,25 @@ fn parse_value(text: &str) -> Result<f64, FaultSpecErrorKind> {
         });
     }
     Ok(v)
+}
+
+/// `value` must be within ±`limit`.
+fn within(
+    what: String,
+    value: f64,
+    limit: f64,
+    unit: &'static str,
+) -> Result<(), FaultSpecErrorKind> {
+    if value.abs() <= limit {
+        Ok(())
+    } else {
+        Err(FaultSpecErrorKind::OutOfRange {
+            what,
+            value,
+            limit,
+            unit,
+        })
+    }
 }
 
 fn parse_int_value(text: &str, max: u32) -> Result<u32, FaultSpecErrorKind> {
@@ -414,10 +475,14 @@ impl FromStr for Fault {
                 if !sensor.is_continuous() {
                     return Err(FaultSpecErrorKind::NotBiasable(sensor));
                 }
-                FaultKind::Bias {
-                    sensor,
-                    offset: parse_value(value.unwrap_or_default())?,
-                }
+                let offset = parse_value(value.unwrap_or_default())?;
+                within(
+                    format!("bias of {sensor}"),
+                    offset,
+                    sensor.bias_limit(),
+                    sensor.unit(),
+                )?;
+                FaultKind::Bias { sensor, offset }
             }
             "corrupt" => FaultKind::Corrupt(match target.unwrap_or_default() {
                 "dlc" => Corruption::Dlc(match value {
@@ -437,9 +502,11 @@ impl FromStr for Fault {
                 other => return Err(FaultSpecErrorKind::UnknownCorruption(other.to_owned())),
             }),
             "bus-off" => FaultKind::BusOff,
-            "impulse" => FaultKind::Impulse {
-                impulse_n_s: parse_value(value.unwrap_or_default())?,
-            },
+            "impulse" => {
+                let impulse_n_s = parse_value(value.unwrap_or_default())?;
+                within("impulse".into(), impulse_n_s, MAX_IMPULSE_N_S, "N·s")?;
+                FaultKind::Impulse { impulse_n_s }
+            }
             "watchdog-stop" => FaultKind::WatchdogStop,
             _ => FaultKind::EStop,
         };
@@ -528,12 +595,10 @@ impl FaultPlan {
 impl FromStr for FaultPlan {
     type Err = FaultSpecError;
 
-    /// Parses `fault (',' | ';') fault ...`; an empty or all-blank string is an empty plan.
+    /// Parses `fault (',' | ';') fault ...`; an empty or all-blank string is an error
+    /// ([`FaultSpecErrorKind::Empty`] at item 0), as is an empty item.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let mut plan = FaultPlan::new();
-        if s.trim().is_empty() {
-            return Ok(plan);
-        }
         for (index, item) in s.split([',', ';']).enumerate() {
             let fault = item.parse::<Fault>().map_err(|kind| FaultSpecError {
                 index,
@@ -612,7 +677,10 @@ mod tests {
         assert_eq!(err.index, 1);
         assert_eq!(err.kind, FaultSpecErrorKind::MissingValue("impulse"));
         assert!(err.to_string().contains("item 1 `impulse@2`"), "{err}");
-        assert!("".parse::<FaultPlan>().unwrap().is_empty());
+        for blank in ["", "  ", "estop@1,"] {
+            let err = blank.parse::<FaultPlan>().unwrap_err();
+            assert_eq!(err.kind, FaultSpecErrorKind::Empty, "{blank:?}");
+        }
     }
 
     #[test]
@@ -679,6 +747,38 @@ mod tests {
                 ..
             }
         ));
+    }
+
+    #[test]
+    fn values_beyond_their_physical_range_are_refused() {
+        use FaultSpecErrorKind as K;
+        let e = |s: &str| s.parse::<Fault>().unwrap_err();
+        for s in ["impulse@1=1e10", "impulse@1=1e300", "impulse@1=-300.5"] {
+            assert!(
+                matches!(
+                    e(s),
+                    K::OutOfRange {
+                        limit: MAX_IMPULSE_N_S,
+                        ..
+                    }
+                ),
+                "{s}"
+            );
+        }
+        assert!(e("impulse@1=1e10").to_string().contains("±300 N·s"));
+        assert!(
+            p("impulse@1=-300").kind
+                == FaultKind::Impulse {
+                    impulse_n_s: -300.0
+                }
+        );
+        assert!(matches!(e("bias:pitch@1=2"), K::OutOfRange { .. }));
+        assert!(matches!(e("bias:yaw-rate@1=-51"), K::OutOfRange { .. }));
+        assert!(matches!(
+            e("bias:left-wheel-velocity@1=10.5"),
+            K::OutOfRange { .. }
+        ));
+        assert!(p("bias:left-wheel-velocity@1=10").kind != FaultKind::EStop);
     }
 
     #[test]

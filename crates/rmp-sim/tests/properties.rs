@@ -163,12 +163,13 @@ proptest! {
         let text = match kind {
             0 => format!("drop-status@{start}+{}", dur_us.unwrap_or(1) as f64 * 1e-6),
             1 => format!("freeze:{s}@{start}{dur}"),
-            2 => format!("bias:pitch-rate@{start}{dur}={value}"),
+            // within the physical ranges (±50 rad/s, ±300 N·s)
+            2 => format!("bias:pitch-rate@{start}{dur}={}", value * 0.05),
             3 => format!("corrupt:dlc@{start}{dur}={}", (value.abs() as u32) % 16),
             4 => format!("corrupt:payload@{start}{dur}"),
             5 => format!("corrupt:unknown-id@{start}{dur}={}", (value.abs() as u32) % 0x800),
             6 => format!("bus-off@{start}{dur}"),
-            7 => format!("impulse@{start}={value}"),
+            7 => format!("impulse@{start}={}", value * 0.3),
             8 => format!("watchdog-stop@{start}{dur}"),
             _ => format!("estop@{start}"),
         };

@@ -29,6 +29,30 @@ pub struct Args {
     pub json: bool,
 }
 
+/// `--repeats`: a count in 1..=1000 (0 runs would report a median of nothing).
+fn repeat_count(text: &str) -> Result<usize, String> {
+    let n: usize = text
+        .parse()
+        .map_err(|_| format!("`{text}` is not a whole number"))?;
+    if (1..=1000).contains(&n) {
+        Ok(n)
+    } else {
+        Err(format!("must be within 1..=1000, got {n}"))
+    }
+}
+
+/// `--duration`: finite seconds > 0 (0 would mean "until SIGINT", a bench that never ends).
+fn positive_seconds(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .parse()
+        .map_err(|_| format!("`{text}` is not a number"))?;
+    if v.is_finite() && v > 0.0 && v <= 86_400.0 {
+        Ok(v)
+    } else {
+        Err(format!("must be within (0, 86400] s, got {text}"))
+    }
+}
+
 /// The benchmarks.
 #[derive(Debug, clap::Subcommand)]
 pub enum Which {
@@ -38,11 +62,11 @@ pub enum Which {
         /// mpc-balance@tractor.
         #[arg(long = "controller", value_name = "NAME[@MODE]")]
         controllers: Vec<String>,
-        /// Robot time per run, s.
-        #[arg(long, default_value_t = 60.0)]
+        /// Robot time per run, s (> 0).
+        #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
         duration: f64,
-        /// Runs per controller (the median is reported).
-        #[arg(long, default_value_t = 3)]
+        /// Runs per controller, 1..=1000 (the median is reported).
+        #[arg(long, default_value_t = 3, value_parser = repeat_count)]
         repeats: usize,
         /// Directory for the logs (deleted afterwards).
         #[arg(long, value_name = "DIR")]
@@ -63,8 +87,8 @@ pub enum Which {
         /// Mode.
         #[arg(long, default_value = "tractor")]
         mode: DriveMode,
-        /// Robot (= wall) time, s.
-        #[arg(long, default_value_t = 60.0)]
+        /// Robot (= wall) time, s (> 0).
+        #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
         duration: f64,
         /// Busy-wait before each deadline, µs (the executor's default).
         #[arg(long, default_value_t = 300)]
@@ -254,7 +278,7 @@ fn virtual_bench(
         let mut closes = Vec::new();
         let mut finishes = Vec::new();
         let mut last = None;
-        for i in 0..repeats.max(1) {
+        for i in 0..repeats {
             let path = dir.join(format!("{name}-{i}.mcap"));
             let opts = RunOptions {
                 bus: BusChoice::Sim,

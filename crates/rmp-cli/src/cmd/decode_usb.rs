@@ -11,9 +11,9 @@ use std::io::{Read, Write};
 use std::process::ExitCode;
 
 use rmp_can::usb::FRAME_LEN;
-use rmp_can::{Deframed, Deframer, Origin, Platform, Resync, RmpFrame, UsbFrame};
+use rmp_can::{Deframed, Deframer, Origin, Platform, Resync, UsbFrame};
 
-use super::decode::{DecodeError, ErrorRecord, Record, fields};
+use super::decode::{DecodeError, ErrorRecord, Record, decode_frame};
 
 /// The `iface` of a frame: its channel.
 fn channel_name(f: &UsbFrame) -> &'static str {
@@ -108,16 +108,16 @@ fn write_frame<W: Write>(
     let decoded = f
         .to_raw()
         .map_err(|e| (u32::from(f.channel()), e.to_string()))
-        .and_then(|raw| RmpFrame::try_from(&raw).map_err(|e| (u32::from(raw.id()), e.to_string())));
+        .and_then(|raw| decode_frame(&raw, platform).map_err(|e| (u32::from(raw.id()), e)));
     let written = match decoded {
-        Ok(frame) => serde_json::to_writer(
+        Ok((id, name, fields)) => serde_json::to_writer(
             &mut *out,
             &Record {
                 t: None,
                 iface: channel_name(f),
-                id: frame.id(),
-                name: frame.name(),
-                fields: fields(&frame, platform),
+                id,
+                name,
+                fields,
             },
         ),
         Err((id, message)) => {

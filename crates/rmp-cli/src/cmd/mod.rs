@@ -30,6 +30,11 @@ pub(crate) fn print_stdout(text: &str) {
 /// Why a `--platform` argument could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum PlatformArgError {
+    /// Neither a built-in profile nor an existing file.
+    #[error(
+        "--platform {0}: unknown platform (built in: rmp100, rmp200 (aliases rmp50, rmp400); or the path of a TOML scale table)"
+    )]
+    Unknown(String),
     /// The file could not be read.
     #[error("--platform {path}: cannot read: {source}")]
     Read {
@@ -63,6 +68,9 @@ pub fn load_platform(arg: &str) -> Result<Platform, PlatformArgError> {
         return Ok(base.platform());
     }
     let path = PathBuf::from(arg);
+    if !path.exists() {
+        return Err(PlatformArgError::Unknown(arg.to_string()));
+    }
     let text = std::fs::read_to_string(&path).map_err(|source| PlatformArgError::Read {
         path: path.clone(),
         source,

@@ -40,7 +40,9 @@ pub enum ModelCommand {
 /// Options every `rmp model` subcommand shares.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ModelOptions {
-    /// Robot parameters, TOML (see examples/rmp100.toml). Default: the RMP-100 of table 4.2.
+    /// Robot parameters, TOML: a robot file (see examples/rmp100.toml) or a whole rmp
+    /// configuration (`rmp config print-default`), whose `[robot]` is used. Default: the
+    /// RMP-100 of table 4.2.
     #[arg(long, value_name = "ROBOT.toml")]
     pub config: Option<PathBuf>,
     /// How the wheel torques enter the model: `body-reaction` (motors in the body, physically
@@ -108,6 +110,9 @@ pub enum ModelError {
         /// The field and what is wrong with it (or the TOML parser's message).
         source: ParameterError,
     },
+    /// The file is a whole rmp configuration, and not a valid one.
+    #[error("--config: {0}")]
+    Config(#[from] crate::config::ConfigError),
     /// `--dt` is unusable or the result is not finite.
     #[error("--dt: {0}")]
     Linearize(#[from] LinearizeError),
@@ -129,6 +134,9 @@ impl ModelOptions {
             path: path.clone(),
             source,
         })?;
+        if is_whole_config(&text) {
+            return Ok(crate::config::Config::from_toml_str(&text, Some(path))?.robot);
+        }
         Parameters::from_toml_str(&text).map_err(|source| ModelError::Parameters {
             path: path.clone(),
             source,
@@ -145,6 +153,24 @@ impl ModelOptions {
                 path: path(),
                 source,
             })
+    }
+}
+
+/// Whether `text` is a whole rmp configuration (empty, or with one of its own tables) rather
+/// than a robot file (whose tables are the robot's: `pendulum`, `limits`, …).
+fn is_whole_config(text: &str) -> bool {
+    const OWN: [&str; 7] = [
+        "run",
+        "executor",
+        "supervisor",
+        "controller",
+        "robot",
+        "platform",
+        "sim",
+    ];
+    match text.parse::<toml::Table>() {
+        Ok(t) => t.is_empty() || OWN.iter().any(|k| t.contains_key(*k)),
+        Err(_) => false, // the robot parser reports the syntax error
     }
 }
 
@@ -360,6 +386,40 @@ mod tests {
             ..opts
         };
         assert!(matches!(missing.dynamics(), Err(ModelError::Read { .. })));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_whole_configuration_gives_its_robot() {
+        let dir = std::env::temp_dir().join(format!("rmp-model-whole-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("rmp.toml");
+        let opts = |path: &std::path::Path| ModelOptions {
+            config: Some(path.to_path_buf()),
+            input_map: InputMapArg::BodyReaction,
+            json: true,
+        };
+        std::fs::write(&path, crate::config::comments::print_default()).expect("write");
+        assert_eq!(
+            opts(&path).parameters().expect("print-default"),
+            Parameters::rmp100()
+        );
+        let heavier =
+            crate::config::comments::print_default().replace("mass_kg = 53.6825", "mass_kg = 60.0");
+        std::fs::write(&path, heavier).expect("write");
+        assert_eq!(
+            opts(&path).parameters().expect("edited").pendulum.mass_kg,
+            60.0
+        );
+        std::fs::write(&path, "[robot]\nwheel_radius_m = -1.0\n").expect("write");
+        let msg = opts(&path)
+            .parameters()
+            .expect_err("negative radius")
+            .to_string();
+        assert!(
+            msg.contains("rmp.toml:2:1") && msg.contains("robot.wheel_radius_m"),
+            "{msg}"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -395,23 +395,7 @@ fn expand(table: &mut Table) {
 
 /// The default controller settings of `name`, as a TOML table.
 pub fn default_controller_table(name: &str) -> Option<toml::Table> {
-    use rmp_control::mpc::balance::MpcBalanceConfig;
-    use rmp_control::mpc::tracker::MpcTrackerConfig;
-    use rmp_control::tractor::lqr::{LqrIntegralConfig, LqrRegulatorConfig, LqrTrackerConfig};
-    use rmp_control::unicycle::oriolo::{OrioloRegulatorConfig, OrioloTrackerConfig};
-    use rmp_control::unicycle::tanner::TannerRegulatorConfig;
-    let v = match name {
-        "lqr-regulator" => toml::Table::try_from(LqrRegulatorConfig::default()),
-        "lqr-tracker" => toml::Table::try_from(LqrTrackerConfig::default()),
-        "lqr-integral" => toml::Table::try_from(LqrIntegralConfig::default()),
-        "mpc-balance" => toml::Table::try_from(MpcBalanceConfig::default()),
-        "mpc-tracker" => toml::Table::try_from(MpcTrackerConfig::default()),
-        "oriolo-regulator" => toml::Table::try_from(OrioloRegulatorConfig::default()),
-        "tanner-regulator" => toml::Table::try_from(TannerRegulatorConfig::default()),
-        "oriolo-tracker" => toml::Table::try_from(OrioloTrackerConfig::default()),
-        _ => return None,
-    };
-    v.ok()
+    super::controllers::default_table(name)
 }
 
 /// The complete default configuration, commented.

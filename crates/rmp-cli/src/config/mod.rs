@@ -6,8 +6,14 @@
 //! them all, commented). Unknown keys are errors. A bad config fails with the file, line and
 //! dotted field: `robot.toml:14:1: field `executor.period_s`: invalid type: string "x",
 //! expected f64`.
+//!
+//! Every number has a physical range ([`bounds`]); every `[controller.<name>]` section is read
+//! into its controller's config and built, whether that controller is the one to run or not
+//! ([`controllers`]); an array must hold exactly the values its field has.
 
+pub mod bounds;
 pub mod comments;
+pub mod controllers;
 pub mod locate;
 
 use std::collections::BTreeMap;
@@ -204,14 +210,118 @@ impl Config {
                 })?,
             Err(e) => return Err(Self::located(text, file, &e)),
         };
-        if let Ok(table) = text.parse::<toml::Table>()
-            && let Some(sim) = table.get("sim").and_then(|v| v.as_table())
-        {
-            cfg.explicit.sim_robot = sim.contains_key("robot");
-            cfg.explicit.sim_platform = sim.contains_key("platform");
+        let sections = controllers::ControllerSections::from_config_text(text)
+            .map_err(|e| Self::located(text, file, &e))?;
+        if let Ok(table) = text.parse::<toml::Table>() {
+            if let Some(sim) = table.get("sim").and_then(|v| v.as_table()) {
+                cfg.explicit.sim_robot = sim.contains_key("robot");
+                cfg.explicit.sim_platform = sim.contains_key("platform");
+            }
+            cfg.check_array_lengths(&table, &sections, file, text)?;
         }
         cfg.validate(file, Some(text))?;
         Ok(cfg)
+    }
+
+    /// Every array of the file must have as many values as was read from it: a fixed-size
+    /// field such as `run.x0` would otherwise drop a fifth value silently.
+    fn check_array_lengths(
+        &self,
+        given: &toml::Table,
+        sections: &controllers::ControllerSections,
+        file: Option<&Path>,
+        text: &str,
+    ) -> Result<(), ConfigError> {
+        let mut read = toml::Table::try_from(self).map_err(|e| ConfigError {
+            file: file.map(Path::to_path_buf),
+            line: None,
+            column: None,
+            field: None,
+            message: format!("cannot be represented as TOML: {e}"),
+        })?;
+        read.insert(
+            "controller".into(),
+            toml::Value::Table(sections.to_tables()),
+        );
+        bounds::check_lengths(
+            &toml::Value::Table(given.clone()),
+            &toml::Value::Table(read),
+        )
+        .map_err(|v| Self::violation(file, Some(text), &v))
+    }
+
+    /// A [`bounds::Violation`] as an error located in `text`: the field is shown with its
+    /// array index (`run.x0[3]`) and located by the array's key.
+    fn violation(file: Option<&Path>, text: Option<&str>, v: &bounds::Violation) -> ConfigError {
+        let mut key = Vec::new();
+        let mut shown = String::new();
+        for seg in v.path.split('.') {
+            if seg.parse::<usize>().is_ok() {
+                shown.push_str(&format!("[{seg}]"));
+            } else {
+                if !shown.is_empty() {
+                    shown.push('.');
+                }
+                shown.push_str(seg);
+                if !shown.contains('[') {
+                    key.push(seg);
+                }
+            }
+        }
+        let mut e = ConfigError::at_field(file, text, &key.join("."), v.message.clone());
+        e.field = Some(shown);
+        e
+    }
+
+    /// Every number within its physical range ([`bounds::BOUNDS`]).
+    fn check_bounds(&self, file: Option<&Path>, text: Option<&str>) -> Result<(), ConfigError> {
+        let value = toml::Value::try_from(self).map_err(|e| ConfigError {
+            file: file.map(Path::to_path_buf),
+            line: None,
+            column: None,
+            field: None,
+            message: format!("cannot be represented as TOML: {e}"),
+        })?;
+        bounds::check(&value).map_err(|v| Self::violation(file, text, &v))
+    }
+
+    /// No fault may start after the run has ended: the duration, then at most the controlled
+    /// stop (the ramp from the largest allowed speed at the stop deceleration, and the hold).
+    /// Faults during the stop are meant (an e-stop during the ramp); later ones never happen.
+    fn check_fault_times(
+        &self,
+        file: Option<&Path>,
+        text: Option<&str>,
+    ) -> Result<(), ConfigError> {
+        let duration = self.run.duration_s;
+        if duration <= 0.0 {
+            return Ok(()); // until SIGINT: every start time may come
+        }
+        let s = &self.supervisor;
+        let ramp = (self.limits.max_v_m_s / s.stop_decel_m_s2)
+            .max(self.limits.max_omega_rad_s / s.stop_turn_decel_rad_s2);
+        let end = duration + ramp + s.stop_hold_s;
+        for entry in &self.sim.faults {
+            let Ok(plan) = entry.parse::<rmp_sim::FaultPlan>() else {
+                continue; // reported by the simulator's own check, with its position
+            };
+            for f in &plan.faults {
+                let start = f.start_ns as f64 * 1e-9;
+                if start > end {
+                    return Err(ConfigError::at_field(
+                        file,
+                        text,
+                        "sim.faults",
+                        format!(
+                            "fault `{f}` starts at {start} s, after the run has ended \
+                             (run.duration_s = {duration} s, then at most {:.2} s of controlled stop)",
+                            end - duration
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     fn located(text: &str, file: Option<&Path>, e: &toml::de::Error) -> ConfigError {
@@ -318,11 +428,16 @@ impl Config {
                     ConfigError::at_field(file, text, &format!("controller.{field}"), e.to_string())
                 }
                 CE::Parse { message, .. } => {
-                    let f = match quoted_word(message) {
-                        Some(w) => format!("controller.{name}.{w}"),
-                        None => format!("controller.{name}"),
+                    // The factory read a re-serialised copy of the section: its position and
+                    // excerpt point into that copy, so only the parser's last line is kept.
+                    let reason = message.trim_end().lines().last().unwrap_or_default();
+                    let f = match quoted_word(reason) {
+                        Some(w) if reason.starts_with("unknown field") => {
+                            format!("controller.{name}.{w}")
+                        }
+                        _ => format!("controller.{name}"),
                     };
-                    ConfigError::at_field(file, text, &f, e.to_string())
+                    ConfigError::at_field(file, text, &f, reason.to_string())
                 }
                 _ => {
                     ConfigError::at_field(file, text, &format!("controller.{name}"), e.to_string())
@@ -351,6 +466,7 @@ impl Config {
 
     /// Checks every part (the controller is built once to validate its config).
     pub fn validate(&self, file: Option<&Path>, text: Option<&str>) -> Result<(), ConfigError> {
+        self.check_bounds(file, text)?;
         let e = ConfigError::at_field;
         let ex = &self.executor;
         if !(ex.period_s.is_finite() && ex.period_s >= 0.001 && ex.period_s <= 1.0) {
@@ -514,7 +630,26 @@ impl Config {
             };
             return Err(e(file, text, &f, err.to_string()));
         }
+        self.check_fault_times(file, text)?;
+        self.build_every_controller(file, text)?;
+        Ok(())
+    }
+
+    /// Builds the controller to run and every other one that has a section, so that an
+    /// inactive section's mistakes are found now, not on the day it is used.
+    fn build_every_controller(
+        &self,
+        file: Option<&Path>,
+        text: Option<&str>,
+    ) -> Result<(), ConfigError> {
         self.build_controller_located(file, text)?;
+        for name in self.controller.keys() {
+            if *name != self.run.controller {
+                let mut other = self.clone();
+                other.run.controller = name.clone();
+                other.build_controller_located(file, text)?;
+            }
+        }
         Ok(())
     }
 }
@@ -559,6 +694,137 @@ mod tests {
         assert_eq!(e.line, Some(2));
         let e = err("[sim]\nfaults = [\"nonsense@x\"]\n");
         assert_eq!(e.field.as_deref(), Some("sim.faults"));
+    }
+
+    #[test]
+    fn numbers_outside_their_physical_range_are_refused_where_they_stand() {
+        for (text, field, line) in [
+            (
+                "[executor]\nlog_queue_capacity = 1000000000000\n",
+                "executor.log_queue_capacity",
+                2,
+            ),
+            (
+                "[sim.firmware]\nwatchdog_timeout_s = 0\n",
+                "sim.firmware.watchdog_timeout_s",
+                2,
+            ),
+            (
+                "[supervisor]\nsettle_sets = 0\n",
+                "supervisor.settle_sets",
+                2,
+            ),
+            ("[limits]\nmax_v_m_s = 1e308\n", "limits.max_v_m_s", 2),
+            (
+                "[run]\nseed = 3\nx0 = [0.0, 0.0, 0.0, 2.0]\n",
+                "run.x0[3]",
+                3,
+            ),
+            (
+                "[controller.lqr-regulator]\nq_diag = [1.0, 1.0, 1.0, 1.0, 1.0, 1e308]\n",
+                "controller.lqr-regulator.q_diag[5]",
+                2,
+            ),
+            (
+                "[controller.oriolo-tracker.limits]\nmax_accel_m_s2 = 1e308\n",
+                "controller.oriolo-tracker.limits.max_accel_m_s2",
+                2,
+            ),
+            (
+                "[sim.robot.pendulum]\nmass_kg = 1e308\n",
+                "sim.robot.pendulum.mass_kg",
+                2,
+            ),
+            ("[sim.battery]\nlow_v = 1e308\n", "sim.battery.low_v", 2),
+        ] {
+            let e = err(text);
+            assert_eq!(e.field.as_deref(), Some(field), "{text}: {e}");
+            assert_eq!(e.line, Some(line), "{text}: {e}");
+            assert!(e.message.contains("physical range"), "{e}");
+        }
+    }
+
+    #[test]
+    fn an_array_with_a_value_too_many_is_refused() {
+        let e = err("[run]\nx0 = [0.0, 0.0, 0.0, 0.0, 5.0]\n");
+        assert_eq!(e.field.as_deref(), Some("run.x0"));
+        assert_eq!((e.line, e.column), (Some(2), Some(1)));
+        assert!(e.message.contains("has 5 values, expected 4"), "{e}");
+        let e = err("[controller.mpc-tracker]\nr_diag = [1.0, 1.0, 1.0]\n");
+        assert_eq!(e.field.as_deref(), Some("controller.mpc-tracker.r_diag"));
+        assert_eq!(e.line, Some(2));
+    }
+
+    #[test]
+    fn every_controller_section_is_checked_whether_active_or_not() {
+        // run.controller is the default oriolo-tracker in each of these
+        let e = err("[controller.bogus]\nkp = 1\n");
+        assert_eq!(e.field.as_deref(), Some("controller.bogus"), "{e}");
+        assert_eq!(e.line, Some(1));
+        assert!(e.message.contains("unknown field `bogus`"), "{e}");
+        let e = err("[run]\nseed = 1\n\n[controller.mpc-balance]\nhorizon = 20\nhorizn = 5\n");
+        assert_eq!(
+            e.field.as_deref(),
+            Some("controller.mpc-balance.horizn"),
+            "{e}"
+        );
+        assert_eq!((e.line, e.column), (Some(6), Some(1)));
+        // a wrong type names the key in the file, not a re-serialised copy at 1:1
+        let e = err("[controller.mpc-balance]\n\nhorizon = -5\n");
+        assert_eq!(
+            e.field.as_deref(),
+            Some("controller.mpc-balance.horizon"),
+            "{e}"
+        );
+        assert_eq!(e.line, Some(3));
+        assert!(!e.to_string().contains(".-5"), "{e}");
+        // an inactive controller's invalid value (the controller's own check)
+        let e = err("[controller.oriolo-regulator]\nkp1 = -1.0\n");
+        assert_eq!(
+            e.field.as_deref(),
+            Some("controller.oriolo-regulator.kp1"),
+            "{e}"
+        );
+        assert_eq!(e.line, Some(2));
+    }
+
+    #[test]
+    fn faults_after_the_run_has_ended_are_refused() {
+        let e = err("[run]\nduration_s = 10\n\n[sim]\nfaults = [\"impulse@30=20\"]\n");
+        assert_eq!(e.field.as_deref(), Some("sim.faults"));
+        assert_eq!(e.line, Some(5));
+        assert!(e.message.contains("after the run has ended"), "{e}");
+        // during the controlled stop that follows the duration: meant, accepted
+        Config::from_toml_str(
+            "[run]\nduration_s = 3\n[sim]\nfaults = [\"estop@3.1\"]\n",
+            None,
+        )
+        .expect("e-stop during the stop ramp");
+        // until SIGINT: any time may come
+        Config::from_toml_str(
+            "[run]\nduration_s = 0\n[sim]\nfaults = [\"estop@3000\"]\n",
+            None,
+        )
+        .expect("open-ended run");
+        let e = err("[sim]\nfaults = [\"\"]\n");
+        assert_eq!(e.field.as_deref(), Some("sim.faults"));
+        assert!(e.message.contains("empty"), "{e}");
+    }
+
+    #[test]
+    fn every_default_number_has_a_range_and_lies_in_it() {
+        let mut cfg = Config::default();
+        for (name, t) in controllers::ControllerSections::all_defaults().to_tables() {
+            if let toml::Value::Table(t) = t {
+                cfg.controller.insert(name, t);
+            }
+        }
+        // the optional fields, set to their documented example values
+        cfg.executor.rt.fifo_priority = Some(80);
+        cfg.executor.rt.cpu = Some(1);
+        let value = toml::Value::try_from(&cfg).unwrap();
+        bounds::check(&value).unwrap_or_else(|v| panic!("{}: {}", v.path, v.message));
+        cfg.validate(None, None).expect("defaults are valid");
     }
 
     #[test]
