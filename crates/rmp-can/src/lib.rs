@@ -42,6 +42,7 @@
 #![warn(missing_docs)]
 
 mod command;
+pub mod dbc;
 #[cfg(feature = "embedded-can")]
 mod embedded;
 mod error;

@@ -114,10 +114,16 @@ fn expected(frame: &RmpFrame, signal: &str, p: &Platform) -> f64 {
             let (w1, w2) = (m.status_word1, m.status_word2);
             match signal {
                 "ControllerMode" => m.controller_mode_raw.into(),
-                "StatusWord1" => w1.bits().into(),
-                "StatusWord2" => w2.bits().into(),
                 "CuStatusWord3" => m.raw3.into(),
                 _ => {
+                    // an undocumented bit: SW1_Bit11 is bit 11 of word 1
+                    let bit = |n: &str| n.strip_prefix("Bit").and_then(|b| b.parse::<u16>().ok());
+                    if let Some(b) = signal.strip_prefix("SW1_").and_then(bit) {
+                        return f64::from((w1.bits() >> b) & 1);
+                    }
+                    if let Some(b) = signal.strip_prefix("SW2_").and_then(bit) {
+                        return f64::from((w2.bits() >> b) & 1);
+                    }
                     if let Some(name) = signal.strip_prefix("SW1_") {
                         let (_, f) = StatusWord1::all()
                             .iter_names()
@@ -139,7 +145,8 @@ fn expected(frame: &RmpFrame, signal: &str, p: &Platform) -> f64 {
         RmpFrame::UiHeartbeat(m) => match signal {
             "UiHeartbeatWord0" => m.raw[0].into(),
             "UiHeartbeatWord1" => m.raw[1].into(),
-            "UiHeartbeatWord2" => m.raw[2].into(),
+            "UiHeartbeatWord2Bits0to3" => (m.raw[2] & 0x000F).into(),
+            "UiHeartbeatWord2Bits10to13" => ((m.raw[2] >> 10) & 0x000F).into(),
             "UiHeartbeatWord3" => m.raw[3].into(),
             "UiHeartbeatBatteryBits" => m.ui_battery_bits().into(),
             "UiHeartbeatStatusBits" => m.ui_status_bits().into(),
@@ -230,4 +237,17 @@ proptest! {
             );
         }
     }
+}
+
+#[test]
+fn the_committed_dbc_is_the_generated_one() {
+    let mut want = String::new();
+    rmp_can::dbc::write_dbc(&mut want, &Platform::rmp100()).unwrap();
+    let have = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/rmp100.dbc"))
+        .expect("read rmp100.dbc");
+    assert!(
+        have == want,
+        "rmp100.dbc differs from rmp_can::dbc: regenerate it with \
+         `cargo run -p rmp-can --example write_dbc > crates/rmp-can/rmp100.dbc`"
+    );
 }

@@ -180,7 +180,7 @@ can0 413#00C900530032000F
         ),
         (
             "motor_torque",
-            &["left_motor_torque_nm", "right_motor_torque_nm"],
+            &["left_motor_torque_nm", "right_motor_torque_nm", "unused"],
         ),
         (
             "mode_battery",
@@ -193,9 +193,18 @@ can0 413#00C900530032000F
         ),
         (
             "command_echo",
-            &["velocity_command_m_s", "turn_command_rad_s"],
+            &["velocity_command_m_s", "turn_command_rad_s", "unused"],
         ),
-        ("cu_status", &["status_word1", "status_word2", "flags"]),
+        (
+            "cu_status",
+            &[
+                "controller_mode",
+                "status_word1",
+                "status_word2",
+                "raw3",
+                "flags",
+            ],
+        ),
         (
             "ui_heartbeat",
             &["raw", "ui_battery_bits", "ui_status_bits"],

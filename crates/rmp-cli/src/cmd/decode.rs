@@ -177,6 +177,7 @@ pub(super) enum Fields {
     MotorTorque {
         left_motor_torque_nm: f64,
         right_motor_torque_nm: f64,
+        unused: [u16; 2],
     },
     ModeBattery {
         operational_mode: &'static str,
@@ -187,10 +188,13 @@ pub(super) enum Fields {
     CommandEcho {
         velocity_command_m_s: f64,
         turn_command_rad_s: f64,
+        unused: [u16; 2],
     },
     CuStatus {
+        controller_mode: u16,
         status_word1: u16,
         status_word2: u16,
+        raw3: u16,
         flags: Vec<String>,
     },
     UiHeartbeat {
@@ -244,6 +248,7 @@ pub(super) fn fields(frame: &RmpFrame, p: &Platform) -> Fields {
         RmpFrame::MotorTorque(m) => Fields::MotorTorque {
             left_motor_torque_nm: m.left_motor_torque_nm(p),
             right_motor_torque_nm: m.right_motor_torque_nm(p),
+            unused: m.unused,
         },
         RmpFrame::ModeBattery(m) => Fields::ModeBattery {
             operational_mode: m.operational_mode().map_or("unknown", |o| o.name()),
@@ -254,10 +259,13 @@ pub(super) fn fields(frame: &RmpFrame, p: &Platform) -> Fields {
         RmpFrame::CommandEcho(m) => Fields::CommandEcho {
             velocity_command_m_s: m.velocity_command_m_s(p),
             turn_command_rad_s: m.turn_command_rad_s(p),
+            unused: m.unused,
         },
         RmpFrame::CuStatus(m) => Fields::CuStatus {
+            controller_mode: m.controller_mode_raw,
             status_word1: m.status_word1.bits(),
             status_word2: m.status_word2.bits(),
+            raw3: m.raw3,
             flags: flag_names(m.status_word1, m.status_word2),
         },
         RmpFrame::UiHeartbeat(m) => Fields::UiHeartbeat {
