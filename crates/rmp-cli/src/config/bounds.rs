@@ -7,9 +7,10 @@
 //! watchdog or a gain of 1e308 never reaches the code that would act on it).
 //!
 //! [`check`] walks every number of a configuration (each controller section too, active or
-//! not); a number whose path no entry matches is refused as well, so a new field without a
-//! range cannot slip through, and a test walks the default configuration of every part to show
-//! each default has a range and lies in it.
+//! not). A number whose path no entry matches is refused as well unless it is the field's
+//! default — so a new field without a range cannot be set to anything else, while runs with
+//! its default go on — and a test walks the default configuration of every part to show each
+//! default has a range and lies in it (that test fails until the new field has its line).
 //!
 //! To add a field: one line in [`BOUNDS`], `("section.field", lo, hi, unit)` for a closed
 //! range, or [`Bound::above`] when the lower end is excluded (a period, a mass). In a path,
@@ -387,19 +388,24 @@ pub fn bound_of(path: &[&str]) -> Option<&'static Bound> {
 }
 
 /// Checks every number in `value` (a whole configuration as TOML), depth first, in key order;
-/// the first violation is returned.
-pub fn check(value: &toml::Value) -> Result<(), Violation> {
-    walk(value, &mut Vec::new())
+/// the first violation is returned. `defaults` is the default configuration: a number without
+/// a range passes only where it equals the default.
+pub fn check(value: &toml::Value, defaults: &toml::Value) -> Result<(), Violation> {
+    walk(value, Some(defaults), &mut Vec::new())
 }
 
-fn walk(value: &toml::Value, path: &mut Vec<String>) -> Result<(), Violation> {
+fn walk(
+    value: &toml::Value,
+    default: Option<&toml::Value>,
+    path: &mut Vec<String>,
+) -> Result<(), Violation> {
     let number = match value {
         toml::Value::Integer(i) => *i as f64,
         toml::Value::Float(f) => *f,
         toml::Value::Table(t) => {
             for (k, v) in t {
                 path.push(k.clone());
-                walk(v, path)?;
+                walk(v, default.and_then(|d| d.get(k)), path)?;
                 path.pop();
             }
             return Ok(());
@@ -407,7 +413,7 @@ fn walk(value: &toml::Value, path: &mut Vec<String>) -> Result<(), Violation> {
         toml::Value::Array(a) => {
             for (i, v) in a.iter().enumerate() {
                 path.push(i.to_string());
-                walk(v, path)?;
+                walk(v, default.and_then(|d| d.get(i)), path)?;
                 path.pop();
             }
             return Ok(());
@@ -426,6 +432,7 @@ fn walk(value: &toml::Value, path: &mut Vec<String>) -> Result<(), Violation> {
                 shown(value)
             ),
         }),
+        None if default == Some(value) => Ok(()),
         None => Err(Violation {
             path: dotted,
             message: format!(
@@ -538,16 +545,26 @@ mod tests {
 
     #[test]
     fn check_names_the_dotted_path() {
+        let none = toml::Value::Table(toml::Table::new());
         let v: toml::Value = toml::from_str("[run]\nx0 = [0.0, 0.0, 0.0, 3.0]\n").unwrap();
-        let e = check(&v).unwrap_err();
+        let e = check(&v, &none).unwrap_err();
         assert_eq!(e.path, "run.x0.3");
         assert!(
             e.message.contains("-1.570796..=1.570796 rad"),
             "{}",
             e.message
         );
+        // a field without a range: its default passes, any other value is refused
         let v: toml::Value = toml::from_str("[robot]\nshoe_size = 42\n").unwrap();
-        assert!(check(&v).unwrap_err().message.contains("no physical range"));
+        assert!(
+            check(&v, &none)
+                .unwrap_err()
+                .message
+                .contains("no physical range")
+        );
+        assert!(check(&v, &v).is_ok());
+        let other: toml::Value = toml::from_str("[robot]\nshoe_size = 43\n").unwrap();
+        assert!(check(&other, &v).is_err());
     }
 
     #[test]

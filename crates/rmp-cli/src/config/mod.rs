@@ -282,7 +282,17 @@ impl Config {
             field: None,
             message: format!("cannot be represented as TOML: {e}"),
         })?;
-        bounds::check(&value).map_err(|v| Self::violation(file, text, &v))
+        bounds::check(&value, &Self::default_tree()).map_err(|v| Self::violation(file, text, &v))
+    }
+
+    /// The default configuration as TOML, every controller's section with its defaults.
+    fn default_tree() -> toml::Value {
+        let mut t = toml::Table::try_from(Config::default()).unwrap_or_default();
+        t.insert(
+            "controller".into(),
+            toml::Value::Table(controllers::ControllerSections::all_defaults().to_tables()),
+        );
+        toml::Value::Table(t)
     }
 
     /// No fault may start after the run has ended: the duration, then at most the controlled
@@ -823,7 +833,9 @@ mod tests {
         cfg.executor.rt.fifo_priority = Some(80);
         cfg.executor.rt.cpu = Some(1);
         let value = toml::Value::try_from(&cfg).unwrap();
-        bounds::check(&value).unwrap_or_else(|v| panic!("{}: {}", v.path, v.message));
+        // against no defaults: every number needs its own range
+        let no_defaults = toml::Value::Table(toml::Table::new());
+        bounds::check(&value, &no_defaults).unwrap_or_else(|v| panic!("{}: {}", v.path, v.message));
         cfg.validate(None, None).expect("defaults are valid");
     }
 
