@@ -792,7 +792,7 @@ struct DbcFloat(f64);
 impl fmt::Display for DbcFloat {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let v = self.0 + 0.0; // no "-0.0"
-        if v == v.trunc() && v.abs() < 1e15 {
+        if v.abs() < 1e15 && v == (v as i64) as f64 {
             write!(f, "{v:.1}")
         } else {
             write!(f, "{v:?}")
