@@ -288,10 +288,14 @@ fn tractor_integral_lqr_balances_from_minus_ten_degrees() {
             pitch.to_degrees(),
             late_pitch.to_degrees()
         );
-        // Figure 7.6: ±0.5° about upright after ~2 s, x back within ±0.01 m after ~5 s (the
-        // simulator's servo and quantisation allow a few cm).
-        assert!(late_pitch < 1f64.to_radians());
-        assert!(late_x < 0.05);
+        // Figure 7.6: ±0.5° about upright after ~2 s, x back within ±0.01 m after ~5 s. Both hold
+        // here (measured from −10° / 6°: 0.23° / 0.18° after 5 s, 0.003 m after 20 s).
+        assert!(
+            late_pitch < 0.5f64.to_radians(),
+            "{:.3}°",
+            late_pitch.to_degrees()
+        );
+        assert!(late_x < 0.01, "{late_x:.4} m");
     }
 }
 
