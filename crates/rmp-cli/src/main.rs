@@ -31,6 +31,9 @@ enum Command {
     Model(cmd::model::Args),
     /// Read a run log back: `summary`, `export --csv`.
     Log(cmd::log::Args),
+    /// Fit the robot's inertial and friction parameters to its logs (e.g. of an
+    /// `--trajectory excitation` run); `-o` writes a `[robot]` config.
+    Identify(cmd::identify::Args),
     /// Plot a run log: path, control actions, pose, pitch (PNG or SVG).
     Plot(cmd::plot::Args),
     /// Re-run the logged controller on the logged status stream; exit 1 unless every command
@@ -51,6 +54,7 @@ fn main() -> ExitCode {
         Command::Sim(args) => cmd::sim::run(args).map_err(Into::into),
         Command::Model(args) => cmd::model::run(args).map_err(Into::into),
         Command::Log(args) => cmd::log::run(args).map_err(Into::into),
+        Command::Identify(args) => cmd::identify::run(args).map_err(Into::into),
         Command::Plot(args) => cmd::plot::run(args).map_err(Into::into),
         Command::Replay(args) => cmd::replay::run(args).map_err(Into::into),
         Command::Monitor(args) => cmd::monitor::run(args).map_err(Into::into),

@@ -16,6 +16,7 @@ use crate::mpc::tracker::{MpcTracker, MpcTrackerConfig};
 use crate::tractor::lqr::{
     LqrIntegral, LqrIntegralConfig, LqrRegulator, LqrRegulatorConfig, LqrTracker, LqrTrackerConfig,
 };
+use crate::trajectory::{Trajectory, TrajectoryConfig};
 use crate::unicycle::oriolo::{
     OrioloRegulator, OrioloRegulatorConfig, OrioloTracker, OrioloTrackerConfig,
 };
@@ -83,6 +84,14 @@ fn parse<T: DeserializeOwned + Default>(
     }
 }
 
+/// An `excitation` reference must not ask the robot for more than its pitch envelope
+/// ([`Trajectory::check_pitch_envelope`]); other shapes pass.
+fn check_pitch_envelope(cfg: &TrajectoryConfig, params: &Parameters) -> Result<(), ConfigError> {
+    let tr = Trajectory::new(cfg).map_err(|e| e.within("trajectory"))?;
+    tr.check_pitch_envelope(params)
+        .map_err(|e| ConfigError::invalid("trajectory", e.to_string()))
+}
+
 /// Build the controller called `name` from an optional TOML config, for the robot `params`.
 pub fn build(
     name: &str,
@@ -101,6 +110,7 @@ pub fn build(
         }
         "oriolo-tracker" => {
             let cfg: OrioloTrackerConfig = parse(name, toml_text)?;
+            check_pitch_envelope(&cfg.trajectory, params).map_err(within)?;
             Ok(Box::new(OrioloTracker::new(cfg).map_err(within)?))
         }
         "lqr-regulator" => {
@@ -109,6 +119,7 @@ pub fn build(
         }
         "lqr-tracker" => {
             let cfg: LqrTrackerConfig = parse(name, toml_text)?;
+            check_pitch_envelope(&cfg.trajectory, params).map_err(within)?;
             Ok(Box::new(LqrTracker::new(cfg, params).map_err(within)?))
         }
         "lqr-integral" => {
@@ -121,6 +132,7 @@ pub fn build(
         }
         "mpc-tracker" => {
             let cfg: MpcTrackerConfig = parse(name, toml_text)?;
+            check_pitch_envelope(&cfg.trajectory, params).map_err(within)?;
             Ok(Box::new(MpcTracker::new(cfg).map_err(within)?))
         }
         other => Err(ConfigError::UnknownController(other.to_string())),

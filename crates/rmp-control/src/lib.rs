@@ -5,8 +5,9 @@
 //!   regulator (3.9) with A1/A2, an ε → 0 guard and a final heading alignment; tracker (3.19).
 //! - [`unicycle::tanner`]: Tanner–Kyriakopoulos kinematic law (3.13)–(3.14) with a backstepping
 //!   layer (3.15)–(3.16) derived in its module docs.
-//! - [`trajectory`]: references (3.1)–(3.3): circle, figure-eight, line, waypoint spline, checked
-//!   against the platform limits.
+//! - [`trajectory`]: references (3.1)–(3.3): circle, figure-eight, line, waypoint spline, and the
+//!   multisine `excitation` for model identification ([`excitation`]), checked against the
+//!   platform limits.
 //!
 //! Common pieces: the [`controller::Controller`] trait, [`observation::Observation`] and
 //! [`observation::VelocityCommand`], the [`safety::SafetyFilter`], the [`factory`] that builds a
@@ -43,6 +44,7 @@
 
 pub mod config;
 pub mod controller;
+pub mod excitation;
 pub mod factory;
 pub mod mpc;
 pub mod observation;

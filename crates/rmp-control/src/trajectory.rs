@@ -7,9 +7,11 @@
 //! - (3.3) ω_d = (ÿ_d ẋ_d − ẍ_d ẏ_d)/(ẋ_d² + ẏ_d²) (the thesis prints ÿ_d ẋ_d − ẋ_d ÿ_d, a
 //!   typo: the numerator is the planar cross product of velocity and acceleration).
 //!
-//! Four shapes: the thesis' circle x_d = c sin ω₀t, y_d = c(1 − cos ω₀t) (§6.2.1, c = 1 m,
+//! Five shapes: the thesis' circle x_d = c sin ω₀t, y_d = c(1 − cos ω₀t) (§6.2.1, c = 1 m,
 //! ω₀ = 2π/15 rad/s), a figure-eight (lemniscate of Gerono), a straight line at constant speed,
-//! and a C² cubic spline in time through user waypoints (clamped: it starts and ends at rest).
+//! a C² cubic spline in time through user waypoints (clamped: it starts and ends at rest), and
+//! `excitation`, multisines on the forward velocity and yaw rate for model identification
+//! ([`crate::excitation`]; its `v_d` is signed and `θ_d` is the robot's heading).
 //! Every trajectory is checked against the platform's [`CommandLimits`] before a run
 //! ([`Trajectory::check_limits`]): speed, yaw rate, and their rates of change.
 
@@ -18,7 +20,9 @@ use core::f64::consts::PI;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, finite, positive};
+use crate::excitation::{Excitation, ExcitationSpec};
 use crate::safety::CommandLimits;
+use rmp_model::Parameters;
 
 /// The reference at one instant: position and its first three derivatives, and the unicycle
 /// reference (3.1)–(3.3) derived from them.
@@ -42,7 +46,7 @@ pub struct ReferenceSample {
     pub jy_m_s3: f64,
     /// θ_d, (3.2) (rad, in (−π, π]).
     pub theta_rad: f64,
-    /// v_d, (3.1) (m/s, ≥ 0).
+    /// v_d, (3.1) (m/s, ≥ 0; signed for `excitation`, negative when backing up).
     pub v_m_s: f64,
     /// ω_d, (3.3) (rad/s; 0 where v_d = 0).
     pub omega_rad_s: f64,
@@ -163,6 +167,66 @@ pub enum TrajectoryConfig {
         /// At least two waypoints with strictly increasing times.
         waypoints: Vec<Waypoint>,
     },
+    /// Multisines on the forward velocity and the yaw rate, for `rmp identify`
+    /// ([`crate::excitation`]): rich in accelerations, inside the command limits and a
+    /// quasi-static pitch envelope; the robot stays within about `a/(2π f_min)` of its start
+    /// line when `forward_offset_m_s` is 0.
+    Excitation {
+        /// Peak of the forward-velocity multisine, m/s (default 0.3).
+        #[serde(default = "default_forward_amplitude")]
+        forward_amplitude_m_s: f64,
+        /// Mean forward velocity, m/s (default 0; above the amplitude the robot never
+        /// reverses, which `oriolo-tracker` needs).
+        #[serde(default)]
+        forward_offset_m_s: f64,
+        /// Peak of the yaw-rate multisine, rad/s (default 0.6).
+        #[serde(default = "default_yaw_amplitude")]
+        yaw_amplitude_rad_s: f64,
+        /// Lowest frequency, Hz (default 0.05).
+        #[serde(default = "default_min_frequency")]
+        min_frequency_hz: f64,
+        /// Highest frequency, Hz (default 1.0).
+        #[serde(default = "default_max_frequency")]
+        max_frequency_hz: f64,
+        /// Sines per channel (default 6, at most 32).
+        #[serde(default = "default_components")]
+        components: u32,
+        /// Length of the manoeuvre, s (default 90); at rest afterwards.
+        #[serde(default = "default_excitation_duration")]
+        duration_s: f64,
+        /// Fade in and out, s (default 2).
+        #[serde(default = "default_ramp")]
+        ramp_s: f64,
+        /// Largest quasi-static lean the forward acceleration may ask for, rad (default 0.15,
+        /// ≈ 8.6°; checked against the robot's parameters by the trackers).
+        #[serde(default = "default_max_pitch")]
+        max_pitch_rad: f64,
+    },
+}
+
+fn default_forward_amplitude() -> f64 {
+    0.3
+}
+fn default_yaw_amplitude() -> f64 {
+    0.6
+}
+fn default_min_frequency() -> f64 {
+    0.05
+}
+fn default_max_frequency() -> f64 {
+    1.0
+}
+fn default_components() -> u32 {
+    6
+}
+fn default_excitation_duration() -> f64 {
+    90.0
+}
+fn default_ramp() -> f64 {
+    2.0
+}
+fn default_max_pitch() -> f64 {
+    0.15
 }
 
 fn default_radius() -> f64 {
@@ -317,11 +381,109 @@ enum Shape {
         x: Spline1,
         y: Spline1,
     },
+    Excitation(Box<Excitation>),
+}
+
+fn excitation_spec(cfg: &TrajectoryConfig) -> Result<Option<ExcitationSpec>, ConfigError> {
+    let TrajectoryConfig::Excitation {
+        forward_amplitude_m_s,
+        forward_offset_m_s,
+        yaw_amplitude_rad_s,
+        min_frequency_hz,
+        max_frequency_hz,
+        components,
+        duration_s,
+        ramp_s,
+        max_pitch_rad,
+    } = cfg
+    else {
+        return Ok(None);
+    };
+    let non_negative = |field: &str, v: f64| {
+        if v.is_finite() && v >= 0.0 {
+            Ok(())
+        } else {
+            Err(ConfigError::invalid(
+                field,
+                format!("must be finite and >= 0, got {v}"),
+            ))
+        }
+    };
+    non_negative("forward_amplitude_m_s", *forward_amplitude_m_s)?;
+    finite("forward_offset_m_s", *forward_offset_m_s)?;
+    non_negative("yaw_amplitude_rad_s", *yaw_amplitude_rad_s)?;
+    if *forward_amplitude_m_s == 0.0 && *yaw_amplitude_rad_s == 0.0 {
+        return Err(ConfigError::invalid(
+            "forward_amplitude_m_s",
+            "an excitation needs a forward or a yaw amplitude above 0",
+        ));
+    }
+    positive("min_frequency_hz", *min_frequency_hz)?;
+    positive("max_frequency_hz", *max_frequency_hz)?;
+    if max_frequency_hz <= min_frequency_hz || *max_frequency_hz > 10.0 {
+        return Err(ConfigError::invalid(
+            "max_frequency_hz",
+            format!(
+                "must be above min_frequency_hz ({min_frequency_hz}) and at most 10 Hz (the loop runs at 100 Hz), got {max_frequency_hz}"
+            ),
+        ));
+    }
+    if !(1..=32).contains(components) {
+        return Err(ConfigError::invalid(
+            "components",
+            format!("must be 1..=32, got {components}"),
+        ));
+    }
+    positive("ramp_s", *ramp_s)?;
+    positive("duration_s", *duration_s)?;
+    if *duration_s < 2.0 * ramp_s || *duration_s > 3600.0 {
+        return Err(ConfigError::invalid(
+            "duration_s",
+            format!(
+                "must be at least twice ramp_s ({ramp_s}) and at most 3600 s, got {duration_s}"
+            ),
+        ));
+    }
+    if !(max_pitch_rad.is_finite() && *max_pitch_rad > 0.0 && *max_pitch_rad <= 0.35) {
+        return Err(ConfigError::invalid(
+            "max_pitch_rad",
+            format!("must be in (0, 0.35] rad, got {max_pitch_rad}"),
+        ));
+    }
+    Ok(Some(ExcitationSpec {
+        forward_amplitude_m_s: *forward_amplitude_m_s,
+        forward_offset_m_s: *forward_offset_m_s,
+        yaw_amplitude_rad_s: *yaw_amplitude_rad_s,
+        min_frequency_hz: *min_frequency_hz,
+        max_frequency_hz: *max_frequency_hz,
+        components: *components as usize,
+        duration_s: *duration_s,
+        ramp_s: *ramp_s,
+        max_pitch_rad: *max_pitch_rad,
+    }))
+}
+
+/// `κ` of [`Excitation::peak_lean`] for a robot: `(m_p l_p + r m11)/(m_p l_p g)`, rad per
+/// m/s² of forward acceleration (≈ 0.25 for the RMP-100).
+fn lean_per_acceleration(p: &Parameters) -> f64 {
+    let r = p.wheel_radius_m;
+    let m11 = p.pendulum.mass_kg
+        + p.left_wheel.mass_kg
+        + p.right_wheel.mass_kg
+        + (p.left_wheel.inertia_spin_kg_m2 + p.right_wheel.inertia_spin_kg_m2) / (r * r);
+    let m13 = p.pendulum.mass_kg * p.pendulum.com_distance_m;
+    (m13 + r * m11) / (m13 * p.gravity_m_s2)
 }
 
 impl Trajectory {
     /// Validate a config and build the trajectory. Errors name the offending field.
     pub fn new(cfg: &TrajectoryConfig) -> Result<Self, ConfigError> {
+        if let Some(spec) = excitation_spec(cfg)? {
+            return Ok(Self {
+                shape: Shape::Excitation(Box::new(Excitation::new(spec))),
+                duration_s: spec.duration_s,
+            });
+        }
         match cfg {
             TrajectoryConfig::Circle {
                 radius_m,
@@ -423,6 +585,7 @@ impl Trajectory {
                     duration_s,
                 })
             }
+            TrajectoryConfig::Excitation { .. } => unreachable!("handled by excitation_spec"),
         }
     }
 
@@ -487,7 +650,46 @@ impl Trajectory {
                 }
                 out
             }
+            Shape::Excitation(ex) => {
+                let e = ex.sample(t_s);
+                let (s, c) = e.theta.sin_cos();
+                let (v, vd, vdd) = (e.v.v, e.v.d1, e.v.d2);
+                let (w, wd) = (e.omega.v, e.omega.d1);
+                ReferenceSample {
+                    x_m: e.x,
+                    y_m: e.y,
+                    vx_m_s: v * c,
+                    vy_m_s: v * s,
+                    ax_m_s2: vd * c - v * w * s,
+                    ay_m_s2: vd * s + v * w * c,
+                    jx_m_s3: vdd * c - 2.0 * vd * w * s - v * wd * s - v * w * w * c,
+                    jy_m_s3: vdd * s + 2.0 * vd * w * c + v * wd * c - v * w * w * s,
+                    theta_rad: crate::controller::wrap_angle(e.theta),
+                    v_m_s: v,
+                    omega_rad_s: w,
+                    v_dot_m_s2: vd,
+                    omega_dot_rad_s2: wd,
+                }
+            }
         }
+    }
+
+    /// Checks the quasi-static lean an `excitation` asks of a balancing robot with `params`
+    /// against its `max_pitch_rad` (other shapes: always fine). Trackers call it at build time.
+    pub fn check_pitch_envelope(&self, params: &Parameters) -> Result<(), TrajectoryError> {
+        let Shape::Excitation(ex) = &self.shape else {
+            return Ok(());
+        };
+        let (lean, time_s) = ex.peak_lean(lean_per_acceleration(params));
+        if lean.is_nan() || lean > ex.spec.max_pitch_rad {
+            return Err(TrajectoryError::ExceedsLimit {
+                quantity: "quasi-static pitch (rad)",
+                value: lean,
+                limit: ex.spec.max_pitch_rad,
+                time_s,
+            });
+        }
+        Ok(())
     }
 
     /// The span from 0 over which the speed, yaw rate and their rates take every value they
@@ -514,7 +716,7 @@ impl Trajectory {
             let t = (k as f64 * dt).min(span_s);
             let s = self.sample(t);
             let vals = [
-                s.v_m_s,
+                s.v_m_s.abs(),
                 s.omega_rad_s.abs(),
                 s.v_dot_m_s2.abs(),
                 s.omega_dot_rad_s2.abs(),
@@ -826,5 +1028,103 @@ waypoints = [ { t_s = 0.0, x_m = 0.0, y_m = 0.0 }, { t_s = 5.0, x_m = 1.0, y_m =
         assert!(matches!(cfg, TrajectoryConfig::Spline { ref waypoints } if waypoints.len() == 2));
         let cfg: TrajectoryConfig = toml::from_str("kind = \"circle\"").unwrap();
         assert_eq!(cfg, TrajectoryConfig::default());
+    }
+}
+
+#[cfg(test)]
+mod excitation_tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn default_excitation() -> TrajectoryConfig {
+        toml::from_str("kind = \"excitation\"").unwrap()
+    }
+
+    /// The closed-form derivatives agree with numerical ones of the sampled path, the path
+    /// is the integral of the unicycle, and the reference starts and ends at rest.
+    #[test]
+    fn excitation_is_a_consistent_unicycle_reference() {
+        let tr = Trajectory::new(&default_excitation()).unwrap();
+        assert_eq!(tr.duration_s(), 90.0);
+        let h = 1e-4;
+        for k in 1..200 {
+            let t = k as f64 * 0.447;
+            let (a, s, b) = (tr.sample(t - h), tr.sample(t), tr.sample(t + h));
+            let d = |f: fn(&ReferenceSample) -> f64| (f(&b) - f(&a)) / (2.0 * h);
+            assert_relative_eq!(d(|r| r.x_m), s.vx_m_s, epsilon = 1e-5);
+            assert_relative_eq!(d(|r| r.y_m), s.vy_m_s, epsilon = 1e-5);
+            assert_relative_eq!(d(|r| r.vx_m_s), s.ax_m_s2, epsilon = 1e-5);
+            assert_relative_eq!(d(|r| r.ay_m_s2), s.jy_m_s3, epsilon = 1e-4);
+            assert_relative_eq!(d(|r| r.v_m_s), s.v_dot_m_s2, epsilon = 1e-5);
+            assert_relative_eq!(d(|r| r.omega_rad_s), s.omega_dot_rad_s2, epsilon = 1e-5);
+            let dth = crate::controller::wrap_angle(b.theta_rad - a.theta_rad) / (2.0 * h);
+            assert_relative_eq!(dth, s.omega_rad_s, epsilon = 1e-4);
+        }
+        for t in [0.0, 90.0, 100.0] {
+            let s = tr.sample(t);
+            assert_eq!(
+                (s.v_m_s, s.omega_rad_s, s.v_dot_m_s2),
+                (0.0, 0.0, 0.0),
+                "t = {t}"
+            );
+        }
+        // It backs up as well as driving forward, and turns both ways.
+        let vs: Vec<ReferenceSample> = (0..9000).map(|k| tr.sample(k as f64 * 0.01)).collect();
+        assert!(vs.iter().any(|r| r.v_m_s < -0.1) && vs.iter().any(|r| r.v_m_s > 0.1));
+        assert!(vs.iter().any(|r| r.omega_rad_s < -0.2) && vs.iter().any(|r| r.omega_rad_s > 0.2));
+        assert!(
+            vs.iter()
+                .all(|r| r.v_m_s.abs() <= 0.3 + 1e-12 && r.omega_rad_s.abs() <= 0.6 + 1e-12)
+        );
+        assert!(tr.check_limits(&CommandLimits::RMP100).is_ok());
+        let env = tr.check_pitch_envelope(&Parameters::rmp100());
+        assert!(env.is_ok(), "{env:?}");
+    }
+
+    #[test]
+    fn excitation_limits_and_envelope_are_enforced() {
+        let fast: TrajectoryConfig = toml::from_str(
+            "kind = \"excitation\"\nforward_amplitude_m_s = 2.0\nmax_frequency_hz = 3.0",
+        )
+        .unwrap();
+        let tr = Trajectory::new(&fast).unwrap();
+        // Too steep for the pitch envelope of a balancing RMP-100.
+        let err = tr.check_pitch_envelope(&Parameters::rmp100()).unwrap_err();
+        assert!(err.to_string().contains("quasi-static pitch"), "{err}");
+        let reverse: TrajectoryConfig = toml::from_str(
+            "kind = \"excitation\"\nforward_amplitude_m_s = 0.05\nforward_offset_m_s = -2.9",
+        )
+        .unwrap();
+        // Backing up faster than the limit is caught too (|v_d|, not v_d).
+        let err = Trajectory::new(&reverse)
+            .unwrap()
+            .check_limits(&CommandLimits::RMP100)
+            .unwrap_err();
+        assert!(
+            matches!(
+                err,
+                TrajectoryError::ExceedsLimit {
+                    quantity: "v_d",
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        for (text, field) in [
+            ("components = 0", "components"),
+            ("max_frequency_hz = 0.01", "max_frequency_hz"),
+            ("duration_s = 3.0", "duration_s"),
+            ("max_pitch_rad = 1.0", "max_pitch_rad"),
+            (
+                "forward_amplitude_m_s = 0.0\nyaw_amplitude_rad_s = 0.0",
+                "forward_amplitude_m_s",
+            ),
+            ("yaw_amplitude_rad_s = -1.0", "yaw_amplitude_rad_s"),
+        ] {
+            let cfg: TrajectoryConfig =
+                toml::from_str(&format!("kind = \"excitation\"\n{text}")).unwrap();
+            let err = Trajectory::new(&cfg).unwrap_err();
+            assert!(err.to_string().contains(field), "{text}: {err}");
+        }
     }
 }

@@ -45,6 +45,8 @@
 #![warn(missing_docs)]
 
 pub mod dynamics;
+#[cfg(feature = "std")]
+pub mod identify;
 pub mod kinematics;
 pub mod linear;
 mod math;

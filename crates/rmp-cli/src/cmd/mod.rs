@@ -5,6 +5,7 @@ pub mod config;
 pub mod decode;
 pub mod decode_usb;
 pub mod encode;
+pub mod identify;
 pub mod log;
 pub mod model;
 pub mod model_lqr;

@@ -18,6 +18,8 @@ use crate::log::{LogData, LogError, read_log};
 
 static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 const FONT_FAMILY: &str = "sans-serif";
+/// The font family the bundled font is registered as (for other commands' plots).
+pub(crate) const PLOT_FONT: &str = FONT_FAMILY;
 
 /// Arguments of `rmp plot`.
 #[derive(Debug, Clone, clap::Args)]
@@ -98,6 +100,11 @@ fn register_font() -> Result<(), PlotError> {
             && plotters::style::register_font(FONT_FAMILY, FontStyle::Bold, FONT).is_ok()
     });
     if ok { Ok(()) } else { Err(PlotError::Font) }
+}
+
+/// Registers the bundled font (once) for any plot of this binary.
+pub(crate) fn register_plot_font() -> Result<(), PlotError> {
+    register_font()
 }
 
 /// Runs `rmp plot`.
