@@ -134,6 +134,11 @@ pub struct SimConfig {
     pub frame_spacing_s: f64,
     /// Whole status cycles by which the reported values lag the truth (default 0).
     pub sensor_delay_cycles: u32,
+    /// What 0x405 reports: the torque of the last physics step (`instant`, the default) or the
+    /// mean over the status period (`period-mean`, a current sense averaged at the frame
+    /// rate). The difference matters to `rmp identify`: in tractor mode the wheel servos answer
+    /// each 10 ms command step with a transient that a snapshot misses.
+    pub torque_report: TorqueReport,
     /// For this long after power-up the status frames carry random payloads, s (default 0;
     /// PROTOCOL.md: "on start-up the CU emits noise for a short while" — drivers must discard
     /// early frames). Same as the fault `corrupt:payload@0+T`.
@@ -169,6 +174,7 @@ impl Default for SimConfig {
             status_period_s: 0.01,
             frame_spacing_s: 0.0,
             sensor_delay_cycles: 0,
+            torque_report: TorqueReport::Instant,
             startup_noise_s: 0.0,
             build_id: 0x0100,
             robot: Parameters::rmp100(),
@@ -183,6 +189,17 @@ impl Default for SimConfig {
             faults: Vec::new(),
         }
     }
+}
+
+/// What the motor torque of 0x405 is (see [`SimConfig::torque_report`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TorqueReport {
+    /// The torque of the physics step before the sample.
+    #[default]
+    Instant,
+    /// The mean torque over the status period that ends at the sample.
+    PeriodMean,
 }
 
 /// Why a configuration was rejected.

@@ -54,7 +54,7 @@ pub mod servo;
 pub mod sim;
 pub mod watchdog;
 
-pub use config::{ConfigError, SimConfig};
+pub use config::{ConfigError, SimConfig, TorqueReport};
 pub use fault::{Fault, FaultKind, FaultPlan, FaultSpecError, Sensor};
 pub use firmware::{OperationalMode, Power, PowerOffCause};
 pub use sim::{

@@ -260,6 +260,10 @@ pub struct Simulator {
     phys_ns: u64,
     faults: Vec<Scheduled>,
     delay: VecDeque<StatusReport>,
+    /// Sum of the applied wheel torques and the steps since the last status set
+    /// (`torque_report = period-mean`).
+    torque_sum_nm: [f64; 2],
+    torque_steps: u32,
     frozen: [Option<f64>; Sensor::ALL.len()],
     tx: VecDeque<Transmit>,
     events: VecDeque<SimEvent>,
@@ -390,6 +394,8 @@ impl Simulator {
             phys_ns: 0,
             faults,
             delay: VecDeque::new(),
+            torque_sum_nm: [0.0; 2],
+            torque_steps: 0,
             frozen: [None; Sensor::ALL.len()],
             tx: VecDeque::new(),
             events: VecDeque::new(),
@@ -755,6 +761,9 @@ impl Simulator {
             !self.faults.is_empty() && self.active(t, |k| matches!(k, FaultKind::WatchdogStop));
         let view = Self::firmware_view(&self.meas);
         let torque = self.firmware.step(&view, dt, watchdog_stopped);
+        self.torque_sum_nm[0] += torque[0];
+        self.torque_sum_nm[1] += torque[1];
+        self.torque_steps += 1;
         self.drain_firmware_events(t);
         self.plant.step(torque, dt as f64 * 1e-9);
         self.phys_ns = t + dt;
@@ -770,7 +779,13 @@ impl Simulator {
     fn build_report(&self, t: u64) -> StatusReport {
         let m = &self.meas;
         let fw = &self.firmware;
-        let torque = fw.torque_nm();
+        let torque = match self.config.torque_report {
+            crate::config::TorqueReport::PeriodMean if self.torque_steps > 0 => {
+                let n = f64::from(self.torque_steps);
+                [self.torque_sum_nm[0] / n, self.torque_sum_nm[1] / n]
+            }
+            _ => fw.torque_nm(),
+        };
         let mut values = [0.0; Sensor::ALL.len()];
         values[Sensor::Pitch.index()] = m.pitch_rad;
         values[Sensor::PitchRate.index()] = m.pitch_rate_rad_s;
@@ -882,6 +897,8 @@ impl Simulator {
 
     fn emit_status(&mut self, t: u64) {
         let report = self.build_report(t);
+        self.torque_sum_nm = [0.0; 2];
+        self.torque_steps = 0;
         let keep = self.config.sensor_delay_cycles as usize + 1;
         self.delay.push_back(report);
         while self.delay.len() > keep {

@@ -16,7 +16,7 @@ use std::process::ExitCode;
 
 use plotters::prelude::*;
 use rmp_model::Parameters;
-use rmp_model::identify::{self, Identification, Options, Prediction, Sample};
+use rmp_model::identify::{self, Identification, Options, Prediction, Sample, TorqueTiming};
 use serde_json::{Value, json};
 
 use crate::config::{Config, LoadError};
@@ -45,6 +45,23 @@ pub struct Args {
     /// Take the prior `[robot]` from this config instead of the log's.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// What the logged motor torque (0x405) is: `instant` or `period-mean` (the mean over
+    /// the 10 ms before the set). Default: the simulator's setting for a simulated log,
+    /// `instant` for a robot's.
+    #[arg(long, value_name = "instant|period-mean")]
+    pub torque: Option<TorqueArg>,
+    /// Standard deviation of the Gaussian that smooths and differentiates every signal, s.
+    #[arg(long, value_name = "S", default_value_t = Options::default().smoothing_s)]
+    pub smoothing_s: f64,
+}
+
+/// `--torque`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TorqueArg {
+    /// The torque at the set's time.
+    Instant,
+    /// The mean over the set's period.
+    PeriodMean,
 }
 
 /// Why `rmp identify` failed.
@@ -162,21 +179,30 @@ fn samples_of(data: &LogData, gear_ratio: f64) -> Vec<Vec<Sample>> {
     segments
 }
 
-/// The prior and, for simulated logs whose robot differs from it, the simulated robot.
+/// The prior, for simulated logs whose robot differs from it the simulated robot, and how the
+/// simulator reported torques.
 fn priors(
     args: &Args,
     first: &LogData,
-) -> Result<(Parameters, Option<Parameters>), IdentifyCmdError> {
+) -> Result<(Parameters, Option<Parameters>, TorqueTiming), IdentifyCmdError> {
     let embedded = embedded_config(first)?;
-    let truth = embedded.as_ref().and_then(|c| {
-        let sim = first.run.as_ref().is_some_and(|r| r.bus == "sim");
-        (sim && c.explicit.sim_robot).then_some(c.sim.robot)
-    });
+    let sim = first.run.as_ref().is_some_and(|r| r.bus == "sim");
+    let truth = embedded
+        .as_ref()
+        .and_then(|c| (sim && c.explicit.sim_robot).then_some(c.sim.robot));
+    let timing = match (args.torque, &embedded) {
+        (Some(TorqueArg::Instant), _) => TorqueTiming::Instant,
+        (Some(TorqueArg::PeriodMean), _) => TorqueTiming::PeriodMean,
+        (None, Some(c)) if sim && c.sim.torque_report == rmp_sim::TorqueReport::PeriodMean => {
+            TorqueTiming::PeriodMean
+        }
+        _ => TorqueTiming::Instant,
+    };
     let prior = match &args.config {
         Some(path) => Config::load(path)?.robot,
         None => embedded.map_or_else(Parameters::rmp100, |c| c.robot),
     };
-    Ok((prior, truth))
+    Ok((prior, truth, timing))
 }
 
 /// Runs `rmp identify`.
@@ -206,9 +232,14 @@ pub fn run(args: Args) -> Result<ExitCode, IdentifyCmdError> {
             segments: samples_of(&data, gear),
         });
     }
-    let (prior, truth) = prior_truth.unwrap_or((Parameters::rmp100(), None));
+    let (prior, truth, torque_timing) =
+        prior_truth.unwrap_or((Parameters::rmp100(), None, TorqueTiming::Instant));
     let segments: Vec<Vec<Sample>> = logs.iter().flat_map(|l| l.segments.clone()).collect();
-    let options = Options::default();
+    let options = Options {
+        torque_timing,
+        smoothing_s: args.smoothing_s,
+        ..Options::default()
+    };
     let id = identify::identify(&segments, &prior, &options)?;
     let fitted = identify::predict(&segments, &prior, &id.parameters, &options)?;
     let tables = identify::predict(&segments, &prior, &prior, &options)?;
@@ -431,8 +462,12 @@ impl Report<'_> {
     }
 }
 
-/// `[robot]` with the identified values, written to a temporary file beside `out` and renamed
-/// over it only when complete.
+/// The identified robot as a config: `[robot]`, what the runtime's controllers are designed
+/// on, with the Coulomb term left out (a linear design would count its slope at rest,
+/// `coulomb_nm / coulomb_smoothing_rad_s`, as a damping the real friction never gives: tens of
+/// N·m·s/rad, enough to destabilise the tractor LQR), and `[sim.robot]`, everything identified,
+/// for the simulator. Written to a temporary file beside `out` and renamed over it only when
+/// complete.
 fn write_robot_toml(
     out: &Path,
     params: &Parameters,
@@ -443,16 +478,29 @@ fn write_robot_toml(
         path: out.to_path_buf(),
         source,
     };
-    let mut table = BTreeMap::new();
-    table.insert("robot", params);
-    let body = toml::to_string(&table).map_err(|e| werr(std::io::Error::other(e)))?;
+    let mut design = *params;
+    design.friction.coulomb_nm = 0.0;
+    let mut robot = BTreeMap::new();
+    robot.insert("robot", &design);
+    let mut sim = BTreeMap::new();
+    let mut sim_robot = BTreeMap::new();
+    sim_robot.insert("robot", params);
+    sim.insert("sim", sim_robot);
+    let ser = |t: &dyn erased::Ser| t.to_toml().map_err(|e| werr(std::io::Error::other(e)));
+    let body = format!(
+        "{}
+{}",
+        ser(&robot)?,
+        ser(&sim)?
+    );
     let sources: Vec<String> = logs.iter().map(|p| p.display().to_string()).collect();
     let text = format!(
-        "# Written by `rmp identify {}` (rmp {}).\n# Use it with `rmp run --config {}` or `rmp sim --config {}`.\n{body}",
+        "# Written by `rmp identify {}` (rmp {}).\n# Use it with `rmp run --config {}` or `rmp sim --config {}`.\n# [robot]: the identified robot the controllers are designed on, without the Coulomb\n# friction (identified: {:.4} N·m; a linear design would take its slope at rest,\n# coulomb_nm / coulomb_smoothing_rad_s, for a damping). [sim.robot]: all of it.\n{body}",
         sources.join(" "),
         crate::log::RMP_VERSION,
         out.display(),
-        out.display()
+        out.display(),
+        params.friction.coulomb_nm,
     );
     let dir = out
         .parent()
@@ -482,6 +530,19 @@ fn write_robot_toml(
         let _ = std::fs::remove_file(&tmp);
     }
     result.map_err(werr)
+}
+
+mod erased {
+    /// Serialises any of the tables `write_robot_toml` writes.
+    pub trait Ser {
+        fn to_toml(&self) -> Result<String, toml::ser::Error>;
+    }
+
+    impl<T: serde::Serialize> Ser for T {
+        fn to_toml(&self) -> Result<String, toml::ser::Error> {
+            toml::to_string(self)
+        }
+    }
 }
 
 fn plot(path: &Path, fitted: &Prediction, prior: &Prediction) -> Result<(), String> {

@@ -261,6 +261,10 @@ const DOCS: &[(&str, &str)] = &[
         "sim.sensor_delay_cycles",
         "Whole status cycles by which the reported values lag the truth.",
     ),
+    (
+        "sim.torque_report",
+        "What 0x405 reports: \"instant\" (the last 1 ms step's torque) or \"period-mean\" (the mean over the status period).",
+    ),
     ("sim.build_id", "Value of 0x400 slot 0."),
     ("sim.input_map", "How wheel torques act on the body."),
     (

@@ -45,8 +45,12 @@
 //! # The fit
 //! 1. **Filtered regression.** Accelerations come from differentiating noisy, quantised
 //!    signals; every signal (displacements, pitch, pitch rate, torques) is smoothed and
-//!    differentiated by one zero-phase Gaussian kernel (`smoothing_s`, default 30 ms, ≈ 4.4 Hz
-//!    at −3 dB), so both sides of (I.1)–(I.3) see the same filter. Samples within 4σ of a
+//!    differentiated by one zero-phase Gaussian kernel (`smoothing_s`, default 50 ms, ≈ 2.6 Hz
+//!    at −3 dB, above the excitation's band), so both sides of (I.1)–(I.3) see the same
+//!    filter. The Coulomb column `tanh(w/ε)` is formed from lightly smoothed rates (15 ms)
+//!    and then filtered like the rest (the nonlinearity before the filter, as in the torque).
+//!    Torques reported as means over the sample period ([`TorqueTiming::PeriodMean`]) are
+//!    re-centred on the sample times first. Samples within 4σ of a
 //!    segment's ends, and with `|α| > max_pitch_rad` (a support or the floor may touch the
 //!    body: a force the model does not have), are left out.
 //! 2. **Weighted, robust least squares** over all rows of all segments: each equation is
@@ -109,7 +113,7 @@ pub struct Sample {
 /// Settings of the fit. The defaults suit the RMP's 100 Hz status sets.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
-    /// Standard deviation of the Gaussian smoothing kernel, s (default 0.03).
+    /// Standard deviation of the Gaussian smoothing kernel, s (default 0.05).
     pub smoothing_s: f64,
     /// Samples with a larger `|pitch|` are left out, rad (default 0.2, below the supports).
     pub max_pitch_rad: f64,
@@ -128,6 +132,20 @@ pub struct Options {
     pub std_floor: [f64; 6],
     /// Re-simulation window of [`predict`], s (default 0.5).
     pub horizon_s: f64,
+    /// What the logged torque of a sample is (default [`TorqueTiming::Instant`]).
+    pub torque_timing: TorqueTiming,
+}
+
+/// What a sample's torque stands for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TorqueTiming {
+    /// The torque at the sample's time.
+    #[default]
+    Instant,
+    /// The mean over the sample period that ends at the sample's time (its centre is half a
+    /// period earlier): the fit takes the mean of a sample and the next as the torque at the
+    /// sample's time.
+    PeriodMean,
 }
 
 /// Minimum excitation of each kind (RMS over the used samples).
@@ -161,7 +179,7 @@ impl Default for ExcitationThresholds {
 impl Default for Options {
     fn default() -> Self {
         Self {
-            smoothing_s: 0.03,
+            smoothing_s: 0.05,
             max_pitch_rad: 0.2,
             huber_k: 1.345,
             iterations: 8,
@@ -169,6 +187,7 @@ impl Default for Options {
             max_relative_std: [0.025, 0.025, 0.05, 0.05, 0.075, 0.075],
             std_floor: [0.0, 0.0, 0.0, 0.0, 0.02, 0.05],
             horizon_s: 0.5,
+            torque_timing: TorqueTiming::Instant,
         }
     }
 }
@@ -410,6 +429,8 @@ pub fn smooth_segments(
             options.smoothing_s,
             prior.wheel_radius_m,
             prior.half_track_m,
+            options.torque_timing,
+            prior.friction.coulomb_smoothing_rad_s,
         );
         usable += s.len();
         out.push(s);
@@ -588,7 +609,6 @@ pub fn identify(
         l: prior.half_track_m,
         g: prior.gravity_m_s2,
         k: Constants::from_parameters(prior).m22_sin2,
-        eps,
         max_pitch_rad: options.max_pitch_rad,
     };
     let mut rows = Rows::default();

@@ -41,8 +41,6 @@ pub struct RowConstants {
     pub g: f64,
     /// `k = m_p l_p² + I_px − I_pz` of the prior (multiplies `sin²α` terms of second order).
     pub k: f64,
-    /// Coulomb smoothing `ε`, rad/s.
-    pub eps: f64,
     /// Samples with `|α|` above this are left out (supports, floor).
     pub max_pitch_rad: f64,
 }
@@ -70,7 +68,7 @@ impl Rows {
             let (acc, wd, add) = (s.a_m_s2[i], s.omega_dot_rad_s2[i], s.alpha_ddot_rad_s2[i]);
             let (wl, wr) = (s.motor_rate_rad_s[0][i], s.motor_rate_rad_s[1][i]);
             let (tl, tr) = (s.torque_nm[0][i], s.torque_nm[1][i]);
-            let (fl, fr) = ((wl / c.eps).tanh(), (wr / c.eps).tanh());
+            let (fl, fr) = (s.coulomb_tanh[0][i], s.coulomb_tanh[1][i]);
             let (sum_w, diff_w, sum_t, diff_t) = (wl + wr, wr - wl, fl + fr, fr - fl);
             let rl = c.r / c.l;
             // (I.1)·r: r m11 ẍ + r m13 (cα α̈ − sα(θ̇² + α̇²)) + b Σw + c Σtanh = Στ

@@ -3,7 +3,7 @@
 //! each wheel's rate relative to the body, and the torques — all through one Gaussian kernel.
 
 use super::smooth::Kernel;
-use super::{IdentifyError, Sample};
+use super::{IdentifyError, Sample, TorqueTiming};
 
 /// One contiguous stretch of smoothed signals (the kernel's half-width dropped at each end).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -34,6 +34,10 @@ pub struct Smoothed {
     pub motor_rate_rad_s: [Vec<f64>; 2],
     /// Left and right wheel-axle torque, N·m.
     pub torque_nm: [Vec<f64>; 2],
+    /// Left and right `tanh(w/ε)` of the Coulomb friction, formed from lightly smoothed wheel
+    /// rates and then smoothed like every other column (the nonlinearity before the filter,
+    /// as the torque sees it).
+    pub coulomb_tanh: [Vec<f64>; 2],
 }
 
 impl Smoothed {
@@ -71,6 +75,20 @@ fn column(samples: &[Sample], f: impl Fn(&Sample) -> f64) -> Vec<f64> {
     samples.iter().map(f).collect()
 }
 
+/// Standard deviation of the light smoothing before the Coulomb nonlinearity, s.
+const LIGHT_SMOOTHING_S: f64 = 0.015;
+
+/// Torques placed at their samples' times: period means are centred half a period early, so
+/// the mean of two neighbours is the torque at the sample between them.
+fn centred(mut tau: Vec<f64>, timing: TorqueTiming) -> Vec<f64> {
+    if timing == TorqueTiming::PeriodMean {
+        for i in 0..tau.len().saturating_sub(1) {
+            tau[i] = 0.5 * (tau[i] + tau[i + 1]);
+        }
+    }
+    tau
+}
+
 /// Smooths one segment with a Gaussian of `sigma_s`; `wheel_radius_m` and `half_track_m` turn
 /// wheel displacements into `x, θ` and wheel rates (4.3).
 pub(crate) fn smooth_segment(
@@ -79,8 +97,11 @@ pub(crate) fn smooth_segment(
     sigma_s: f64,
     wheel_radius_m: f64,
     half_track_m: f64,
+    torque_timing: TorqueTiming,
+    coulomb_smoothing_rad_s: f64,
 ) -> Smoothed {
     let k = Kernel::gaussian(sigma_s, dt_s);
+    let light = Kernel::gaussian(LIGHT_SMOOTHING_S.min(sigma_s), dt_s);
     let x = column(samples, |s| 0.5 * (s.left_wheel_m + s.right_wheel_m));
     let th = column(samples, |s| {
         (s.right_wheel_m - s.left_wheel_m) / (2.0 * half_track_m)
@@ -97,7 +118,18 @@ pub(crate) fn smooth_segment(
             .map(|(v, ad)| v / wheel_radius_m - ad)
             .collect()
     };
+    let rate_light = light.value_same(&rate);
+    let tanh_of = |d: &[f64]| -> Vec<f64> {
+        let t: Vec<f64> = light
+            .first_same(d)
+            .iter()
+            .zip(&rate_light)
+            .map(|(v, ad)| ((v / wheel_radius_m - ad) / coulomb_smoothing_rad_s).tanh())
+            .collect();
+        k.value(&t)
+    };
     Smoothed {
+        coulomb_tanh: [tanh_of(&dl), tanh_of(&dr)],
         dt_s,
         t_s: column(
             &samples[k.half..samples.len().saturating_sub(k.half)],
@@ -113,8 +145,14 @@ pub(crate) fn smooth_segment(
         alpha_ddot_rad_s2: k.first(&rate),
         motor_rate_rad_s: [wheel_rate(&dl), wheel_rate(&dr)],
         torque_nm: [
-            k.value(&column(samples, |s| s.left_torque_nm)),
-            k.value(&column(samples, |s| s.right_torque_nm)),
+            k.value(&centred(
+                column(samples, |s| s.left_torque_nm),
+                torque_timing,
+            )),
+            k.value(&centred(
+                column(samples, |s| s.right_torque_nm),
+                torque_timing,
+            )),
         ],
         alpha_dot_rad_s: alpha_dot,
     }

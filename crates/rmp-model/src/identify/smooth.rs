@@ -58,6 +58,32 @@ impl Kernel {
             .collect()
     }
 
+    /// The first derivative at every sample, the window clamped to the ends ("same" size).
+    pub fn first_same(&self, y: &[f64]) -> Vec<f64> {
+        Self::apply_same(&self.w1, y, self.half)
+    }
+
+    /// The smoothed signal at every sample, the window clamped to the ends ("same" size).
+    pub fn value_same(&self, y: &[f64]) -> Vec<f64> {
+        Self::apply_same(&self.w0, y, self.half)
+    }
+
+    fn apply_same(weights: &[f64], y: &[f64], half: usize) -> Vec<f64> {
+        let n = y.len() as isize;
+        (0..n)
+            .map(|i| {
+                weights
+                    .iter()
+                    .enumerate()
+                    .map(|(j, w)| {
+                        let k = (i + j as isize - half as isize).clamp(0, n - 1);
+                        w * y[k as usize]
+                    })
+                    .sum()
+            })
+            .collect()
+    }
+
     /// The smoothed signal at samples `half .. n − half`.
     pub fn value(&self, y: &[f64]) -> Vec<f64> {
         Self::apply(&self.w0, y, self.half)

@@ -60,6 +60,8 @@ fn simulate(robot: &Parameters, v_amp: f64, w_amp: f64, duration_s: f64) -> Vec<
     let (mut dl, mut dr) = (0.0, 0.0);
     let n = (duration_s / 0.01) as usize;
     let mut tau_prev = [0.0; 2];
+    // Each sample reports the mean torque of the period before it (TorqueTiming::PeriodMean).
+    let mut mean_prev = [0.0; 2];
     for i in 0..n {
         let t = i as f64 * 0.01;
         let (v, _) = multisine(t, v_amp, &fv);
@@ -82,17 +84,20 @@ fn simulate(robot: &Parameters, v_amp: f64, w_amp: f64, duration_s: f64) -> Vec<
             pitch_rate_rad_s: z[5],
             left_wheel_m: dl,
             right_wheel_m: dr,
-            left_torque_nm: tau[0],
-            right_torque_nm: tau[1],
+            left_torque_nm: mean_prev[0],
+            right_torque_nm: mean_prev[1],
         });
-        // The torque ramps linearly from the last sample's to this one's over the first
-        // millisecond, like a current loop; the sample reports it after that.
+        let mut sum = [0.0; 2];
+        // The torque ramps from the last command's to this one's over the first millisecond,
+        // like a current loop, then holds.
         for s in 0..10 {
             let f = if s == 0 { 0.5 } else { 1.0 };
             let ts = [
                 tau_prev[0] + f * (tau[0] - tau_prev[0]),
                 tau_prev[1] + f * (tau[1] - tau_prev[1]),
             ];
+            sum[0] += ts[0] / 10.0;
+            sum[1] += ts[1] / 10.0;
             let rates = model.wheel_rates_rad_s(&z);
             let z1 = model.rk4_step(&z, &Input::new(ts[0], ts[1]), 1e-3);
             let rates1 = model.wheel_rates_rad_s(&z1);
@@ -101,8 +106,16 @@ fn simulate(robot: &Parameters, v_amp: f64, w_amp: f64, duration_s: f64) -> Vec<
             z = z1;
         }
         tau_prev = tau;
+        mean_prev = sum;
     }
     out
+}
+
+fn options() -> Options {
+    Options {
+        torque_timing: TorqueTiming::PeriodMean,
+        ..Options::default()
+    }
 }
 
 fn rel(a: f64, b: f64) -> f64 {
@@ -115,7 +128,7 @@ fn recovers_a_differing_robot_from_clean_samples() {
     let samples = simulate(&robot, 0.4, 0.6, 90.0);
     let mut prior = Parameters::rmp100();
     prior.friction.coulomb_smoothing_rad_s = 0.05;
-    let id = identify(std::slice::from_ref(&samples), &prior, &Options::default()).unwrap();
+    let id = identify(std::slice::from_ref(&samples), &prior, &options()).unwrap();
     for e in &id.estimates {
         eprintln!("{e:?}");
     }
@@ -150,10 +163,10 @@ fn recovers_a_differing_robot_from_clean_samples() {
         std::slice::from_ref(&samples),
         &prior,
         &id.parameters,
-        &Options::default(),
+        &options(),
     )
     .unwrap();
-    let tables = predict(&[samples], &prior, &prior, &Options::default()).unwrap();
+    let tables = predict(&[samples], &prior, &prior, &options()).unwrap();
     eprintln!(
         "fitted {fitted:?}\ntables {tables:?}",
         fitted = (fitted.pitch_rms_rad, fitted.velocity_rms_m_s),
@@ -167,7 +180,7 @@ fn recovers_a_differing_robot_from_clean_samples() {
 fn standing_still_is_not_identifiable() {
     let robot = truth();
     let samples = simulate(&robot, 0.0, 0.0, 30.0);
-    let id = identify(&[samples], &Parameters::rmp100(), &Options::default()).unwrap();
+    let id = identify(&[samples], &Parameters::rmp100(), &options()).unwrap();
     for e in &id.estimates {
         assert!(e.value.is_none(), "{e:?}");
         let text = e.verdict.text();
@@ -183,7 +196,7 @@ fn standing_still_is_not_identifiable() {
 fn turning_only_identifies_the_yaw_inertia_but_not_the_pitch() {
     let robot = truth();
     let samples = simulate(&robot, 0.0, 0.6, 60.0);
-    let id = identify(&[samples], &Parameters::rmp100(), &Options::default()).unwrap();
+    let id = identify(&[samples], &Parameters::rmp100(), &options()).unwrap();
     let iz = id.get("pendulum.inertia_z_kg_m2").unwrap();
     eprintln!("{:?}", id.estimates);
     assert!(
@@ -206,7 +219,7 @@ fn bad_input_is_an_error_not_a_panic() {
     let err = identify(
         std::slice::from_ref(&samples),
         &Parameters::rmp100(),
-        &Options::default(),
+        &options(),
     )
     .unwrap_err();
     assert_eq!(
@@ -222,19 +235,14 @@ fn bad_input_is_an_error_not_a_panic() {
     let err = identify(
         std::slice::from_ref(&samples),
         &Parameters::rmp100(),
-        &Options::default(),
+        &options(),
     )
     .unwrap_err();
     assert!(
         matches!(err, IdentifyError::BadTime { segment: 0, .. }),
         "{err}"
     );
-    let err = identify(
-        &[samples[..5].to_vec()],
-        &Parameters::rmp100(),
-        &Options::default(),
-    )
-    .unwrap_err();
+    let err = identify(&[samples[..5].to_vec()], &Parameters::rmp100(), &options()).unwrap_err();
     assert!(matches!(err, IdentifyError::TooFewSamples { .. }), "{err}");
-    assert!(identify(&[], &Parameters::rmp100(), &Options::default()).is_err());
+    assert!(identify(&[], &Parameters::rmp100(), &options()).is_err());
 }

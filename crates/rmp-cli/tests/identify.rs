@@ -1,0 +1,318 @@
+//! `rmp identify` end to end: the simulated RMP with parameters that differ from the thesis'
+//! tables (hidden here, never given to the fit), sensor noise on, the firmware's
+//! quantisation, driven through the excitation manoeuvre by the runtime's tractor-mode LQR
+//! tracker; the fit from its log alone; then an LQR designed on the result against one
+//! designed on the tables, on the same differing robot under the same pushes.
+//!
+//! CI budget: ≈ 2–3 min in a debug build (five 90 s runs and two 20 s runs in virtual time,
+//! two at a time).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn rmp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rmp"))
+        .args(args)
+        .output()
+        .expect("run rmp")
+}
+
+fn rmp_ok(args: &[&str]) -> Output {
+    let out = rmp(args);
+    assert!(
+        out.status.success(),
+        "rmp {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("rmp-identify-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("scratch dir");
+    dir
+}
+
+/// A hidden robot: `[sim.robot]` overrides (the table values elsewhere).
+struct Robot {
+    mass_kg: f64,
+    com_distance_m: f64,
+    inertia_y_kg_m2: f64,
+    inertia_z_kg_m2: f64,
+    viscous_nm_s_rad: f64,
+    coulomb_nm: f64,
+}
+
+const ROBOTS: [Robot; 3] = [
+    // A payload high on the mast, worn gearboxes.
+    Robot {
+        mass_kg: 63.0,
+        com_distance_m: 0.19,
+        inertia_y_kg_m2: 4.4,
+        inertia_z_kg_m2: 2.3,
+        viscous_nm_s_rad: 0.4,
+        coulomb_nm: 1.2,
+    },
+    // Lighter batteries, low COM.
+    Robot {
+        mass_kg: 47.0,
+        com_distance_m: 0.125,
+        inertia_y_kg_m2: 3.0,
+        inertia_z_kg_m2: 1.5,
+        viscous_nm_s_rad: 0.8,
+        coulomb_nm: 0.6,
+    },
+    // A wide, heavy payload.
+    Robot {
+        mass_kg: 70.0,
+        com_distance_m: 0.16,
+        inertia_y_kg_m2: 5.2,
+        inertia_z_kg_m2: 3.1,
+        viscous_nm_s_rad: 0.25,
+        coulomb_nm: 2.0,
+    },
+];
+
+impl Robot {
+    fn sim_toml(&self) -> String {
+        format!(
+            "[sim]\ntorque_report = \"period-mean\"\n\n[sim.robot.pendulum]\nmass_kg = {}\ncom_distance_m = {}\ninertia_x_kg_m2 = 0.0\ninertia_y_kg_m2 = {}\ninertia_z_kg_m2 = {}\n\n[sim.robot.friction]\nviscous_nm_s_rad = {}\ncoulomb_nm = {}\n",
+            self.mass_kg,
+            self.com_distance_m,
+            self.inertia_y_kg_m2,
+            self.inertia_z_kg_m2,
+            self.viscous_nm_s_rad,
+            self.coulomb_nm
+        )
+    }
+
+    /// (config path, truth, tolerance).
+    fn checks(&self) -> [(&'static str, f64, f64); 6] {
+        [
+            ("robot.pendulum.mass_kg", self.mass_kg, 0.10),
+            ("robot.pendulum.com_distance_m", self.com_distance_m, 0.05),
+            ("robot.pendulum.inertia_y_kg_m2", self.inertia_y_kg_m2, 0.10),
+            ("robot.pendulum.inertia_z_kg_m2", self.inertia_z_kg_m2, 0.10),
+            (
+                "robot.friction.viscous_nm_s_rad",
+                self.viscous_nm_s_rad,
+                0.15,
+            ),
+            ("robot.friction.coulomb_nm", self.coulomb_nm, 0.15),
+        ]
+    }
+}
+
+/// Writes `text` to `dir/name` and returns the path as a string.
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).expect("write");
+    p.to_str().expect("utf-8").to_string()
+}
+
+/// `rmp run` in tractor mode with the runtime's LQR tracker on the excitation, noise on.
+fn excitation_run(dir: &Path, robot: &Robot, seed: u64) -> String {
+    let cfg = write(dir, "truth.toml", &robot.sim_toml());
+    let log = dir.join("excitation.mcap");
+    let log_s = log.to_str().expect("utf-8");
+    let seed = seed.to_string();
+    rmp_ok(&[
+        "run",
+        "--config",
+        &cfg,
+        "--mode",
+        "tractor",
+        "--controller",
+        "lqr-tracker",
+        "--trajectory",
+        "excitation",
+        "--duration",
+        "92",
+        "--noise",
+        "1",
+        "--seed",
+        &seed,
+        "--log",
+        log_s,
+        "-q",
+    ]);
+    log_s.to_string()
+}
+
+fn identify_json(args: &[&str]) -> Value {
+    let mut all = vec!["identify", "--json"];
+    all.extend_from_slice(args);
+    let out = rmp_ok(&all);
+    serde_json::from_slice(&out.stdout).expect("identify --json")
+}
+
+#[test]
+fn recovers_hidden_robots_and_closes_the_loop() {
+    let results: Vec<(usize, Value, PathBuf)> = std::thread::scope(|s| {
+        let handles: Vec<_> = ROBOTS
+            .iter()
+            .enumerate()
+            .map(|(i, robot)| {
+                s.spawn(move || {
+                    let dir = scratch(&format!("robot{i}"));
+                    let log = excitation_run(&dir, robot, 11 + i as u64);
+                    let out = dir.join("robot.toml");
+                    let v = identify_json(&[&log, "-o", out.to_str().expect("utf-8")]);
+                    (i, v, dir)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("thread"))
+            .collect()
+    });
+    for (i, v, _) in &results {
+        let params = &v["parameters"];
+        for (path, truth, tol) in ROBOTS[*i].checks() {
+            let p = &params[path];
+            let value = p["value"]
+                .as_f64()
+                .unwrap_or_else(|| panic!("robot {i}: {path}: {}", p["verdict"]));
+            let std = p["std"].as_f64().expect("std");
+            let err = (value - truth) / truth;
+            eprintln!(
+                "robot {i}: {path:<34} {value:>9.4} ± {std:.4}  truth {truth:<7} error {:+.2} %",
+                100.0 * err
+            );
+            assert!(
+                err.abs() < tol,
+                "robot {i}: {path} = {value} ± {std}, truth {truth}"
+            );
+            assert_eq!(p["verdict"], "identified");
+        }
+        // The fitted model re-simulates the log better than the tables do.
+        let val = &v["fit"]["validation"];
+        let (fit, prior) = (&val["fitted"], &val["prior"]);
+        eprintln!("robot {i}: re-simulation RMS fitted {fit}, tables {prior}");
+        assert!(fit["pitch_rms_rad"].as_f64().unwrap() < prior["pitch_rms_rad"].as_f64().unwrap());
+    }
+
+    // Closing the loop on robot 0: an LQR regulator designed on the identified [robot] against
+    // one designed on the tables, the same pushes, the same seed.
+    let (_, _, dir) = &results[0];
+    // The -o file's [robot] (the design) with the hidden robot as the simulator's.
+    let identified = std::fs::read_to_string(dir.join("robot.toml")).expect("robot.toml");
+    let mut table: toml::Table = toml::from_str(&identified).expect("robot.toml is TOML");
+    assert!(table.contains_key("robot") && table.contains_key("sim"));
+    table.remove("sim");
+    let design = toml::to_string(&table).expect("toml");
+    let truth = ROBOTS[0].sim_toml();
+    let with_fit = write(dir, "fitted-loop.toml", &format!("{design}\n{truth}"));
+    let with_tables = write(dir, "tables-loop.toml", &truth);
+    let pitch_rms = |cfg: &str, name: &str| -> f64 {
+        let log = dir.join(name);
+        rmp_ok(&[
+            "run",
+            "--config",
+            cfg,
+            "--mode",
+            "tractor",
+            "--controller",
+            "lqr-regulator",
+            "--duration",
+            "20",
+            "--noise",
+            "1",
+            "--seed",
+            "5",
+            "--fault",
+            "impulse@3=12",
+            "--fault",
+            "impulse@8=-12",
+            "--fault",
+            "impulse@13=18",
+            "--log",
+            log.to_str().expect("utf-8"),
+            "-q",
+        ]);
+        let data = rmp_cli::log::read_log(&log).expect("read log");
+        let pitch: Vec<f64> = data.sim_truth.iter().map(|t| t.pitch_rad).collect();
+        assert!(pitch.len() > 1500, "{} truth samples", pitch.len());
+        (pitch.iter().map(|p| p * p).sum::<f64>() / pitch.len() as f64).sqrt()
+    };
+    let fitted = pitch_rms(&with_fit, "fitted-loop.mcap");
+    let tables = pitch_rms(&with_tables, "tables-loop.mcap");
+    eprintln!(
+        "closed loop on robot 0: pitch RMS {:.4}° with the identified LQR, {:.4}° with the tables' LQR",
+        fitted.to_degrees(),
+        tables.to_degrees()
+    );
+    assert!(
+        fitted < tables,
+        "identified {fitted} rad vs tables {tables} rad"
+    );
+    for (_, _, dir) in &results {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}
+
+/// Balancing in place (no excitation): verdicts, never confident numbers.
+#[test]
+fn no_excitation_is_not_identifiable() {
+    let dir = scratch("still");
+    let cfg = write(&dir, "truth.toml", &ROBOTS[0].sim_toml());
+    let log = dir.join("still.mcap");
+    let log_s = log.to_str().expect("utf-8");
+    rmp_ok(&[
+        "run",
+        "--config",
+        &cfg,
+        "--mode",
+        "tractor",
+        "--controller",
+        "lqr-regulator",
+        "--duration",
+        "40",
+        "--noise",
+        "1",
+        "--seed",
+        "3",
+        "--log",
+        log_s,
+        "-q",
+    ]);
+    let v = identify_json(&[log_s]);
+    for (path, p) in v["parameters"].as_object().expect("parameters") {
+        let verdict = p["verdict"].as_str().expect("verdict");
+        eprintln!("{path}: {verdict}");
+        assert!(
+            verdict.starts_with("not identifiable (missing excitation: "),
+            "{path}: {p}"
+        );
+        assert!(p["value"].is_null() && p["std"].is_null(), "{path}: {p}");
+    }
+    // The text output says the same, and -o keeps the tables for what the log cannot tell.
+    let out = dir.join("robot.toml");
+    let text = rmp_ok(&["identify", log_s, "-o", out.to_str().expect("utf-8")]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains("not identifiable (missing excitation: "),
+        "{text}"
+    );
+    // An existing -o file is not overwritten without --force.
+    let again = rmp(&["identify", log_s, "-o", out.to_str().expect("utf-8")]);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
+    // The written [robot] is a config `rmp config check` and `rmp run` accept.
+    let out_s = out.to_str().expect("utf-8");
+    rmp_ok(&["config", "check", out_s]);
+    rmp_ok(&[
+        "run",
+        "--config",
+        out_s,
+        "--duration",
+        "1",
+        "--no-log",
+        "-q",
+    ]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
