@@ -232,6 +232,31 @@ pub const BOUNDS: &[Bound] = &[
     B::above("controller.*.trajectory.period_s", 0.0, WEEK_S, "s"),
     B::closed("controller.*.trajectory.heading_rad", -TAU, TAU, "rad"),
     B::above("controller.*.trajectory.speed_m_s", 0.0, 10.0, "m/s"),
+    // excitation (rmp identify): amplitudes within any RMP's command range, a band the 100 Hz
+    // loop can follow, a lean below the tractor pitch limit.
+    B::closed(
+        "controller.*.trajectory.forward_amplitude_m_s",
+        0.0,
+        10.0,
+        "m/s",
+    ),
+    B::closed(
+        "controller.*.trajectory.forward_offset_m_s",
+        -10.0,
+        10.0,
+        "m/s",
+    ),
+    B::closed(
+        "controller.*.trajectory.yaw_amplitude_rad_s",
+        0.0,
+        10.0,
+        "rad/s",
+    ),
+    B::above("controller.*.trajectory.min_frequency_hz", 0.0, 10.0, "Hz"),
+    B::above("controller.*.trajectory.max_frequency_hz", 0.0, 10.0, "Hz"),
+    B::closed("controller.*.trajectory.components", 1.0, 32.0, ""),
+    B::above("controller.*.trajectory.ramp_s", 0.0, 600.0, "s"),
+    B::above("controller.*.trajectory.max_pitch_rad", 0.0, 0.35, "rad"),
     B::closed("controller.*.trajectory.waypoints.*.t_s", 0.0, WEEK_S, "s"),
     B::closed(
         "controller.*.trajectory.waypoints.*.x_m",
