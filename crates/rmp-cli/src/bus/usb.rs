@@ -237,10 +237,12 @@ pub fn configure_raw(fd: RawFd) -> Result<(), (&'static str, io::Error)> {
     t.c_iflag &= !(libc::IXON | libc::IXOFF | libc::IXANY);
     t.c_cc[libc::VMIN] = 1;
     t.c_cc[libc::VTIME] = 0;
-    // SAFETY: t is a valid termios.
-    if unsafe { libc::cfsetspeed(&mut t, libc::B460800) } != 0 {
-        return Err(("460800 baud", io::Error::last_os_error()));
-    }
+    // 460800 baud both ways, set in the fields as glibc's cfsetspeed does (that symbol is
+    // versioned and does not link into the static build the HIL suite uses).
+    t.c_cflag &= !libc::CBAUD;
+    t.c_cflag |= libc::B460800;
+    t.c_ispeed = libc::B460800;
+    t.c_ospeed = libc::B460800;
     // SAFETY: valid fd and termios.
     if unsafe { libc::tcsetattr(fd, libc::TCSANOW, &t) } != 0 {
         return Err(("tcsetattr (raw 8N1)", io::Error::last_os_error()));
