@@ -109,6 +109,8 @@ fn run_to_a_closed_stdout_exits_normally() {
             "0.5",
             "--log",
             log.to_str().expect("utf-8"),
+            // The second pass replaces the first pass's log.
+            "--overwrite",
         ];
         if json {
             args.push("--json");

@@ -226,7 +226,10 @@ fn every_compression_reads_back() {
 }
 
 /// Every message through the standard mcap reader (which checks every CRC that is not 0),
-/// and the chunk CRCs: 0 ("not computed") by default, real and valid when asked for.
+/// and the chunk CRCs: 0 ("not computed") by default, real and valid when asked for. The
+/// data-section CRC in DataEnd is the CRC-32 of every byte before the DataEnd record when
+/// chunk CRCs are on, and 0 ("not computed") when they are off: mcap 0.26 leaves the chunks
+/// out of it then, and a wrong CRC made every CRC-checking reader reject every run log.
 #[test]
 fn standard_reader_accepts_both_chunk_crc_settings() {
     use mcap::records::Record;
@@ -261,7 +264,16 @@ fn standard_reader_accepts_both_chunk_crc_settings() {
             }
         }
         assert!(chunks > 1, "{chunks} chunks");
-        assert!(data_end_crc.is_some_and(|c| c != 0), "{data_end_crc:?}");
+        // DataEnd (13 bytes) sits right before the summary section.
+        let footer = mcap::read::footer(&bytes).expect("footer");
+        let data_end_at = footer.summary_start as usize - 13;
+        assert_eq!(bytes[data_end_at], 0x0f, "DataEnd opcode");
+        let want = if crcs {
+            crc32fast::hash(&bytes[..data_end_at])
+        } else {
+            0
+        };
+        assert_eq!(data_end_crc, Some(want), "chunk CRCs {crcs}");
     }
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -249,6 +249,12 @@ fn virtual_bench(
     };
     let dir = log_dir
         .unwrap_or_else(|| std::env::temp_dir().join(format!("rmp-bench-{}", std::process::id())));
+    if !no_log {
+        std::fs::create_dir_all(&dir).map_err(|source| crate::log::LogError::Io {
+            path: dir.clone(),
+            source,
+        })?;
+    }
     let mut runs = Vec::new();
     for spec in list {
         let (name, mode) = match spec.split_once('@') {
@@ -284,6 +290,8 @@ fn virtual_bench(
                 bus: BusChoice::Sim,
                 realtime: false,
                 log_path: (!no_log).then(|| path.clone()),
+                // The bench's own scratch files, reused run after run.
+                overwrite_log: true,
                 progress: false,
                 signals: false,
                 duration_s: Some(duration),
@@ -389,6 +397,8 @@ fn realtime_bench(
         bus: BusChoice::Sim,
         realtime: true,
         log_path: Some(path.clone()),
+        // A temporary file of the bench's own may be replaced; a --log the user named is not.
+        overwrite_log: tmp,
         progress: false,
         signals: true,
         duration_s: Some(duration),

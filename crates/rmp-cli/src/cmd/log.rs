@@ -1,14 +1,14 @@
 //! `rmp log summary|export|compress`: read a run log back, or shrink it.
 
-use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use crate::log::compress::{compress_log, compress_log_in_place};
 use crate::log::export::{cycle_table, write_csv};
+use crate::log::output::AtomicOutput;
 use crate::log::summary::LogSummary;
-use crate::log::{LogCompression, LogError, read_log};
+use crate::log::{LogCompression, LogData, LogError, read_log};
 
 /// Arguments of `rmp log`.
 #[derive(Debug, Clone, clap::Args)]
@@ -54,6 +54,25 @@ pub enum LogCommand {
     },
 }
 
+/// Tells on stderr where `data` was damaged or cut short (what was lost), `doing` what.
+pub fn warn_damage(data: &LogData, doing: &str) {
+    for d in &data.damage {
+        eprintln!("rmp: warning: {}: {d}; skipped", data.path.display());
+    }
+    if let Some(reason) = &data.stop_reason {
+        eprintln!(
+            "rmp: warning: {}: log cut short ({reason}); {doing}",
+            data.path.display()
+        );
+    } else if !data.damage.is_empty() {
+        eprintln!(
+            "rmp: warning: {}: {} damaged stretch(es) skipped; {doing}",
+            data.path.display(),
+            data.damage.len()
+        );
+    }
+}
+
 /// Runs `rmp log`. A closed standard output (`rmp log export … | head`) ends quietly.
 pub fn run(args: Args) -> Result<ExitCode, LogError> {
     match run_inner(args) {
@@ -68,6 +87,7 @@ fn run_inner(args: Args) -> Result<ExitCode, LogError> {
     match args.command {
         LogCommand::Summary { log, json } => {
             let data = read_log(&log)?;
+            warn_damage(&data, "summarising what was readable");
             let summary = LogSummary::of(&data);
             let mut out = std::io::stdout().lock();
             let io = |source| LogError::Io {
@@ -91,21 +111,23 @@ fn run_inner(args: Args) -> Result<ExitCode, LogError> {
             output,
         } => {
             let data = read_log(&log)?;
-            if let Some(reason) = &data.stop_reason {
-                eprintln!(
-                    "rmp: warning: {}: log cut short ({reason}); exporting what was written",
-                    log.display()
-                );
-            }
+            warn_damage(&data, "exporting what was readable");
             let table = cycle_table(&data);
             match output {
                 Some(path) => {
-                    let io = |source| LogError::Io {
-                        path: path.clone(),
+                    // A temporary file renamed over PATH when complete: a full disk never
+                    // leaves half a CSV in place of the old file.
+                    let mut out = AtomicOutput::create(&path, "export")?;
+                    let tmp = out.temp_path().to_path_buf();
+                    let file = out.take_file().ok_or_else(|| LogError::Io {
+                        path: tmp.clone(),
+                        source: std::io::Error::other("no temporary file"),
+                    })?;
+                    write_csv(&table, BufWriter::new(file)).map_err(|source| LogError::Io {
+                        path: tmp.clone(),
                         source,
-                    };
-                    let file = File::create(&path).map_err(io)?;
-                    write_csv(&table, BufWriter::new(file)).map_err(io)?;
+                    })?;
+                    out.commit()?;
                 }
                 None => {
                     let stdout = std::io::stdout().lock();
@@ -123,6 +145,9 @@ fn run_inner(args: Args) -> Result<ExitCode, LogError> {
                 None => compress_log_in_place(&log, LogCompression::Zstd)?,
             };
             let written = output.as_ref().unwrap_or(&log);
+            for d in &report.damage {
+                eprintln!("rmp: warning: {}: {d}; skipped", log.display());
+            }
             if let Some(reason) = &report.stop_reason {
                 eprintln!(
                     "rmp: warning: {}: log cut short ({reason}); copied what was readable",

@@ -13,6 +13,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::log::export::{CycleRow, CycleTable, cycle_table};
+use crate::log::output::AtomicOutput;
 use crate::log::summary::LogSummary;
 use crate::log::{LogData, LogError, read_log};
 
@@ -29,11 +30,11 @@ pub struct Args {
     /// Output image; the extension picks the format (`.png` or `.svg`).
     #[arg(short, long, value_name = "FILE.png|FILE.svg")]
     pub output: PathBuf,
-    /// Image width in pixels.
-    #[arg(long, default_value_t = 1600)]
+    /// Image width in pixels (400..=8000).
+    #[arg(long, default_value_t = 1600, value_parser = clap::value_parser!(u32).range(400..=8000))]
     pub width: u32,
-    /// Image height in pixels.
-    #[arg(long, default_value_t = 1000)]
+    /// Image height in pixels (300..=8000).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u32).range(300..=8000))]
     pub height: u32,
 }
 
@@ -110,13 +111,15 @@ pub(crate) fn register_plot_font() -> Result<(), PlotError> {
 /// Runs `rmp plot`.
 pub fn run(args: Args) -> Result<ExitCode, PlotError> {
     let data = read_log(&args.log)?;
-    if let Some(reason) = &data.stop_reason {
-        eprintln!(
-            "rmp: warning: {}: log cut short ({reason}); plotting what was written",
-            args.log.display()
-        );
-    }
-    render(&data, &args.output, (args.width, args.height))?;
+    super::log::warn_damage(&data, "plotting what was readable");
+    // Checked before the work; the image goes to a temporary file renamed over the output
+    // only when complete (a full disk leaves no empty or partial image).
+    let format = ImageFormat::of(&args.output).ok_or_else(|| PlotError::Format {
+        path: args.output.clone(),
+    })?;
+    let out = AtomicOutput::create(&args.output, "plot")?;
+    render_as(&data, out.temp_path(), format, (args.width, args.height))?;
+    out.commit()?;
     eprintln!("wrote {}", args.output.display());
     Ok(ExitCode::SUCCESS)
 }
@@ -126,6 +129,16 @@ pub fn render(data: &LogData, output: &Path, size: (u32, u32)) -> Result<(), Plo
     let format = ImageFormat::of(output).ok_or_else(|| PlotError::Format {
         path: output.to_path_buf(),
     })?;
+    render_as(data, output, format, size)
+}
+
+/// Renders the figures of `data` into `output` in `format`, whatever its extension.
+fn render_as(
+    data: &LogData,
+    output: &Path,
+    format: ImageFormat,
+    size: (u32, u32),
+) -> Result<(), PlotError> {
     register_font()?;
     let table = cycle_table(data);
     if table.rows.is_empty() {
@@ -168,8 +181,9 @@ fn title_of(data: &LogData) -> String {
     );
     if let Some(tr) = s.tracking {
         t.push_str(&format!(
-            " — tracking RMS {:.3} m (last half {:.3} m)",
-            tr.rms_m, tr.rms_last_half_m
+            " — tracking RMS {:.3} m ({})",
+            tr.rms_m,
+            tr.second_half_text()
         ));
     }
     if s.faults > 0 {

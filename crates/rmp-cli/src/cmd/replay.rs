@@ -240,6 +240,11 @@ pub fn replay(data: &LogData, max_listed: usize) -> Result<ReplayReport, ReplayE
             "the log was cut short ({r}): replaying what was written"
         ));
     }
+    for d in &data.damage {
+        warnings.push(format!(
+            "{d}: skipped; cycles after a gap may differ from the run"
+        ));
+    }
 
     // Index the log by cycle.
     let mut frames: BTreeMap<u64, Vec<RawFrame>> = BTreeMap::new();

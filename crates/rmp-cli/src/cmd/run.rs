@@ -71,6 +71,10 @@ pub struct Args {
     /// Do not write a log.
     #[arg(long, conflicts_with = "log")]
     pub no_log: bool,
+    /// Replace the `--log` file if it exists (a regular file no other run is writing);
+    /// without it an existing file is refused.
+    #[arg(long, requires = "log")]
+    pub overwrite: bool,
     /// Pace a simulated run at wall-clock speed (a bus run always is).
     #[arg(long)]
     pub realtime: bool,
@@ -204,6 +208,8 @@ pub struct RunOptions {
     pub realtime: bool,
     /// Log file (None = no log).
     pub log_path: Option<PathBuf>,
+    /// Replace an existing log file at `log_path`.
+    pub overwrite_log: bool,
     /// Show a progress bar on runs longer than a second.
     pub progress: bool,
     /// Install SIGINT/SIGTERM/SIGUSR1 handlers.
@@ -223,6 +229,9 @@ pub struct RunOutcome {
     pub loop_wall_s: f64,
     /// The log written, and its counters.
     pub log: Option<(PathBuf, LogStats)>,
+    /// Why the log could not be written to its end (e.g. a full disk): the file holds what was
+    /// flushed before. The run itself went on and the summary is complete.
+    pub log_error: Option<String>,
     /// Bus description.
     pub bus: String,
     /// Controller name.
@@ -434,6 +443,10 @@ fn metadata(cfg: &Config, opts: &RunOptions, clock: &str) -> RunMetadata {
         .map(|d| d.as_nanos() as u64);
     m.extra
         .insert("period_s".into(), cfg.executor.period_s.to_string());
+    if let Some(d) = opts.duration_s {
+        // Where the summaries' "second half" starts (half of it).
+        m.extra.insert("duration_s".into(), d.to_string());
+    }
     m.extra.insert(
         "log_compression".into(),
         cfg.run
@@ -526,6 +539,7 @@ fn drive<B: Bus, C: Clock>(
             let mut o = LogOptions::new()
                 .with_queue_capacity(cfg.executor.log_queue_capacity)
                 .with_compression(cfg.run.log_compression.resolve(clock_name == "virtual"))
+                .with_overwrite(opts.overwrite_log)
                 .with_metadata(metadata(cfg, opts, clock_name));
             if clock_name == "virtual" {
                 // The loop waits for the writer in virtual time (a queue eighth full wakes it).
@@ -570,13 +584,16 @@ fn drive<B: Bus, C: Clock>(
     let loop_wall_s = t0.elapsed().as_secs_f64();
     progress.finish();
     drop(exec.take_log());
-    let log = match handle {
+    // A log that fails (a full disk) does not hide the run: the summary still prints.
+    let (log, log_error) = match handle {
         Some(h) => {
             let path = h.path().to_path_buf();
-            let stats = h.finish()?;
-            Some((path, stats))
+            match h.finish() {
+                Ok(stats) => (Some((path, stats)), None),
+                Err(e) => (None, Some(e.to_string())),
+            }
         }
-        None => None,
+        None => (None, None),
     };
     let wall_s = t0.elapsed().as_secs_f64();
     Ok(RunOutcome {
@@ -584,6 +601,7 @@ fn drive<B: Bus, C: Clock>(
         wall_s,
         loop_wall_s,
         log,
+        log_error,
         bus: bus_name,
         controller: cfg.run.controller.clone(),
         mode: cfg.run.mode,
@@ -659,6 +677,8 @@ pub struct SummaryJson<'a> {
     pub counters: crate::executor::RunCounters,
     /// Log path.
     pub log: Option<String>,
+    /// Why the log could not be written to its end (e.g. no space left on device), if so.
+    pub log_error: Option<String>,
     /// Log counters.
     pub log_stats: Option<LogStats>,
     /// Peak RSS, bytes.
@@ -695,6 +715,7 @@ impl RunOutcome {
             timing: r.timing,
             counters: r.counters,
             log: self.log.as_ref().map(|(p, _)| p.display().to_string()),
+            log_error: self.log_error.clone(),
             log_stats: self.log.as_ref().map(|(_, s)| *s),
             peak_rss_bytes: self.peak_rss_bytes,
         }
@@ -730,9 +751,19 @@ impl RunOutcome {
         }
         let m = &r.motion;
         if m.tracked_cycles > 0 {
+            // The second half is t >= half the requested duration, as in `rmp log summary`;
+            // NaN when no cycle of it was tracked (tracking ended early).
+            let late = if m.tracking_max_second_half_m.is_finite() {
+                format!(
+                    "max over the second half {:.3} m",
+                    m.tracking_max_second_half_m
+                )
+            } else {
+                "no tracked cycle in the second half".to_string()
+            };
             o.push_str(&format!(
-                "  tracking error: rms {:.3} m, max {:.3} m, max over the second half {:.3} m, final {:.3} m\n",
-                m.tracking_rms_m, m.tracking_max_m, m.tracking_max_second_half_m, m.tracking_final_m
+                "  tracking error: rms {:.3} m, max {:.3} m, {late}, final {:.3} m\n",
+                m.tracking_rms_m, m.tracking_max_m, m.tracking_final_m
             ));
         }
         o.push_str(&format!(
@@ -810,6 +841,11 @@ impl RunOutcome {
                 c.link_resyncs, c.link_checksum_errors, c.link_discarded_bytes
             ));
         }
+        if let Some(e) = &self.log_error {
+            o.push_str(&format!(
+                "  log: FAILED: {e}; the file holds what was flushed before\n"
+            ));
+        }
         if let Some((p, s)) = &self.log {
             o.push_str(&format!(
                 "  log: {} ({} records, {} dropped, {:.1} MB, {} chunks)\n",
@@ -851,19 +887,23 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
         (_, _, d) if d > 0.0 => Some(d),
         _ => None,
     };
-    let log_path = if args.no_log {
-        None
-    } else {
-        Some(
-            args.log
-                .clone()
-                .unwrap_or_else(|| default_log_path(&cfg.run.log_dir)),
-        )
+    let log_path = match (&args.log, args.no_log) {
+        (_, true) => None,
+        (Some(p), false) => Some(p.clone()),
+        // Only the default log directory is created; a --log path's directory must exist.
+        (None, false) => {
+            std::fs::create_dir_all(&cfg.run.log_dir).map_err(|source| LogError::Io {
+                path: cfg.run.log_dir.clone(),
+                source,
+            })?;
+            Some(default_log_path(&cfg.run.log_dir))
+        }
     };
     let opts = RunOptions {
         realtime: args.realtime || bus.is_real(),
         bus,
         log_path,
+        overwrite_log: args.overwrite,
         progress: !args.quiet && !args.json && std::io::stderr().is_terminal(),
         signals: true,
         duration_s,
@@ -876,7 +916,11 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
     } else if !args.quiet {
         print_stdout(&outcome.text());
     }
+    if let Some(e) = &outcome.log_error {
+        eprintln!("rmp run: log: {e}");
+    }
     Ok(match outcome.report.end {
+        RunEnd::Completed if outcome.log_error.is_some() => ExitCode::FAILURE,
         RunEnd::Completed => ExitCode::SUCCESS,
         RunEnd::Aborted => ExitCode::from(130),
         RunEnd::StartupFailed(e) => {

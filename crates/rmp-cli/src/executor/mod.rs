@@ -212,7 +212,8 @@ pub struct MotionSummary {
     pub tracking_rms_m: f64,
     /// Max position error, m.
     pub tracking_max_m: f64,
-    /// Max position error over the second half of the run, m.
+    /// Max position error over the second half of the run (t ≥ half the requested duration,
+    /// the split `rmp log summary` uses too), m; NaN when no cycle of it was tracked.
     pub tracking_max_second_half_m: f64,
     /// Final position error, m.
     pub tracking_final_m: f64,
@@ -254,6 +255,7 @@ struct MotionAcc {
     sum_sq: f64,
     max: f64,
     max_late: f64,
+    n_late: u64,
     last: f64,
     max_pitch: f64,
     est_n: u64,
@@ -624,7 +626,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                     0.0
                 },
                 tracking_max_m: m.max,
-                tracking_max_second_half_m: m.max_late,
+                tracking_max_second_half_m: if m.n_late > 0 { m.max_late } else { f64::NAN },
                 tracking_final_m: m.last,
                 max_abs_pitch_rad: m.max_pitch,
                 estimate_error_rms_m: if m.est_n > 0 {
@@ -1320,6 +1322,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             m.last = e;
             if o.time_s >= self.late_after_s {
                 m.max_late = m.max_late.max(e);
+                m.n_late += 1;
             }
         }
         record

@@ -10,17 +10,17 @@
 //! (`kill -9`) is copied up to where it stops being readable, and the copy says so.
 
 use std::collections::{BTreeMap, HashSet};
-use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Read};
+use std::fs::File;
+use std::io::BufWriter;
 use std::os::unix::fs::MetadataExt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use mcap::records::{Metadata, Record};
-use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use super::error::LogError;
 use super::meta::{RMP_VERSION, RUN_METADATA_NAME};
-use super::reader::RECORD_LENGTH_LIMIT;
+use super::output::{AtomicOutput, check_output_target, create_temp_next_to, sync_parent};
+use super::scan::{Damage, Scanned, Scanner};
 use super::writer::LogCompression;
 
 /// The key of `rmp.run` naming the chunk compression (`RunMetadata::extra["log_compression"]`).
@@ -48,6 +48,17 @@ pub struct CompressReport {
     pub input_finished: bool,
     /// Why reading the input stopped early, if it did; everything before was copied.
     pub stop_reason: Option<String>,
+    /// Damaged stretches of the input that were skipped (everything else was copied).
+    pub damage: Vec<Damage>,
+    /// Messages on a channel the input never declared (not copied).
+    pub unknown_channel_messages: u64,
+}
+
+impl CompressReport {
+    /// True when the input was read whole: finished, nothing damaged or skipped.
+    pub fn input_whole(&self) -> bool {
+        self.input_finished && self.damage.is_empty() && self.unknown_channel_messages == 0
+    }
 }
 
 /// Copies the log `input` to `output` with `compression` chunks (zstd level 1, 1 MiB chunks),
@@ -65,19 +76,15 @@ pub fn compress_log(
             why: "the output is the input log itself; compress in place instead (no -o)".into(),
         });
     }
-    let (tmp, file) = create_temp_next_to(output)?;
-    let result = copy_log(input, file, &tmp, compression).and_then(|report| {
-        std::fs::rename(&tmp, output).map_err(|source| LogError::Io {
-            path: output.to_path_buf(),
-            source,
-        })?;
-        sync_parent(output);
-        Ok(report)
-    });
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    let mut out = AtomicOutput::create(output, "compress")?;
+    let file = out.take_file().ok_or_else(|| LogError::Io {
+        path: output.to_path_buf(),
+        source: std::io::Error::other("no temporary file"),
+    })?;
+    let tmp = out.temp_path().to_path_buf();
+    let report = copy_log(input, file, &tmp, compression)?;
+    out.commit()?;
+    Ok(report)
 }
 
 /// Compresses `log` in place: a complete copy next to it, synced, with the original's
@@ -103,18 +110,25 @@ pub fn compress_log_in_place(
             ),
         });
     }
-    let (tmp, file) = create_temp_next_to(&real)?;
+    check_output_target(&real)?;
+    let (tmp, file) = create_temp_next_to(&real, "compress")?;
     let result = (|| {
         let report = copy_log(&real, file, &tmp, compression)?;
-        if !report.input_finished {
+        if !report.input_whole() {
+            let why = match report.damage.first() {
+                Some(d) if report.input_finished => format!(
+                    "log damaged ({} damaged stretch(es), first: {d})",
+                    report.damage.len()
+                ),
+                _ => report
+                    .stop_reason
+                    .clone()
+                    .unwrap_or_else(|| "no data-end record".into()),
+            };
             return Err(LogError::Refused {
                 path: log.to_path_buf(),
                 why: format!(
-                    "log not finished cleanly ({}); not replaced: compress it to another file with -o",
-                    report
-                        .stop_reason
-                        .as_deref()
-                        .unwrap_or("no data-end record")
+                    "log not finished cleanly: {why}; not replaced: compress it to another file with -o"
                 ),
             });
         }
@@ -130,43 +144,6 @@ pub fn compress_log_in_place(
         let _ = std::fs::remove_file(&tmp);
     }
     result
-}
-
-/// A new file next to `path` for a copy in progress (`.<name>.compress-<pid>-<n>`), created
-/// exclusively: never an existing file or a symlink planted at that name.
-fn create_temp_next_to(path: &Path) -> Result<(PathBuf, File), LogError> {
-    let name = path.file_name().unwrap_or_default().to_string_lossy();
-    let mut last = None;
-    for n in 0..100u32 {
-        let tmp = path.with_file_name(format!(".{name}.compress-{}-{n}", std::process::id()));
-        match OpenOptions::new().write(true).create_new(true).open(&tmp) {
-            Ok(f) => return Ok((tmp, f)),
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some((tmp, e)),
-            Err(source) => return Err(LogError::Io { path: tmp, source }),
-        }
-    }
-    let (path, source) = last.unwrap_or_else(|| {
-        (
-            path.to_path_buf(),
-            std::io::Error::other("no free temporary name"),
-        )
-    });
-    Err(LogError::Io { path, source })
-}
-
-/// Makes a rename in `path`'s directory durable (best effort: not every file system can sync
-/// a directory).
-fn sync_parent(path: &Path) {
-    if let Some(dir) = path.parent() {
-        let dir = if dir.as_os_str().is_empty() {
-            Path::new(".")
-        } else {
-            dir
-        };
-        if let Ok(d) = File::open(dir) {
-            let _ = d.sync_all();
-        }
-    }
 }
 
 /// True when `a` and `b` are the same existing file (same device and inode: through symlinks,
@@ -190,60 +167,27 @@ fn copy_log(
         path: input.to_path_buf(),
         source,
     };
-    let mcap_out = |source| LogError::Mcap {
-        path: out_path.to_path_buf(),
-        source,
-    };
-    let mut source = File::open(input).map_err(io_in)?;
+    let mcap_out = |source| LogError::from_mcap(out_path, source);
+    let source = File::open(input).map_err(io_in)?;
     let mut report = CompressReport {
         bytes_in: source.metadata().map_err(io_in)?.len(),
         ..CompressReport::default()
     };
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default()
-            .with_skip_end_magic(true)
-            .with_prevalidate_chunk_crcs(true)
-            .with_record_length_limit(RECORD_LENGTH_LIMIT),
-    );
+    let mut scanner = Scanner::new(source);
     // Created at the input's header record, with its profile.
     let mut writer: Option<mcap::Writer<BufWriter<File>>> = None;
     let mut out = Some(out);
     let mut channels: HashSet<u16> = HashSet::new();
-    loop {
-        let event = match reader.next_event() {
-            None => break,
-            Some(Err(e)) => {
-                report.stop_reason = Some(match e {
-                    mcap::McapError::UnexpectedEof => {
-                        "file ends inside a record (cut short)".into()
-                    }
-                    other => other.to_string(),
+    for item in scanner.by_ref() {
+        let record = match item {
+            Scanned::Record(record, _) => record,
+            Scanned::NotMcap(reason) => {
+                return Err(LogError::NotMcap {
+                    path: input.to_path_buf(),
+                    reason,
                 });
-                break;
             }
-            Some(Ok(ev)) => ev,
-        };
-        let (opcode, data) = match event {
-            LinearReadEvent::ReadRequest(need) => {
-                let buf = reader.insert(need);
-                let n = loop {
-                    match source.read(buf) {
-                        Ok(n) => break n,
-                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-                        Err(e) => return Err(io_in(e)),
-                    }
-                };
-                reader.notify_read(n);
-                continue;
-            }
-            LinearReadEvent::Record { opcode, data } => (opcode, data),
-        };
-        let record = match mcap::parse_record(opcode, data) {
-            Ok(r) => r,
-            Err(e) => {
-                report.stop_reason = Some(format!("bad record (opcode {opcode:#04x}): {e}"));
-                break;
-            }
+            Scanned::Io(e) => return Err(io_in(e)),
         };
         if let Record::Header(h) = &record {
             if writer.is_none()
@@ -272,7 +216,7 @@ fn copy_log(
         let Some(w) = writer.as_mut() else {
             return Err(LogError::NotMcap {
                 path: input.to_path_buf(),
-                reason: format!("record (opcode {opcode:#04x}) before the header"),
+                reason: "record before the header".into(),
             });
         };
         match record {
@@ -300,11 +244,9 @@ fn copy_log(
             }
             Record::Message { header, data } => {
                 if !channels.contains(&header.channel_id) {
-                    report.stop_reason = Some(format!(
-                        "message on unknown channel {} at log time {} ns",
-                        header.channel_id, header.log_time
-                    ));
-                    break;
+                    // The scan only passes messages on channels it saw; count it as damage.
+                    report.unknown_channel_messages += 1;
+                    continue;
                 }
                 w.write_to_known_channel(&header, &data).map_err(mcap_out)?;
                 report.messages += 1;
@@ -329,15 +271,17 @@ fn copy_log(
                 w.attach(&attachment).map_err(mcap_out)?;
                 report.attachments += 1;
             }
-            Record::DataEnd(_) | Record::Footer(_) => {
-                report.input_finished = true;
-                break;
-            }
+            Record::DataEnd(_) | Record::Footer(_) => break,
             Record::Unknown { .. } => report.skipped_records += 1,
             // Chunk contents arrive as their records; indexes and summary records are rebuilt.
             _ => {}
         }
     }
+    report.input_finished = scanner.finished();
+    if report.stop_reason.is_none() {
+        report.stop_reason = scanner.stop_reason().map(str::to_string);
+    }
+    report.damage = scanner.damage().to_vec();
     let Some(mut w) = writer else {
         return Err(LogError::NotMcap {
             path: input.to_path_buf(),
@@ -350,10 +294,14 @@ fn copy_log(
     provenance.insert("source".to_string(), input.display().to_string());
     provenance.insert(
         "source_finished".to_string(),
-        report.input_finished.to_string(),
+        report.input_whole().to_string(),
     );
     if let Some(r) = &report.stop_reason {
         provenance.insert("source_stop_reason".to_string(), r.clone());
+    }
+    if !report.damage.is_empty() {
+        let lines: Vec<String> = report.damage.iter().map(ToString::to_string).collect();
+        provenance.insert("source_damage".to_string(), lines.join("\n"));
     }
     w.write_metadata(&Metadata {
         name: COMPRESS_METADATA_NAME.into(),

@@ -2,6 +2,23 @@
 
 use std::path::PathBuf;
 
+impl LogError {
+    /// The error of the mcap layer on `path`, with an I/O error kept as one (so a full disk
+    /// says "No space left on device" instead of the mcap crate's generic text).
+    pub fn from_mcap(path: &std::path::Path, source: mcap::McapError) -> Self {
+        match source {
+            mcap::McapError::Io(source) => LogError::Io {
+                path: path.to_path_buf(),
+                source,
+            },
+            source => LogError::Mcap {
+                path: path.to_path_buf(),
+                source,
+            },
+        }
+    }
+}
+
 /// Everything that can go wrong writing or reading an rmp log; each variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum LogError {

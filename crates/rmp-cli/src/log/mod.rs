@@ -35,9 +35,11 @@ mod error;
 pub mod export;
 mod json;
 mod meta;
+pub mod output;
 mod queue;
 mod reader;
 mod record;
+mod scan;
 pub mod schema;
 pub mod summary;
 mod wire;
@@ -54,6 +56,7 @@ pub use record::{
     EventLevel, EventRecord, LogRecord, NS_PER_S, PoseRecord, SIGNAL_CAPACITY, SignalList,
     SignalsRecord, SimTruthRecord, StatusRecord, TimingRecord, ns_to_s,
 };
+pub use scan::Damage;
 pub use writer::{
     LogCompression, LogCompressionSetting, LogHandle, LogOptions, LogStats, LogWriter,
     thread_cpu_ns,

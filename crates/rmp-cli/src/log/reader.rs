@@ -1,17 +1,19 @@
 //! Reading rmp logs back, leniently: a file without its summary and footer (a run cut short by
 //! `kill -9` or power loss) reads up to the last complete chunk, and the reader says where and
-//! why it stopped instead of failing.
+//! why it stopped instead of failing. A damaged record, chunk or message is skipped and
+//! reported ([`LogReader::damage`]: its bytes and the time range lost), and everything else is
+//! given back.
 //!
-//! Built on the mcap crate's sans-IO `LinearReader` (streaming, bounded memory, end magic not
-//! required, chunk CRCs checked before any message of the chunk is used).
+//! Built on the damage-tolerant [`scan`](super::scan) of the data section (streaming, bounded
+//! memory, end magic not required, chunk CRCs checked before any message of the chunk is
+//! used).
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::fs::File;
-use std::io::Read;
+use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use mcap::records::Record;
-use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use serde::Deserialize;
 
 use super::error::LogError;
@@ -20,6 +22,7 @@ use super::record::{
     CanFrameRecord, CommandRecord, EventLevel, PoseRecord, SimTruthRecord, StatusRecord,
     TimingRecord, de_f64,
 };
+use super::scan::{Damage, Scanned, Scanner};
 use super::schema;
 
 /// Longest record the reader accepts (a damaged length field must not make it allocate
@@ -175,51 +178,105 @@ struct SignalsIn {
 /// A streaming, lenient reader of an rmp log.
 pub struct LogReader<R> {
     path: PathBuf,
-    source: R,
-    reader: LinearReader,
+    scanner: Scanner<R>,
     topics: HashMap<u16, String>,
+    /// Channel ids whose topic came from the summary section.
+    trusted: std::collections::HashSet<u16>,
     /// Per-topic message counts.
     counts: BTreeMap<String, u64>,
-    header_seen: bool,
     data_end_seen: bool,
     done: bool,
-    stop_reason: Option<String>,
-    bytes_read: u64,
+    /// Messages that did not decode (the scanner's damage is kept by the scanner).
+    bad_messages: Vec<Damage>,
     /// Entries decoded from one message and not yet returned (a `/can/*` message holds
     /// several frames).
     pending: VecDeque<LogEntry>,
 }
 
 impl LogReader<File> {
-    /// Opens a log file for reading.
+    /// Opens a log file for reading. The channels of a finished file's summary section (when
+    /// its CRC checks out) are known from the start, so a message whose channel record in the
+    /// data section was damaged still reads.
     pub fn open(path: impl AsRef<Path>) -> Result<Self, LogError> {
         let path = path.as_ref().to_path_buf();
-        let file = File::open(&path).map_err(|source| LogError::Io {
+        let io = |source| LogError::Io {
             path: path.clone(),
             source,
-        })?;
-        Ok(Self::new(path, file))
+        };
+        let mut file = File::open(&path).map_err(io)?;
+        let summary = summary_channels(&mut file).unwrap_or_default();
+        file.seek(SeekFrom::Start(0)).map_err(io)?;
+        Ok(Self::with_known_channels(path, file, summary))
     }
+}
+
+/// Channel id → topic from the summary section of a finished MCAP file, when the footer is
+/// there and the summary's CRC (if written) matches; None otherwise.
+fn summary_channels(file: &mut File) -> Option<HashMap<u16, String>> {
+    const FOOTER: u64 = 1 + 8 + 8 + 8 + 4;
+    let len = file.metadata().ok()?.len();
+    let magic = mcap::MAGIC.len() as u64;
+    let footer_at = len.checked_sub(FOOTER + magic)?;
+    let mut tail = vec![0u8; (FOOTER + magic) as usize];
+    file.seek(SeekFrom::Start(footer_at)).ok()?;
+    file.read_exact(&mut tail).ok()?;
+    if tail[0] != 0x02 || &tail[FOOTER as usize..] != mcap::MAGIC {
+        return None;
+    }
+    let le8 = |b: &[u8]| u64::from_le_bytes(b.try_into().unwrap_or([0; 8]));
+    let summary_start = le8(&tail[9..17]);
+    let crc = u32::from_le_bytes(tail[25..29].try_into().ok()?);
+    if summary_start == 0 || summary_start >= footer_at {
+        return None;
+    }
+    let size = usize::try_from(footer_at - summary_start).ok()?;
+    if size > RECORD_LENGTH_LIMIT {
+        return None;
+    }
+    let mut summary = vec![0u8; size];
+    file.seek(SeekFrom::Start(summary_start)).ok()?;
+    file.read_exact(&mut summary).ok()?;
+    if crc != 0 {
+        // The summary CRC covers the summary and offset sections and the footer up to itself.
+        let mut h = crc32fast::Hasher::new();
+        h.update(&summary);
+        h.update(&tail[..25]);
+        if h.finalize() != crc {
+            return None;
+        }
+    }
+    let mut channels = HashMap::new();
+    let mut at = 0usize;
+    while at + 9 <= summary.len() {
+        let opcode = summary[at];
+        let n = usize::try_from(le8(&summary[at + 1..at + 9])).ok()?;
+        let body = summary.get(at + 9..at.checked_add(9 + n)?)?;
+        if let Ok(Record::Channel(ch)) = mcap::parse_record(opcode, body) {
+            channels.insert(ch.id, ch.topic.clone());
+        }
+        at += 9 + n;
+    }
+    Some(channels)
 }
 
 impl<R: Read> LogReader<R> {
     /// Reads a log from any byte source; `path` only names it in errors.
     pub fn new(path: impl Into<PathBuf>, source: R) -> Self {
-        let options = LinearReaderOptions::default()
-            .with_skip_end_magic(true)
-            .with_prevalidate_chunk_crcs(true)
-            .with_record_length_limit(RECORD_LENGTH_LIMIT);
+        Self::with_known_channels(path.into(), source, HashMap::new())
+    }
+
+    /// A reader that knows `channels` (id → topic, trusted over the data section's records)
+    /// from the start.
+    fn with_known_channels(path: PathBuf, source: R, channels: HashMap<u16, String>) -> Self {
         Self {
-            path: path.into(),
-            source,
-            reader: LinearReader::new_with_options(options),
-            topics: HashMap::new(),
+            path,
+            scanner: Scanner::new(source).with_channels(channels.keys().copied()),
+            trusted: channels.keys().copied().collect(),
+            topics: channels,
             counts: BTreeMap::new(),
-            header_seen: false,
             data_end_seen: false,
             done: false,
-            stop_reason: None,
-            bytes_read: 0,
+            bad_messages: Vec::new(),
             pending: VecDeque::new(),
         }
     }
@@ -232,7 +289,16 @@ impl<R: Read> LogReader<R> {
     /// Why reading stopped before the end of the data section, if it did (e.g. a truncated
     /// chunk after `kill -9`). Everything before that point was read.
     pub fn stop_reason(&self) -> Option<&str> {
-        self.stop_reason.as_deref()
+        self.scanner.stop_reason()
+    }
+
+    /// The damaged stretches and messages skipped so far, in file order: what was wrong, its
+    /// bytes, and the time range of the messages lost.
+    pub fn damage(&self) -> Vec<Damage> {
+        let mut all: Vec<Damage> = self.scanner.damage().to_vec();
+        all.extend(self.bad_messages.iter().cloned());
+        all.sort_by_key(|d| (d.from_byte, d.to_byte));
+        all
     }
 
     /// Messages read per topic so far (a `/can/*` message carries the frames of one cycle).
@@ -242,7 +308,7 @@ impl<R: Read> LogReader<R> {
 
     /// Bytes consumed from the source so far.
     pub fn bytes_read(&self) -> u64 {
-        self.bytes_read
+        self.scanner.bytes_read()
     }
 
     fn bad(&self, topic: &str, log_time_ns: u64, source: serde_json::Error) -> LogError {
@@ -351,17 +417,15 @@ impl<R: Read> LogReader<R> {
         })
     }
 
-    /// Notes why reading ended early and stops.
-    fn stop(&mut self, reason: String) -> Option<Result<LogEntry, LogError>> {
-        self.done = true;
-        if !self.header_seen {
-            return Some(Err(LogError::NotMcap {
-                path: self.path.clone(),
-                reason,
-            }));
-        }
-        self.stop_reason = Some(reason);
-        None
+    /// Notes a message that could not be used and goes on.
+    fn skip_message(&mut self, at: u64, t_ns: u64, reason: String) {
+        self.bad_messages.push(Damage {
+            from_byte: at,
+            to_byte: at,
+            reason,
+            after_ns: Some(t_ns),
+            before_ns: Some(t_ns),
+        });
     }
 }
 
@@ -382,68 +446,49 @@ impl<R: Read> Iterator for LogReader<R> {
             if self.done {
                 return None;
             }
-            let event = match self.reader.next_event() {
+            let (record, at) = match self.scanner.next() {
                 None => {
                     self.done = true;
-                    if !self.data_end_seen {
-                        return self.stop("file ends before its data-end record".into());
-                    }
                     return None;
                 }
-                Some(Err(e)) => {
-                    let reason = match e {
-                        mcap::McapError::UnexpectedEof => {
-                            "file ends inside a record (cut short)".to_string()
-                        }
-                        other => other.to_string(),
-                    };
-                    return self.stop(reason);
+                Some(Scanned::NotMcap(reason)) => {
+                    self.done = true;
+                    return Some(Err(LogError::NotMcap {
+                        path: self.path.clone(),
+                        reason,
+                    }));
                 }
-                Some(Ok(ev)) => ev,
-            };
-            let (opcode, data) = match event {
-                LinearReadEvent::ReadRequest(need) => {
-                    let buf = self.reader.insert(need);
-                    let n = loop {
-                        match self.source.read(buf) {
-                            Ok(n) => break n,
-                            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-                            Err(source) => {
-                                self.done = true;
-                                return Some(Err(LogError::Io {
-                                    path: self.path.clone(),
-                                    source,
-                                }));
-                            }
-                        }
-                    };
-                    self.bytes_read += n as u64;
-                    self.reader.notify_read(n);
-                    continue;
+                Some(Scanned::Io(source)) => {
+                    self.done = true;
+                    return Some(Err(LogError::Io {
+                        path: self.path.clone(),
+                        source,
+                    }));
                 }
-                LinearReadEvent::Record { opcode, data } => (opcode, data),
-            };
-            let record = match mcap::parse_record(opcode, data) {
-                Ok(r) => r.into_owned(),
-                Err(e) => return self.stop(format!("bad record (opcode {opcode:#04x}): {e}")),
+                Some(Scanned::Record(record, at)) => (record, at),
             };
             match record {
-                Record::Header(_) => self.header_seen = true,
-                Record::Channel(ch) => {
+                // The summary's channels (checked by its CRC) win over a data-section record
+                // that may be damaged.
+                Record::Channel(ch) if !self.trusted.contains(&ch.id) => {
                     self.topics.insert(ch.id, ch.topic);
                 }
                 Record::Message { header, data } => {
                     let Some(topic) = self.topics.get(&header.channel_id).cloned() else {
-                        return self.stop(format!(
-                            "message on unknown channel {} at log time {} ns",
-                            header.channel_id, header.log_time
-                        ));
+                        self.skip_message(
+                            at,
+                            header.log_time,
+                            format!("message on unknown channel {}", header.channel_id),
+                        );
+                        continue;
                     };
-                    *self.counts.entry(topic.clone()).or_insert(0) += 1;
+                    let before = self.pending.len();
                     if let Err(e) = self.decode(&topic, header.log_time, &data) {
-                        self.done = true;
-                        return Some(Err(e));
+                        self.pending.truncate(before);
+                        self.skip_message(at, header.log_time, e.to_string());
+                        continue;
                     }
+                    *self.counts.entry(topic).or_insert(0) += 1;
                 }
                 Record::Metadata(m) => {
                     return Some(Ok(LogEntry::Metadata {
@@ -478,6 +523,8 @@ pub struct LogData {
     pub finished: bool,
     /// Why reading stopped early, if it did.
     pub stop_reason: Option<String>,
+    /// Damaged stretches and messages skipped (everything else was read).
+    pub damage: Vec<Damage>,
     /// Messages per topic.
     pub channel_counts: BTreeMap<String, u64>,
     /// `/can/rx`.
@@ -544,7 +591,15 @@ pub fn read_log(path: impl AsRef<Path>) -> Result<LogData, LogError> {
     }
     data.finished = reader.finished();
     data.stop_reason = reader.stop_reason().map(str::to_string);
+    data.damage = reader.damage();
     data.channel_counts = reader.channel_counts().clone();
     data.writer = final_counters.or(last_stats);
+    let rmp_channels = data.channel_counts.keys().any(|t| schema::is_rmp_topic(t));
+    if data.run.is_none() && !rmp_channels {
+        return Err(LogError::Missing {
+            path: path.to_path_buf(),
+            what: "not an rmp log: no rmp.run metadata and no message on an rmp channel".into(),
+        });
+    }
     Ok(data)
 }

@@ -24,6 +24,23 @@ pub const TOPIC_SIM_TRUTH: &str = "/sim/truth";
 /// The writer's own counters, once per flush.
 pub const TOPIC_LOG_STATS: &str = "/log/stats";
 
+/// True for the topics rmp writes.
+pub fn is_rmp_topic(topic: &str) -> bool {
+    [
+        TOPIC_CAN_RX,
+        TOPIC_CAN_TX,
+        TOPIC_STATUS,
+        TOPIC_POSE,
+        TOPIC_COMMAND,
+        TOPIC_TIMING,
+        TOPIC_EVENTS,
+        TOPIC_SIM_TRUTH,
+        TOPIC_LOG_STATS,
+    ]
+    .contains(&topic)
+        || topic.starts_with(TOPIC_CONTROL_PREFIX)
+}
+
 /// Schema encoding of every channel.
 pub const SCHEMA_ENCODING: &str = "jsonschema";
 /// Message encoding of every channel.
@@ -32,8 +49,15 @@ pub const MESSAGE_ENCODING: &str = "json";
 /// Frame id of the odometry frame poses are expressed in.
 pub const ODOM_FRAME_ID: &str = "odom";
 
+/// A float field. The JSON encoder writes `null` for NaN and infinities (a value that does not
+/// exist yet, e.g. the controller's command before arming), so every float field admits it.
 fn num(description: &str) -> Value {
-    json!({ "type": "number", "description": description })
+    json!({ "type": ["number", "null"], "description": description })
+}
+
+/// A float field without a description (see [`num`]).
+fn num_only() -> Value {
+    json!({ "type": ["number", "null"] })
 }
 
 fn int(description: &str) -> Value {
@@ -162,12 +186,11 @@ pub fn status() -> (&'static str, Value) {
 pub fn pose() -> (&'static str, Value) {
     let vec3 = json!({
         "type": "object", "title": "foxglove.Vector3",
-        "properties": { "x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"} }
+        "properties": { "x": num_only(), "y": num_only(), "z": num_only() }
     });
     let quat = json!({
         "type": "object", "title": "foxglove.Quaternion",
-        "properties": { "x": {"type": "number"}, "y": {"type": "number"},
-                        "z": {"type": "number"}, "w": {"type": "number"} }
+        "properties": { "x": num_only(), "y": num_only(), "z": num_only(), "w": num_only() }
     });
     let p = props(&[
         ("timestamp", time_schema()),

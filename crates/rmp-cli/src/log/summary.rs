@@ -70,10 +70,45 @@ pub struct EventLine {
 pub struct Tracking {
     /// RMS position error over the run, m.
     pub rms_m: f64,
-    /// RMS position error over the last half of the run, m.
-    pub rms_last_half_m: f64,
+    /// Where the second half of the run starts, s: half the run's requested duration
+    /// (`rmp.run` `extra.duration_s`), or of the logged one for a run without a duration.
+    /// The run's own summary ("max over the second half") uses the same split.
+    pub second_half_from_s: f64,
+    /// RMS position error over the cycles of the second half, m (None: none was tracked, e.g.
+    /// tracking ended early).
+    pub rms_second_half_m: Option<f64>,
+    /// Largest position error over the second half, m (None as above).
+    pub max_second_half_m: Option<f64>,
     /// Largest position error, m.
     pub max_m: f64,
+}
+
+impl Tracking {
+    /// "second half (t ≥ 5.00 s): RMS …, max …", or that no cycle of it was tracked.
+    pub fn second_half_text(&self) -> String {
+        match (self.rms_second_half_m, self.max_second_half_m) {
+            (Some(r), Some(m)) => format!(
+                "second half (t >= {:.2} s): RMS {r:.4} m, max {m:.4} m",
+                self.second_half_from_s
+            ),
+            _ => format!(
+                "no tracked cycle in the second half (t >= {:.2} s)",
+                self.second_half_from_s
+            ),
+        }
+    }
+}
+
+/// Where the second half of a run starts, s (see [`Tracking::second_half_from_s`]).
+fn second_half_from_s(data: &LogData) -> f64 {
+    let requested = data
+        .run
+        .as_ref()
+        .and_then(|r| r.extra.get("duration_s"))
+        .and_then(|d| d.parse::<f64>().ok())
+        .filter(|d| d.is_finite() && *d > 0.0);
+    let logged = data.timing.last().map_or(0.0, |t| ns_to_s(t.t_ns));
+    0.5 * requested.unwrap_or(logged)
 }
 
 /// Everything `rmp log summary` reports.
@@ -90,6 +125,8 @@ pub struct LogSummary {
     pub finished: bool,
     /// Why reading stopped early, when it did (e.g. cut short by `kill -9`).
     pub stop_reason: Option<String>,
+    /// Damaged stretches skipped (their bytes and the time range lost); the rest was read.
+    pub damage: Vec<super::Damage>,
     /// rmp version that wrote it.
     pub rmp_version: Option<String>,
     /// Git commit that wrote it.
@@ -132,7 +169,8 @@ pub struct LogSummary {
 
 const MAX_EVENT_LINES: usize = 20;
 
-/// Position error between the pose estimate and the reference signals of the same cycle.
+/// Position error between the pose estimate and the reference signals of the same cycle:
+/// `(pose log time ns, error m)` per tracked cycle.
 pub fn tracking_errors(data: &LogData) -> Vec<(u64, f64)> {
     let refs: BTreeMap<u64, (f64, f64)> = data
         .signals
@@ -147,7 +185,7 @@ pub fn tracking_errors(data: &LogData) -> Vec<(u64, f64)> {
         .filter_map(|p| {
             let (xr, yr) = refs.get(&p.cycle)?;
             let e = (p.x_m - xr).hypot(p.y_m - yr);
-            e.is_finite().then_some((p.cycle, e))
+            e.is_finite().then_some((p.t_ns, e))
         })
         .collect()
 }
@@ -203,10 +241,19 @@ impl LogSummary {
             .map(|p| p.pitch_rad.abs())
             .filter(|p| p.is_finite())
             .reduce(f64::max);
-        let errors: Vec<f64> = tracking_errors(data).into_iter().map(|(_, e)| e).collect();
+        let tracked = tracking_errors(data);
+        let errors: Vec<f64> = tracked.iter().map(|(_, e)| *e).collect();
+        let half_s = second_half_from_s(data);
+        let late: Vec<f64> = tracked
+            .iter()
+            .filter(|(t_ns, _)| ns_to_s(*t_ns) >= half_s)
+            .map(|(_, e)| *e)
+            .collect();
         let tracking = (!errors.is_empty()).then(|| Tracking {
             rms_m: rms(&errors),
-            rms_last_half_m: rms(&errors[errors.len() / 2..]),
+            second_half_from_s: half_s,
+            rms_second_half_m: (!late.is_empty()).then(|| rms(&late)),
+            max_second_half_m: late.iter().copied().reduce(f64::max),
             max_m: errors.iter().copied().fold(0.0, f64::max),
         });
         Self {
@@ -215,6 +262,7 @@ impl LogSummary {
             compression: run.and_then(|r| r.extra.get("log_compression").cloned()),
             finished: data.finished,
             stop_reason: data.stop_reason.clone(),
+            damage: data.damage.clone(),
             rmp_version: run.and_then(|r| non_empty(&r.rmp_version)),
             git_commit: run.and_then(|r| non_empty(&r.git_commit)),
             controller: run.and_then(|r| non_empty(&r.controller)),
@@ -271,9 +319,17 @@ impl fmt::Display for LogSummary {
             None => writeln!(f, "log       {} ({} bytes)", self.file, self.bytes)?,
         }
         match (&self.finished, &self.stop_reason) {
+            (true, _) if !self.damage.is_empty() => writeln!(
+                f,
+                "state     finished, DAMAGED: {} stretch(es) skipped, the rest read",
+                self.damage.len()
+            )?,
             (true, _) => writeln!(f, "state     finished cleanly")?,
             (false, Some(r)) => writeln!(f, "state     cut short: {r} (read up to there)")?,
             (false, None) => writeln!(f, "state     not finished")?,
+        }
+        for d in &self.damage {
+            writeln!(f, "damaged   {d}")?;
         }
         if let Some(v) = &self.rmp_version {
             writeln!(
@@ -315,8 +371,10 @@ impl fmt::Display for LogSummary {
         if let Some(t) = &self.tracking {
             writeln!(
                 f,
-                "tracking  RMS {:.4} m (last half {:.4} m), max {:.4} m",
-                t.rms_m, t.rms_last_half_m, t.max_m
+                "tracking  RMS {:.4} m, max {:.4} m; {}",
+                t.rms_m,
+                t.max_m,
+                t.second_half_text()
             )?;
         }
         writeln!(f, "faults    {} (warnings {})", self.faults, self.warnings)?;

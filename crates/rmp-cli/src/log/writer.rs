@@ -110,7 +110,7 @@ pub struct LogOptions {
     pub compression: LogCompression,
     /// zstd worker threads (0: compress in the writer thread).
     pub compression_threads: u32,
-    /// Compute each chunk's CRC of its uncompressed bytes (off by default: see
+    /// Compute each chunk's CRC of its uncompressed bytes (on by default: see
     /// [`LogOptions::with_chunk_crcs`]).
     pub chunk_crcs: bool,
     /// How long the writer thread first sleeps (parked) on an empty queue; each further empty
@@ -119,6 +119,9 @@ pub struct LogOptions {
     /// [`LogHandle::finish`] wakes it to end; [`LogSender::try_send`] (the real-time loop)
     /// never does, so the writer polls at this interval there.
     pub poll_interval: Duration,
+    /// Replace an existing log file at the path (`rmp run --overwrite`); off, an existing
+    /// file is refused.
+    pub overwrite: bool,
     /// What produced the run.
     pub metadata: RunMetadata,
 }
@@ -132,8 +135,9 @@ impl Default for LogOptions {
             chunk_size: 1024 * 1024,
             compression: LogCompression::default(),
             compression_threads: 0,
-            chunk_crcs: false,
+            chunk_crcs: true,
             poll_interval: Duration::from_millis(1),
+            overwrite: false,
             metadata: RunMetadata::for_this_build(),
         }
     }
@@ -176,12 +180,20 @@ impl LogOptions {
         self
     }
 
-    /// Turns the per-chunk CRC of the uncompressed data on or off. Off by default: the mcap
-    /// writer updates it once per message field, which costs more than the JSON of the
-    /// message; a chunk's CRC of 0 means "not computed" to every MCAP reader, and the
-    /// data-section CRC (over the compressed chunks) is still written.
+    /// Turns the per-chunk CRC of the uncompressed data on or off. On by default: it is what
+    /// lets a reader tell a damaged chunk (a flipped digit in uncompressed JSON, a changed
+    /// literal in a zstd block) from a good one, and skip exactly that chunk. It costs the
+    /// writer thread 1–2 µs a cycle (mcap updates it once per message field), which the
+    /// writer has to spare in virtual time (the loop bounds the run). Off, chunks carry 0 ("not
+    /// computed") and so does the data-section CRC (mcap 0.26 would leave the chunks out of it).
     pub fn with_chunk_crcs(mut self, on: bool) -> Self {
         self.chunk_crcs = on;
+        self
+    }
+
+    /// Allows replacing an existing regular file at the log's path (off by default).
+    pub fn with_overwrite(mut self, overwrite: bool) -> Self {
+        self.overwrite = overwrite;
         self
     }
 
@@ -256,10 +268,63 @@ pub fn thread_cpu_ns() -> u64 {
 /// Entry point: creates a log file and its writer thread.
 pub struct LogWriter;
 
+/// Opens `path` for a new log: a new file, or with `overwrite` an existing regular file, and
+/// takes its exclusive lock before anything is truncated.
+fn open_locked(path: &Path, overwrite: bool) -> Result<File, LogError> {
+    use std::os::fd::AsRawFd as _;
+    let io_err = |source| LogError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let refused = |why: String| LogError::Refused {
+        path: path.to_path_buf(),
+        why,
+    };
+    let mut open = std::fs::OpenOptions::new();
+    open.write(true);
+    if overwrite {
+        super::output::check_output_target(path)?;
+        open.create(true);
+    } else {
+        open.create_new(true);
+    }
+    let file = open.open(path).map_err(|e| {
+        match e.kind() {
+        std::io::ErrorKind::AlreadyExists => refused(
+            "the file exists; rmp never overwrites it without --overwrite (or choose another --log)"
+                .into(),
+        ),
+        _ => io_err(e),
+    }
+    })?;
+    // SAFETY: flock on a descriptor this function owns; no memory is passed.
+    let r = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    if r != 0 {
+        let e = std::io::Error::last_os_error();
+        return Err(if e.kind() == std::io::ErrorKind::WouldBlock {
+            refused(
+                "another rmp run is writing this log (the file is locked); choose another --log"
+                    .into(),
+            )
+        } else {
+            io_err(e)
+        });
+    }
+    if !file.metadata().map_err(io_err)?.is_file() {
+        return Err(refused("not a regular file".into()));
+    }
+    file.set_len(0).map_err(io_err)?;
+    Ok(file)
+}
+
 impl LogWriter {
-    /// Creates `path` (and its parent directories), writes the header and the run metadata,
-    /// and starts the writer thread. Returns the loop's sender and the handle that finishes
-    /// the file.
+    /// Creates `path`, locks it, writes the header and the run metadata, and starts the
+    /// writer thread. Returns the loop's sender and the handle that finishes the file.
+    ///
+    /// An existing `path` is refused unless [`LogOptions::overwrite`] is set, and then only
+    /// if it is a regular file that no other writer holds: the file is locked (`flock`,
+    /// exclusive) for the writer's life, so a second run on the same path is refused instead
+    /// of corrupting both logs. Parent directories are not created.
     pub fn create(
         path: impl AsRef<Path>,
         options: LogOptions,
@@ -270,10 +335,7 @@ impl LogWriter {
             path: path.clone(),
             source,
         };
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(io_err)?;
-        }
-        let file = File::create(&path).map_err(io_err)?;
+        let file = open_locked(&path, options.overwrite)?;
         let sync_file = if options.sync_on_flush {
             Some(file.try_clone().map_err(io_err)?)
         } else {
@@ -440,15 +502,16 @@ impl Encoder {
             .compression_level(1)
             // The chunk CRC covers the uncompressed bytes, and mcap feeds it every field of
             // every message separately (seven small updates a message): 1–2 µs of the writer's
-            // ~10 µs per cycle. Chunks carry 0 ("not computed", which readers skip); the
-            // data-section CRC (over the compressed bytes, large writes) stays.
+            // per-cycle CPU, on its own core.
             .calculate_chunk_crcs(options.chunk_crcs)
+            // The data-section CRC in DataEnd: mcap 0.26 leaves the chunks out of it when chunk
+            // CRCs are off (it combines their compressed-bytes CRC only when it computes one),
+            // and every CRC-checking reader then rejects the file. Without chunk CRCs it is
+            // written as 0, "not computed" (MCAP spec), which every reader accepts.
+            .calculate_data_section_crc(options.chunk_crcs)
             .library(format!("rmp {}", super::meta::RMP_VERSION))
             .create(out)
-            .map_err(|source| LogError::Mcap {
-                path: path.clone(),
-                source,
-            })?;
+            .map_err(|source| LogError::from_mcap(&path, source))?;
         Ok(Self {
             path,
             writer: Some(writer),
@@ -470,10 +533,7 @@ impl Encoder {
     }
 
     fn mcap_err(&self, source: mcap::McapError) -> LogError {
-        LogError::Mcap {
-            path: self.path.clone(),
-            source,
-        }
+        LogError::from_mcap(&self.path, source)
     }
 
     fn writer(&mut self) -> Result<&mut McapWriter, LogError> {
