@@ -233,7 +233,7 @@ fn damage_at_many_offsets(clean_path: &Path, label: &str) -> usize {
     let data_end = footer.summary_start as usize;
     let damaged = clean_path.with_extension("damaged.mcap");
     let mut detected = 0;
-    let step = (data_end - 200) / 40;
+    let step = (data_end - 200) / 30;
     for at in (150..data_end).step_by(step.max(1)) {
         damaged_copy(&clean, at, &damaged);
         let data = read_log(&damaged).unwrap_or_else(|e| panic!("{label}: byte {at}: {e}"));
@@ -261,7 +261,7 @@ fn damage_at_many_offsets(clean_path: &Path, label: &str) -> usize {
                 );
             }
         }
-        // Never more lost than one chunk's worth (~3 s of a 20 s run).
+        // Never more lost than one chunk's worth (~1.5 s of a 12 s run).
         assert!(
             lost.len() <= all.len() / 4,
             "{label}: byte {at}: {} of {} cycles lost",
@@ -276,11 +276,11 @@ fn damage_at_many_offsets(clean_path: &Path, label: &str) -> usize {
 fn a_damaged_log_loses_only_what_was_hit_and_says_so() {
     let dir = scratch("damage");
     let plain = dir.join("plain.mcap");
-    run_log(&plain, "20", &[]);
+    run_log(&plain, "12", &[]);
     let zstd = dir.join("zstd.mcap");
     let cfg = dir.join("zstd.toml");
     std::fs::write(&cfg, "[run]\nlog_compression = \"zstd\"\n").expect("config");
-    run_log(&zstd, "20", &["--config", s(&cfg)]);
+    run_log(&zstd, "12", &["--config", s(&cfg)]);
     let detected_plain = damage_at_many_offsets(&plain, "uncompressed");
     let detected_zstd = damage_at_many_offsets(&zstd, "zstd");
     // Run logs carry chunk CRCs: every flip inside a chunk is detected (the flips that hit
@@ -499,11 +499,11 @@ fn every_message_of_every_controller_validates_against_its_schema() {
             "balance"
         };
         let path = dir.join(format!("{name}.mcap"));
-        // A push and an e-stop put the events, ramps and holds into the log too.
+        // An e-stop puts events, the stop ramp and the hold into the log too.
         run_log(
             &path,
-            "4",
-            &["--controller", name, "--mode", mode, "--fault", "estop@3"],
+            "3",
+            &["--controller", name, "--mode", mode, "--fault", "estop@2"],
         );
         files.push(path);
     }

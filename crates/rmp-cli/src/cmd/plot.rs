@@ -13,7 +13,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::log::export::{CycleRow, CycleTable, cycle_table};
-use crate::log::output::AtomicOutput;
+use crate::log::output::{AtomicOutput, check_output_target};
 use crate::log::summary::LogSummary;
 use crate::log::{LogData, LogError, read_log};
 
@@ -114,6 +114,7 @@ pub fn run(args: Args) -> Result<ExitCode, PlotError> {
     super::log::warn_damage(&data, "plotting what was readable");
     // Checked before the work; the image goes to a temporary file renamed over the output
     // only when complete (a full disk leaves no empty or partial image).
+    check_output_target(&args.output)?;
     let format = ImageFormat::of(&args.output).ok_or_else(|| PlotError::Format {
         path: args.output.clone(),
     })?;

@@ -407,4 +407,55 @@ mod tests {
         assert_eq!(s.count, 0);
         assert!(s.median.is_nan());
     }
+
+    /// A run of `duration_s` tracked (error 0.1 m) only until `tracked_until_s`.
+    fn tracked_run(duration_s: f64, tracked_until_s: f64) -> LogData {
+        let mut data = LogData::default();
+        let mut run = crate::log::RunMetadata::for_this_build();
+        run.extra
+            .insert("duration_s".into(), duration_s.to_string());
+        data.run = Some(run);
+        let cycles = (duration_s * 100.0) as u64;
+        for k in 0..cycles {
+            let t_ns = k * 10_000_000;
+            data.pose.push(crate::log::PoseRecord {
+                cycle: k,
+                t_ns,
+                x_m: 0.1,
+                y_m: 0.0,
+                theta_rad: 0.0,
+                pitch_rad: 0.0,
+                pitch_rate_rad_s: 0.0,
+                v_m_s: 0.0,
+                omega_rad_s: 0.0,
+            });
+            if (k as f64) * 0.01 < tracked_until_s {
+                data.signals.push(crate::log::SignalsEntry {
+                    cycle: k,
+                    t_ns,
+                    controller: "t".into(),
+                    signals: vec![("x_ref_m".into(), 0.0), ("y_ref_m".into(), 0.0)],
+                });
+            }
+        }
+        data
+    }
+
+    #[test]
+    fn the_second_half_is_the_run_summary_s_and_empty_when_tracking_ended_early() {
+        // Tracked throughout: the second half starts at half the requested duration.
+        let t = LogSummary::of(&tracked_run(10.0, 10.0))
+            .tracking
+            .expect("tracked");
+        assert_eq!(t.second_half_from_s, 5.0);
+        assert_eq!(t.max_second_half_m, Some(0.1));
+        // Tracking ended at 3 s of 10: nothing in the second half (it used to report the RMS
+        // of the tracked cycles' last half, 1.5..3 s, against the run's "max over the second
+        // half" of t >= 5 s).
+        let t = LogSummary::of(&tracked_run(10.0, 3.0))
+            .tracking
+            .expect("tracked");
+        assert_eq!((t.rms_second_half_m, t.max_second_half_m), (None, None));
+        assert!(t.second_half_text().contains("no tracked cycle"));
+    }
 }
