@@ -768,6 +768,8 @@ hil_test! {
         with_retries(ctx, |_| {
             let mut rig = Rig::new(ctx);
             let sim_log = ctx.work_dir().join("sim.mcap");
+            // A retry's log replaces the last attempt's (rmp never overwrites a log unasked).
+            let _ = std::fs::remove_file(&sim_log);
             let mut sim = start_sim(&rig, &["--log", sim_log.to_str().unwrap_or_default()]);
             let mut run = rig.run(&strs(&circle_args(None)));
             assert!(wait_for_motion(ctx.bus(), Duration::from_secs(30)), "never moved\n{}", run.output());

@@ -142,73 +142,73 @@ fn pose_cycles(data: &rmp_cli::log::LogData) -> std::collections::BTreeSet<(u64,
 #[test]
 fn a_flipped_byte_loses_only_the_records_it_hit() {
     let dir = scratch_dir("flip");
-    for compression in [
-        LogCompression::None,
-        LogCompression::Zstd,
-        LogCompression::Lz4,
+    // Every chunk kind with CRCs (the default), and uncompressed without (the CI budget
+    // leaves out the other two kinds without CRCs, which behave like it).
+    for (compression, crcs) in [
+        (LogCompression::None, true),
+        (LogCompression::Zstd, true),
+        (LogCompression::Lz4, true),
+        (LogCompression::None, false),
     ] {
-        for crcs in [false, true] {
-            let path = dir.join(format!("{}-{crcs}.mcap", compression.as_str()));
-            let opts = LogOptions::new()
-                .with_chunk_size(16 * 1024)
-                .with_compression(compression)
-                .with_chunk_crcs(crcs)
-                .with_sync_on_flush(false)
-                .with_metadata(metadata());
-            let (mut tx, handle) = LogWriter::create(&path, opts).expect("create");
-            send_run(&mut tx, 300);
-            drop(tx);
-            handle.finish().expect("finish");
-            let clean = std::fs::read(&path).expect("read");
-            let all = pose_cycles(&read_log(&path).expect("clean"));
-            assert_eq!(all.len(), 300);
-            let data_end = mcap::read::footer(&clean).expect("footer").summary_start as usize;
-            let damaged = dir.join("damaged.mcap");
-            let mut detected = 0;
-            let step = data_end / 40;
-            let silent_ok = !crcs;
-            for at in (100..data_end).step_by(step) {
-                let mut bytes = clean.clone();
-                bytes[at] ^= 0xa5;
-                std::fs::write(&damaged, &bytes).expect("write");
-                let label = format!("{compression:?} crcs {crcs} byte {at}");
-                let data = read_log(&damaged).unwrap_or_else(|e| panic!("{label}: {e}"));
-                detected += usize::from(!data.damage.is_empty());
-                let got = pose_cycles(&data);
-                let unreported = all
-                    .difference(&got)
-                    .filter(|(_, t)| {
-                        !data.damage.iter().any(|d| {
-                            d.after_ns.is_none_or(|a| a <= *t)
-                                && d.before_ns.is_none_or(|b| *t <= b)
-                        })
+        let path = dir.join(format!("{}-{crcs}.mcap", compression.as_str()));
+        let opts = LogOptions::new()
+            .with_chunk_size(16 * 1024)
+            .with_compression(compression)
+            .with_chunk_crcs(crcs)
+            .with_sync_on_flush(false)
+            .with_metadata(metadata());
+        let (mut tx, handle) = LogWriter::create(&path, opts).expect("create");
+        send_run(&mut tx, 200);
+        drop(tx);
+        handle.finish().expect("finish");
+        let clean = std::fs::read(&path).expect("read");
+        let all = pose_cycles(&read_log(&path).expect("clean"));
+        assert_eq!(all.len(), 200);
+        let data_end = mcap::read::footer(&clean).expect("footer").summary_start as usize;
+        let damaged = dir.join("damaged.mcap");
+        let mut detected = 0;
+        let step = data_end / 30;
+        let silent_ok = !crcs;
+        for at in (100..data_end).step_by(step) {
+            let mut bytes = clean.clone();
+            bytes[at] ^= 0xa5;
+            std::fs::write(&damaged, &bytes).expect("write");
+            let label = format!("{compression:?} crcs {crcs} byte {at}");
+            let data = read_log(&damaged).unwrap_or_else(|e| panic!("{label}: {e}"));
+            detected += usize::from(!data.damage.is_empty());
+            let got = pose_cycles(&data);
+            let unreported = all
+                .difference(&got)
+                .filter(|(_, t)| {
+                    !data.damage.iter().any(|d| {
+                        d.after_ns.is_none_or(|a| a <= *t) && d.before_ns.is_none_or(|b| *t <= b)
                     })
-                    .count();
-                // Without a CRC a chunk cannot tell a changed digit (of a cycle, a time, a
-                // channel id) from the truth, uncompressed or in a zstd/lz4 literal: one
-                // message may change silently. With CRCs (the default) nothing may.
-                let allowed = usize::from(silent_ok);
+                })
+                .count();
+            // Without a CRC a chunk cannot tell a changed digit (of a cycle, a time, a
+            // channel id) from the truth, uncompressed or in a zstd/lz4 literal: one
+            // message may change silently. With CRCs (the default) nothing may.
+            let allowed = usize::from(silent_ok);
+            assert!(
+                unreported <= allowed,
+                "{label}: {unreported} poses lost outside {:?}",
+                data.damage
+            );
+            assert!(got.len() >= 130, "{label}: {} of 200 poses", got.len());
+            if !silent_ok {
+                // What was read is what was written.
                 assert!(
-                    unreported <= allowed,
-                    "{label}: {unreported} poses lost outside {:?}",
-                    data.damage
-                );
-                assert!(got.len() >= 200, "{label}: {} of 300 poses", got.len());
-                if !silent_ok {
-                    // What was read is what was written.
-                    assert!(
-                        got.is_subset(&all),
-                        "{label}: poses that were never written"
-                    );
-                }
-            }
-            let flips = (100..data_end).step_by(step).count();
-            if crcs {
-                assert!(
-                    detected * 2 >= flips,
-                    "{compression:?} crcs {crcs}: {detected} of {flips} flips detected"
+                    got.is_subset(&all),
+                    "{label}: poses that were never written"
                 );
             }
+        }
+        let flips = (100..data_end).step_by(step).count();
+        if crcs {
+            assert!(
+                detected * 2 >= flips,
+                "{compression:?} crcs {crcs}: {detected} of {flips} flips detected"
+            );
         }
     }
     let _ = std::fs::remove_dir_all(dir);

@@ -77,7 +77,8 @@ impl<'a> Rig<'a> {
         sim
     }
 
-    /// Starts `rmp run --bus BUS --log run.mcap --quiet` with `extra` arguments.
+    /// Starts `rmp run --bus BUS --log run.mcap --overwrite --quiet` with `extra` arguments
+    /// (`--overwrite`: a retried attempt replaces the last attempt's log).
     pub fn run(&self, extra: &[&str]) -> Proc {
         let mut args = vec![
             "run".to_string(),
@@ -85,6 +86,7 @@ impl<'a> Rig<'a> {
             self.ctx.bus().into(),
             "--log".into(),
             self.run_log().to_string_lossy().into_owned(),
+            "--overwrite".into(),
             "--quiet".into(),
         ];
         args.extend(extra.iter().map(|s| s.to_string()));

@@ -268,6 +268,12 @@ pub fn thread_cpu_ns() -> u64 {
 /// Entry point: creates a log file and its writer thread.
 pub struct LogWriter;
 
+/// Why an existing log path is refused.
+const EXISTS: &str =
+    "the file exists; rmp never overwrites it without --overwrite (or choose another --log)";
+/// Why a missing directory is not made.
+const NO_DIRS: &str = "rmp creates only its default log directory, run.log_dir";
+
 /// Opens `path` for a new log: a new file, or with `overwrite` an existing regular file, and
 /// takes its exclusive lock before anything is truncated.
 fn open_locked(path: &Path, overwrite: bool) -> Result<File, LogError> {
@@ -288,14 +294,14 @@ fn open_locked(path: &Path, overwrite: bool) -> Result<File, LogError> {
     } else {
         open.create_new(true);
     }
-    let file = open.open(path).map_err(|e| {
-        match e.kind() {
-        std::io::ErrorKind::AlreadyExists => refused(
-            "the file exists; rmp never overwrites it without --overwrite (or choose another --log)"
-                .into(),
-        ),
+    let parent = path.parent().filter(|p| !p.as_os_str().is_empty());
+    let file = open.open(path).map_err(|e| match e.kind() {
+        std::io::ErrorKind::AlreadyExists => refused(EXISTS.into()),
+        std::io::ErrorKind::NotFound if parent.is_some_and(|p| !p.is_dir()) => {
+            let dir = parent.map(|p| p.display().to_string()).unwrap_or_default();
+            refused(format!("directory {dir} does not exist ({NO_DIRS})"))
+        }
         _ => io_err(e),
-    }
     })?;
     // SAFETY: flock on a descriptor this function owns; no memory is passed.
     let r = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
