@@ -131,6 +131,9 @@ fn allocations_in_armed_cycles(
     }
     let dir = std::env::temp_dir().join(format!("rmp-noalloc-{}-{controller}", std::process::id()));
     let path = dir.join("run.mcap");
+    // The writer creates no directories and replaces no file.
+    std::fs::create_dir_all(&dir).expect("scratch dir");
+    let _ = std::fs::remove_file(&path);
     let (sender, handle) =
         rmp_cli::log::LogWriter::create(&path, rmp_cli::log::LogOptions::new()).expect("log");
     let rig = sim_rig(&cfg);
