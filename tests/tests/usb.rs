@@ -1,14 +1,13 @@
 //! The USB transport end to end over a pseudo-terminal: `rmp sim --usb pty` serves the virtual
 //! RMP's USB frames on a pty master, `rmp run --bus usb:/dev/pts/N` drives it through the slave,
 //! exactly as it would `/dev/ttyUSB0`. No kernel module and no root, so these run on every host
-//! and in CI (real time: about 70 s in all, the cases one after another so their timing is not
+//! and in CI (real time: 70–90 s in all, the cases one after another so their timing is not
 //! disturbed by each other).
 //!
 //! The independent witness is the simulator's own log (`rmp sim --log`): what reached the robot
 //! and what it sent, on its own clock; the runtime's log says what the runtime believes it did.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -23,43 +22,24 @@ static SERIAL: Mutex<()> = Mutex::new(());
 const PERIOD_S: f64 = 0.01;
 const CIRCLE_PERIOD_S: f64 = 15.0;
 
-/// The `rmp` under test: `RMP_USB_BIN` if set, else a release build made once per test process.
-/// From a debug test binary it is built in the same target directory (the release profile has
-/// its own lock, so this never waits on the running build); from a release test binary in
-/// `<target>/usb-rmp`.
+/// The `rmp` under test: `RMP_USB_BIN` if set, else the static release build the HIL harness
+/// makes (`<target>/hil-static`, once per test process, never waiting on the running build): CI
+/// builds it once for the HIL suite, the fault campaign and these cases.
 fn rmp_bin() -> PathBuf {
     static RMP: OnceLock<PathBuf> = OnceLock::new();
-    RMP.get_or_init(|| {
-        if let Some(p) = std::env::var_os("RMP_USB_BIN") {
-            return PathBuf::from(p);
+    RMP.get_or_init(|| match std::env::var_os("RMP_USB_BIN") {
+        Some(p) => PathBuf::from(p),
+        None => {
+            let started = Instant::now();
+            let p =
+                rmp_tests::hil::build::rmp_binary().unwrap_or_else(|e| panic!("build rmp: {e}"));
+            metric(
+                "build",
+                "rmp_static_s",
+                format!("{:.1}", started.elapsed().as_secs_f64()),
+            );
+            p
         }
-        let target = rmp_tests::hil::target_root();
-        let in_debug = std::env::current_exe().is_ok_and(|e| e.starts_with(target.join("debug")));
-        let dir = if in_debug {
-            target
-        } else {
-            target.join("usb-rmp")
-        };
-        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-        let started = Instant::now();
-        let out = Command::new(cargo)
-            .args(["build", "--release", "-p", "rmp-cli", "--bin", "rmp"])
-            .arg("--manifest-path")
-            .arg(rmp_tests::hil::workspace_root().join("Cargo.toml"))
-            .env("CARGO_TARGET_DIR", &dir)
-            .output()
-            .unwrap_or_else(|e| panic!("cannot run cargo: {e}"));
-        assert!(
-            out.status.success(),
-            "building rmp failed:\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        metric(
-            "build",
-            "rmp_release_s",
-            format!("{:.1}", started.elapsed().as_secs_f64()),
-        );
-        dir.join("release").join("rmp")
     })
     .clone()
 }
