@@ -1,7 +1,7 @@
 //! The USB transport end to end over a pseudo-terminal: `rmp sim --usb pty` serves the virtual
 //! RMP's USB frames on a pty master, `rmp run --bus usb:/dev/pts/N` drives it through the slave,
 //! exactly as it would `/dev/ttyUSB0`. No kernel module and no root, so these run on every host
-//! and in CI (real time: 70–90 s in all, the cases one after another so their timing is not
+//! and in CI (real time: 60–90 s in all, the cases one after another so their timing is not
 //! disturbed by each other).
 //!
 //! The independent witness is the simulator's own log (`rmp sim --log`): what reached the robot
