@@ -10,6 +10,8 @@ pub mod cmd;
 pub mod config;
 pub mod estimator;
 pub mod executor;
+pub mod inbox;
+pub mod live;
 pub mod log;
 pub mod rt;
 pub mod supervisor;

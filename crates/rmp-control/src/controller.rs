@@ -1,5 +1,6 @@
 //! The one trait every controller implements, its faults and events.
 
+use crate::external::ExternalCommand;
 use crate::observation::{Observation, VelocityCommand};
 
 /// A named scalar exposed for logging: the reference and internal variables of a controller.
@@ -61,6 +62,23 @@ pub enum ControllerEvent {
         /// Observation time of the step.
         time_s: f64,
     },
+    /// The `external` controller reached its goal pose within the tolerances.
+    GoalReached {
+        /// Observation time of the step.
+        time_s: f64,
+        /// Distance to the goal, m.
+        distance_m: f64,
+        /// Heading error, rad.
+        heading_error_rad: f64,
+    },
+    /// The `external` controller's velocity command is older than `motor_timeout_s`: the
+    /// reference ramps to zero.
+    CommandTimeout {
+        /// Observation time of the step.
+        time_s: f64,
+        /// Age of the command, s.
+        age_s: f64,
+    },
 }
 
 /// A feedback controller in the executor's read → update → write loop.
@@ -90,6 +108,13 @@ pub trait Controller: Send {
     /// The event raised by the last step, if any (taken: a second call returns `None`).
     fn take_event(&mut self) -> Option<ControllerEvent> {
         None
+    }
+
+    /// A command from outside the process (velocity or goal pose, see
+    /// [`crate::external`]). Only the `external` controller follows them; the default refuses
+    /// (returns false), so a built-in controller is never steered from outside.
+    fn command(&mut self, _cmd: &ExternalCommand) -> bool {
+        false
     }
 }
 

@@ -11,6 +11,7 @@ use serde::de::DeserializeOwned;
 
 use crate::config::ConfigError;
 use crate::controller::Controller;
+use crate::external::{External, ExternalConfig, ExternalMode};
 use crate::mpc::balance::{MpcBalance, MpcBalanceConfig};
 use crate::mpc::tracker::{MpcTracker, MpcTrackerConfig};
 use crate::tractor::lqr::{
@@ -32,6 +33,7 @@ pub const CONTROLLER_NAMES: &[&str] = &[
     "lqr-integral",
     "mpc-balance",
     "mpc-tracker",
+    "external",
 ];
 
 /// The operational mode of the RMP a controller is designed for.
@@ -135,8 +137,22 @@ pub fn build(
             check_pitch_envelope(&cfg.trajectory, params).map_err(within)?;
             Ok(Box::new(MpcTracker::new(cfg).map_err(within)?))
         }
+        "external" => build_external(toml_text, params, ExternalMode::Balance),
         other => Err(ConfigError::UnknownController(other.to_string())),
     }
+}
+
+/// Builds the `external` controller for a drive mode (who balances the robot decides what its
+/// reference drives: the command itself, or the tractor-mode LQR tracker).
+pub fn build_external(
+    toml_text: Option<&str>,
+    params: &Parameters,
+    mode: ExternalMode,
+) -> Result<Box<dyn Controller>, ConfigError> {
+    let cfg: ExternalConfig = parse("external", toml_text)?;
+    Ok(Box::new(
+        External::new(cfg, mode, params).map_err(|e| e.within("external"))?,
+    ))
 }
 
 #[cfg(test)]

@@ -9,6 +9,10 @@
 //!   multisine `excitation` for model identification ([`excitation`]), checked against the
 //!   platform limits.
 //!
+//! Commands from outside (a Foxglove client, ROS 2, a library user): [`external`] — velocity
+//! held for `motor_timeout_s` then ramped to zero, goal poses through the posture regulator,
+//! in self-balance mode or as the reference of an LQR tracker in tractor mode.
+//!
 //! Common pieces: the [`controller::Controller`] trait, [`observation::Observation`] and
 //! [`observation::VelocityCommand`], the [`safety::SafetyFilter`], the [`factory`] that builds a
 //! controller from its kebab-case name and TOML config, and the Riccati solvers of
@@ -45,6 +49,7 @@
 pub mod config;
 pub mod controller;
 pub mod excitation;
+pub mod external;
 pub mod factory;
 pub mod mpc;
 pub mod observation;

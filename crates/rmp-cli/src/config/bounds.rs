@@ -270,6 +270,29 @@ pub const BOUNDS: &[Bound] = &[
         AREA_M,
         "m",
     ),
+    // ---- the external controller (its `regulator` and `tractor` tables: ALIASES)
+    B::above("controller.*.motor_timeout_s", 0.0, 60.0, "s"),
+    B::above("controller.*.timeout_decel_m_s2", 0.0, 50.0, "m/s²"),
+    B::above(
+        "controller.*.timeout_turn_decel_rad_s2",
+        0.0,
+        100.0,
+        "rad/s²",
+    ),
+    B::above("controller.*.goal_tolerance_m", 0.0, 10.0, "m"),
+    B::above("controller.*.goal_tolerance_rad", 0.0, PI, "rad"),
+    B::above("controller.*.max_position_error_m", 0.0, 100.0, "m"),
+    B::above("controller.*.max_heading_error_rad", 0.0, PI, "rad"),
+    // ---- live server
+    B::closed("live.client_queue_messages", 1.0, 1_048_576.0, "messages"),
+    B::closed("live.max_message_bytes", 64.0, 16.0 * 1_048_576.0, "bytes"),
+    B::above("live.max_messages_per_s", 0.0, 100_000.0, "messages/s"),
+    B::closed("live.burst_messages", 1.0, 100_000.0, "messages"),
+    B::above("live.max_abs_velocity_m_s", 0.0, 100.0, "m/s"),
+    B::above("live.max_abs_turn_rate_rad_s", 0.0, 100.0, "rad/s"),
+    B::above("live.max_goal_distance_m", 0.0, AREA_M, "m"),
+    B::closed("live.tap_bytes", 65_536.0, 256.0 * 1_048_576.0, "bytes"),
+    B::closed("live.server_threads", 1.0, 16.0, "threads"),
     // ---- robot (also [sim.robot])
     B::closed("robot.gravity_m_s2", 1.0, 30.0, "m/s²"),
     B::closed("robot.wheel_radius_m", 0.01, 2.0, "m"),
@@ -365,6 +388,10 @@ pub const ALIASES: &[(&str, &str)] = &[
     ("sim.robot.", "robot."),
     ("sim.platform.", "platform."),
     ("controller.*.limits.", "limits."),
+    // the external controller's posture regulator and tractor-mode LQR tables
+    ("controller.*.regulator.limits.", "limits."),
+    ("controller.*.regulator.", "controller.*."),
+    ("controller.*.tractor.", "controller.*."),
 ];
 
 /// A number outside its range (or without one).

@@ -20,7 +20,7 @@ const DOCS: &[(&str, &str)] = &[
     ),
     (
         "run.controller",
-        "Controller, by kebab-case name: oriolo-regulator, tanner-regulator, oriolo-tracker, lqr-regulator, lqr-tracker, lqr-integral, mpc-balance, mpc-tracker. Its settings: [controller.<name>].",
+        "Controller, by kebab-case name: oriolo-regulator, tanner-regulator, oriolo-tracker, lqr-regulator, lqr-tracker, lqr-integral, mpc-balance, mpc-tracker, external (commands from outside: rmp run --live). Its settings: [controller.<name>].",
     ),
     (
         "run.duration_s",
@@ -242,6 +242,11 @@ const DOCS: &[(&str, &str)] = &[
     (
         "platform.base",
         "Base profile: \"rmp100\" (thesis table 5.3) or \"rmp200\" (open drivers).",
+    ),
+    // ---- live
+    (
+        "live",
+        "The live view and teleop server of `rmp run --live [ADDR]` (Foxglove WebSocket, subprotocol foxglove.sdk.v1). Loopback by default: any other address lets anyone on that network drive the robot.",
     ),
     // ---- sim
     (

@@ -45,6 +45,9 @@ pub struct ControllerSections {
     /// `[controller.mpc-tracker]`.
     #[serde(rename = "mpc-tracker", skip_serializing_if = "Option::is_none")]
     pub mpc_tracker: Option<MpcTrackerConfig>,
+    /// `[controller.external]`.
+    #[serde(rename = "external", skip_serializing_if = "Option::is_none")]
+    pub external: Option<rmp_control::external::ExternalConfig>,
 }
 
 /// The part of a config file this module reads; every other table is ignored here.
@@ -71,6 +74,7 @@ impl ControllerSections {
             lqr_integral: Some(Default::default()),
             mpc_balance: Some(Default::default()),
             mpc_tracker: Some(Default::default()),
+            external: Some(Default::default()),
         }
     }
 

@@ -96,6 +96,8 @@ pub struct Config {
     /// The simulated robot (rmp-sim). Its `robot` and `platform` default to the top-level
     /// `[robot]` and `[platform]`; its initial pose comes from `run.x0`.
     pub sim: SimConfig,
+    /// The live server of `rmp run --live` (address, per-client limits).
+    pub live: crate::live::LiveSettings,
     /// Which optional tables the file gave explicitly.
     #[serde(skip)]
     pub explicit: Explicit,
@@ -428,7 +430,17 @@ impl Config {
     ) -> Result<Box<dyn rmp_control::Controller>, ConfigError> {
         let name = self.run.controller.as_str();
         let body = self.controller_toml(name);
-        rmp_control::factory::build(name, body.as_deref(), &self.robot).map_err(|e| {
+        let built = if name == "external" {
+            // Who balances decides what the external reference drives (rmp-control docs).
+            let mode = match self.run.mode {
+                DriveMode::Balance => rmp_control::external::ExternalMode::Balance,
+                DriveMode::Tractor => rmp_control::external::ExternalMode::Tractor,
+            };
+            rmp_control::factory::build_external(body.as_deref(), &self.robot, mode)
+        } else {
+            rmp_control::factory::build(name, body.as_deref(), &self.robot)
+        };
+        built.map_err(|e| {
             use rmp_control::ConfigError as CE;
             match &e {
                 CE::UnknownController(_) => {
@@ -641,6 +653,9 @@ impl Config {
             return Err(e(file, text, &f, err.to_string()));
         }
         self.check_fault_times(file, text)?;
+        if let Err((f, msg)) = self.live.check() {
+            return Err(e(file, text, f, msg));
+        }
         self.build_every_controller(file, text)?;
         Ok(())
     }

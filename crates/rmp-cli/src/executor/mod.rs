@@ -1285,6 +1285,27 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 "singularity-guard",
                 "Oriolo compensator held at its minimum |ε|",
             ),
+            ControllerEvent::GoalReached {
+                distance_m,
+                heading_error_rad,
+                ..
+            } => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Info,
+                "goal-reached",
+                "goal pose reached within the tolerances: holding",
+            )
+            .with_value(distance_m)
+            .with_value(heading_error_rad),
+            ControllerEvent::CommandTimeout { age_s, .. } => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Info,
+                "command-timeout",
+                "outside velocity command older than motor_timeout_s: ramping to zero",
+            )
+            .with_value(age_s),
         };
         self.event(e);
     }

@@ -22,7 +22,9 @@
 //! The file opens in Foxglove without plugins: every channel is JSON with a `jsonschema`
 //! schema; `/rmp/pose` is a `foxglove.PoseInFrame` and `/events` a `foxglove.Log`. Channels:
 //! `/can/rx`, `/can/tx`, `/rmp/status`, `/rmp/pose`, `/rmp/command`, `/control/<controller>`,
-//! `/executor/timing`, `/events`, `/sim/truth`, and the writer's own `/log/stats`. The run's
+//! `/executor/timing`, `/events`, `/sim/truth`, the writer's own `/log/stats`, and for the 3D
+//! panel `/tf` (`foxglove.FrameTransforms`) and `/scene` (`foxglove.SceneUpdate`), which the
+//! writer makes from the pose and status messages ([`tf`]). The run's
 //! metadata (version, commit, full config, platform profile) is the MCAP metadata record
 //! `rmp.run`.
 //!
@@ -33,7 +35,7 @@
 pub mod compress;
 mod error;
 pub mod export;
-mod json;
+pub(crate) mod json;
 mod meta;
 pub mod output;
 mod queue;
@@ -42,12 +44,13 @@ mod record;
 mod scan;
 pub mod schema;
 pub mod summary;
-mod wire;
+pub mod tf;
+pub(crate) mod wire;
 mod writer;
 
 pub use error::LogError;
 pub use meta::{GIT_COMMIT, LOG_STATS_METADATA_NAME, RMP_VERSION, RUN_METADATA_NAME, RunMetadata};
-pub use queue::{DEFAULT_QUEUE_CAPACITY, LogSender};
+pub use queue::{DEFAULT_QUEUE_CAPACITY, LiveTap, LogSender};
 pub use reader::{
     EventEntry, LogData, LogEntry, LogReader, SignalsEntry, WriterCounters, read_log,
 };

@@ -43,6 +43,10 @@ pub(crate) struct CacheLine<T>(pub(crate) T);
 /// writes the summary and closes the file.
 pub struct LogSender {
     producer: rtrb::Producer<u8>,
+    /// No writer thread reads `producer` (a sender that only feeds its tap).
+    detached: bool,
+    /// A second reader of the same entries (the live server).
+    tap: Option<LiveTap>,
     counters: Arc<QueueCounters>,
     writer: Option<Thread>,
     scratch: Vec<u8>,
@@ -91,6 +95,8 @@ pub(crate) fn log_queue(capacity: usize) -> (LogSender, LogReceiver) {
     (
         LogSender {
             producer,
+            detached: false,
+            tap: None,
             counters: Arc::clone(&counters),
             writer: None,
             scratch: Vec::with_capacity(MAX_WIRE_BYTES),
@@ -102,7 +108,96 @@ pub(crate) fn log_queue(capacity: usize) -> (LogSender, LogReceiver) {
     )
 }
 
+/// A second reader of the loop's records — the live server — fed with the very entry bytes
+/// the log writer gets (no second JSON encoding; a copy into its own ring). Never blocks: a
+/// full ring drops the entry and counts it, whatever the clock (the log itself may wait in
+/// virtual time, the tap never does).
+pub struct LiveTap {
+    producer: rtrb::Producer<u8>,
+    offered: u64,
+    dropped: u64,
+}
+
+impl std::fmt::Debug for LiveTap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LiveTap")
+            .field("offered", &self.offered)
+            .field("dropped", &self.dropped)
+            .finish()
+    }
+}
+
+impl LiveTap {
+    /// A tap and the consumer end of its ring of `bytes` (at least one largest entry); the
+    /// ring's pages are touched here.
+    pub(crate) fn new(bytes: usize) -> (Self, rtrb::Consumer<u8>) {
+        let bytes = bytes.max(MAX_WIRE_BYTES);
+        let (mut producer, mut consumer) = rtrb::RingBuffer::new(bytes);
+        if let Ok(mut chunk) = producer.write_chunk(bytes) {
+            let (a, b) = chunk.as_mut_slices();
+            a.fill(0);
+            b.fill(0);
+            chunk.commit_all();
+        }
+        if let Ok(chunk) = consumer.read_chunk(bytes) {
+            chunk.commit_all();
+        }
+        (
+            Self {
+                producer,
+                offered: 0,
+                dropped: 0,
+            },
+            consumer,
+        )
+    }
+
+    #[inline]
+    fn offer(&mut self, entry: &[u8]) {
+        self.offered += 1;
+        if self.producer.push_entire_slice(entry).is_err() {
+            self.dropped += 1;
+        }
+    }
+
+    /// Entries offered.
+    pub fn offered(&self) -> u64 {
+        self.offered
+    }
+
+    /// Entries dropped because the live server's ring was full (or it had gone).
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+}
+
 impl LogSender {
+    /// A sender with no log writer behind it: its records go only to the tap (a live view
+    /// without a log file). Encodes like any sender; never waits.
+    pub fn detached(tap: LiveTap) -> Self {
+        let (mut s, _rx) = log_queue(1);
+        s.detached = true;
+        s.tap = Some(tap);
+        s
+    }
+
+    /// Feeds every record from now on also to `tap`.
+    pub fn attach_tap(&mut self, tap: LiveTap) {
+        self.tap = Some(tap);
+    }
+
+    /// The tap, if any.
+    pub fn tap(&self) -> Option<&LiveTap> {
+        self.tap.as_ref()
+    }
+
+    #[inline]
+    fn feed_tap(&mut self) {
+        if let Some(t) = self.tap.as_mut() {
+            t.offer(&self.scratch);
+        }
+    }
+
     /// The writer thread, woken by [`LogSender::send_or_wait`] when it sleeps on a queue that
     /// has filled up.
     pub(crate) fn set_writer(&mut self, writer: Thread) {
@@ -127,11 +222,25 @@ impl LogSender {
     /// the record was dropped (the drop is counted, see [`LogSender::dropped`]).
     #[inline]
     pub fn try_send(&mut self, record: impl Into<LogRecord>) -> bool {
-        // A gone writer would never read the record: count it as dropped (one atomic load).
-        if self.producer.is_abandoned() {
-            return self.drop_one();
+        if self.tap.is_some() {
+            if !wire::encode(&record.into(), &mut self.scratch) {
+                return self.drop_one();
+            }
+            self.feed_tap();
+            if self.detached {
+                return self.sent_one();
+            }
+        } else {
+            // A gone writer would never read the record: count it as dropped (one atomic
+            // load).
+            if self.producer.is_abandoned() {
+                return self.drop_one();
+            }
+            if !wire::encode(&record.into(), &mut self.scratch) {
+                return self.drop_one();
+            }
         }
-        if !wire::encode(&record.into(), &mut self.scratch) {
+        if self.producer.is_abandoned() {
             return self.drop_one();
         }
         match self.producer.push_entire_slice(&self.scratch) {
@@ -150,6 +259,10 @@ impl LogSender {
     pub fn send_or_wait(&mut self, record: impl Into<LogRecord>) -> bool {
         if !wire::encode(&record.into(), &mut self.scratch) {
             return self.drop_one();
+        }
+        self.feed_tap();
+        if self.detached {
+            return self.sent_one();
         }
         let n = self.scratch.len();
         loop {
@@ -257,6 +370,40 @@ mod tests {
         }
         assert!(rest.is_empty());
         assert!(tx.try_send(ev(10)));
+    }
+
+    #[test]
+    fn the_tap_gets_the_same_entries_and_never_blocks() {
+        let (mut tx, mut rx) = log_queue(64);
+        let (tap, mut tap_rx) = LiveTap::new(MAX_WIRE_BYTES);
+        tx.attach_tap(tap);
+        for i in 0..3 {
+            assert!(tx.try_send(ev(i)));
+        }
+        let read = |c: &mut rtrb::Consumer<u8>| {
+            let n = c.slots();
+            let chunk = c.read_chunk(n).expect("bytes");
+            let (a, b) = chunk.as_slices();
+            let v = [a, b].concat();
+            chunk.commit_all();
+            v
+        };
+        assert_eq!(read(&mut rx.consumer), read(&mut tap_rx));
+        // A full tap drops and counts; the log is not disturbed.
+        let mut sent = 0;
+        while tx.tap().is_some_and(|t| t.dropped() == 0) {
+            assert!(tx.try_send(ev(sent)) || tx.dropped() > 0);
+            sent += 1;
+            let _ = read(&mut rx.consumer);
+        }
+        assert_eq!(tx.dropped(), 0);
+        // Detached: only the tap.
+        let (tap, mut tap_rx) = LiveTap::new(MAX_WIRE_BYTES);
+        let mut d = LogSender::detached(tap);
+        assert!(d.try_send(ev(1)));
+        assert!(d.send_or_wait(ev(2)));
+        assert_eq!(d.sent(), 2);
+        assert!(!read(&mut tap_rx).is_empty());
     }
 
     #[test]

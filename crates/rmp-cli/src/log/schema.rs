@@ -361,3 +361,94 @@ pub fn log_stats() -> (&'static str, Value) {
         }),
     )
 }
+
+fn xyz(title: &str) -> Value {
+    json!({ "type": "object", "title": title,
+            "properties": { "x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"} } })
+}
+
+fn quaternion() -> Value {
+    json!({ "type": "object", "title": "foxglove.Quaternion",
+            "properties": { "x": {"type": "number"}, "y": {"type": "number"},
+                            "z": {"type": "number"}, "w": {"type": "number"} } })
+}
+
+fn foxglove_pose() -> Value {
+    json!({ "type": "object", "title": "foxglove.Pose",
+            "properties": { "position": xyz("foxglove.Vector3"), "orientation": quaternion() } })
+}
+
+/// `(schema name, schema)` of `/tf`: Foxglove's `FrameTransforms` (odom → base_link →
+/// wheels, see [`super::tf`]).
+pub fn frame_transforms() -> (&'static str, Value) {
+    let transform = json!({
+        "type": "object", "title": "foxglove.FrameTransform",
+        "properties": {
+            "timestamp": time_schema(),
+            "parent_frame_id": { "type": "string" },
+            "child_frame_id": { "type": "string" },
+            "translation": xyz("foxglove.Vector3"),
+            "rotation": quaternion(),
+        }
+    });
+    (
+        "foxglove.FrameTransforms",
+        json!({
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": "foxglove.FrameTransforms",
+            "description": "odom → base_link (heading and pitch) → left_wheel, right_wheel (rolling)",
+            "type": "object",
+            "properties": { "transforms": { "type": "array", "items": transform } }
+        }),
+    )
+}
+
+/// `(schema name, schema)` of `/scene`: Foxglove's `SceneUpdate` (the body and both wheels,
+/// each entity locked to its frame).
+pub fn scene_update() -> (&'static str, Value) {
+    let color = json!({ "type": "object", "title": "foxglove.Color",
+        "properties": { "r": {"type": "number"}, "g": {"type": "number"},
+                        "b": {"type": "number"}, "a": {"type": "number"} } });
+    let cube = json!({ "type": "object", "title": "foxglove.CubePrimitive",
+        "properties": { "pose": foxglove_pose(), "size": xyz("foxglove.Vector3"), "color": color } });
+    let cylinder = json!({ "type": "object", "title": "foxglove.CylinderPrimitive",
+        "properties": { "pose": foxglove_pose(), "size": xyz("foxglove.Vector3"),
+                        "bottom_scale": {"type": "number"}, "top_scale": {"type": "number"},
+                        "color": color } });
+    let duration = json!({ "type": "object", "title": "duration",
+        "properties": { "sec": {"type": "integer"}, "nsec": {"type": "integer", "minimum": 0} } });
+    let array = |items: Value| json!({ "type": "array", "items": items });
+    let any = json!({ "type": "object" });
+    let entity = json!({
+        "type": "object", "title": "foxglove.SceneEntity",
+        "properties": {
+            "timestamp": time_schema(),
+            "frame_id": { "type": "string" },
+            "id": { "type": "string" },
+            "lifetime": duration,
+            "frame_locked": { "type": "boolean" },
+            "metadata": array(any.clone()),
+            "arrows": array(any.clone()),
+            "cubes": array(cube),
+            "spheres": array(any.clone()),
+            "cylinders": array(cylinder),
+            "lines": array(any.clone()),
+            "triangles": array(any.clone()),
+            "texts": array(any.clone()),
+            "models": array(any.clone()),
+        }
+    });
+    (
+        "foxglove.SceneUpdate",
+        json!({
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": "foxglove.SceneUpdate",
+            "description": "The robot's body and wheels for the 3D panel",
+            "type": "object",
+            "properties": {
+                "deletions": array(any),
+                "entities": array(entity),
+            }
+        }),
+    )
+}

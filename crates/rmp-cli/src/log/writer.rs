@@ -23,6 +23,7 @@ use super::json;
 use super::meta::{LOG_STATS_METADATA_NAME, RUN_METADATA_NAME, RunMetadata};
 use super::queue::{DEFAULT_QUEUE_CAPACITY, LogReceiver, LogSender, log_queue};
 use super::schema;
+use super::tf::{self, RobotGeometry, TfState};
 use super::wire::{self, Decoded, Entry, Kind};
 
 /// Chunk compression of the log file.
@@ -124,6 +125,8 @@ pub struct LogOptions {
     pub overwrite: bool,
     /// What produced the run.
     pub metadata: RunMetadata,
+    /// The robot drawn on `/tf` and `/scene` (see [`super::tf`]); None: neither channel.
+    pub geometry: Option<RobotGeometry>,
 }
 
 impl Default for LogOptions {
@@ -139,6 +142,7 @@ impl Default for LogOptions {
             poll_interval: Duration::from_millis(1),
             overwrite: false,
             metadata: RunMetadata::for_this_build(),
+            geometry: Some(RobotGeometry::default()),
         }
     }
 }
@@ -200,6 +204,12 @@ impl LogOptions {
     /// Sets the target chunk size in bytes.
     pub fn with_chunk_size(mut self, bytes: u64) -> Self {
         self.chunk_size = bytes.max(1024);
+        self
+    }
+
+    /// Sets the robot drawn on `/tf` and `/scene` (None: no such channels).
+    pub fn with_geometry(mut self, geometry: Option<RobotGeometry>) -> Self {
+        self.geometry = geometry;
         self
     }
 
@@ -445,8 +455,22 @@ struct Channels {
     events: Option<u16>,
     sim_truth: Option<u16>,
     log_stats: Option<u16>,
+    tf: Option<u16>,
+    scene: Option<u16>,
     control: Vec<(String, u16)>,
 }
+
+/// `/tf` and `/scene` made from the pose and status messages (see [`super::tf`]).
+struct Robot3d {
+    geometry: RobotGeometry,
+    state: TfState,
+    json: Vec<u8>,
+    /// Log time of the last `/scene` (written once a second of log time).
+    last_scene_ns: Option<u64>,
+}
+
+/// One `/scene` a second of log time: a reader that seeks still finds one close by.
+const SCENE_INTERVAL_NS: u64 = 1_000_000_000;
 
 /// Turns records into MCAP messages. Lives in the writer thread.
 struct Encoder {
@@ -462,6 +486,7 @@ struct Encoder {
     stats: LogStats,
     last_t_ns: u64,
     batch: FrameBatch,
+    robot: Option<Robot3d>,
 }
 
 /// Most frames batched into one `/can/*` message.
@@ -535,6 +560,12 @@ impl Encoder {
                 json: Vec::with_capacity(MAX_FRAMES_PER_MESSAGE * 96),
                 ..FrameBatch::default()
             },
+            robot: options.geometry.map(|geometry| Robot3d {
+                geometry,
+                state: TfState::default(),
+                json: Vec::with_capacity(2048),
+                last_scene_ns: None,
+            }),
         })
     }
 
@@ -688,7 +719,43 @@ impl Encoder {
         };
         self.emit(ch, e.t_ns, e.json)?;
         self.stats.written += 1;
+        if matches!(e.kind, Kind::Pose | Kind::Status) {
+            self.write_robot_3d(e)?;
+        }
         Ok(())
+    }
+
+    /// After a pose: its `/tf`, and a `/scene` once a second.
+    fn write_robot_3d(&mut self, e: &Entry<'_>) -> Result<(), LogError> {
+        let Some(mut robot) = self.robot.take() else {
+            return Ok(());
+        };
+        let topic = if e.kind == Kind::Pose {
+            schema::TOPIC_POSE
+        } else {
+            schema::TOPIC_STATUS
+        };
+        let mut result = Ok(());
+        if robot.state.observe(topic, e.json) {
+            robot
+                .state
+                .transforms(&robot.geometry, e.t_ns, &mut robot.json);
+            result = self
+                .channel(|c| &mut c.tf, tf::TOPIC_TF, schema::frame_transforms)
+                .and_then(|ch| self.emit(ch, e.t_ns, &robot.json));
+            let due = robot
+                .last_scene_ns
+                .is_none_or(|t| e.t_ns >= t.saturating_add(SCENE_INTERVAL_NS));
+            if result.is_ok() && due {
+                robot.last_scene_ns = Some(e.t_ns);
+                tf::scene(&robot.geometry, e.t_ns, &mut robot.json);
+                result = self
+                    .channel(|c| &mut c.scene, tf::TOPIC_SCENE, schema::scene_update)
+                    .and_then(|ch| self.emit(ch, e.t_ns, &robot.json));
+            }
+        }
+        self.robot = Some(robot);
+        result
     }
 
     /// The `/control/<controller>` channel, registered at the controller's first message

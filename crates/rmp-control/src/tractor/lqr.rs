@@ -220,14 +220,14 @@ impl LqrRegulatorConfig {
 
 /// The torque law with saturation and conversion shared by the three LQR controllers.
 #[derive(Debug, Clone, Copy)]
-struct TorqueStage {
+pub(crate) struct TorqueStage {
     conv: TorqueToVelocity,
     torque_limit_nm: f64,
-    tau: [f64; 2],
+    pub(crate) tau: [f64; 2],
 }
 
 impl TorqueStage {
-    fn new(params: &Parameters, limits: CommandLimits, dt_s: f64) -> Self {
+    pub(crate) fn new(params: &Parameters, limits: CommandLimits, dt_s: f64) -> Self {
         Self {
             conv: TorqueToVelocity::new(ConversionMasses::from_parameters(params), limits, dt_s),
             torque_limit_nm: params.limits.peak_wheel_torque_nm(),
@@ -235,14 +235,18 @@ impl TorqueStage {
         }
     }
 
-    fn start(&mut self, obs: &Observation) {
+    pub(crate) fn start(&mut self, obs: &Observation) {
         self.conv.set(VelocityCommand::new(
             obs.forward_velocity_m_s,
             obs.yaw_rate_rad_s,
         ));
     }
 
-    fn apply(&mut self, tau: [f64; 2], dt: f64) -> Result<VelocityCommand, ControlFault> {
+    pub(crate) fn apply(
+        &mut self,
+        tau: [f64; 2],
+        dt: f64,
+    ) -> Result<VelocityCommand, ControlFault> {
         if !tau[0].is_finite() || !tau[1].is_finite() {
             return Err(ControlFault::NonFiniteOutput { signal: "tau" });
         }

@@ -1,0 +1,363 @@
+//! The robot in Foxglove's 3D panel: `/tf` (`foxglove.FrameTransforms`) and `/scene`
+//! (`foxglove.SceneUpdate`), made from the records the loop already sends.
+//!
+//! Frames: `odom → base_link` (the axle midpoint, one wheel radius above the floor, turned by
+//! the heading and pitched by the body's pitch), `base_link → left_wheel | right_wheel` (at
+//! ±L on the axle, turned by the wheel's rolling angle d/r less the pitch, so a wheel turns
+//! with the ground, not with the body). The scene draws the body as a box above the axle and
+//! each wheel as a disc with a spoke, each entity locked to its frame, so one scene message
+//! serves every later transform.
+//!
+//! Both the log writer and the live server build these on their own threads from the `/rmp/pose`
+//! and `/rmp/status` JSON they forward ([`TfState::observe`]): the loop does no extra work.
+
+use std::io::Write;
+
+use super::schema::ODOM_FRAME_ID;
+
+/// `/tf`.
+pub const TOPIC_TF: &str = "/tf";
+/// `/scene`.
+pub const TOPIC_SCENE: &str = "/scene";
+/// The body frame.
+pub const BASE_FRAME_ID: &str = "base_link";
+/// The left wheel's frame.
+pub const LEFT_WHEEL_FRAME_ID: &str = "left_wheel";
+/// The right wheel's frame.
+pub const RIGHT_WHEEL_FRAME_ID: &str = "right_wheel";
+
+/// What the 3D view needs of the robot's geometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotGeometry {
+    /// r, m.
+    pub wheel_radius_m: f64,
+    /// L, axle midpoint to each wheel, m.
+    pub half_track_m: f64,
+    /// Height of the drawn body above the axle, m (twice the centre-of-mass distance).
+    pub body_height_m: f64,
+}
+
+impl RobotGeometry {
+    /// From the robot's parameters.
+    pub fn from_parameters(p: &rmp_model::Parameters) -> Self {
+        Self {
+            wheel_radius_m: p.wheel_radius_m,
+            half_track_m: p.half_track_m,
+            body_height_m: (2.0 * p.pendulum.com_distance_m.abs()).max(0.1),
+        }
+    }
+}
+
+impl Default for RobotGeometry {
+    fn default() -> Self {
+        Self::from_parameters(&rmp_model::Parameters::rmp100())
+    }
+}
+
+/// The latest pose and wheel displacements seen.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TfState {
+    x_m: f64,
+    y_m: f64,
+    theta_rad: f64,
+    pitch_rad: f64,
+    left_wheel_m: f64,
+    right_wheel_m: f64,
+    have_pose: bool,
+}
+
+/// The number after `"key":` in a JSON object written by this crate's encoder (flat fields,
+/// no whitespace), or None.
+fn json_number(json: &[u8], key: &str) -> Option<f64> {
+    let mut pat = Vec::with_capacity(key.len() + 3);
+    pat.push(b'"');
+    pat.extend_from_slice(key.as_bytes());
+    pat.extend_from_slice(b"\":");
+    let at = json.windows(pat.len()).position(|w| w == pat.as_slice())? + pat.len();
+    let rest = &json[at..];
+    let end = rest
+        .iter()
+        .position(|&b| b == b',' || b == b'}')
+        .unwrap_or(rest.len());
+    std::str::from_utf8(&rest[..end]).ok()?.parse().ok()
+}
+
+impl TfState {
+    /// Takes the fields it needs from a `/rmp/pose` or `/rmp/status` message. Returns true
+    /// for a pose (a transform is due).
+    pub fn observe(&mut self, topic: &str, json: &[u8]) -> bool {
+        match topic {
+            super::schema::TOPIC_POSE => {
+                let f = |k| json_number(json, k);
+                if let (Some(x), Some(y), Some(th), Some(p)) =
+                    (f("x_m"), f("y_m"), f("theta_rad"), f("pitch_rad"))
+                {
+                    self.x_m = x;
+                    self.y_m = y;
+                    self.theta_rad = th;
+                    self.pitch_rad = p;
+                    self.have_pose = true;
+                    return true;
+                }
+                false
+            }
+            super::schema::TOPIC_STATUS => {
+                if let Some(l) = json_number(json, "left_wheel_m") {
+                    self.left_wheel_m = l;
+                }
+                if let Some(r) = json_number(json, "right_wheel_m") {
+                    self.right_wheel_m = r;
+                }
+                false
+            }
+            _ => false,
+        }
+    }
+
+    /// A pose has been seen.
+    pub fn has_pose(&self) -> bool {
+        self.have_pose
+    }
+
+    /// The `/tf` message at `t_ns` into `out` (cleared first).
+    pub fn transforms(&self, g: &RobotGeometry, t_ns: u64, out: &mut Vec<u8>) {
+        out.clear();
+        let body = super::json::body_quaternion(self.theta_rad, self.pitch_rad);
+        let r = g.wheel_radius_m.max(1e-6);
+        let wheel = |d: f64| {
+            let a = 0.5 * (d / r - self.pitch_rad);
+            [0.0, a.sin(), 0.0, a.cos()]
+        };
+        out.extend_from_slice(b"{\"transforms\":[");
+        transform(
+            out,
+            t_ns,
+            ODOM_FRAME_ID,
+            BASE_FRAME_ID,
+            [self.x_m, self.y_m, g.wheel_radius_m],
+            body,
+        );
+        out.push(b',');
+        transform(
+            out,
+            t_ns,
+            BASE_FRAME_ID,
+            LEFT_WHEEL_FRAME_ID,
+            [0.0, g.half_track_m, 0.0],
+            wheel(self.left_wheel_m),
+        );
+        out.push(b',');
+        transform(
+            out,
+            t_ns,
+            BASE_FRAME_ID,
+            RIGHT_WHEEL_FRAME_ID,
+            [0.0, -g.half_track_m, 0.0],
+            wheel(self.right_wheel_m),
+        );
+        out.extend_from_slice(b"]}");
+    }
+}
+
+fn num(out: &mut Vec<u8>, v: f64) {
+    if v.is_finite() {
+        let _ = write!(out, "{v}");
+    } else {
+        out.extend_from_slice(b"0");
+    }
+}
+
+fn time(out: &mut Vec<u8>, t_ns: u64) {
+    let _ = write!(
+        out,
+        "{{\"sec\":{},\"nsec\":{}}}",
+        t_ns / 1_000_000_000,
+        t_ns % 1_000_000_000
+    );
+}
+
+fn vec3(out: &mut Vec<u8>, v: [f64; 3]) {
+    out.extend_from_slice(b"{\"x\":");
+    num(out, v[0]);
+    out.extend_from_slice(b",\"y\":");
+    num(out, v[1]);
+    out.extend_from_slice(b",\"z\":");
+    num(out, v[2]);
+    out.push(b'}');
+}
+
+fn quat(out: &mut Vec<u8>, q: [f64; 4]) {
+    out.extend_from_slice(b"{\"x\":");
+    num(out, q[0]);
+    out.extend_from_slice(b",\"y\":");
+    num(out, q[1]);
+    out.extend_from_slice(b",\"z\":");
+    num(out, q[2]);
+    out.extend_from_slice(b",\"w\":");
+    num(out, q[3]);
+    out.push(b'}');
+}
+
+fn transform(
+    out: &mut Vec<u8>,
+    t_ns: u64,
+    parent: &str,
+    child: &str,
+    translation: [f64; 3],
+    rotation: [f64; 4],
+) {
+    out.extend_from_slice(b"{\"timestamp\":");
+    time(out, t_ns);
+    let _ = write!(
+        out,
+        ",\"parent_frame_id\":\"{parent}\",\"child_frame_id\":\"{child}\",\"translation\":"
+    );
+    vec3(out, translation);
+    out.extend_from_slice(b",\"rotation\":");
+    quat(out, rotation);
+    out.push(b'}');
+}
+
+fn pose(out: &mut Vec<u8>, position: [f64; 3], orientation: [f64; 4]) {
+    out.extend_from_slice(b"{\"position\":");
+    vec3(out, position);
+    out.extend_from_slice(b",\"orientation\":");
+    quat(out, orientation);
+    out.push(b'}');
+}
+
+fn color(out: &mut Vec<u8>, c: [f64; 4]) {
+    let _ = write!(
+        out,
+        "{{\"r\":{},\"g\":{},\"b\":{},\"a\":{}}}",
+        c[0], c[1], c[2], c[3]
+    );
+}
+
+const NO_ROTATION: [f64; 4] = [0.0, 0.0, 0.0, 1.0];
+
+/// A box: centre, size, colour (RGBA).
+type Cube = ([f64; 3], [f64; 3], [f64; 4]);
+/// A cylinder: centre, orientation, size, colour (RGBA).
+type Cylinder = ([f64; 3], [f64; 4], [f64; 3], [f64; 4]);
+
+/// An entity with cubes and cylinders, locked to `frame`.
+fn entity(
+    out: &mut Vec<u8>,
+    t_ns: u64,
+    frame: &str,
+    id: &str,
+    cubes: &[Cube],
+    cylinders: &[Cylinder],
+) {
+    out.extend_from_slice(b"{\"timestamp\":");
+    time(out, t_ns);
+    let _ = write!(
+        out,
+        ",\"frame_id\":\"{frame}\",\"id\":\"{id}\",\"lifetime\":{{\"sec\":0,\"nsec\":0}},\"frame_locked\":true,\"metadata\":[],\"arrows\":[],\"cubes\":["
+    );
+    for (i, (position, size, c)) in cubes.iter().enumerate() {
+        if i > 0 {
+            out.push(b',');
+        }
+        out.extend_from_slice(b"{\"pose\":");
+        pose(out, *position, NO_ROTATION);
+        out.extend_from_slice(b",\"size\":");
+        vec3(out, *size);
+        out.extend_from_slice(b",\"color\":");
+        color(out, *c);
+        out.push(b'}');
+    }
+    out.extend_from_slice(b"],\"spheres\":[],\"cylinders\":[");
+    for (i, (position, orientation, size, c)) in cylinders.iter().enumerate() {
+        if i > 0 {
+            out.push(b',');
+        }
+        out.extend_from_slice(b"{\"pose\":");
+        pose(out, *position, *orientation);
+        out.extend_from_slice(b",\"size\":");
+        vec3(out, *size);
+        out.extend_from_slice(b",\"bottom_scale\":1,\"top_scale\":1,\"color\":");
+        color(out, *c);
+        out.push(b'}');
+    }
+    out.extend_from_slice(b"],\"lines\":[],\"triangles\":[],\"texts\":[],\"models\":[]}");
+}
+
+/// The `/scene` message at `t_ns` into `out` (cleared first): the body and both wheels.
+pub fn scene(g: &RobotGeometry, t_ns: u64, out: &mut Vec<u8>) {
+    out.clear();
+    let r = g.wheel_radius_m;
+    let h = g.body_height_m;
+    let track = 2.0 * g.half_track_m;
+    // A cylinder's axis is its z: turn it onto the axle (y) with −90° about x.
+    let s = std::f64::consts::FRAC_1_SQRT_2;
+    let axle = [-s, 0.0, 0.0, s];
+    let grey = [0.55, 0.57, 0.6, 1.0];
+    let dark = [0.12, 0.12, 0.12, 1.0];
+    let orange = [0.95, 0.55, 0.1, 1.0];
+    out.extend_from_slice(b"{\"deletions\":[],\"entities\":[");
+    entity(
+        out,
+        t_ns,
+        BASE_FRAME_ID,
+        "body",
+        &[
+            // the base between the wheels, and the tower above it
+            ([0.0, 0.0, 0.0], [0.35, track - 0.12, 0.18], grey),
+            ([0.0, 0.0, 0.5 * h + 0.09], [0.18, 0.3, h], grey),
+        ],
+        &[],
+    );
+    for (frame, id) in [
+        (LEFT_WHEEL_FRAME_ID, "left_wheel"),
+        (RIGHT_WHEEL_FRAME_ID, "right_wheel"),
+    ] {
+        out.push(b',');
+        entity(
+            out,
+            t_ns,
+            frame,
+            id,
+            // a spoke, so the wheel is seen turning
+            &[([0.0, 0.0, 0.5 * r], [0.03, 0.1, r], orange)],
+            &[([0.0, 0.0, 0.0], axle, [2.0 * r, 2.0 * r, 0.08], dark)],
+        );
+    }
+    out.extend_from_slice(b"]}");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn takes_pose_and_wheels_from_the_record_json() {
+        let mut s = TfState::default();
+        let pose = br#"{"t_s":1,"cycle":100,"timestamp":{"sec":1,"nsec":0},"frame_id":"odom","pose":{"position":{"x":1.5,"y":-2,"z":0}},"x_m":1.5,"y_m":-2,"theta_rad":0.25,"pitch_rad":-0.01,"pitch_rate_rad_s":0,"v_m_s":0,"omega_rad_s":0}"#;
+        assert!(s.observe("/rmp/pose", pose));
+        assert!(!s.observe(
+            "/rmp/status",
+            br#"{"left_wheel_m":0.2,"right_wheel_m":-0.2}"#
+        ));
+        let g = RobotGeometry::default();
+        let mut out = Vec::new();
+        s.transforms(&g, 1_500_000_000, &mut out);
+        let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        let t = &v["transforms"];
+        assert_eq!(t[0]["parent_frame_id"], "odom");
+        assert_eq!(t[0]["child_frame_id"], "base_link");
+        assert_eq!(t[0]["translation"]["x"], 1.5);
+        assert_eq!(t[0]["translation"]["z"], 0.2);
+        assert_eq!(t[0]["timestamp"]["nsec"], 500_000_000);
+        // left wheel: 0.2 m of rolling on r = 0.2 m is 1 rad, less the pitch, about y
+        let q = &t[1]["rotation"];
+        let a = 2.0 * q["y"].as_f64().unwrap().atan2(q["w"].as_f64().unwrap());
+        assert!((a - (1.0 + 0.01)).abs() < 1e-12, "{a}");
+        assert_eq!(t[2]["translation"]["y"], -0.234);
+        scene(&g, 0, &mut out);
+        let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        assert_eq!(v["entities"].as_array().unwrap().len(), 3);
+        assert_eq!(v["entities"][1]["frame_id"], "left_wheel");
+    }
+}
