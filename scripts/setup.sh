@@ -8,6 +8,20 @@ cd "$(dirname "$0")/.."
 
 bash scripts/hil/setup.sh
 
+# Foxglove's published WebSocket client library (@foxglove/ws-protocol, and ws), pinned in
+# tests/node/package.json: the live tests check rmp's server with it (tests/tests/live.rs).
+node_dir=tests/node
+if ! command -v npm >/dev/null; then
+    echo "setup: npm not found; installing nodejs and npm" >&2
+    if [ "$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq nodejs npm >/dev/null
+    else sudo apt-get update -qq && sudo apt-get install -y -qq nodejs npm >/dev/null; fi
+fi
+if ! cmp -s "$node_dir/package-lock.json" "$node_dir/node_modules/.rmp-installed"; then
+    (cd "$node_dir" && npm ci --no-audit --no-fund --loglevel=error)
+    cp "$node_dir/package-lock.json" "$node_dir/node_modules/.rmp-installed"
+fi
+echo "setup: node client ready (@foxglove/ws-protocol $(node -p 'require("./tests/node/node_modules/@foxglove/ws-protocol/package.json").version'))"
+
 venv=.venv
 stamp=$venv/.requirements
 if [ ! -x "$venv/bin/python3" ]; then

@@ -5,5 +5,6 @@
 //! whose kernel has no CAN), building the static binaries, packing and booting the VM, and mapping
 //! the guest's results back to pass/fail. It never decides what a test asserts.
 
+pub mod foxglove_ws;
 pub mod hil;
 pub mod python;

@@ -5,7 +5,9 @@
 //! simulator's own calls (the other side of the bus, not the control path) are excluded. The
 //! MPCs' one documented allocation — inside clarabel 0.11's `solve`, one per QP solved — is
 //! counted: their total must lie between the solver calls the log shows and that times the QPs
-//! per step.
+//! per step. The `external` controller runs with the live server attached: a WebSocket client
+//! subscribed to every channel, commands pushed into the inbox from another thread, the loop's
+//! records going to the server's tap.
 
 mod executor_common;
 
@@ -110,12 +112,115 @@ fn solver_called(s: &rmp_cli::log::SignalsEntry) -> bool {
     s.get("iterations").is_some_and(|i| i > 0.0) || s.get("solve_time_s").is_some_and(|t| t > 0.0)
 }
 
+/// A WebSocket client (subprotocol `foxglove.sdk.v1`) subscribed to every channel the server
+/// advertised, reading on its own thread until the server goes away.
+fn subscribed_client(addr: std::net::SocketAddr) -> std::thread::JoinHandle<u64> {
+    use tungstenite::client::IntoClientRequest;
+    let stream = std::net::TcpStream::connect(addr).expect("connect");
+    let mut req = format!("ws://{addr}/").into_client_request().unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (mut ws, _) = tungstenite::client::client(req, stream).expect("handshake");
+    let mut ids = Vec::new();
+    while ids.is_empty() {
+        if let Ok(tungstenite::Message::Text(t)) = ws.read() {
+            let v: serde_json::Value = serde_json::from_str(t.as_str()).unwrap();
+            if v["op"] == "advertise" {
+                ids = v["channels"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .filter_map(|c| c["id"].as_u64())
+                    .collect();
+            }
+        }
+    }
+    let subs: Vec<serde_json::Value> = ids
+        .iter()
+        .enumerate()
+        .map(|(i, id)| serde_json::json!({ "id": i, "channelId": id }))
+        .collect();
+    let msg = serde_json::json!({ "op": "subscribe", "subscriptions": subs });
+    ws.send(tungstenite::Message::text(msg.to_string()))
+        .expect("subscribe");
+    std::thread::spawn(move || {
+        let mut n = 0;
+        while let Ok(m) = ws.read() {
+            if m.is_binary() {
+                n += 1;
+            }
+        }
+        n
+    })
+}
+
+/// The live server, its subscribed client, an outside source pushing commands, and the inbox
+/// for the executor.
+type LiveParts = (
+    rmp_cli::live::LiveServer,
+    std::thread::JoinHandle<u64>,
+    std::sync::Arc<std::sync::atomic::AtomicBool>,
+    std::thread::JoinHandle<()>,
+    Option<rmp_cli::inbox::Inbox>,
+);
+
+fn start_live(cfg: &rmp_cli::config::Config, sender: &mut rmp_cli::log::LogSender) -> LiveParts {
+    let settings = rmp_cli::live::LiveSettings {
+        address: "127.0.0.1:0".into(),
+        ..Default::default()
+    };
+    let (inbox, commands) = rmp_cli::inbox::Inbox::new(64);
+    let info = rmp_cli::live::RunInfo {
+        controller: cfg.run.controller.clone(),
+        mode: cfg.run.mode.as_str().into(),
+        platform: "rmp100".into(),
+        limits: cfg.limits,
+        simulated: true,
+    };
+    let (server, tap) = rmp_cli::live::LiveServer::start(
+        &settings,
+        info,
+        rmp_cli::log::tf::RobotGeometry::default(),
+        commands.clone(),
+    )
+    .expect("live server");
+    sender.attach_tap(tap);
+    let reader = subscribed_client(server.address());
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop2 = std::sync::Arc::clone(&stop);
+    // A source: velocity at ~1 kHz, a goal and a re-arm now and then.
+    let source = std::thread::spawn(move || {
+        let mut k = 0u64;
+        while !stop2.load(Ordering::Relaxed) {
+            let _ = commands.velocity(0.2, 0.1);
+            if k.is_multiple_of(500) {
+                let _ = commands.goal(0.5, 0.1, 0.2);
+                let _ = commands.rearm();
+            }
+            k += 1;
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    });
+    (server, reader, stop, source, Some(inbox))
+}
+
 /// `controller` armed in `mode` for 6 s of virtual time; `solver_every_step` turns mpc-balance's
 /// unconstrained shortcut off (near balance it otherwise never calls the solver).
 fn allocations_in_armed_cycles(
     controller: &str,
     mode: rmp_cli::supervisor::DriveMode,
     solver_every_step: bool,
+) -> Counted {
+    allocations_with(controller, mode, solver_every_step, false)
+}
+
+/// As [`allocations_in_armed_cycles`], with the live server and an outside source attached
+/// when `live`.
+fn allocations_with(
+    controller: &str,
+    mode: rmp_cli::supervisor::DriveMode,
+    solver_every_step: bool,
+    live: bool,
 ) -> Counted {
     let mut cfg = config(6.0);
     cfg.run.controller = controller.to_string();
@@ -134,8 +239,9 @@ fn allocations_in_armed_cycles(
     // The writer creates no directories and replaces no file.
     std::fs::create_dir_all(&dir).expect("scratch dir");
     let _ = std::fs::remove_file(&path);
-    let (sender, handle) =
+    let (mut sender, handle) =
         rmp_cli::log::LogWriter::create(&path, rmp_cli::log::LogOptions::new()).expect("log");
+    let mut live_parts = live.then(|| start_live(&cfg, &mut sender));
     let rig = sim_rig(&cfg);
     let bus = Uncounted {
         inner: rig,
@@ -155,6 +261,9 @@ fn allocations_in_armed_cycles(
         cfg.executor.clone(),
         signals,
     );
+    if let Some(inbox) = live_parts.as_mut().and_then(|p| p.4.take()) {
+        exec.attach_inbox(inbox);
+    }
     ALLOCATIONS.store(0, Ordering::SeqCst);
     let report = exec.run(Some(cfg.run.duration_s));
     COUNTING.with(|c| c.set(false));
@@ -170,9 +279,20 @@ fn allocations_in_armed_cycles(
         report.first_safe_stop
     );
     assert!(report.counters.rx_frames > 3000);
-    drop(exec.take_log());
+    let tap_offered = exec
+        .take_log()
+        .map(|s| s.tap().map_or(0, |t| t.offered()))
+        .unwrap_or(0);
     let stats = handle.finish().expect("log finished");
     assert!(stats.written > 10_000, "{stats:?}");
+    if let Some((server, reader, stop, source, _)) = live_parts {
+        stop.store(true, Ordering::Relaxed);
+        source.join().unwrap();
+        assert!(tap_offered > 10_000, "{tap_offered}");
+        server.stop();
+        let got = reader.join().unwrap();
+        assert!(got > 100, "the client received {got} messages");
+    }
     let log = rmp_cli::log::read_log(&path).expect("read the log back");
     let solver_cycles = |from: u64, to: u64| {
         log.signals
@@ -244,4 +364,11 @@ fn armed_cycles_allocate_nothing() {
         );
     }
     println!("armed cycles 1–5 s: {}", report.join("; "));
+    for mode in [DriveMode::Balance, DriveMode::Tractor] {
+        let n = allocations_with("external", mode, false, true).allocations;
+        assert_eq!(
+            n, 0,
+            "external ({mode:?}) with a live client and an outside source: {n} allocations"
+        );
+    }
 }

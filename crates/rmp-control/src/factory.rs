@@ -44,6 +44,9 @@ pub enum ModeNeeded {
     /// The firmware does not balance; the controller balances the body itself through the
     /// wheel velocity (thesis ch. 4: the tractor-mode laws).
     Tractor,
+    /// Either: the controller is built for the mode it runs in (`external`: its reference is
+    /// the command in balance mode, an LQR tracker's in tractor mode).
+    Either,
 }
 
 impl ModeNeeded {
@@ -52,6 +55,7 @@ impl ModeNeeded {
         match self {
             ModeNeeded::Balance => "balance",
             ModeNeeded::Tractor => "tractor",
+            ModeNeeded::Either => "balance|tractor",
         }
     }
 }
@@ -69,6 +73,7 @@ pub fn mode_needed(name: &str) -> Option<ModeNeeded> {
         "lqr-regulator" | "lqr-tracker" | "lqr-integral" | "mpc-balance" => {
             Some(ModeNeeded::Tractor)
         }
+        "external" => Some(ModeNeeded::Either),
         _ => None,
     }
 }
@@ -177,6 +182,7 @@ mod tests {
         }
         assert_eq!(mode_needed("lqr-regulator"), Some(ModeNeeded::Tractor));
         assert_eq!(mode_needed("oriolo-tracker"), Some(ModeNeeded::Balance));
+        assert_eq!(mode_needed("external"), Some(ModeNeeded::Either));
         assert_eq!(mode_needed("no-such"), None);
     }
 

@@ -295,6 +295,7 @@ fn virtual_bench(
                 progress: false,
                 signals: false,
                 duration_s: Some(duration),
+                live: None,
             };
             let cpu0 = crate::log::thread_cpu_ns();
             let out = execute(&cfg, &opts)?;
@@ -402,6 +403,7 @@ fn realtime_bench(
         progress: false,
         signals: true,
         duration_s: Some(duration),
+        live: None,
     };
     let out = execute(&cfg, &opts)?;
     if tmp {

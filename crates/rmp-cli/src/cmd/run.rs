@@ -20,6 +20,7 @@ use crate::clock::{Clock, MonotonicClock, VirtualClock};
 use crate::config::{Config, ConfigError, LoadError};
 use crate::estimator::Estimator;
 use crate::executor::{ControlPath, Executor, RunEnd, RunReport, RunSignals};
+use crate::log::tf::RobotGeometry;
 use crate::log::{LogCompression, LogError, LogOptions, LogStats, LogWriter, RunMetadata};
 use crate::supervisor::{DriveMode, Supervisor};
 
@@ -96,6 +97,12 @@ pub struct Args {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Serve a live view and teleop for Foxglove (WebSocket, subprotocol foxglove.sdk.v1) on
+    /// ADDR (default: `[live] address`, 127.0.0.1:8765). Paces a simulated run in real time.
+    /// Clients can publish /cmd_vel and /goal_pose (followed by `--controller external`) and
+    /// call /rmp/stop and /rmp/rearm.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "")]
+    pub live: Option<String>,
 }
 
 /// Why `rmp run` could not run.
@@ -133,6 +140,9 @@ pub enum RunError {
     /// Signal handlers could not be installed.
     #[error("cannot install signal handlers: {0}")]
     Signals(std::io::Error),
+    /// The live server could not start.
+    #[error(transparent)]
+    Live(#[from] crate::live::LiveError),
     /// The controller is not meant for the operational mode.
     #[error(
         "controller {controller} needs --mode {needed} ({why}); refusing to run it in {mode} mode"
@@ -216,6 +226,8 @@ pub struct RunOptions {
     pub signals: bool,
     /// Robot time to run (None = until a signal).
     pub duration_s: Option<f64>,
+    /// Serve the live view with these settings (implies real-time pacing).
+    pub live: Option<crate::live::LiveSettings>,
 }
 
 /// What a run produced.
@@ -550,11 +562,13 @@ fn drive<B: Bus, C: Clock>(
                 // kill -9 loses at most the last flush interval; a power loss may lose more.
                 o = o.with_sync_on_flush(false);
             }
+            let o = o.with_geometry(Some(RobotGeometry::from_parameters(&cfg.robot)));
             let (s, h) = LogWriter::create(p, o)?;
             (Some(s), Some(h))
         }
         None => (None, None),
     };
+    let (sender, live, inbox) = start_live(cfg, opts, sender)?;
     let signals = RunSignals::new();
     if opts.signals {
         crate::executor::signals::install(&signals).map_err(RunError::Signals)?;
@@ -569,6 +583,9 @@ fn drive<B: Bus, C: Clock>(
         cfg.executor.clone(),
         Arc::clone(&signals),
     );
+    if let Some(inbox) = inbox {
+        exec.attach_inbox(inbox);
+    }
     let total = opts
         .duration_s
         .map(|d| (d / cfg.executor.period_s).round() as u64);
@@ -595,6 +612,9 @@ fn drive<B: Bus, C: Clock>(
         }
         None => (None, None),
     };
+    if let Some(server) = live {
+        server.stop();
+    }
     let wall_s = t0.elapsed().as_secs_f64();
     Ok(RunOutcome {
         report,
@@ -608,6 +628,54 @@ fn drive<B: Bus, C: Clock>(
         clock: clock_name,
         peak_rss_bytes: peak_rss_bytes(),
     })
+}
+
+/// The log sender (with the live tap attached), the live server and the inbox of a run.
+type LiveParts = (
+    Option<crate::log::LogSender>,
+    Option<crate::live::LiveServer>,
+    Option<crate::inbox::Inbox>,
+);
+
+/// Starts the live server of `opts.live` (if any): the loop's records go to it through a
+/// tap on the log sender (a detached sender when there is no log), its clients' commands into
+/// the inbox the executor drains.
+fn start_live(
+    cfg: &Config,
+    opts: &RunOptions,
+    sender: Option<crate::log::LogSender>,
+) -> Result<LiveParts, RunError> {
+    let Some(settings) = &opts.live else {
+        return Ok((sender, None, None));
+    };
+    let (inbox, commands) = crate::inbox::Inbox::new(crate::inbox::DEFAULT_INBOX_CAPACITY);
+    let info = crate::live::RunInfo {
+        controller: cfg.run.controller.clone(),
+        mode: cfg.run.mode.as_str().to_string(),
+        platform: format!("{:?}", cfg.platform.base).to_lowercase(),
+        limits: cfg.limits,
+        simulated: matches!(opts.bus, BusChoice::Sim),
+    };
+    let geometry = RobotGeometry::from_parameters(&cfg.robot);
+    let (server, tap) = crate::live::LiveServer::start(settings, info, geometry, commands)?;
+    let sender = match sender {
+        Some(mut s) => {
+            s.attach_tap(tap);
+            s
+        }
+        None => crate::log::LogSender::detached(tap),
+    };
+    eprintln!(
+        "rmp run: live view on {url} — in Foxglove: Open connection → Foxglove WebSocket → {url}; layout: examples/foxglove-layout.json",
+        url = server.url()
+    );
+    if cfg.run.controller != "external" {
+        eprintln!(
+            "rmp run: the {} controller ignores /cmd_vel and /goal_pose (use --controller external to drive)",
+            cfg.run.controller
+        );
+    }
+    Ok((Some(sender), Some(server), Some(inbox)))
 }
 
 /// Runs a prepared configuration.
@@ -874,6 +942,23 @@ impl RunOutcome {
     }
 }
 
+/// The live server's settings for `--live [ADDR]` (None without `--live`): `[live]` with the
+/// address from the command line, if one was given; a warning for a non-loopback address.
+fn live_settings(args: &Args, cfg: &Config) -> Result<Option<crate::live::LiveSettings>, RunError> {
+    let Some(addr) = &args.live else {
+        return Ok(None);
+    };
+    let mut s = cfg.live.clone();
+    if !addr.trim().is_empty() {
+        s.address = addr.trim().to_string();
+    }
+    let parsed = crate::live::parse_address(&s.address)?;
+    if let Some(w) = crate::live::exposure_warning(&parsed) {
+        eprintln!("{w}");
+    }
+    Ok(Some(s))
+}
+
 /// Runs `rmp run`.
 pub fn run(args: Args) -> Result<ExitCode, RunError> {
     let cfg = prepare_config(&args)?;
@@ -899,14 +984,19 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
             Some(default_log_path(&cfg.run.log_dir))
         }
     };
+    let live = live_settings(&args, &cfg)?;
+    if live.is_some() && !args.realtime && matches!(bus, BusChoice::Sim) {
+        eprintln!("rmp run: --live paces the simulation in real time (as --realtime)");
+    }
     let opts = RunOptions {
-        realtime: args.realtime || bus.is_real(),
+        realtime: args.realtime || bus.is_real() || live.is_some(),
         bus,
         log_path,
         overwrite_log: args.overwrite,
         progress: !args.quiet && !args.json && std::io::stderr().is_terminal(),
         signals: true,
         duration_s,
+        live,
     };
     let outcome = execute(&cfg, &opts)?;
     if args.json {

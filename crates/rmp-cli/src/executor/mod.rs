@@ -13,6 +13,7 @@
 //! the clock only decides when the cycle runs. After [`Executor::new`] the cycle allocates
 //! nothing (see `tests/no_alloc.rs`).
 
+mod commands;
 pub mod control_path;
 pub mod signals;
 pub mod timing;
@@ -294,6 +295,7 @@ pub struct Executor<B: Bus, C: Clock> {
     missed_cycles: u32,
     motion: MotionAcc,
     late_after_s: f64,
+    commands: commands::CommandPath,
 }
 
 fn drive_mode_of(m: Option<OperationalMode>) -> Option<DriveMode> {
@@ -429,6 +431,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             missed_cycles: 0,
             motion: MotionAcc::default(),
             late_after_s: f64::INFINITY,
+            commands: commands::CommandPath::default(),
         }
     }
 
@@ -885,6 +888,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         }
 
         // ---- supervise
+        let outside = self.take_commands(k, t_s);
         let duration_over = duration_s.is_some_and(|d| t_s >= d - 1e-9);
         let inputs = Inputs {
             t_s,
@@ -897,8 +901,9 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             stop_requested: self
                 .signals
                 .stop_request()
+                .or(outside.stop.then_some(StopRequest::Operator))
                 .or(duration_over.then_some(StopRequest::DurationEnd)),
-            rearm_requested: self.signals.rearm.swap(false, Ordering::Relaxed),
+            rearm_requested: self.signals.rearm.swap(false, Ordering::Relaxed) || outside.rearm,
         };
         let decision = self.supervisor.step(&inputs);
         self.on_notices(k, t_ns, &decision);

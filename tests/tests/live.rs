@@ -1,0 +1,619 @@
+//! Black-box tests of `rmp run --sim --realtime --live 127.0.0.1:0 --controller external`:
+//! a client written from the Foxglove WebSocket protocol spec ([`rmp_tests::foxglove_ws`],
+//! not Foxglove's SDK, which serves the other end) drives and watches the simulated robot.
+//! Once, Foxglove's own published client library (`@foxglove/ws-protocol` from npm, offering
+//! `foxglove.sdk.v1`) does the same from node.
+//!
+//! All traffic goes to 127.0.0.1. Each test starts its own `rmp` on a free port; CI budget of
+//! the target: ~1.5 min (the runs are real time; they overlap).
+
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::OnceLock;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use rmp_tests::foxglove_ws::{Client, DataMessage};
+use serde_json::Value;
+
+/// The `rmp` binary: `RMP_BIN`, or a build of rmp-cli in this target directory.
+fn rmp_bin() -> PathBuf {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        if let Some(p) = std::env::var_os("RMP_BIN") {
+            return PathBuf::from(p);
+        }
+        let root = rmp_tests::python::workspace_root();
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        let out = Command::new(cargo)
+            .args([
+                "build",
+                "-p",
+                "rmp-cli",
+                "--bin",
+                "rmp",
+                "--message-format=json",
+            ])
+            .current_dir(&root)
+            .stderr(Stdio::inherit())
+            .output()
+            .expect("run cargo build");
+        assert!(out.status.success(), "cargo build -p rmp-cli failed");
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+            .filter(|v| v["target"]["name"] == "rmp")
+            .find_map(|v| v["executable"].as_str().map(PathBuf::from))
+            .expect("cargo reports the rmp executable")
+    })
+    .clone()
+}
+
+/// Whether this process may use SCHED_FIFO (root in CI): then the run gets it, and "zero
+/// overruns" is asserted strictly; elsewhere a starved machine may cost an overrun.
+fn may_use_fifo() -> bool {
+    // SAFETY: plain libc query of this thread's scheduling limits; no pointers kept.
+    unsafe {
+        let mut rl = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        libc::geteuid() == 0
+            || (libc::getrlimit(libc::RLIMIT_RTPRIO, &mut rl) == 0 && rl.rlim_cur >= 10)
+    }
+}
+
+/// A running `rmp run --live`.
+struct Rmp {
+    child: Child,
+    addr: SocketAddr,
+    stderr: mpsc::Receiver<String>,
+    dir: PathBuf,
+}
+
+impl Rmp {
+    /// Starts `rmp run --sim --realtime --live 127.0.0.1:0 --controller external` with
+    /// `extra` arguments and waits for the URL it prints.
+    fn start(name: &str, extra: &[&str]) -> Self {
+        let dir = std::env::temp_dir().join(format!("rmp-live-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let mut cmd = Command::new(rmp_bin());
+        cmd.args(["run", "--sim", "--realtime", "--live", "127.0.0.1:0"])
+            .args(["--controller", "external", "--quiet"])
+            .arg("--log")
+            .arg(dir.join("run.mcap"))
+            .args(extra);
+        if may_use_fifo() {
+            cmd.args(["--rt-priority", "50"]);
+        }
+        let mut child = cmd
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start rmp");
+        let stderr = child.stderr.take().expect("stderr");
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                eprintln!("[rmp] {line}");
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let addr = loop {
+            let line = rx
+                .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+                .expect("rmp prints the live URL");
+            if let Some(rest) = line.split("live view on ws://").nth(1) {
+                let a = rest.split_whitespace().next().expect("address");
+                break a.parse().expect("host:port");
+            }
+        };
+        Self {
+            child,
+            addr,
+            stderr: rx,
+            dir,
+        }
+    }
+
+    fn connect(&self) -> Client {
+        Client::connect(self.addr).expect("connect")
+    }
+
+    /// Waits for the process to end; its exit status.
+    fn wait(mut self, timeout: Duration) -> std::process::ExitStatus {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(s) = self.child.try_wait().expect("wait") {
+                while self.stderr.try_recv().is_ok() {}
+                let _ = std::fs::remove_dir_all(&self.dir);
+                return s;
+            }
+            assert!(Instant::now() < deadline, "rmp did not end in {timeout:?}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Rmp {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// Everything the observer saw.
+#[derive(Default)]
+struct Seen {
+    msgs: Vec<(Instant, DataMessage)>,
+}
+
+impl Seen {
+    fn take(&mut self, c: &mut Client) {
+        c.pump().expect("pump");
+        let now = Instant::now();
+        self.msgs
+            .extend(c.take_data().into_iter().map(|d| (now, d)));
+    }
+
+    fn on<'a>(&'a self, topic: &'a str) -> impl Iterator<Item = (Instant, Value)> + 'a {
+        self.msgs
+            .iter()
+            .filter(move |(_, d)| d.topic == topic)
+            .map(|(t, d)| (*t, d.json()))
+    }
+
+    fn events(&self) -> Vec<Value> {
+        self.on("/events").map(|(_, v)| v).collect()
+    }
+
+    fn has_event(&self, name: &str) -> bool {
+        self.events().iter().any(|e| e["kind"] == name)
+    }
+
+    fn last(&self, topic: &str) -> Option<Value> {
+        self.on(topic).last().map(|(_, v)| v)
+    }
+}
+
+/// Pumps `c` into `seen` until `done(seen)` or the timeout.
+fn watch(c: &mut Client, seen: &mut Seen, timeout: Duration, done: impl Fn(&Seen) -> bool) -> bool {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        seen.take(c);
+        if done(seen) {
+            return true;
+        }
+    }
+    false
+}
+
+const WATCHED: [&str; 5] = [
+    "/rmp/pose",
+    "/rmp/command",
+    "/events",
+    "/executor/timing",
+    "/control/external",
+];
+
+/// An observer subscribed to [`WATCHED`] once the robot is armed.
+fn armed_observer(rmp: &Rmp) -> (Client, Seen) {
+    let mut c = rmp.connect();
+    // /control/external is advertised with the controller's first message, once armed.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while c.channel_id("/control/external").is_none() {
+        assert!(Instant::now() < deadline, "no /control/external channel");
+        c.pump().expect("pump");
+    }
+    c.subscribe(&WATCHED).expect("subscribe");
+    let mut seen = Seen::default();
+    assert!(watch(&mut c, &mut seen, Duration::from_secs(10), |s| s
+        .on("/rmp/command")
+        .any(|(_, v)| v["source"] == "controller")));
+    (c, seen)
+}
+
+fn v_cmd(v: &Value) -> f64 {
+    v["v_cmd_m_s"].as_f64().unwrap_or(f64::NAN)
+}
+
+fn overruns(seen: &Seen) -> u64 {
+    for e in seen.events().iter().filter(|e| e["kind"] == "overrun") {
+        println!("overrun at {} s: {}", e["t_s"], e["values"]);
+    }
+    seen.last("/executor/timing")
+        .and_then(|t| t["overruns"].as_u64())
+        .unwrap_or(u64::MAX)
+}
+
+#[test]
+fn moves_under_cmd_vel_and_stands_still_within_the_timeout_and_ramp() {
+    let rmp = Rmp::start("cmd_vel", &["--duration", "20"]);
+    let (mut obs, mut seen) = armed_observer(&rmp);
+    let mut pilot = rmp.connect();
+    pilot
+        .advertise(1, "/cmd_vel", "geometry_msgs/Twist")
+        .expect("advertise");
+    let x0 = seen.last("/rmp/pose").expect("pose")["x_m"]
+        .as_f64()
+        .unwrap();
+    // 0.5 m/s at 20 Hz for 3 s.
+    let start = Instant::now();
+    let mut last_publish = start;
+    while start.elapsed() < Duration::from_secs(3) {
+        pilot.publish(1, &Client::twist(0.5, 0.0)).expect("publish");
+        last_publish = Instant::now();
+        seen.take(&mut obs);
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // Then silence: held for motor_timeout_s (0.5 s), ramped at 1 m/s² (0.5 s), then zero.
+    assert!(watch(&mut obs, &mut seen, Duration::from_secs(5), |s| s
+        .on("/rmp/command")
+        .any(|(t, v)| t > last_publish && v_cmd(&v) == 0.0)));
+    let zero_at = seen
+        .on("/rmp/command")
+        .find(|(t, v)| *t > last_publish && v_cmd(v) == 0.0)
+        .map(|(t, _)| t)
+        .unwrap();
+    let held_until = seen
+        .on("/rmp/command")
+        .filter(|(t, v)| *t > last_publish && (v_cmd(v) - 0.5).abs() < 1e-9)
+        .map(|(t, _)| t)
+        .last();
+    let to_zero = zero_at.duration_since(last_publish).as_secs_f64();
+    let held = held_until.map_or(0.0, |t| t.duration_since(last_publish).as_secs_f64());
+    // Let the robot settle, then read where it is.
+    watch(&mut obs, &mut seen, Duration::from_secs(3), |_| false);
+    let pose = seen.last("/rmp/pose").unwrap();
+    let moved = pose["x_m"].as_f64().unwrap() - x0;
+    let v_end = pose["v_m_s"].as_f64().unwrap();
+    println!(
+        "moved {moved:.3} m; held {held:.3} s after the last /cmd_vel; sent zero {to_zero:.3} s after it; v at the end {v_end:.4} m/s"
+    );
+    assert!(moved > 1.0, "moved {moved} m under 0.5 m/s for 3 s");
+    // Held through the timeout (less the client's delivery delay) …
+    assert!(held > 0.35, "held only {held} s");
+    // … and zero within motor_timeout_s + ramp (0.5 + 0.5 s) plus delivery slack.
+    assert!(
+        to_zero <= 1.3,
+        "zero only {to_zero} s after the last command"
+    );
+    // The firmware's balance loop rocks the body back after the stop (~0.04 m/s at 1.5 s).
+    assert!(v_end.abs() < 0.05, "still moving at {v_end} m/s");
+    assert!(seen.has_event("command-timeout"));
+    assert!(!seen.has_event("safe-stop"));
+}
+
+#[test]
+fn reaches_a_goal_pose() {
+    let rmp = Rmp::start("goal", &["--duration", "60"]);
+    let (mut obs, mut seen) = armed_observer(&rmp);
+    let mut pilot = rmp.connect();
+    pilot
+        .advertise(3, "/goal_pose", "geometry_msgs/PoseStamped")
+        .expect("advertise");
+    let goal = (0.4, 0.2, 0.3);
+    pilot
+        .publish(3, &Client::pose_stamped(goal.0, goal.1, goal.2))
+        .expect("publish");
+    let reached = watch(&mut obs, &mut seen, Duration::from_secs(50), |s| {
+        s.has_event("goal-reached")
+    });
+    let pose = seen.last("/rmp/pose").unwrap();
+    let (x, y, th) = (
+        pose["x_m"].as_f64().unwrap(),
+        pose["y_m"].as_f64().unwrap(),
+        pose["theta_rad"].as_f64().unwrap(),
+    );
+    println!("goal reached: {reached}; pose {x:.3}, {y:.3}, {th:.3}");
+    assert!(seen.has_event("goal"), "the goal was received");
+    assert!(reached, "no goal-reached event");
+    assert!((x - goal.0).hypot(y - goal.1) <= 0.06, "{x} {y}");
+    assert!((th - goal.2).abs() <= 0.06, "{th}");
+    assert!(!seen.has_event("safe-stop"));
+}
+
+#[test]
+fn a_client_vanishing_mid_command_leaves_a_stopped_robot_and_a_running_loop() {
+    let rmp = Rmp::start("vanish", &["--duration", "15"]);
+    let (mut obs, mut seen) = armed_observer(&rmp);
+    let mut pilot = rmp.connect();
+    pilot
+        .advertise(1, "/cmd_vel", "geometry_msgs/Twist")
+        .expect("advertise");
+    for _ in 0..30 {
+        pilot.publish(1, &Client::twist(0.4, 0.3)).expect("publish");
+        seen.take(&mut obs);
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let gone = Instant::now();
+    pilot.vanish();
+    assert!(watch(&mut obs, &mut seen, Duration::from_secs(4), |s| s
+        .on("/rmp/command")
+        .any(|(t, v)| t > gone
+            && v_cmd(&v) == 0.0
+            && v["omega_cmd_rad_s"] == 0.0)));
+    let zero_at = seen
+        .on("/rmp/command")
+        .find(|(t, v)| *t > gone && v_cmd(v) == 0.0 && v["omega_cmd_rad_s"] == 0.0)
+        .map(|(t, _)| t.duration_since(gone).as_secs_f64())
+        .unwrap();
+    // Still running: commands keep coming for another second.
+    let later = Instant::now();
+    assert!(watch(&mut obs, &mut seen, Duration::from_secs(2), |s| s
+        .on("/rmp/command")
+        .filter(|(t, _)| t.duration_since(later) > Duration::from_millis(900))
+        .count()
+        > 0));
+    println!("zero {zero_at:.3} s after the client vanished");
+    assert!(zero_at <= 1.3, "{zero_at}");
+    assert!(!seen.has_event("safe-stop"));
+}
+
+#[test]
+fn malformed_traffic_is_refused_counted_and_logged_without_disturbing_the_cycle() {
+    let rmp = Rmp::start("malformed", &["--duration", "30"]);
+    let (mut obs, mut seen) = armed_observer(&rmp);
+    let mut bad = rmp.connect();
+    // bad JSON at the protocol level (a text frame that is not JSON) …
+    bad.send_text("this is not json").expect("send");
+    bad.send_text(r#"{"op":"subscribe","subscriptions":"nope"}"#)
+        .expect("send");
+    // … and in a /cmd_vel payload
+    bad.advertise(1, "/cmd_vel", "geometry_msgs/Twist")
+        .expect("adv");
+    bad.publish(1, b"{\"linear\": [1, 2").expect("publish");
+    bad.publish(1, br#"{"linear":{"x":"fast"},"angular":{"z":0}}"#)
+        .expect("publish");
+    // wrong schema
+    bad.advertise(2, "/cmd_vel", "std_msgs/String")
+        .expect("adv");
+    bad.publish(2, br#"{"data":"go"}"#).expect("publish");
+    // out of range
+    bad.publish(1, &Client::twist(1e6, 0.0)).expect("publish");
+    // unknown channel id
+    bad.publish(99, &Client::twist(0.5, 0.0)).expect("publish");
+    // 10 MB
+    bad.publish(1, &vec![b' '; 10 << 20]).expect("publish");
+    // a 10 kHz flood for one second
+    let flood = Instant::now();
+    let msg = Client::twist(0.2, 0.0);
+    let mut sent = 0u32;
+    while flood.elapsed() < Duration::from_secs(1) {
+        let target = (flood.elapsed().as_secs_f64() * 10_000.0) as u32;
+        while sent < target {
+            bad.publish(1, &msg).expect("flood");
+            sent += 1;
+        }
+        if sent.is_multiple_of(500) {
+            seen.take(&mut obs);
+        }
+    }
+    let kinds = [
+        "bad-json",
+        "wrong-schema",
+        "out-of-range",
+        "unknown-channel",
+        "too-large",
+        "flood",
+    ];
+    let all = |s: &Seen| {
+        let ev = s.events();
+        kinds.iter().all(|k| {
+            ev.iter().any(|e| {
+                e["kind"] == "live-rejected"
+                    && e["detail"].as_str().is_some_and(|d| d.starts_with(k))
+            })
+        })
+    };
+    let flood_total = |s: &Seen| -> f64 {
+        s.events()
+            .iter()
+            .filter(|e| {
+                e["kind"] == "live-rejected"
+                    && e["detail"].as_str().is_some_and(|d| d.starts_with("flood"))
+            })
+            .filter_map(|e| e["values"][0].as_f64())
+            .sum()
+    };
+    let expected_flood = 0.9 * f64::from(sent) - 500.0;
+    let logged = watch(&mut obs, &mut seen, Duration::from_secs(15), |s| {
+        all(s) && flood_total(s) >= expected_flood
+    });
+    let counts: Vec<(String, f64)> = seen
+        .events()
+        .iter()
+        .filter(|e| e["kind"] == "live-rejected")
+        .map(|e| {
+            (
+                e["detail"].as_str().unwrap_or_default().to_string(),
+                e["values"][0].as_f64().unwrap_or(0.0),
+            )
+        })
+        .collect();
+    println!("sent {sent} flood messages; refusals logged: {counts:?}");
+    assert!(logged, "every kind logged on /events: {counts:?}");
+    let flooded: f64 = counts
+        .iter()
+        .filter(|(d, _)| d.starts_with("flood"))
+        .map(|(_, n)| n)
+        .sum();
+    assert!(
+        flooded > 0.9 * f64::from(sent) - 500.0,
+        "{flooded} of {sent}"
+    );
+    // The loop did not notice: still running, no safe stop, no overrun.
+    watch(&mut obs, &mut seen, Duration::from_millis(500), |_| false);
+    assert!(!seen.has_event("safe-stop"));
+    let o = overruns(&seen);
+    println!("overruns: {o}");
+    if may_use_fifo() {
+        assert_eq!(o, 0);
+    } else {
+        assert!(o <= 2, "{o}");
+    }
+    drop(bad);
+    assert!(rmp.child_is_running());
+}
+
+impl Rmp {
+    fn child_is_running(&self) -> bool {
+        // SAFETY: kill with signal 0 only checks the process exists.
+        unsafe { libc::kill(self.child.id() as i32, 0) == 0 }
+    }
+}
+
+#[test]
+fn eight_clients_at_once_with_zero_overruns() {
+    let rmp = Rmp::start("eight", &["--duration", "12"]);
+    let mut clients: Vec<Client> = (0..8).map(|_| rmp.connect()).collect();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    for c in &mut clients {
+        while c.channel_id("/control/external").is_none() {
+            assert!(Instant::now() < deadline, "no /control/external");
+            c.pump().expect("pump");
+        }
+        let topics: Vec<String> = c.channels.values().map(|ch| ch.topic.clone()).collect();
+        let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
+        c.subscribe(&topics).expect("subscribe all");
+    }
+    clients[0]
+        .advertise(1, "/cmd_vel", "geometry_msgs/Twist")
+        .expect("advertise");
+    let mut seen: Vec<Seen> = (0..8).map(|_| Seen::default()).collect();
+    let start = Instant::now();
+    let mut k = 0u32;
+    while start.elapsed() < Duration::from_secs(6) {
+        if k.is_multiple_of(5) {
+            let w = if start.elapsed() < Duration::from_secs(3) {
+                0.5
+            } else {
+                -0.5
+            };
+            clients[0]
+                .publish(1, &Client::twist(0.3, w))
+                .expect("publish");
+        }
+        k += 1;
+        for (c, s) in clients.iter_mut().zip(&mut seen) {
+            s.take(c);
+        }
+    }
+    let per_client: Vec<usize> = seen.iter().map(|s| s.msgs.len()).collect();
+    // Overruns while the eight were attached (the counter is cumulative; start-up before they
+    // connected does not count).
+    let at_start = seen[3]
+        .on("/executor/timing")
+        .next()
+        .and_then(|(_, t)| t["overruns"].as_u64())
+        .unwrap_or(0);
+    let o = overruns(&seen[3]).saturating_sub(at_start);
+    let tf = seen[5].on("/tf").count();
+    println!("messages per client over 6 s: {per_client:?}; /tf on client 5: {tf}; overruns {o}");
+    for n in &per_client {
+        assert!(*n > 2000, "{per_client:?}");
+    }
+    assert!(tf > 400, "{tf}");
+    if may_use_fifo() {
+        assert_eq!(o, 0, "overruns with 8 clients");
+    } else {
+        assert!(o <= 2, "{o}");
+    }
+    let status = rmp.wait(Duration::from_secs(30));
+    assert!(status.success(), "{status}");
+}
+
+#[test]
+fn services_stop_and_rearm_and_read_only_parameters() {
+    let rmp = Rmp::start("services", &["--duration", "0"]);
+    let (mut obs, mut seen) = armed_observer(&rmp);
+    let params = obs
+        .get_parameters(&[], Duration::from_secs(5))
+        .expect("parameters");
+    let names: Vec<&str> = params["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|p| p["name"].as_str())
+        .collect();
+    let value = |n: &str| {
+        params["parameters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == n)
+            .map(|p| p["value"].clone())
+    };
+    assert_eq!(value("controller"), Some("external".into()), "{names:?}");
+    assert_eq!(value("mode"), Some("balance".into()));
+    assert_eq!(value("limits.max_v_m_s"), Some(2.8.into()));
+    // read-only: setting changes nothing
+    obs.send_text(
+        r#"{"op":"setParameters","parameters":[{"name":"controller","value":"mpc"}],"id":"s"}"#,
+    )
+    .expect("send");
+    let again = obs
+        .get_parameters(&["controller"], Duration::from_secs(5))
+        .unwrap();
+    assert_eq!(again["parameters"][0]["value"], "external");
+    // re-arm while armed: refused by the supervisor's rules, answered by the service
+    let r = obs
+        .call("/rmp/rearm", b"{}", Duration::from_secs(5))
+        .expect("rearm call");
+    let r: Value = serde_json::from_slice(&r).unwrap();
+    assert_eq!(r["success"], true, "{r}");
+    // stop: a controlled stop, then the run ends by itself
+    let r = obs
+        .call("/rmp/stop", b"{}", Duration::from_secs(5))
+        .expect("stop call");
+    let r: Value = serde_json::from_slice(&r).unwrap();
+    assert_eq!(r["success"], true, "{r}");
+    assert!(watch(&mut obs, &mut seen, Duration::from_secs(5), |s| s
+        .has_event("stopping")));
+    assert!(seen.has_event("stop-requested"));
+    assert!(seen.has_event("rearm-requested"));
+    let status = rmp.wait(Duration::from_secs(10));
+    assert!(status.success(), "{status}");
+}
+
+#[test]
+fn foxglove_ws_protocol_client_library_offering_foxglove_sdk_v1() {
+    let dir = rmp_tests::python::workspace_root().join("tests/node");
+    assert!(
+        dir.join("node_modules/@foxglove/ws-protocol").exists(),
+        "run scripts/setup.sh (installs @foxglove/ws-protocol from npm into tests/node)"
+    );
+    let rmp = Rmp::start("node", &["--duration", "20"]);
+    // wait until armed, so the commands are followed
+    let _obs = armed_observer(&rmp);
+    let out = Command::new("node")
+        .arg(dir.join("ws_protocol_check.mjs"))
+        .arg(format!("ws://{}", rmp.addr))
+        .current_dir(&dir)
+        .output()
+        .expect("run node");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    println!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "node client failed");
+    let seen: Value = serde_json::from_str(stdout.trim()).expect("JSON summary");
+    assert_eq!(seen["subprotocol"], "foxglove.sdk.v1");
+    assert!(
+        seen["capabilities"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|c| c == "clientPublish")
+    );
+    assert_eq!(seen["channels"]["/rmp/pose"], "foxglove.PoseInFrame");
+    assert_eq!(seen["channels"]["/tf"], "foxglove.FrameTransforms");
+    assert_eq!(seen["channels"]["/scene"], "foxglove.SceneUpdate");
+    assert!(seen["poses"].as_u64().unwrap() > 10);
+    assert!(seen["maxCommandV"].as_f64().unwrap() > 0.25, "{seen}");
+    assert_eq!(seen["rearm"]["success"], true);
+}
