@@ -5,7 +5,7 @@
 //! `foxglove.sdk.v1`) does the same from node.
 //!
 //! All traffic goes to 127.0.0.1. Each test starts its own `rmp` on a free port; CI budget of
-//! the target: ~1.5 min (the runs are real time; they overlap).
+//! the target: ~1.5 min (real-time runs, one at a time).
 
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
@@ -65,8 +65,13 @@ fn may_use_fifo() -> bool {
     }
 }
 
+/// One `rmp` at a time: the timing assertions (zero overruns) are about one real-time loop
+/// on this machine, not several competing for two cores.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// A running `rmp run --live`.
 struct Rmp {
+    _turn: std::sync::MutexGuard<'static, ()>,
     child: Child,
     addr: SocketAddr,
     stderr: mpsc::Receiver<String>,
@@ -77,6 +82,7 @@ impl Rmp {
     /// Starts `rmp run --sim --realtime --live 127.0.0.1:0 --controller external` with
     /// `extra` arguments and waits for the URL it prints.
     fn start(name: &str, extra: &[&str]) -> Self {
+        let turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         let dir = std::env::temp_dir().join(format!("rmp-live-{}-{name}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("temp dir");
         let mut cmd = Command::new(rmp_bin());
@@ -114,6 +120,7 @@ impl Rmp {
             }
         };
         Self {
+            _turn: turn,
             child,
             addr,
             stderr: rx,
@@ -126,7 +133,7 @@ impl Rmp {
     }
 
     /// Waits for the process to end; its exit status.
-    fn wait(mut self, timeout: Duration) -> std::process::ExitStatus {
+    fn wait(&mut self, timeout: Duration) -> std::process::ExitStatus {
         let deadline = Instant::now() + timeout;
         loop {
             if let Some(s) = self.child.try_wait().expect("wait") {
@@ -471,7 +478,7 @@ impl Rmp {
 
 #[test]
 fn eight_clients_at_once_with_zero_overruns() {
-    let rmp = Rmp::start("eight", &["--duration", "12"]);
+    let mut rmp = Rmp::start("eight", &["--duration", "12"]);
     let mut clients: Vec<Client> = (0..8).map(|_| rmp.connect()).collect();
     let deadline = Instant::now() + Duration::from_secs(20);
     for c in &mut clients {
@@ -531,7 +538,7 @@ fn eight_clients_at_once_with_zero_overruns() {
 
 #[test]
 fn services_stop_and_rearm_and_read_only_parameters() {
-    let rmp = Rmp::start("services", &["--duration", "0"]);
+    let mut rmp = Rmp::start("services", &["--duration", "0"]);
     let (mut obs, mut seen) = armed_observer(&rmp);
     let params = obs
         .get_parameters(&[], Duration::from_secs(5))
