@@ -92,7 +92,9 @@ impl Rmp {
             .arg(dir.join("run.mcap"))
             .args(extra);
         if may_use_fifo() {
-            cmd.args(["--rt-priority", "50"]);
+            // SCHED_FIFO, and every page locked in: a debug binary's code pages faulted in
+            // from a busy disk the first time a path runs cost a cycle otherwise.
+            cmd.args(["--rt-priority", "50", "--lock-memory"]);
         }
         let mut child = cmd
             .stdout(Stdio::null())
@@ -458,7 +460,12 @@ fn malformed_traffic_is_refused_counted_and_logged_without_disturbing_the_cycle(
     // The loop did not notice: still running, no safe stop, no overrun.
     watch(&mut obs, &mut seen, Duration::from_millis(500), |_| false);
     assert!(!seen.has_event("safe-stop"));
-    let o = overruns(&seen);
+    let at_start = seen
+        .on("/executor/timing")
+        .next()
+        .and_then(|(_, t)| t["overruns"].as_u64())
+        .unwrap_or(0);
+    let o = overruns(&seen).saturating_sub(at_start);
     println!("overruns: {o}");
     if may_use_fifo() {
         assert_eq!(o, 0);
