@@ -39,7 +39,7 @@ pub struct Args {
     #[arg(long, value_name = "balance|tractor")]
     pub mode: Option<DriveMode>,
     /// Controller by kebab-case name (oriolo-tracker, oriolo-regulator, tanner-regulator,
-    /// lqr-regulator, lqr-tracker, lqr-integral, mpc-balance, mpc-tracker).
+    /// lqr-regulator, lqr-tracker, lqr-integral, mpc-balance, mpc-tracker, external).
     #[arg(long, value_name = "NAME")]
     pub controller: Option<String>,
     /// Reference of a tracking controller: `circle`, `figure-eight`, `line`, with optional
