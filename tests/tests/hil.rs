@@ -230,8 +230,16 @@ fn lateness_allowance_s(logged_s: f64) -> f64 {
     logged_s.clamp(0.0, PERIOD_S)
 }
 
-/// Every command after the first zero one at or after `from` is zero: the stop is latched.
-fn assert_latched_zero(trace: &Trace, from: Duration, what: &str) -> Duration {
+/// How long a latched safe stop must show zero commands on the bus after its first zero.
+const LATCH_SEEN: Duration = Duration::from_millis(500);
+/// The same when the stop may be SIGINT's controlled stop, whose zero hold is 0.5 s: 50
+/// commands span 490 ms on the bus, less when a late cycle skips one (CI saw exactly 500 ms).
+const CONTROLLED_STOP_ZEROS: Duration = Duration::from_millis(440);
+
+/// Every command after the first zero one at or after `from` is zero: the stop is latched, and
+/// the bus shows it for longer than `min_zero` (the evidence a latch needs; a controlled stop's
+/// own zero hold of 0.5 s spans only 49 periods from its first command to its last).
+fn assert_latched_zero(trace: &Trace, from: Duration, min_zero: Duration, what: &str) -> Duration {
     let cmds = trace.commands();
     let first_zero = cmds
         .iter()
@@ -251,9 +259,10 @@ fn assert_latched_zero(trace: &Trace, from: Duration, what: &str) -> Duration {
     );
     let tail = cmds.last().map_or(Duration::ZERO, |c| c.t) - first_zero.t;
     assert!(
-        tail > Duration::from_millis(500),
-        "{what}: zero commands only for {:.0} ms",
-        ms(tail)
+        tail > min_zero,
+        "{what}: zero commands only for {:.0} ms (bound {:.0} ms)",
+        ms(tail),
+        ms(min_zero)
     );
     first_zero.t
 }
@@ -714,7 +723,7 @@ hil_test! {
                 .expect("no status set before the freeze");
             moving_before(&trace, t_last_set)?;
             let diag = || timeline(&trace, &log, t_last_set - Duration::from_millis(60), t_last_set + Duration::from_millis(250));
-            let t_zero = assert_latched_zero(&trace, t_last_set, "sim silence");
+            let t_zero = assert_latched_zero(&trace, t_last_set, LATCH_SEEN, "sim silence");
             let stops = events(&log, "safe-stop");
             assert_eq!(stops.len(), 1, "safe-stop events\n{}", diag());
             assert!(stops[0].detail.contains("StatusLost"), "reason: {}\n{}", stops[0].detail, diag());
@@ -853,7 +862,7 @@ hil_test! {
             let t_err = trace.error_frames().first().map(|s| s.t).expect("monitor missed the error frame");
             moving_before(&trace, t_err)?;
             let diag = || timeline(&trace, &log, t_err - Duration::from_millis(30), t_err + Duration::from_millis(60));
-            let t_zero = assert_latched_zero(&trace, t_err, "bus-off");
+            let t_zero = assert_latched_zero(&trace, t_err, LATCH_SEEN, "bus-off");
             let stops = events(&log, "safe-stop");
             assert_eq!(stops.len(), 1, "safe-stop events\n{}", diag());
             assert!(stops[0].detail.contains("ErrorFrame"), "reason {}\n{}", stops[0].detail, diag());
@@ -1039,7 +1048,7 @@ hil_test! {
             ctx.metric("safe_stops", stops.len());
             // Whether the flood stopped the robot (a logged safe stop) or SIGINT's ramp did: after
             // the first zero command since the flood began, every command on the bus is zero.
-            assert_latched_zero(&trace, t_flood, "flood");
+            assert_latched_zero(&trace, t_flood, CONTROLLED_STOP_ZEROS, "flood");
             if let Some(stop) = stops.first() {
                 let after: Vec<_> = log.command.iter().filter(|c| c.cycle > stop.cycle).collect();
                 assert!(after.iter().all(|c| c.v_cmd_m_s == 0.0 && c.omega_cmd_rad_s == 0.0), "non-zero command logged after the safe stop");
