@@ -217,16 +217,10 @@ fn a_flipped_byte_loses_only_the_records_it_hit() {
 const CHILD_ENV: &str = "RMP_LOG_TEST_KILL_CHILD";
 const CHILD_CYCLES_PER_S: u64 = 1000;
 
-/// The child half of `kill_minus_nine_loses_at_most_the_last_second`, started by it (with
-/// `--ignored` and the log path in the environment): writes cycles at a steady wall rate forever
-/// and reports progress on stdout. Ignored in a normal run, so it never reports a pass it did
-/// not earn; started without the parent's environment, it fails.
-#[test]
-#[ignore = "the child process of kill_minus_nine_loses_at_most_the_last_second, which starts it"]
-fn kill_child_writer() {
-    let path = std::env::var_os(CHILD_ENV).unwrap_or_else(|| {
-        panic!("kill_child_writer runs only as the child of kill_minus_nine_loses_at_most_the_last_second ({CHILD_ENV} unset)")
-    });
+/// The child half of `kill_minus_nine_loses_at_most_the_last_second`: the same test, re-run by
+/// the parent with the log path in the environment, writes cycles at a steady wall rate forever
+/// and reports progress on stdout until it is killed.
+fn kill_child_writer(path: std::ffi::OsString) -> ! {
     let compression = match std::env::var(CHILD_COMPRESSION_ENV).as_deref() {
         Ok("none") => LogCompression::None,
         _ => LogCompression::Zstd,
@@ -246,10 +240,14 @@ fn kill_child_writer() {
             std::thread::sleep(d);
         }
     }
+    unreachable!("the writer loop ends only when the parent kills the process")
 }
 
 #[test]
 fn kill_minus_nine_loses_at_most_the_last_second() {
+    if let Some(path) = std::env::var_os(CHILD_ENV) {
+        kill_child_writer(path);
+    }
     for compression in COMPRESSIONS {
         kill_minus_nine_loses_at_most_the_last_second_with(compression);
     }
@@ -262,8 +260,7 @@ fn kill_minus_nine_loses_at_most_the_last_second_with(compression: LogCompressio
     let mut child = Command::new(exe)
         .args([
             "--exact",
-            "kill_child_writer",
-            "--ignored",
+            "kill_minus_nine_loses_at_most_the_last_second",
             "--nocapture",
             "--test-threads",
             "1",
