@@ -7,4 +7,5 @@
 
 pub mod foxglove_ws;
 pub mod hil;
+pub mod netns;
 pub mod python;
