@@ -261,7 +261,12 @@ fn record(case: &Case, path: &std::path::Path) {
     let report = exec.run(Some(cfg.run.duration_s));
     drop(exec.take_log());
     handle.finish().expect("log finished");
-    assert!(report.cycles > 100, "{}: ran {} cycles", case.name, report.cycles);
+    assert!(
+        report.cycles > 100,
+        "{}: ran {} cycles",
+        case.name,
+        report.cycles
+    );
 }
 
 /// One message as compared: (topic, schema name, sequence, log time, publish time, payload).

@@ -263,6 +263,66 @@ struct MotionAcc {
     est_sum_sq: f64,
 }
 
+/// What step 1 (read) found.
+#[derive(Debug, Clone, Copy)]
+struct ReadOutcome {
+    /// The last status set that completed this cycle.
+    status: Option<RmpStatus>,
+    /// When it completed (`CLOCK_MONOTONIC` ns, the status-to-command latency's start).
+    complete_sw: Nanos,
+    /// A bus fault of this cycle's read, or of the last cycle's write.
+    bus_fault: Option<BusFault>,
+}
+
+/// What step 2 (estimate) made of the set read.
+#[derive(Debug, Clone, Copy)]
+struct Estimate {
+    /// The latest 0x680 (this cycle's or an earlier one).
+    cu: Option<CuStatus>,
+    /// The estimator's observation of the set.
+    observation: Option<rmp_control::Observation>,
+    /// The estimator's refusal of the set.
+    fault: Option<ControlError>,
+    /// The set's record, sent in step 6.
+    status_record: Option<StatusRecord>,
+    /// The pose's record, sent in step 6.
+    pose_record: Option<PoseRecord>,
+}
+
+/// What step 4 (act) decided to send.
+#[derive(Debug, Clone, Copy)]
+struct Act {
+    /// The command.
+    command: Command,
+    /// Where it came from.
+    source: CommandSource,
+    /// The controller's request before the safety filter (controller cycles only).
+    requested: Option<VelocityCommand>,
+    /// The controller's signals (controller cycles only), sent in step 6.
+    signals: Option<SignalsRecord>,
+}
+
+/// What step 5 (write) sent.
+#[derive(Debug, Clone, Copy)]
+struct Written {
+    /// The command in counts.
+    encoded: rmp_can::EncodedCommand,
+    /// When the write returned (`CLOCK_MONOTONIC` ns).
+    written_sw: Nanos,
+}
+
+/// A cycle's times for its timing record.
+#[derive(Debug, Clone, Copy)]
+struct CycleTimes {
+    /// The cycle's deadline and wake-up (the run's clock, ns).
+    deadline_ns: Nanos,
+    woke_ns: Nanos,
+    /// Start of the cycle, completion of its set, end of its write (`CLOCK_MONOTONIC` ns).
+    started_sw: Nanos,
+    status_complete_sw: Option<Nanos>,
+    written_sw: Nanos,
+}
+
 /// The executor. See the module doc.
 pub struct Executor<B: Bus, C: Clock> {
     bus: B,
@@ -744,8 +804,9 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         self.event(e);
     }
 
-    /// One cycle at nominal time `t_s` (deadline `deadline_ns`, woken at `woke_ns`). Returns
-    /// `false` when the run is over. Allocation-free.
+    /// One cycle at nominal time `t_s` (deadline `deadline_ns`, woken at `woke_ns`): the six
+    /// steps of ARCHITECTURE.md's "One cycle", one method each. Returns `false` when the run
+    /// is over. Allocation-free.
     pub fn cycle(
         &mut self,
         k: u64,
@@ -754,22 +815,44 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         woke_ns: Nanos,
         duration_s: Option<f64>,
     ) -> bool {
-        let sw_start = monotonic_now_ns();
-        let t_ns = t_s_ns(t_s);
+        let started_sw = monotonic_now_ns();
         self.stats.cycles += 1;
-        self.bus.sync(t_s);
+        let read = self.read(k, t_s, woke_ns);
+        let estimate = self.estimate(k, t_s, read.status.as_ref());
+        let decision = self.supervise(k, t_s, &read, &estimate, duration_s);
+        let Some(act) = self.act(k, t_s, decision.action, estimate.observation, deadline_ns) else {
+            // No command this cycle, but what was received is still logged.
+            self.record_received(&estimate);
+            return false;
+        };
+        let written = self.write(k, t_s, &act.command);
+        let times = CycleTimes {
+            deadline_ns,
+            woke_ns,
+            started_sw,
+            status_complete_sw: read.status.is_some().then_some(read.complete_sw),
+            written_sw: written.written_sw,
+        };
+        self.record(k, t_s, &estimate, &act, &written, &times);
+        true
+    }
 
-        // ---- read
+    /// Step 1, read: brings the bus to the cycle's time and reads every pending event (at most
+    /// `max_frames_per_cycle`). In real time, if no set has completed yet, waits up to
+    /// `status_wait_us` after the wake-up for the set in flight, so a set that lands just
+    /// after the deadline is used in this cycle instead of the next.
+    fn read(&mut self, k: u64, t_s: f64, woke_ns: Nanos) -> ReadOutcome {
+        let t_ns = t_s_ns(t_s);
+        self.bus.sync(t_s);
         if !self.clock.is_virtual() {
             self.wall_minus_run_ns = self.measure_wall_minus_run_ns();
         }
-        let mut fresh: Option<RmpStatus> = None;
-        let mut complete_sw = 0;
-        let mut bus_fault = self.pending_fault.take();
+        let mut out = ReadOutcome {
+            status: None,
+            complete_sw: 0,
+            bus_fault: self.pending_fault.take(),
+        };
         let mut n = 0usize;
-        // Real time: if no set completed by the wake-up, wait (at most status_wait_us after
-        // it) for the set in flight, so a set that lands just after the deadline is used in
-        // this cycle instead of the next.
         let wait_until_ns = if self.clock.is_virtual() || self.settings.status_wait_us == 0 {
             0
         } else {
@@ -785,45 +868,11 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                     Ok(None) => break,
                     Ok(Some(ev)) => {
                         n += 1;
-                        match ev {
-                            BusEvent::Frame(f) => {
-                                self.on_frame(k, t_s, &f, &mut fresh, &mut complete_sw)
-                            }
-                            BusEvent::Error { class, data } => {
-                                self.counters.error_frames += 1;
-                                bus_fault = Some(BusFault::ErrorFrame(class));
-                                let e = EventRecord::new(
-                                    k,
-                                    t_ns,
-                                    EventLevel::Error,
-                                    "can-error",
-                                    "CAN error frame",
-                                )
-                                .with_detail(format_args!("class 0x{class:03X} data {:02X?}", data))
-                                .with_value(f64::from(class));
-                                self.event(e);
-                            }
-                            BusEvent::LinkResync {
-                                discarded_bytes,
-                                checksum_error,
-                            } => self.on_link_resync(k, t_ns, discarded_bytes, checksum_error),
-                            BusEvent::Foreign { id, .. } => {
-                                self.counters.foreign_frames += 1;
-                                let e = EventRecord::new(
-                                    k,
-                                    t_ns,
-                                    EventLevel::Warning,
-                                    "foreign-frame",
-                                    "extended or remote frame ignored",
-                                )
-                                .with_value(f64::from(id));
-                                self.event(e);
-                            }
-                        }
+                        self.on_bus_event(k, t_s, t_ns, ev, &mut out);
                     }
                     Err(err) => {
                         self.counters.bus_failures += 1;
-                        bus_fault = Some(BusFault::Down);
+                        out.bus_fault = Some(BusFault::Down);
                         let e = EventRecord::new(
                             k,
                             t_ns,
@@ -837,8 +886,8 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                     }
                 }
             }
-            if fresh.is_some()
-                || bus_fault.is_some()
+            if out.status.is_some()
+                || out.bus_fault.is_some()
                 || wait_until_ns == 0
                 || n >= self.settings.max_frames_per_cycle
             {
@@ -853,50 +902,105 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 break;
             }
         }
+        out
+    }
 
-        // ---- estimate
-        let cu = self.assembler.latest_cu_status().copied();
-        let mut obs = None;
-        let mut estimate_fault = None;
-        // The status, pose and signal records are sent after the command is written: their
-        // JSON (encoded by the sender) stays off the status-to-command path.
-        let mut status_rec = None;
-        let mut pose_rec = None;
-        let mut signals_rec = None;
-        if let Some(s) = fresh.as_ref() {
-            status_rec = Some(status_record(k, t_ns, s, cu.as_ref()));
-            match self.control.observe(t_s, s) {
-                Ok(o) => {
-                    obs = Some(o);
-                    pose_rec = Some(PoseRecord {
-                        cycle: k,
-                        t_ns,
-                        x_m: o.pose.x_m,
-                        y_m: o.pose.y_m,
-                        theta_rad: o.pose.theta_rad,
-                        pitch_rad: o.pitch_rad,
-                        pitch_rate_rad_s: o.pitch_rate_rad_s,
-                        v_m_s: o.forward_velocity_m_s,
-                        omega_rad_s: o.yaw_rate_rad_s,
-                    });
-                }
-                Err(e) => estimate_fault = Some(e),
+    /// One event read from the bus: a frame to the assembler, an error frame as this cycle's
+    /// bus fault, foreign frames and USB resynchronisations counted and logged.
+    fn on_bus_event(&mut self, k: u64, t_s: f64, t_ns: u64, ev: BusEvent, out: &mut ReadOutcome) {
+        match ev {
+            BusEvent::Frame(f) => self.on_frame(k, t_s, &f, out),
+            BusEvent::Error { class, data } => {
+                self.counters.error_frames += 1;
+                out.bus_fault = Some(BusFault::ErrorFrame(class));
+                let e =
+                    EventRecord::new(k, t_ns, EventLevel::Error, "can-error", "CAN error frame")
+                        .with_detail(format_args!("class 0x{class:03X} data {:02X?}", data))
+                        .with_value(f64::from(class));
+                self.event(e);
             }
-            if self.armed_at_s.is_some() {
-                self.motion.max_pitch = self.motion.max_pitch.max(s.pitch_rad.abs());
+            BusEvent::LinkResync {
+                discarded_bytes,
+                checksum_error,
+            } => self.on_link_resync(k, t_ns, discarded_bytes, checksum_error),
+            BusEvent::Foreign { id, .. } => {
+                self.counters.foreign_frames += 1;
+                let e = EventRecord::new(
+                    k,
+                    t_ns,
+                    EventLevel::Warning,
+                    "foreign-frame",
+                    "extended or remote frame ignored",
+                )
+                .with_value(f64::from(id));
+                self.event(e);
             }
         }
+    }
 
-        // ---- supervise
+    /// Step 2, estimate: the set that completed this cycle (if any) through the estimator.
+    /// Its status and pose records are kept for the record step, after the command is written:
+    /// their JSON (encoded by the sender) stays off the status-to-command path.
+    fn estimate(&mut self, k: u64, t_s: f64, status: Option<&RmpStatus>) -> Estimate {
+        let t_ns = t_s_ns(t_s);
+        let cu = self.assembler.latest_cu_status().copied();
+        let mut est = Estimate {
+            cu,
+            observation: None,
+            fault: None,
+            status_record: None,
+            pose_record: None,
+        };
+        let Some(s) = status else {
+            return est;
+        };
+        est.status_record = Some(status_record(k, t_ns, s, cu.as_ref()));
+        match self.control.observe(t_s, s) {
+            Ok(o) => {
+                est.observation = Some(o);
+                est.pose_record = Some(PoseRecord {
+                    cycle: k,
+                    t_ns,
+                    x_m: o.pose.x_m,
+                    y_m: o.pose.y_m,
+                    theta_rad: o.pose.theta_rad,
+                    pitch_rad: o.pitch_rad,
+                    pitch_rate_rad_s: o.pitch_rate_rad_s,
+                    v_m_s: o.forward_velocity_m_s,
+                    omega_rad_s: o.yaw_rate_rad_s,
+                });
+            }
+            Err(e) => est.fault = Some(e),
+        }
+        if self.armed_at_s.is_some() {
+            self.motion.max_pitch = self.motion.max_pitch.max(s.pitch_rad.abs());
+        }
+        est
+    }
+
+    /// Step 3, supervise: this cycle's inputs (the read, the estimate, outside commands,
+    /// signals, the duration) to the supervisor; its notices and transition logged.
+    fn supervise(
+        &mut self,
+        k: u64,
+        t_s: f64,
+        read: &ReadOutcome,
+        est: &Estimate,
+        duration_s: Option<f64>,
+    ) -> Decision {
+        let t_ns = t_s_ns(t_s);
         let outside = self.take_commands(k, t_s);
         let duration_over = duration_s.is_some_and(|d| t_s >= d - 1e-9);
         let inputs = Inputs {
             t_s,
-            status: fresh.as_ref().map(|s| status_view(s, cu.as_ref())),
+            status: read
+                .status
+                .as_ref()
+                .map(|s| status_view(s, est.cu.as_ref())),
             last_status_rx_s: self.last_status_rx_s,
-            bus_fault,
+            bus_fault: read.bus_fault,
             tx_full: self.tx_full_last,
-            controller_fault: estimate_fault.is_some() && self.armed_at_s.is_some(),
+            controller_fault: est.fault.is_some() && self.armed_at_s.is_some(),
             missed_cycles: std::mem::take(&mut self.missed_cycles),
             stop_requested: self
                 .signals
@@ -910,38 +1014,49 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         if let Some(tr) = decision.transition {
             self.on_transition(k, t_s, tr);
         }
-        if let Some(e) = estimate_fault {
+        if let Some(e) = &est.fault {
             self.counters.control_faults += 1;
             let ev = EventRecord::new(k, t_ns, EventLevel::Error, "fault", "estimator fault")
                 .with_detail(format_args!("{e}"));
             self.event(ev);
         }
+        decision
+    }
 
-        // ---- act
-        let (cmd, source, requested) = match decision.action {
-            Action::Exit => {
-                // No command this cycle, but what was received is still logged.
-                if let Some(r) = status_rec {
-                    self.log(r);
-                }
-                if let Some(r) = pose_rec {
-                    self.log(r);
-                }
-                return false;
-            }
-            Action::Control => match obs {
+    /// Step 4, act: the supervisor's action as the command to send (the controller's, within
+    /// the degraded limits; a repeat; zero; a handshake step; the stop ramp). `None`: the run
+    /// is over (`Action::Exit`).
+    fn act(
+        &mut self,
+        k: u64,
+        t_s: f64,
+        action: Action,
+        observation: Option<rmp_control::Observation>,
+        deadline_ns: Nanos,
+    ) -> Option<Act> {
+        let t_ns = t_s_ns(t_s);
+        let act = |command, source, requested, signals| Act {
+            command,
+            source,
+            requested,
+            signals,
+        };
+        Some(match action {
+            Action::Exit => return None,
+            Action::Control => match observation {
                 Some(o) => match self.control_with_budget(&o, deadline_ns) {
                     Ok(out) => {
-                        signals_rec = Some(self.controller_signals(k, t_ns, &o));
+                        let signals = self.controller_signals(k, t_ns, &o);
                         self.log_controller_event(k, t_ns);
                         let (v, w) = self.within_degraded_limits(
                             out.filtered.command.v_m_s,
                             out.filtered.command.omega_rad_s,
                         );
-                        (
+                        act(
                             Command::new(v, w),
                             CommandSource::Controller,
                             Some(out.requested),
+                            Some(signals),
                         )
                     }
                     Err(e) => {
@@ -952,43 +1067,52 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                         self.event(ev);
                         let tr = self.supervisor.controller_fault();
                         self.on_transition(k, t_s, tr);
-                        (Command::STOP, CommandSource::Zero, None)
+                        act(Command::STOP, CommandSource::Zero, None, None)
                     }
                 },
                 None => {
                     let tr = self.supervisor.controller_fault();
                     self.on_transition(k, t_s, tr);
-                    (Command::STOP, CommandSource::Zero, None)
+                    act(Command::STOP, CommandSource::Zero, None, None)
                 }
             },
             Action::RepeatLast => {
                 self.counters.degraded_cycles += 1;
                 let (v, w) = self.within_degraded_limits(self.last_command.0, self.last_command.1);
-                (Command::new(v, w), CommandSource::Hold, None)
+                act(Command::new(v, w), CommandSource::Hold, None, None)
             }
-            Action::Zero => (Command::STOP, CommandSource::Zero, None),
+            Action::Zero => act(Command::STOP, CommandSource::Zero, None, None),
             Action::Configure(h) => {
                 if let HandshakeCommand::ResetIntegrators(mask) = h {
                     self.assembler
                         .rebase_integrators(rmp_can::ResetIntegrators::from_bits_truncate(mask));
                 }
-                (
+                act(
                     Command::STOP.with_config(config_command(h)),
                     CommandSource::Zero,
                     None,
+                    None,
                 )
             }
-            Action::Send { v_m_s, omega_rad_s } => {
-                (Command::new(v_m_s, omega_rad_s), CommandSource::Ramp, None)
-            }
-        };
+            Action::Send { v_m_s, omega_rad_s } => act(
+                Command::new(v_m_s, omega_rad_s),
+                CommandSource::Ramp,
+                None,
+                None,
+            ),
+        })
+    }
 
-        // ---- write
-        let enc = cmd.encode(&self.platform);
-        if !enc.is_in_range() {
+    /// Step 5, write: the command encoded for the platform and written as one 0x413. A full
+    /// queue is `Inputs::tx_full` next cycle, a failed write a bus fault next cycle; the
+    /// supervisor learns what was sent (the stop ramp and `RepeatLast` start from it).
+    fn write(&mut self, k: u64, t_s: f64, cmd: &Command) -> Written {
+        let t_ns = t_s_ns(t_s);
+        let encoded = cmd.encode(&self.platform);
+        if !encoded.is_in_range() {
             self.counters.command_saturations += 1;
         }
-        let raw = enc.to_raw();
+        let raw = encoded.to_raw();
         self.tx_full_last = false;
         match self.bus.try_send(&raw) {
             Ok(()) => {
@@ -1017,20 +1141,45 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         let written_sw = monotonic_now_ns();
         self.last_command = (cmd.velocity_m_s, cmd.turn_rad_s);
         self.supervisor.note_sent(cmd.velocity_m_s, cmd.turn_rad_s);
+        Written {
+            encoded,
+            written_sw,
+        }
+    }
 
-        // ---- record
-        if let Some(r) = status_rec {
+    /// The status and pose records of the set read this cycle.
+    fn record_received(&mut self, est: &Estimate) {
+        if let Some(r) = est.status_record {
             self.log(r);
         }
-        if let Some(r) = pose_rec {
+        if let Some(r) = est.pose_record {
             self.log(r);
         }
-        if let Some(r) = signals_rec {
+    }
+
+    /// Step 6, record: the cycle's records (status, pose, controller signals, command, the
+    /// simulator's truth, timing) and the run statistics they feed.
+    fn record(
+        &mut self,
+        k: u64,
+        t_s: f64,
+        est: &Estimate,
+        act: &Act,
+        written: &Written,
+        times: &CycleTimes,
+    ) {
+        let t_ns = t_s_ns(t_s);
+        self.record_received(est);
+        if let Some(r) = act.signals {
             self.log(r);
         }
-        let (v_ctrl, w_ctrl) = requested.map_or((f64::NAN, f64::NAN), |r: VelocityCommand| {
-            (r.v_m_s, r.omega_rad_s)
-        });
+        let (v_ctrl, w_ctrl) = act
+            .requested
+            .map_or((f64::NAN, f64::NAN), |r: VelocityCommand| {
+                (r.v_m_s, r.omega_rad_s)
+            });
+        let cmd = &act.command;
+        let enc = &written.encoded;
         self.log(CommandRecord {
             cycle: k,
             t_ns,
@@ -1042,7 +1191,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             turn_counts: enc.frame.turn_counts,
             config_id: enc.frame.config.id(),
             config_value: enc.frame.config.value(),
-            source,
+            source: act.source,
         });
         if let Some(truth) = self.bus.truth() {
             self.log(SimTruthRecord {
@@ -1056,29 +1205,27 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 v_m_s: truth.v_m_s,
                 omega_rad_s: truth.omega_rad_s,
             });
-            if let (Some(o), true) = (obs, self.armed_at_s.is_some()) {
+            if let (Some(o), true) = (est.observation, self.armed_at_s.is_some()) {
                 let d = (o.pose.x_m - truth.x_m).hypot(o.pose.y_m - truth.y_m);
                 self.motion.est_n += 1;
                 self.motion.est_sum_sq += d * d;
             }
         }
-        let jitter_s = woke_ns.saturating_sub(deadline_ns) as f64 * 1e-9;
-        let period_s = self
-            .prev_wake_ns
-            .map_or(self.period_s, |p| woke_ns.saturating_sub(p) as f64 * 1e-9);
-        self.prev_wake_ns = Some(woke_ns);
-        let compute_s = written_sw.saturating_sub(sw_start) as f64 * 1e-9;
-        let latency_s = if fresh.is_some() {
-            written_sw.saturating_sub(complete_sw) as f64 * 1e-9
-        } else {
-            f64::NAN
-        };
+        let jitter_s = times.woke_ns.saturating_sub(times.deadline_ns) as f64 * 1e-9;
+        let period_s = self.prev_wake_ns.map_or(self.period_s, |p| {
+            times.woke_ns.saturating_sub(p) as f64 * 1e-9
+        });
+        self.prev_wake_ns = Some(times.woke_ns);
+        let compute_s = times.written_sw.saturating_sub(times.started_sw) as f64 * 1e-9;
+        let latency_s = times.status_complete_sw.map_or(f64::NAN, |c| {
+            times.written_sw.saturating_sub(c) as f64 * 1e-9
+        });
         self.stats.wake_jitter.record(jitter_s);
         if self.stats.cycles > 1 {
             self.stats.period.record(period_s);
         }
         self.stats.compute.record(compute_s);
-        if fresh.is_some() {
+        if times.status_complete_sw.is_some() {
             self.stats.status_to_command.record(latency_s);
         }
         self.log(TimingRecord {
@@ -1091,7 +1238,6 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             overruns: self.stats.overruns,
             missed_cycles: self.stats.skipped_cycles,
         });
-        true
     }
 
     /// Counts and logs a USB resynchronisation (no effect on the supervisor).
@@ -1187,14 +1333,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         }
     }
 
-    fn on_frame(
-        &mut self,
-        k: u64,
-        t_s: f64,
-        f: &RawFrame,
-        fresh: &mut Option<RmpStatus>,
-        complete_sw: &mut Nanos,
-    ) {
+    fn on_frame(&mut self, k: u64, t_s: f64, f: &RawFrame, out: &mut ReadOutcome) {
         let t_ns = t_s_ns(t_s);
         self.counters.rx_frames += 1;
         let rx_ns = self.frame_rx_ns(t_ns);
@@ -1221,7 +1360,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         }
         if let Some(s) = p.status {
             self.counters.status_sets += 1;
-            *complete_sw = monotonic_now_ns();
+            out.complete_sw = monotonic_now_ns();
             // The set's age counts from when its last frame reached the host (the kernel's
             // timestamp on a real bus), so a status loss is judged from the bus, not from the
             // cycle that happened to read the set.
@@ -1230,7 +1369,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             } else {
                 rx_ns as f64 * 1e-9
             });
-            *fresh = Some(s);
+            out.status = Some(s);
         }
     }
 
