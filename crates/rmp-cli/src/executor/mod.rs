@@ -4,10 +4,17 @@
 //! (start-up handshake, arm, run, stop — the supervisor's states), then the report. One cycle:
 //!
 //! ```text
-//! wait for deadline k → bus.sync(t) → read every pending frame → StatusAssembler → Estimator
-//!   → Supervisor.step(monitors) → Controller → SafetyFilter → encode one 0x413 → bus.send
-//!   → log records (non-blocking) → next deadline (late: count the overrun, skip missed cycles)
+//! wait for deadline k
+//!   → read:      bus.sync(t) → every pending frame → StatusAssembler
+//!   → estimate:  Estimator
+//!   → supervise: Supervisor.step(monitors)
+//!   → act:       Controller → SafetyFilter (or the supervisor's zero, repeat, ramp, handshake)
+//!   → write:     encode one 0x413 → bus.send
+//!   → record:    log records (non-blocking)
+//!   → next deadline (late: count the overrun, skip missed cycles)
 //! ```
+//!
+//! [`Executor::cycle`] calls one method per step, named for it.
 //!
 //! Time inside the loop is the cycle's nominal time `k · period` (deterministic in virtual time);
 //! the clock only decides when the cycle runs. After [`Executor::new`] the cycle allocates
