@@ -59,6 +59,9 @@ pub enum Rejection {
     OutOfRange,
     /// The inbox was full (the loop did not keep up): the command was dropped.
     InboxFull,
+    /// A DDS write or read of the ROS 2 bridge failed (its topics degrade; the robot is not
+    /// stopped for it).
+    DdsError,
 }
 
 impl Rejection {
@@ -72,11 +75,12 @@ impl Rejection {
             Rejection::Flood => "flood",
             Rejection::OutOfRange => "out-of-range",
             Rejection::InboxFull => "inbox-full",
+            Rejection::DdsError => "dds-error",
         }
     }
 
     /// Every kind, in a fixed order (for counters indexed by kind).
-    pub const ALL: [Rejection; 7] = [
+    pub const ALL: [Rejection; 8] = [
         Rejection::BadJson,
         Rejection::WrongSchema,
         Rejection::UnknownChannel,
@@ -84,6 +88,7 @@ impl Rejection {
         Rejection::Flood,
         Rejection::OutOfRange,
         Rejection::InboxFull,
+        Rejection::DdsError,
     ];
 
     /// Index into [`Rejection::ALL`].
@@ -309,8 +314,10 @@ pub struct Drained {
     pub stop: Option<Origin>,
     /// A re-arm was asked for (and by whom, first).
     pub rearm: Option<Origin>,
-    /// Rejection notices, by [`Rejection::index`]: (count, last client).
+    /// Rejection notices of the live server, by [`Rejection::index`]: (count, last client).
     pub rejected: [(u32, u32); Rejection::ALL.len()],
+    /// Rejection notices of the ROS 2 bridge, by [`Rejection::index`]: count.
+    pub rejected_ros2: [u32; Rejection::ALL.len()],
 }
 
 /// The control thread's end. Drain it once a cycle.
@@ -370,6 +377,10 @@ impl Inbox {
                 }
                 Command::Rearm => {
                     d.rearm.get_or_insert(e.origin);
+                }
+                Command::Rejected { what, count } if e.origin == Origin::Ros2 => {
+                    let slot = &mut d.rejected_ros2[what.index()];
+                    *slot = slot.saturating_add(count);
                 }
                 Command::Rejected { what, count } => {
                     let slot = &mut d.rejected[what.index()];

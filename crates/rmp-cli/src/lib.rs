@@ -13,5 +13,6 @@ pub mod executor;
 pub mod inbox;
 pub mod live;
 pub mod log;
+pub mod ros2;
 pub mod rt;
 pub mod supervisor;

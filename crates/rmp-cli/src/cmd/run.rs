@@ -103,6 +103,11 @@ pub struct Args {
     /// call /rmp/stop and /rmp/rearm.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "")]
     pub live: Option<String>,
+    /// Run the ROS 2 bridge (`[ros2]`: a DDS participant on `ROS_DOMAIN_ID`; topics cmd_vel,
+    /// goal_pose in, odom, tf, joint_states, imu, battery/*, diagnostics out; services
+    /// /rmp/stop, /rmp/rearm). Paces a simulated run in real time.
+    #[arg(long)]
+    pub ros2: bool,
 }
 
 /// Why `rmp run` could not run.
@@ -143,6 +148,9 @@ pub enum RunError {
     /// The live server could not start.
     #[error(transparent)]
     Live(#[from] crate::live::LiveError),
+    /// The ROS 2 bridge could not start.
+    #[error(transparent)]
+    Ros2(#[from] crate::ros2::Ros2Error),
     /// The controller is not meant for the operational mode.
     #[error(
         "controller {controller} needs --mode {needed} ({why}); refusing to run it in {mode} mode"
@@ -254,6 +262,8 @@ pub struct RunOutcome {
     pub clock: &'static str,
     /// Peak resident memory of the process, bytes (VmHWM).
     pub peak_rss_bytes: Option<u64>,
+    /// The ROS 2 bridge's measurements (with `--ros2`).
+    pub ros2: Option<crate::ros2::BridgeStats>,
 }
 
 /// A nominal sensor-noise profile of the RMP (one standard deviation), scaled by `--noise`:
@@ -353,6 +363,12 @@ pub fn prepare_config(args: &Args) -> Result<Config, RunError> {
     }
     if let Some(s) = args.seed {
         cfg.run.seed = s;
+    }
+    if args.ros2 {
+        cfg.ros2.enabled = true;
+    }
+    if cfg.ros2.enabled && cfg.ros2.motor_timeout_s > 0.0 {
+        apply_ros2_motor_timeout(&mut cfg)?;
     }
     if let Some(k) = args.noise {
         if !(k.is_finite() && k >= 0.0) {
@@ -569,6 +585,7 @@ fn drive<B: Bus, C: Clock>(
         None => (None, None),
     };
     let (sender, live, inbox) = start_live(cfg, opts, sender)?;
+    let (sender, ros2, inbox) = start_ros2(cfg, opts, sender, inbox, clock.is_virtual())?;
     let signals = RunSignals::new();
     if opts.signals {
         crate::executor::signals::install(&signals).map_err(RunError::Signals)?;
@@ -597,6 +614,9 @@ fn drive<B: Bus, C: Clock>(
         return Err(e.into());
     }
     let t0 = Instant::now();
+    if let Some(b) = &ros2 {
+        b.mark_run_start();
+    }
     let report = exec.run(opts.duration_s);
     let loop_wall_s = t0.elapsed().as_secs_f64();
     progress.finish();
@@ -615,6 +635,10 @@ fn drive<B: Bus, C: Clock>(
     if let Some(server) = live {
         server.stop();
     }
+    let ros2 = ros2.map(crate::ros2::Ros2Bridge::stop);
+    if let Some(st) = &ros2 {
+        eprintln!("rmp run: ros2: {}", st.summary());
+    }
     let wall_s = t0.elapsed().as_secs_f64();
     Ok(RunOutcome {
         report,
@@ -627,6 +651,7 @@ fn drive<B: Bus, C: Clock>(
         mode: cfg.run.mode,
         clock: clock_name,
         peak_rss_bytes: peak_rss_bytes(),
+        ros2,
     })
 }
 
@@ -634,6 +659,80 @@ fn drive<B: Bus, C: Clock>(
 type LiveParts = (
     Option<crate::log::LogSender>,
     Option<crate::live::LiveServer>,
+    Option<crate::inbox::Inbox>,
+);
+
+/// Starts the ROS 2 bridge when `[ros2] enabled` (`--ros2`): the loop's records reach it
+/// through a tap on the log sender (a detached sender when there is no log), its commands go
+/// into the inbox (the live server's, when both run). A virtual clock is refused: DDS peers
+/// live in real time.
+fn start_ros2(
+    cfg: &Config,
+    opts: &RunOptions,
+    sender: Option<crate::log::LogSender>,
+    inbox: Option<crate::inbox::Inbox>,
+    virtual_clock: bool,
+) -> Result<LiveParts2, RunError> {
+    let s = &cfg.ros2;
+    if !s.enabled {
+        return Ok((sender, None, inbox));
+    }
+    let err = |m: String| RunError::Ros2(crate::ros2::Ros2Error::Settings(m));
+    if virtual_clock {
+        return Err(err(
+            "the ROS 2 bridge needs real-time pacing (rmp run --ros2 paces a simulation itself; \
+             add --realtime where the options are built by hand)"
+                .into(),
+        ));
+    }
+    let env = std::env::var("ROS_DOMAIN_ID").ok();
+    let domain = s.resolve_domain(env.as_deref()).map_err(err)?;
+    if s.distro == crate::ros2::Distro::Humble {
+        eprintln!(
+            "rmp run: ros2: distro humble: the messages are the same as Jazzy's; this build's \
+             ros_discovery_info uses Jazzy's 16-byte GIDs, so Humble's `ros2 node list` may not \
+             show the node (topics and services work)"
+        );
+    }
+    let inbox =
+        inbox.unwrap_or_else(|| crate::inbox::Inbox::new(crate::inbox::DEFAULT_INBOX_CAPACITY).0);
+    let commands = inbox.sender(crate::inbox::Origin::Ros2);
+    let platform = cfg.platform()?;
+    let info = crate::ros2::BridgeInfo {
+        resolution: crate::ros2::convert::Resolution::of(&platform),
+        wheel_radius_m: cfg.robot.wheel_radius_m,
+        hardware_id: format!(
+            "segway-{}{}",
+            format!("{:?}", cfg.platform.base).to_lowercase(),
+            if matches!(opts.bus, BusChoice::Sim) {
+                " (simulated)"
+            } else {
+                ""
+            }
+        ),
+    };
+    let (bridge, tap) = crate::ros2::Ros2Bridge::start(s, domain, info, commands)?;
+    let sender = match sender {
+        Some(mut snd) => {
+            snd.attach_tap(tap);
+            snd
+        }
+        None => crate::log::LogSender::detached(tap),
+    };
+    eprintln!("rmp run: ros2: node {}", bridge.describe());
+    if cfg.run.controller != "external" {
+        eprintln!(
+            "rmp run: ros2: the {} controller ignores /cmd_vel and /goal_pose (use --controller external to drive)",
+            cfg.run.controller
+        );
+    }
+    Ok((Some(sender), Some(bridge), Some(inbox)))
+}
+
+/// The log sender (with the taps attached), the ROS 2 bridge and the inbox of a run.
+type LiveParts2 = (
+    Option<crate::log::LogSender>,
+    Option<crate::ros2::Ros2Bridge>,
     Option<crate::inbox::Inbox>,
 );
 
@@ -942,6 +1041,27 @@ impl RunOutcome {
     }
 }
 
+/// `[ros2] motor_timeout_s` (> 0) becomes the `external` controller's `motor_timeout_s`, the
+/// one timeout the command path has; the same field given differently in
+/// `[controller.external]` is refused (two sources would disagree).
+fn apply_ros2_motor_timeout(cfg: &mut Config) -> Result<(), RunError> {
+    let t = cfg.ros2.motor_timeout_s;
+    let table = cfg.controller.entry("external".to_string()).or_default();
+    if let Some(v) = table.get("motor_timeout_s") {
+        let given = v.as_float().or_else(|| v.as_integer().map(|i| i as f64));
+        if given != Some(t) {
+            return Err(arg_err(
+                "ros2.motor_timeout_s",
+                format!(
+                    "{t} s differs from [controller.external] motor_timeout_s = {v}: give it in one place"
+                ),
+            ));
+        }
+    }
+    table.insert("motor_timeout_s".into(), toml::Value::Float(t));
+    Ok(())
+}
+
 /// The live server's settings for `--live [ADDR]` (None without `--live`): `[live]` with the
 /// address from the command line, if one was given; a warning for a non-loopback address.
 fn live_settings(args: &Args, cfg: &Config) -> Result<Option<crate::live::LiveSettings>, RunError> {
@@ -988,8 +1108,11 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
     if live.is_some() && !args.realtime && matches!(bus, BusChoice::Sim) {
         eprintln!("rmp run: --live paces the simulation in real time (as --realtime)");
     }
+    if cfg.ros2.enabled && !args.realtime && matches!(bus, BusChoice::Sim) {
+        eprintln!("rmp run: --ros2 paces the simulation in real time (as --realtime)");
+    }
     let opts = RunOptions {
-        realtime: args.realtime || bus.is_real() || live.is_some(),
+        realtime: args.realtime || bus.is_real() || live.is_some() || cfg.ros2.enabled,
         bus,
         log_path,
         overwrite_log: args.overwrite,

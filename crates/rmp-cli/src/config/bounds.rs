@@ -293,6 +293,14 @@ pub const BOUNDS: &[Bound] = &[
     B::above("live.max_goal_distance_m", 0.0, AREA_M, "m"),
     B::closed("live.tap_bytes", 65_536.0, 256.0 * 1_048_576.0, "bytes"),
     B::closed("live.server_threads", 1.0, 16.0, "threads"),
+    // ---- ROS 2 bridge (`Ros2Settings::check` also checks names, frames, addresses)
+    B::closed("ros2.domain_id", -1.0, 232.0, ""),
+    B::closed("ros2.motor_timeout_s", 0.0, 60.0, "s"),
+    B::closed("ros2.diagnostics_period_s", 0.1, 60.0, "s"),
+    B::above("ros2.max_abs_velocity_m_s", 0.0, 100.0, "m/s"),
+    B::above("ros2.max_abs_turn_rate_rad_s", 0.0, 100.0, "rad/s"),
+    B::above("ros2.max_goal_distance_m", 0.0, AREA_M, "m"),
+    B::closed("ros2.tap_bytes", 65_536.0, 256.0 * 1_048_576.0, "bytes"),
     // ---- robot (also [sim.robot])
     B::closed("robot.gravity_m_s2", 1.0, 30.0, "m/s²"),
     B::closed("robot.wheel_radius_m", 0.01, 2.0, "m"),

@@ -248,6 +248,11 @@ const DOCS: &[(&str, &str)] = &[
         "live",
         "The live view and teleop server of `rmp run --live [ADDR]` (Foxglove WebSocket, subprotocol foxglove.sdk.v1). Loopback by default: any other address lets anyone on that network drive the robot.",
     ),
+    // ---- ros2
+    (
+        "ros2",
+        "The ROS 2 bridge of `rmp run --ros2` (a DDS participant through ros2-client/RustDDS; no ROS installation needed). Topics under the namespace: cmd_vel, goal_pose in; odom, tf, joint_states, imu, battery/powerbase, battery/ui, diagnostics out; services ~/stop, ~/rearm (std_srvs/Trigger). Anyone on the DDS domain's network can drive the robot: restrict it with only_networks.",
+    ),
     // ---- sim
     (
         "sim",

@@ -98,6 +98,8 @@ pub struct Config {
     pub sim: SimConfig,
     /// The live server of `rmp run --live` (address, per-client limits).
     pub live: crate::live::LiveSettings,
+    /// The ROS 2 bridge of `rmp run --ros2` (node, namespace, frames, QoS-independent options).
+    pub ros2: crate::ros2::Ros2Settings,
     /// Which optional tables the file gave explicitly.
     #[serde(skip)]
     pub explicit: Explicit,
@@ -654,6 +656,9 @@ impl Config {
         }
         self.check_fault_times(file, text)?;
         if let Err((f, msg)) = self.live.check() {
+            return Err(e(file, text, f, msg));
+        }
+        if let Err((f, msg)) = self.ros2.check() {
             return Err(e(file, text, f, msg));
         }
         self.build_every_controller(file, text)?;

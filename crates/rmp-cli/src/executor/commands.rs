@@ -6,7 +6,8 @@
 //!   the `SafetyFilter` like any controller's. A built-in controller refuses it (logged once).
 //! - Stop and re-arm become the supervisor's own request inputs (`stop_requested`,
 //!   `rearm_requested`), the same as SIGINT and SIGUSR1: the supervisor's rules decide.
-//! - Refused client traffic reported by the live server is logged on `/events`.
+//! - Refused client traffic reported by the live server is logged on `/events`
+//!   (`live-rejected`), refused input and DDS failures of the ROS 2 bridge as `ros2-rejected`.
 //!
 //! Allocation-free: the inbox entries are `Copy`, the events use the log's fixed buffers.
 
@@ -107,6 +108,21 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                     "live client traffic refused",
                 )
                 .with_detail(format_args!("{} from client {client}", what.as_str()))
+                .with_value(f64::from(count));
+                self.event(e);
+            }
+        }
+        for what in Rejection::ALL {
+            let count = d.rejected_ros2[what.index()];
+            if count > 0 {
+                let e = EventRecord::new(
+                    k,
+                    t_ns,
+                    EventLevel::Warning,
+                    "ros2-rejected",
+                    "ROS 2 input refused or DDS degraded (the robot is not stopped for it)",
+                )
+                .with_detail(format_args!("{}", what.as_str()))
                 .with_value(f64::from(count));
                 self.event(e);
             }

@@ -45,8 +45,8 @@ pub struct LogSender {
     producer: rtrb::Producer<u8>,
     /// No writer thread reads `producer` (a sender that only feeds its tap).
     detached: bool,
-    /// A second reader of the same entries (the live server).
-    tap: Option<LiveTap>,
+    /// Further readers of the same entries (the live server, the ROS 2 bridge).
+    taps: [Option<LiveTap>; MAX_TAPS],
     counters: Arc<QueueCounters>,
     writer: Option<Thread>,
     scratch: Vec<u8>,
@@ -96,7 +96,7 @@ pub(crate) fn log_queue(capacity: usize) -> (LogSender, LogReceiver) {
         LogSender {
             producer,
             detached: false,
-            tap: None,
+            taps: [None, None],
             counters: Arc::clone(&counters),
             writer: None,
             scratch: Vec::with_capacity(MAX_WIRE_BYTES),
@@ -108,7 +108,10 @@ pub(crate) fn log_queue(capacity: usize) -> (LogSender, LogReceiver) {
     )
 }
 
-/// A second reader of the loop's records — the live server — fed with the very entry bytes
+/// Most taps on one sender: the live server and the ROS 2 bridge.
+pub const MAX_TAPS: usize = 2;
+
+/// A second reader of the loop's records — the live server or the ROS 2 bridge — fed with the very entry bytes
 /// the log writer gets (no second JSON encoding; a copy into its own ring). Never blocks: a
 /// full ring drops the entry and counts it, whatever the clock (the log itself may wait in
 /// virtual time, the tap never does).
@@ -177,23 +180,34 @@ impl LogSender {
     pub fn detached(tap: LiveTap) -> Self {
         let (mut s, _rx) = log_queue(1);
         s.detached = true;
-        s.tap = Some(tap);
+        s.taps[0] = Some(tap);
         s
     }
 
-    /// Feeds every record from now on also to `tap`.
+    /// Feeds every record from now on also to `tap` (at most [`MAX_TAPS`] taps; one more
+    /// replaces the last).
     pub fn attach_tap(&mut self, tap: LiveTap) {
-        self.tap = Some(tap);
+        let i = self
+            .taps
+            .iter()
+            .position(Option::is_none)
+            .unwrap_or(MAX_TAPS - 1);
+        self.taps[i] = Some(tap);
     }
 
-    /// The tap, if any.
+    /// The first tap, if any.
     pub fn tap(&self) -> Option<&LiveTap> {
-        self.tap.as_ref()
+        self.taps[0].as_ref()
+    }
+
+    /// Every tap.
+    pub fn taps(&self) -> impl Iterator<Item = &LiveTap> {
+        self.taps.iter().flatten()
     }
 
     #[inline]
     fn feed_tap(&mut self) {
-        if let Some(t) = self.tap.as_mut() {
+        for t in self.taps.iter_mut().flatten() {
             t.offer(&self.scratch);
         }
     }
@@ -222,7 +236,7 @@ impl LogSender {
     /// the record was dropped (the drop is counted, see [`LogSender::dropped`]).
     #[inline]
     pub fn try_send(&mut self, record: impl Into<LogRecord>) -> bool {
-        if self.tap.is_some() {
+        if self.taps[0].is_some() {
             if !wire::encode(&record.into(), &mut self.scratch) {
                 return self.drop_one();
             }
