@@ -47,6 +47,8 @@ const POLL_PERIOD: Duration = Duration::from_millis(2);
 const REPORT_INTERVAL: Duration = Duration::from_millis(100);
 /// Period of the battery messages.
 const BATTERY_PERIOD: Duration = Duration::from_secs(1);
+/// How often the discovered readers are looked through until `/odom` has one.
+const DISCOVERY_CHECK: Duration = Duration::from_millis(10);
 /// Most bytes taken from the ring at once.
 const CHUNK_BYTES: usize = 256 * 1024;
 
@@ -190,7 +192,8 @@ fn absolute_name(namespace: &str, relative: &str) -> Result<Name, String> {
 }
 
 struct Endpoints {
-    node: Node,
+    /// Kept alive: dropping the node removes it from the ROS graph.
+    _node: Node,
     cmd_vel: Subscription<Twist>,
     goal_pose: Subscription<PoseStamped>,
     odom: Publisher<Odometry>,
@@ -202,7 +205,7 @@ struct Endpoints {
     diagnostics: Publisher<DiagnosticArray>,
     stop: Server<TriggerRequest, TriggerResponse>,
     rearm: Server<TriggerRequest, TriggerResponse>,
-    _context: Context,
+    context: Context,
 }
 
 fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> {
@@ -289,7 +292,7 @@ fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> 
     let battery_ui = publisher!(super::BATTERY_UI);
     let diagnostics = publisher!(super::DIAGNOSTICS);
     Ok(Endpoints {
-        node,
+        _node: node,
         cmd_vel,
         goal_pose,
         odom,
@@ -301,7 +304,7 @@ fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> 
         diagnostics,
         stop,
         rearm,
-        _context: context,
+        context,
     })
 }
 
@@ -353,6 +356,8 @@ impl Ros2Bridge {
             diagnostics_period: Duration::from_secs_f64(settings.diagnostics_period_s),
             start: Arc::clone(&start),
             created,
+            odom_topic: super::dds_topic(&settings.namespace, super::ODOM.name),
+            last_discovery_check: created,
             pending: Vec::with_capacity(CHUNK_BYTES + wire::MAX_WIRE_BYTES),
             odom_error: OdomError::default(),
             diag: DiagnosticsInput::default(),
@@ -438,6 +443,8 @@ struct Worker {
     diagnostics_period: Duration,
     start: Arc<RunStart>,
     created: Instant,
+    odom_topic: String,
+    last_discovery_check: Instant,
     pending: Vec<u8>,
     odom_error: OdomError,
     diag: DiagnosticsInput,
@@ -460,6 +467,7 @@ impl Worker {
             self.take_input();
             let n = self.drain();
             self.periodic();
+            self.watch_discovery();
             if n == 0
                 && (stop.load(Ordering::Acquire)
                     || self.consumer.is_abandoned() && self.consumer.is_empty())
@@ -651,12 +659,28 @@ impl Worker {
         if !ok {
             self.dds_error();
         }
-        if self.stats.first_odom_reader_ms.is_none()
-            && self.ep.odom.get_subscription_count(&self.ep.node) > 0
+    }
+
+    /// The first discovered reader of `/odom` (another participant's: the bridge has none):
+    /// the discovery time against a peer.
+    fn watch_discovery(&mut self) {
+        if self.stats.first_odom_reader_ms.is_some()
+            || self.last_discovery_check.elapsed() < DISCOVERY_CHECK
         {
+            return;
+        }
+        self.last_discovery_check = Instant::now();
+        let found = self
+            .ep
+            .context
+            .domain_participant()
+            .discovered_readers()
+            .iter()
+            .any(|r| *r.subscription_topic_data.topic_name() == self.odom_topic);
+        if found {
             let ms = self.created.elapsed().as_secs_f64() * 1e3;
             self.stats.first_odom_reader_ms = Some(ms);
-            eprintln!("rmp run: ros2: first /odom subscriber matched {ms:.0} ms after start");
+            eprintln!("rmp run: ros2: first /odom reader discovered {ms:.0} ms after start");
         }
     }
 
