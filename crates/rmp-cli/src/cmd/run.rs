@@ -850,6 +850,34 @@ pub struct SummaryJson<'a> {
     pub log_stats: Option<LogStats>,
     /// Peak RSS, bytes.
     pub peak_rss_bytes: Option<u64>,
+    /// The ROS 2 bridge's measurements (with `--ros2`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ros2: Option<Ros2Json>,
+}
+
+/// The ROS 2 bridge's part of the JSON summary.
+#[derive(Debug, Serialize)]
+pub struct Ros2Json {
+    /// `/cmd_vel` taken off DDS → the next 0x413 written: median, ms.
+    pub cmd_vel_to_command_median_ms: Option<f64>,
+    /// p99, ms.
+    pub cmd_vel_to_command_p99_ms: Option<f64>,
+    /// Max, ms.
+    pub cmd_vel_to_command_max_ms: Option<f64>,
+    /// Latency samples.
+    pub cmd_vel_samples: usize,
+    /// From the participant's creation to the first discovered `/odom` reader, ms.
+    pub first_odom_reader_ms: Option<f64>,
+    /// Messages published.
+    pub published: u64,
+    /// Commands queued.
+    pub commands: u64,
+    /// Input refused.
+    pub rejected: u64,
+    /// DDS write or read failures.
+    pub dds_errors: u64,
+    /// Loop records lost on the way to the bridge.
+    pub records_dropped: u64,
 }
 
 impl RunOutcome {
@@ -885,6 +913,18 @@ impl RunOutcome {
             log_error: self.log_error.clone(),
             log_stats: self.log.as_ref().map(|(_, s)| *s),
             peak_rss_bytes: self.peak_rss_bytes,
+            ros2: self.ros2.as_ref().map(|b| Ros2Json {
+                cmd_vel_to_command_median_ms: b.latency_ms(0.5),
+                cmd_vel_to_command_p99_ms: b.latency_ms(0.99),
+                cmd_vel_to_command_max_ms: b.latency_ms(1.0),
+                cmd_vel_samples: b.cmd_latency_us.len(),
+                first_odom_reader_ms: b.first_odom_reader_ms,
+                published: b.published,
+                commands: b.commands,
+                rejected: b.rejected,
+                dds_errors: b.dds_errors,
+                records_dropped: b.records_dropped,
+            }),
         }
     }
 
