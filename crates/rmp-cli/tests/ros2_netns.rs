@@ -9,7 +9,8 @@
 //!    (frame ids, pose, covariance), `/tf` and `/diagnostics` (the supervisor state from the
 //!    events) on the namespaced topics; `/cmd_vel` (negated by `invert_linear_vel_cmds`),
 //!    `/goal_pose` and the `~/stop` service come out of the inbox as origin `ros2`, and the
-//!    service answers.
+//!    service answers; the participant restricted to `lo` (`only_networks`) works, an address
+//!    the machine does not have is a start-up error.
 //! 2. `control_thread_allocates_nothing`: the executor with the `external` controller, the
 //!    bridge on its log sender and inbox, a peer subscribed to `/odom` and sending `/cmd_vel`
 //!    at 100 Hz (discovered both ways before the run starts): no allocation on the control
@@ -207,7 +208,18 @@ fn contract() {
         ..Ros2Settings::default()
     };
     let (inbox, tx) = Inbox::new(64);
-    let (bridge, tap) = Ros2Bridge::start(&settings, domain, info(), tx).expect("bridge");
+    // An interface address the namespace does not have is a start-up error that names it.
+    let elsewhere = Ros2Settings {
+        only_networks: vec!["10.9.9.9".into()],
+        ..settings.clone()
+    };
+    let e = Ros2Bridge::start(&elsewhere, domain, info(), tx.clone()).unwrap_err();
+    assert!(e.to_string().contains("10.9.9.9 is not an address"), "{e}");
+    let only_lo = Ros2Settings {
+        only_networks: vec!["127.0.0.1".into()],
+        ..settings
+    };
+    let (bridge, tap) = Ros2Bridge::start(&only_lo, domain, info(), tx).expect("bridge");
     bridge.mark_run_start();
     let mut log = LogSender::detached(tap);
     let mut peer = Peer::new(domain);

@@ -214,12 +214,33 @@ fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> 
         domain,
         message,
     };
+    let local = local_interfaces();
     let mut addrs = Vec::new();
     for a in &settings.only_networks {
         let ip: IpAddr = a.parse().map_err(|_| {
             Ros2Error::Settings(format!("only_networks: '{a}' is not an IP address"))
         })?;
+        if !local.iter().any(|i| i.1 == ip) {
+            let have: Vec<String> = local
+                .iter()
+                .map(|(n, ip, _)| format!("{ip} ({n})"))
+                .collect();
+            return Err(Ros2Error::Settings(format!(
+                "only_networks: {ip} is not an address of this machine's interfaces (they have: {})",
+                if have.is_empty() {
+                    "none".to_string()
+                } else {
+                    have.join(", ")
+                }
+            )));
+        }
         addrs.push(ip);
+    }
+    if !local.iter().any(|i| i.2) {
+        eprintln!(
+            "rmp run: ros2: WARNING: no network interface is up (not even lo): no DDS peer can \
+             reach the node"
+        );
     }
     let mut builder = rustdds::DomainParticipantBuilder::new(domain);
     if !addrs.is_empty() {
@@ -306,6 +327,45 @@ fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> 
         rearm,
         context,
     })
+}
+
+/// The addresses of this machine's interfaces: (name, address, up).
+fn local_interfaces() -> Vec<(String, IpAddr, bool)> {
+    let mut out = Vec::new();
+    let mut head: *mut libc::ifaddrs = std::ptr::null_mut();
+    // SAFETY: getifaddrs fills `head` with a list it allocated, freed below with freeifaddrs;
+    // each node and its sockaddr are read only while the list lives.
+    unsafe {
+        if libc::getifaddrs(&mut head) != 0 {
+            return out;
+        }
+        let mut p = head;
+        while !p.is_null() {
+            let ifa = &*p;
+            p = ifa.ifa_next;
+            if ifa.ifa_addr.is_null() {
+                continue;
+            }
+            let name = std::ffi::CStr::from_ptr(ifa.ifa_name)
+                .to_string_lossy()
+                .into_owned();
+            let up = ifa.ifa_flags & libc::IFF_UP as u32 != 0;
+            let ip = match i32::from((*ifa.ifa_addr).sa_family) {
+                libc::AF_INET => {
+                    let sa = &*(ifa.ifa_addr as *const libc::sockaddr_in);
+                    IpAddr::from(u32::from_be(sa.sin_addr.s_addr).to_be_bytes())
+                }
+                libc::AF_INET6 => {
+                    let sa = &*(ifa.ifa_addr as *const libc::sockaddr_in6);
+                    IpAddr::from(sa.sin6_addr.s6_addr)
+                }
+                _ => continue,
+            };
+            out.push((name, ip, up));
+        }
+        libc::freeifaddrs(head);
+    }
+    out
 }
 
 impl Ros2Bridge {
