@@ -239,10 +239,11 @@ pub fn dds_service_type_names(package: &str, type_name: &str) -> (String, String
     )
 }
 
-/// The absolute ROS name of `relative` under `namespace` ("/" or "/a/b"): `odom` →
-/// `/odom`, `/robot1/odom`.
+/// The absolute ROS name of `relative` under `namespace` ("/" or "/a/b"; "" and "a" are
+/// taken as "/" and "/a"): `odom` → `/odom`, `/robot1/odom`.
 pub fn resolve(namespace: &str, relative: &str) -> String {
-    let ns = namespace.trim_end_matches('/');
+    let ns = settings::normalize_namespace(namespace);
+    let ns = ns.trim_end_matches('/');
     format!("{ns}/{relative}")
 }
 
@@ -290,6 +291,8 @@ mod tests {
             }
         }
         assert_eq!(dds_topic("/", "odom"), "rt/odom");
+        assert_eq!(dds_topic("", "odom"), "rt/odom");
+        assert_eq!(dds_topic("r1", "odom"), "rt/r1/odom");
         assert_eq!(dds_topic("/robot1", "battery/ui"), "rt/robot1/battery/ui");
         assert_eq!(dds_request_topic("/", "rmp", "stop"), "rq/rmp/stopRequest");
         assert_eq!(

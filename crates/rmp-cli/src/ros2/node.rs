@@ -251,12 +251,13 @@ fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> 
         .map_err(|e| dds("participant", format!("{e:?}")))?;
     let context =
         Context::from_domain_participant(participant).map_err(|e| dds("context", e.to_string()))?;
-    let node_name = NodeName::new(&settings.namespace, &settings.node_name)
+    let namespace = settings.ros_namespace();
+    let node_name = NodeName::new(&namespace, &settings.node_name)
         .map_err(|e| Ros2Error::Settings(format!("node name: {e}")))?;
     let mut node = context
         .new_node(node_name, NodeOptions::new().enable_rosout(false))
         .map_err(|e| dds("node", e.to_string()))?;
-    let ns = settings.namespace.as_str();
+    let ns = namespace.as_str();
     let topic = |node: &Node, t: &TopicSpec| {
         let name = absolute_name(ns, t.name).map_err(Ros2Error::Settings)?;
         node.create_topic(

@@ -43,8 +43,8 @@ pub struct Ros2Settings {
     pub enabled: bool,
     /// Node name (segway_rmp: the node's name).
     pub node_name: String,
-    /// Node namespace, "/" or "/a/b": every topic and service is under it (`/ns/odom`,
-    /// `/ns/rmp/stop`, `/ns/tf`).
+    /// Node namespace, "/" or "/a/b" ("" is "/", "a" is "/a"): every topic and service is
+    /// under it (`/ns/odom`, `/ns/rmp/stop`, `/ns/tf`).
     pub namespace: String,
     /// DDS domain: -1 takes `ROS_DOMAIN_ID` from the environment (0 when unset), 0..=232
     /// overrides it.
@@ -117,6 +117,12 @@ fn is_token(s: &str) -> bool {
         && !s.contains("__")
 }
 
+/// "/" or "/a/b" from "", "/", "a", "/a/b/", …
+pub(crate) fn normalize_namespace(ns: &str) -> String {
+    let inner = ns.trim().trim_matches('/');
+    format!("/{inner}")
+}
+
 impl Ros2Settings {
     /// Each field within its bounds: `(dotted field, message)` of the first that is not.
     pub fn check(&self) -> Result<(), (&'static str, String)> {
@@ -129,9 +135,8 @@ impl Ros2Settings {
                 ),
             ));
         }
-        if self.namespace != "/"
-            && !(self.namespace.starts_with('/') && self.namespace[1..].split('/').all(is_token))
-        {
+        let ns = self.ros_namespace();
+        if ns != "/" && !ns[1..].split('/').all(is_token) {
             return Err((
                 "ros2.namespace",
                 format!(
@@ -219,6 +224,12 @@ impl Ros2Settings {
         Ok(())
     }
 
+    /// The namespace as an absolute ROS namespace: "/" or "/a/b" (a leading `/` added, a
+    /// trailing one dropped; "" is "/").
+    pub fn ros_namespace(&self) -> String {
+        normalize_namespace(&self.namespace)
+    }
+
     /// The DDS domain: `domain_id`, or `ROS_DOMAIN_ID` (`env`) when it is -1, else 0.
     pub fn resolve_domain(&self, env: Option<&str>) -> Result<u16, String> {
         if self.domain_id >= 0 {
@@ -249,9 +260,17 @@ mod tests {
             s.check().unwrap_err().0
         };
         assert_eq!(bad(&|s| s.node_name = "9rmp".into()), "ros2.node_name");
-        assert_eq!(bad(&|s| s.namespace = "robot".into()), "ros2.namespace");
         assert_eq!(bad(&|s| s.namespace = "/a//b".into()), "ros2.namespace");
-        assert_eq!(bad(&|s| s.namespace = "/a/".into()), "ros2.namespace");
+        assert_eq!(bad(&|s| s.namespace = "/9a".into()), "ros2.namespace");
+        assert_eq!(bad(&|s| s.namespace = "/a b".into()), "ros2.namespace");
+        for (given, want) in [("", "/"), ("/", "/"), ("r1", "/r1"), ("/a/b/", "/a/b")] {
+            let s = Ros2Settings {
+                namespace: given.into(),
+                ..Ros2Settings::default()
+            };
+            assert_eq!(s.check(), Ok(()), "{given}");
+            assert_eq!(s.ros_namespace(), want);
+        }
         assert_eq!(bad(&|s| s.odom_frame = String::new()), "ros2.odom_frame");
         assert_eq!(bad(&|s| s.base_frame = "odom".into()), "ros2.base_frame");
         assert_eq!(bad(&|s| s.domain_id = 233), "ros2.domain_id");
