@@ -158,19 +158,19 @@ impl RmpMessage for PitchRoll {
 impl PitchRoll {
     /// Pitch angle, rad.
     pub fn pitch_rad(&self, p: &Platform) -> f64 {
-        p.to_si(Quantity::Angle, self.pitch_counts.into())
+        p.to_si(Quantity::Pitch, self.pitch_counts.into())
     }
     /// Pitch rate, rad/s.
     pub fn pitch_rate_rad_s(&self, p: &Platform) -> f64 {
-        p.to_si(Quantity::AngularRate, self.pitch_rate_counts.into())
+        p.to_si(Quantity::PitchRate, self.pitch_rate_counts.into())
     }
     /// Roll angle, rad.
     pub fn roll_rad(&self, p: &Platform) -> f64 {
-        p.to_si(Quantity::Angle, self.roll_counts.into())
+        p.to_si(Quantity::Roll, self.roll_counts.into())
     }
     /// Roll rate, rad/s.
     pub fn roll_rate_rad_s(&self, p: &Platform) -> f64 {
-        p.to_si(Quantity::AngularRate, self.roll_rate_counts.into())
+        p.to_si(Quantity::RollRate, self.roll_rate_counts.into())
     }
 }
 
@@ -213,14 +213,14 @@ impl WheelVelocityYawRate {
     /// Left wheel velocity, m/s.
     pub fn left_wheel_velocity_m_s(&self, p: &Platform) -> f64 {
         p.to_si(
-            Quantity::WheelVelocity,
+            Quantity::LeftWheelVelocity,
             self.left_wheel_velocity_counts.into(),
         )
     }
     /// Right wheel velocity, m/s.
     pub fn right_wheel_velocity_m_s(&self, p: &Platform) -> f64 {
         p.to_si(
-            Quantity::WheelVelocity,
+            Quantity::RightWheelVelocity,
             self.right_wheel_velocity_counts.into(),
         )
     }
@@ -259,11 +259,17 @@ impl RmpMessage for WheelDisplacement {
 impl WheelDisplacement {
     /// Left wheel displacement, m (of this raw counter value; see [`crate::Unwrapper`]).
     pub fn left_wheel_displacement_m(&self, p: &Platform) -> f64 {
-        p.to_si(Quantity::Displacement, self.left_wheel_counts.into())
+        p.to_si(
+            Quantity::LeftWheelDisplacement,
+            self.left_wheel_counts.into(),
+        )
     }
     /// Right wheel displacement, m.
     pub fn right_wheel_displacement_m(&self, p: &Platform) -> f64 {
-        p.to_si(Quantity::Displacement, self.right_wheel_counts.into())
+        p.to_si(
+            Quantity::RightWheelDisplacement,
+            self.right_wheel_counts.into(),
+        )
     }
 }
 

@@ -68,7 +68,7 @@ pub use frames::{
 pub use integrator::{Unwrapper, wrapping_delta};
 pub use platform::{
     Conversion, Platform, PlatformBase, PlatformConfig, Quantity, Quantized, SiScales, Sign,
-    WireSigns, WireYaw, round_saturate,
+    SignOverrides, WireSigns, WireYaw, round_saturate,
 };
 pub use raw::{RawFrame, id};
 pub use status::{

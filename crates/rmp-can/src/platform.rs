@@ -38,14 +38,36 @@ pub enum WireYaw {
     CounterClockwise,
 }
 
-/// The sign mapping of every yaw-like raw field: the one place where the wire's convention is
-/// turned into the API's counter-clockwise-positive one.
+/// The sign mapping of every raw field whose sign a unit may disagree on: the one place where
+/// the wire's convention is turned into the API's (x forward, z up, pitch forward positive,
+/// counter-clockwise yaw positive).
 ///
-/// Only these four fields have a sign that the drivers disagree about; every other field is taken
-/// with its wire sign (forward positive, pitch forward positive as the CU reports it).
+/// The yaw fields are clockwise-positive on the wire by default (what the Player and Orca
+/// drivers report); every other field is taken with its wire sign by default (forward positive,
+/// pitch forward positive as the CU reports it). Each can be flipped alone: a unit whose IMU is
+/// mounted the other way round, or whose wheel encoders count backwards, is fixed here and
+/// nowhere else (`rmp bringup` measures these signs on the robot). The signs are a host-side
+/// mapping: the frames and the DBC describe counts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct WireSigns {
+    /// 0x401 slot 0.
+    pub pitch: Sign,
+    /// 0x401 slot 1.
+    pub pitch_rate: Sign,
+    /// 0x401 slot 2.
+    pub roll: Sign,
+    /// 0x401 slot 3.
+    pub roll_rate: Sign,
+    /// 0x402 slot 0.
+    pub left_wheel_velocity: Sign,
+    /// 0x402 slot 1.
+    pub right_wheel_velocity: Sign,
+    /// 0x403 slots 0–1.
+    pub left_wheel_displacement: Sign,
+    /// 0x403 slots 2–3.
+    pub right_wheel_displacement: Sign,
     /// 0x402 slot 2.
     pub yaw_rate: Sign,
     /// 0x404 slots 2–3.
@@ -57,18 +79,45 @@ pub struct WireSigns {
 }
 
 impl WireSigns {
-    /// All four yaw fields mapped for the given wire convention.
+    /// The four yaw fields mapped for the given wire convention, every other field `Same`.
     pub const fn for_wire(yaw: WireYaw) -> Self {
         let s = match yaw {
             WireYaw::Clockwise => Sign::Negated,
             WireYaw::CounterClockwise => Sign::Same,
         };
         Self {
+            pitch: Sign::Same,
+            pitch_rate: Sign::Same,
+            roll: Sign::Same,
+            roll_rate: Sign::Same,
+            left_wheel_velocity: Sign::Same,
+            right_wheel_velocity: Sign::Same,
+            left_wheel_displacement: Sign::Same,
+            right_wheel_displacement: Sign::Same,
             yaw_rate: s,
             yaw_displacement: s,
             turn_command: s,
             turn_echo: s,
         }
+    }
+
+    /// Every field with its name as written in a config file (`[platform.signs]`), in frame
+    /// order.
+    pub const fn fields(&self) -> [(&'static str, Sign); 12] {
+        [
+            ("pitch", self.pitch),
+            ("pitch_rate", self.pitch_rate),
+            ("roll", self.roll),
+            ("roll_rate", self.roll_rate),
+            ("left_wheel_velocity", self.left_wheel_velocity),
+            ("right_wheel_velocity", self.right_wheel_velocity),
+            ("left_wheel_displacement", self.left_wheel_displacement),
+            ("right_wheel_displacement", self.right_wheel_displacement),
+            ("yaw_rate", self.yaw_rate),
+            ("yaw_displacement", self.yaw_displacement),
+            ("turn_command", self.turn_command),
+            ("turn_echo", self.turn_echo),
+        ]
     }
 }
 
@@ -78,19 +127,133 @@ impl Default for WireSigns {
     }
 }
 
+impl Sign {
+    /// The other sign.
+    #[inline]
+    pub const fn flipped(self) -> Self {
+        match self {
+            Sign::Same => Sign::Negated,
+            Sign::Negated => Sign::Same,
+        }
+    }
+
+    /// `flipped()` when `flip`, else `self`.
+    #[inline]
+    pub const fn flipped_if(self, flip: bool) -> Self {
+        if flip { self.flipped() } else { self }
+    }
+
+    /// The name as written in a config file: `same` or `negated`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Sign::Same => "same",
+            Sign::Negated => "negated",
+        }
+    }
+}
+
+/// Per-field sign overrides as written in a config file (`[platform.signs]`): any subset of the
+/// [`WireSigns`] fields; the others keep the base profile's sign (after `wire_yaw`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
+#[allow(missing_docs)]
+pub struct SignOverrides {
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub pitch: Option<Sign>,
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub pitch_rate: Option<Sign>,
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub roll: Option<Sign>,
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub roll_rate: Option<Sign>,
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub left_wheel_velocity: Option<Sign>,
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub right_wheel_velocity: Option<Sign>,
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub left_wheel_displacement: Option<Sign>,
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub right_wheel_displacement: Option<Sign>,
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub yaw_rate: Option<Sign>,
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub yaw_displacement: Option<Sign>,
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub turn_command: Option<Sign>,
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub turn_echo: Option<Sign>,
+}
+
+macro_rules! sign_fields {
+    ($m:ident) => {
+        $m!(
+            pitch,
+            pitch_rate,
+            roll,
+            roll_rate,
+            left_wheel_velocity,
+            right_wheel_velocity,
+            left_wheel_displacement,
+            right_wheel_displacement,
+            yaw_rate,
+            yaw_displacement,
+            turn_command,
+            turn_echo
+        )
+    };
+}
+
+impl SignOverrides {
+    /// Every field given: exactly `signs`.
+    pub const fn all(signs: WireSigns) -> Self {
+        macro_rules! some {
+            ($($f:ident),*) => { Self { $( $f: Some(signs.$f), )* } };
+        }
+        sign_fields!(some)
+    }
+
+    /// `base` with every given field replaced.
+    pub fn apply(&self, base: WireSigns) -> WireSigns {
+        let mut s = base;
+        macro_rules! over {
+            ($($f:ident),*) => { $( if let Some(v) = self.$f { s.$f = v; } )* };
+        }
+        sign_fields!(over);
+        s
+    }
+}
+
 /// A physical quantity carried in a raw field, for [`Platform::to_si`] and
 /// [`Platform::to_counts_i16`] / [`Platform::to_counts_i32`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Quantity {
-    /// Pitch or roll angle, rad.
+    /// An angle on the pitch/roll scale, rad, without a field's sign.
     Angle,
-    /// Pitch or roll rate, rad/s.
+    /// An angular rate on the pitch/roll/yaw-rate scale, rad/s, without a field's sign.
     AngularRate,
+    /// Pitch angle (0x401 slot 0), rad, with the pitch sign.
+    Pitch,
+    /// Pitch rate (0x401 slot 1), rad/s, with the pitch-rate sign.
+    PitchRate,
+    /// Roll angle (0x401 slot 2), rad, with the roll sign.
+    Roll,
+    /// Roll rate (0x401 slot 3), rad/s, with the roll-rate sign.
+    RollRate,
+    /// Left wheel velocity (0x402 slot 0), m/s, with its sign.
+    LeftWheelVelocity,
+    /// Right wheel velocity (0x402 slot 1), m/s, with its sign.
+    RightWheelVelocity,
+    /// Left wheel displacement (0x403 slots 0–1), m, with its sign.
+    LeftWheelDisplacement,
+    /// Right wheel displacement (0x403 slots 2–3), m, with its sign.
+    RightWheelDisplacement,
     /// Yaw rate, rad/s (with the yaw-rate sign).
     YawRate,
-    /// Wheel velocity, m/s.
+    /// A velocity on the wheel-velocity scale, m/s, without a field's sign.
     WheelVelocity,
-    /// Wheel or fore/aft displacement, m.
+    /// A displacement on the wheel/fore-aft scale, m, without a field's sign (fore/aft: 0x404
+    /// slots 0–1).
     Displacement,
     /// Yaw displacement, rad (with the yaw-displacement sign).
     YawDisplacement,
@@ -172,7 +335,7 @@ fn saturating_round(x: f64, lo: i64, hi: i64) -> (i64, Conversion) {
 }
 
 /// The scale table of one robot: counts per unit of every raw field, the battery formulas, the
-/// command limits and the sign mapping of the yaw fields (PROTOCOL.md, "Scale factors").
+/// command limits and the sign mapping of the fields (PROTOCOL.md, "Scale factors").
 ///
 /// Fields use the units of the manuals' tables (per degree, per revolution) so that an override
 /// can be copied from a datasheet; the conversions to SI happen in the methods. Every field is
@@ -212,7 +375,7 @@ pub struct Platform {
     pub velocity_command_limit_counts: i16,
     /// Largest turn command magnitude the CU accepts, counts (1024).
     pub turn_command_limit_counts: i16,
-    /// Sign mapping of the yaw fields.
+    /// Sign mapping of the fields (yaw clockwise-positive on the wire by default).
     pub signs: WireSigns,
 }
 
@@ -269,6 +432,26 @@ impl Platform {
         match q {
             Quantity::Angle => self.angle_counts_per_deg * DEG_PER_RAD,
             Quantity::AngularRate => self.angular_rate_counts_per_deg_s * DEG_PER_RAD,
+            Quantity::Pitch => self.signs.pitch.factor() * self.angle_counts_per_deg * DEG_PER_RAD,
+            Quantity::PitchRate => {
+                self.signs.pitch_rate.factor() * self.angular_rate_counts_per_deg_s * DEG_PER_RAD
+            }
+            Quantity::Roll => self.signs.roll.factor() * self.angle_counts_per_deg * DEG_PER_RAD,
+            Quantity::RollRate => {
+                self.signs.roll_rate.factor() * self.angular_rate_counts_per_deg_s * DEG_PER_RAD
+            }
+            Quantity::LeftWheelVelocity => {
+                self.signs.left_wheel_velocity.factor() * self.wheel_velocity_counts_per_m_s
+            }
+            Quantity::RightWheelVelocity => {
+                self.signs.right_wheel_velocity.factor() * self.wheel_velocity_counts_per_m_s
+            }
+            Quantity::LeftWheelDisplacement => {
+                self.signs.left_wheel_displacement.factor() * self.displacement_counts_per_m
+            }
+            Quantity::RightWheelDisplacement => {
+                self.signs.right_wheel_displacement.factor() * self.displacement_counts_per_m
+            }
             Quantity::YawRate => {
                 self.signs.yaw_rate.factor() * self.angular_rate_counts_per_deg_s * DEG_PER_RAD
             }
@@ -294,10 +477,15 @@ impl Platform {
     pub fn si_scales(&self) -> SiScales {
         let per = |q| 1.0 / self.counts_per_unit(q);
         SiScales {
-            angle: per(Quantity::Angle),
-            angular_rate: per(Quantity::AngularRate),
+            pitch: per(Quantity::Pitch),
+            pitch_rate: per(Quantity::PitchRate),
+            roll: per(Quantity::Roll),
+            roll_rate: per(Quantity::RollRate),
             yaw_rate: per(Quantity::YawRate),
-            wheel_velocity: per(Quantity::WheelVelocity),
+            left_wheel_velocity: per(Quantity::LeftWheelVelocity),
+            right_wheel_velocity: per(Quantity::RightWheelVelocity),
+            left_wheel_displacement: per(Quantity::LeftWheelDisplacement),
+            right_wheel_displacement: per(Quantity::RightWheelDisplacement),
             displacement: per(Quantity::Displacement),
             yaw_displacement: per(Quantity::YawDisplacement),
             motor_torque: per(Quantity::MotorTorque),
@@ -519,10 +707,16 @@ impl Platform {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[allow(missing_docs)]
 pub struct SiScales {
-    pub angle: f64,
-    pub angular_rate: f64,
+    pub pitch: f64,
+    pub pitch_rate: f64,
+    pub roll: f64,
+    pub roll_rate: f64,
     pub yaw_rate: f64,
-    pub wheel_velocity: f64,
+    pub left_wheel_velocity: f64,
+    pub right_wheel_velocity: f64,
+    pub left_wheel_displacement: f64,
+    pub right_wheel_displacement: f64,
+    /// Fore/aft displacement (no sign of its own).
     pub displacement: f64,
     pub yaw_displacement: f64,
     pub motor_torque: f64,
@@ -570,13 +764,16 @@ impl core::str::FromStr for PlatformBase {
 }
 
 /// A robot's scale table as written in a configuration file: a base profile plus overrides of any
-/// field. `wire_yaw` flips the sign mapping of all four yaw fields at once; `signs` sets them one
-/// by one (and wins over `wire_yaw`).
+/// field. `wire_yaw` flips the sign mapping of all four yaw fields at once; `signs` sets any of
+/// the twelve field signs one by one (and wins over `wire_yaw`).
 ///
 /// ```toml
 /// base = "rmp100"
 /// displacement_counts_per_m = 80362.0   # this robot's firmware reports odometry 2x off
 /// wire_yaw = "counter_clockwise"
+///
+/// [signs]
+/// pitch = "negated"                     # this unit's IMU reports pitch backward positive
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -602,7 +799,7 @@ pub struct PlatformConfig {
     /// The wire's yaw direction: sets all four signs.
     pub wire_yaw: Option<WireYaw>,
     /// Per-field signs (override `wire_yaw`).
-    pub signs: Option<WireSigns>,
+    pub signs: Option<SignOverrides>,
 }
 
 impl PlatformConfig {
@@ -632,7 +829,7 @@ impl PlatformConfig {
             p.signs = WireSigns::for_wire(y);
         }
         if let Some(s) = self.signs {
-            p.signs = s;
+            p.signs = s.apply(p.signs);
         }
         p.validate()?;
         Ok(p)

@@ -133,16 +133,19 @@ impl RmpStatus {
         let mb = &frames.mode_battery;
         let ce = &frames.command_echo;
         Self {
-            pitch_rad: f(pr.pitch_counts, k.angle),
-            pitch_rate_rad_s: f(pr.pitch_rate_counts, k.angular_rate),
-            roll_rad: f(pr.roll_counts, k.angle),
-            roll_rate_rad_s: f(pr.roll_rate_counts, k.angular_rate),
-            left_wheel_velocity_m_s: f(wv.left_wheel_velocity_counts, k.wheel_velocity),
-            right_wheel_velocity_m_s: f(wv.right_wheel_velocity_counts, k.wheel_velocity),
+            pitch_rad: f(pr.pitch_counts, k.pitch),
+            pitch_rate_rad_s: f(pr.pitch_rate_counts, k.pitch_rate),
+            roll_rad: f(pr.roll_counts, k.roll),
+            roll_rate_rad_s: f(pr.roll_rate_counts, k.roll_rate),
+            left_wheel_velocity_m_s: f(wv.left_wheel_velocity_counts, k.left_wheel_velocity),
+            right_wheel_velocity_m_s: f(wv.right_wheel_velocity_counts, k.right_wheel_velocity),
             yaw_rate_rad_s: f(wv.yaw_rate_counts, k.yaw_rate),
             servo_frames: wv.servo_frames,
-            left_wheel_displacement_m: g(integrated.left_wheel_counts, k.displacement),
-            right_wheel_displacement_m: g(integrated.right_wheel_counts, k.displacement),
+            left_wheel_displacement_m: g(integrated.left_wheel_counts, k.left_wheel_displacement),
+            right_wheel_displacement_m: g(
+                integrated.right_wheel_counts,
+                k.right_wheel_displacement,
+            ),
             fore_aft_displacement_m: g(integrated.fore_aft_counts, k.displacement),
             yaw_displacement_rad: g(integrated.yaw_counts, k.yaw_displacement),
             left_motor_torque_nm: f(mt.left_motor_torque_counts, k.motor_torque),

@@ -468,3 +468,238 @@ fn embedded_can_frame_interop() {
     let back: RawFrame = f.to_frame().unwrap();
     assert_eq!(back, f);
 }
+
+/// The default table keeps every non-yaw field's wire sign (0x401, 0x402 slots 0–1, 0x403):
+/// the same numbers as before the per-field signs existed.
+#[test]
+fn default_signs_keep_the_wire_sign_of_every_non_yaw_field() {
+    let p = Platform::rmp100();
+    // 0x401 `00 4E FF F7 00 4E FF F7`: pitch 78 (10°), pitch rate −9, roll 78, roll rate −9.
+    let pr = PitchRoll::try_from(&frame(
+        0x401,
+        [0x00, 0x4E, 0xFF, 0xF7, 0x00, 0x4E, 0xFF, 0xF7],
+    ))
+    .unwrap();
+    close(pr.pitch_rad(&p), 10.0_f64.to_radians());
+    close(pr.pitch_rate_rad_s(&p), (-9.0 / 7.8_f64).to_radians());
+    close(pr.roll_rad(&p), 10.0_f64.to_radians());
+    close(pr.roll_rate_rad_s(&p), (-9.0 / 7.8_f64).to_radians());
+    // 0x402: left 401 (1 m/s), right −401; 0x403: left −506, right 40181 (1 m).
+    let wv = WheelVelocityYawRate::try_from(&frame(0x402, [0x01, 0x91, 0xFE, 0x6F, 0, 0, 0, 0]))
+        .unwrap();
+    close(wv.left_wheel_velocity_m_s(&p), 1.0);
+    close(wv.right_wheel_velocity_m_s(&p), -1.0);
+    let wd = WheelDisplacement::try_from(&frame(
+        0x403,
+        [0xFE, 0x06, 0xFF, 0xFF, 0x9C, 0xF5, 0x00, 0x00],
+    ))
+    .unwrap();
+    close(wd.left_wheel_displacement_m(&p), -506.0 / 40181.0);
+    close(wd.right_wheel_displacement_m(&p), 1.0);
+    let s = WireSigns::default();
+    for (name, sign) in s.fields() {
+        let yaw = matches!(
+            name,
+            "yaw_rate" | "yaw_displacement" | "turn_command" | "turn_echo"
+        );
+        assert_eq!(sign, if yaw { Sign::Negated } else { Sign::Same }, "{name}");
+    }
+}
+
+/// A sign field: its name, how to flip it, its value in a status, its quantity.
+type SignCase = (
+    &'static str,
+    fn(&mut WireSigns),
+    fn(&RmpStatus) -> f64,
+    Quantity,
+);
+
+/// Each sign flips its own field and no other, in the frame accessors, the status assembly and
+/// the SI → counts direction the simulator encodes with.
+#[test]
+fn each_flipped_sign_negates_only_its_field() {
+    // One set: pitch 78, pitch rate 39, roll 78, roll rate 39, wheels ±401, yaw rate 78,
+    // wheel displacements 40181 / −40181, fore/aft 40181, yaw 117031.
+    let frames = StatusFrames {
+        pitch_roll: PitchRoll {
+            pitch_counts: 78,
+            pitch_rate_counts: 39,
+            roll_counts: 78,
+            roll_rate_counts: 39,
+        },
+        wheel_velocity_yaw_rate: WheelVelocityYawRate {
+            left_wheel_velocity_counts: 401,
+            right_wheel_velocity_counts: -401,
+            yaw_rate_counts: 78,
+            servo_frames: 0,
+        },
+        wheel_displacement: WheelDisplacement {
+            left_wheel_counts: 40181,
+            right_wheel_counts: -40181,
+        },
+        fore_aft_yaw_displacement: ForeAftYawDisplacement {
+            fore_aft_counts: 40181,
+            yaw_counts: 117_031,
+        },
+        ..StatusFrames::default()
+    };
+    let base = RmpStatus::from_frames(&frames, &Platform::rmp100());
+    let d10 = 10.0_f64.to_radians();
+    close(base.pitch_rad, d10);
+    close(base.pitch_rate_rad_s, d10 / 2.0);
+    close(base.left_wheel_velocity_m_s, 1.0);
+    close(base.right_wheel_displacement_m, -1.0);
+    close(base.yaw_rate_rad_s, -d10);
+    let fields: [SignCase; 10] = [
+        (
+            "pitch",
+            |s| s.pitch = Sign::Negated,
+            |r| r.pitch_rad,
+            Quantity::Pitch,
+        ),
+        (
+            "pitch_rate",
+            |s| s.pitch_rate = Sign::Negated,
+            |r| r.pitch_rate_rad_s,
+            Quantity::PitchRate,
+        ),
+        (
+            "roll",
+            |s| s.roll = Sign::Negated,
+            |r| r.roll_rad,
+            Quantity::Roll,
+        ),
+        (
+            "roll_rate",
+            |s| s.roll_rate = Sign::Negated,
+            |r| r.roll_rate_rad_s,
+            Quantity::RollRate,
+        ),
+        (
+            "left_wheel_velocity",
+            |s| s.left_wheel_velocity = Sign::Negated,
+            |r| r.left_wheel_velocity_m_s,
+            Quantity::LeftWheelVelocity,
+        ),
+        (
+            "right_wheel_velocity",
+            |s| s.right_wheel_velocity = Sign::Negated,
+            |r| r.right_wheel_velocity_m_s,
+            Quantity::RightWheelVelocity,
+        ),
+        (
+            "left_wheel_displacement",
+            |s| s.left_wheel_displacement = Sign::Negated,
+            |r| r.left_wheel_displacement_m,
+            Quantity::LeftWheelDisplacement,
+        ),
+        (
+            "right_wheel_displacement",
+            |s| s.right_wheel_displacement = Sign::Negated,
+            |r| r.right_wheel_displacement_m,
+            Quantity::RightWheelDisplacement,
+        ),
+        (
+            "yaw_rate",
+            |s| s.yaw_rate = Sign::Same,
+            |r| r.yaw_rate_rad_s,
+            Quantity::YawRate,
+        ),
+        (
+            "yaw_displacement",
+            |s| s.yaw_displacement = Sign::Same,
+            |r| r.yaw_displacement_rad,
+            Quantity::YawDisplacement,
+        ),
+    ];
+    let all: [fn(&RmpStatus) -> f64; 11] = [
+        |r| r.pitch_rad,
+        |r| r.pitch_rate_rad_s,
+        |r| r.roll_rad,
+        |r| r.roll_rate_rad_s,
+        |r| r.left_wheel_velocity_m_s,
+        |r| r.right_wheel_velocity_m_s,
+        |r| r.left_wheel_displacement_m,
+        |r| r.right_wheel_displacement_m,
+        |r| r.yaw_rate_rad_s,
+        |r| r.yaw_displacement_rad,
+        |r| r.fore_aft_displacement_m,
+    ];
+    for (i, (name, flip, get, q)) in fields.iter().enumerate() {
+        let mut p = Platform::rmp100();
+        flip(&mut p.signs);
+        let st = RmpStatus::from_frames(&frames, &p);
+        close(get(&st), -get(&base));
+        for (j, other) in all.iter().enumerate() {
+            if j != i {
+                close(other(&st), other(&base));
+            }
+        }
+        // SI → counts (what the simulator encodes): the flipped field's counts are negated.
+        let x = 0.25;
+        assert_eq!(
+            p.to_counts_i32(*q, x).counts,
+            -Platform::rmp100().to_counts_i32(*q, x).counts,
+            "{name}"
+        );
+        // The frames' own accessors agree with the assembly.
+        let acc = match *name {
+            "pitch" => frames.pitch_roll.pitch_rad(&p),
+            "pitch_rate" => frames.pitch_roll.pitch_rate_rad_s(&p),
+            "roll" => frames.pitch_roll.roll_rad(&p),
+            "roll_rate" => frames.pitch_roll.roll_rate_rad_s(&p),
+            "left_wheel_velocity" => frames.wheel_velocity_yaw_rate.left_wheel_velocity_m_s(&p),
+            "right_wheel_velocity" => frames.wheel_velocity_yaw_rate.right_wheel_velocity_m_s(&p),
+            "left_wheel_displacement" => frames.wheel_displacement.left_wheel_displacement_m(&p),
+            "right_wheel_displacement" => frames.wheel_displacement.right_wheel_displacement_m(&p),
+            "yaw_rate" => frames.wheel_velocity_yaw_rate.yaw_rate_rad_s(&p),
+            _ => frames.fore_aft_yaw_displacement.yaw_displacement_rad(&p),
+        };
+        close(acc, get(&st));
+    }
+    // Known answers with flipped pitch: 78 counts read −10°; +10° encodes as −78.
+    let mut p = Platform::rmp100();
+    p.signs.pitch = Sign::Negated;
+    close(p.to_si(Quantity::Pitch, 78), -d10);
+    assert_eq!(p.to_counts_i16(Quantity::Pitch, d10).counts, -78);
+    // A negated zero count is +0.0, not −0.0.
+    assert!(p.to_si(Quantity::Pitch, 0).is_sign_positive());
+}
+
+#[test]
+fn platform_config_signs_override_any_subset() {
+    let cfg: PlatformConfig = toml::from_str(
+        r#"
+        wire_yaw = "counter_clockwise"
+        [signs]
+        pitch = "negated"
+        right_wheel_displacement = "negated"
+        turn_echo = "negated"
+        "#,
+    )
+    .unwrap();
+    let s = cfg.build().unwrap().signs;
+    let mut want = WireSigns::for_wire(WireYaw::CounterClockwise);
+    want.pitch = Sign::Negated;
+    want.right_wheel_displacement = Sign::Negated;
+    want.turn_echo = Sign::Negated;
+    assert_eq!(s, want);
+    // The four-yaw-field table of older configs still reads the same.
+    let old: PlatformConfig = toml::from_str(
+        "[signs]\nyaw_rate = \"same\"\nyaw_displacement = \"same\"\nturn_command = \"negated\"\nturn_echo = \"negated\"\n",
+    )
+    .unwrap();
+    let s = old.build().unwrap().signs;
+    assert_eq!(
+        (s.yaw_rate, s.yaw_displacement, s.turn_command, s.pitch),
+        (Sign::Same, Sign::Same, Sign::Negated, Sign::Same)
+    );
+    assert!(toml::from_str::<PlatformConfig>("[signs]\npitch_sign = \"same\"").is_err());
+    // Every sign written out reads back as the same table.
+    let full = PlatformConfig {
+        signs: Some(SignOverrides::all(want)),
+        ..PlatformConfig::default()
+    };
+    let back: PlatformConfig = toml::from_str(&toml::to_string(&full).unwrap()).unwrap();
+    assert_eq!(back.build().unwrap().signs, want);
+}

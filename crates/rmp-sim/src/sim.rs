@@ -837,19 +837,19 @@ impl Simulator {
             }
             .to_raw(),
             PitchRoll {
-                pitch_counts: c16(Quantity::Angle, v(Sensor::Pitch)),
-                pitch_rate_counts: c16(Quantity::AngularRate, v(Sensor::PitchRate)),
-                roll_counts: c16(Quantity::Angle, v(Sensor::Roll)),
-                roll_rate_counts: c16(Quantity::AngularRate, v(Sensor::RollRate)),
+                pitch_counts: c16(Quantity::Pitch, v(Sensor::Pitch)),
+                pitch_rate_counts: c16(Quantity::PitchRate, v(Sensor::PitchRate)),
+                roll_counts: c16(Quantity::Roll, v(Sensor::Roll)),
+                roll_rate_counts: c16(Quantity::RollRate, v(Sensor::RollRate)),
             }
             .to_raw(),
             WheelVelocityYawRate {
                 left_wheel_velocity_counts: c16(
-                    Quantity::WheelVelocity,
+                    Quantity::LeftWheelVelocity,
                     v(Sensor::LeftWheelVelocity),
                 ),
                 right_wheel_velocity_counts: c16(
-                    Quantity::WheelVelocity,
+                    Quantity::RightWheelVelocity,
                     v(Sensor::RightWheelVelocity),
                 ),
                 yaw_rate_counts: c16(Quantity::YawRate, v(Sensor::YawRate)),
@@ -857,8 +857,14 @@ impl Simulator {
             }
             .to_raw(),
             WheelDisplacement {
-                left_wheel_counts: c32(Quantity::Displacement, v(Sensor::LeftWheelPosition)),
-                right_wheel_counts: c32(Quantity::Displacement, v(Sensor::RightWheelPosition)),
+                left_wheel_counts: c32(
+                    Quantity::LeftWheelDisplacement,
+                    v(Sensor::LeftWheelPosition),
+                ),
+                right_wheel_counts: c32(
+                    Quantity::RightWheelDisplacement,
+                    v(Sensor::RightWheelPosition),
+                ),
             }
             .to_raw(),
             ForeAftYawDisplacement {
