@@ -620,7 +620,14 @@ fn drive<B: Bus, C: Clock>(
     let report = exec.run(opts.duration_s);
     let loop_wall_s = t0.elapsed().as_secs_f64();
     progress.finish();
-    drop(exec.take_log());
+    let sender = exec.take_log();
+    // Entries the ROS 2 bridge's tap ring dropped (the last tap attached: after the live one).
+    let ros2_tap_dropped = sender
+        .as_ref()
+        .and_then(|s| s.taps().last().map(crate::log::LiveTap::dropped))
+        .filter(|_| ros2.is_some())
+        .unwrap_or(0);
+    drop(sender);
     // A log that fails (a full disk) does not hide the run: the summary still prints.
     let (log, log_error) = match handle {
         Some(h) => {
@@ -635,7 +642,11 @@ fn drive<B: Bus, C: Clock>(
     if let Some(server) = live {
         server.stop();
     }
-    let ros2 = ros2.map(crate::ros2::Ros2Bridge::stop);
+    let ros2 = ros2.map(|b| {
+        let mut st = b.stop();
+        st.records_dropped += ros2_tap_dropped;
+        st
+    });
     if let Some(st) = &ros2 {
         eprintln!("rmp run: ros2: {}", st.summary());
     }

@@ -109,7 +109,8 @@ pub struct BridgeStats {
     pub rejected: u64,
     /// DDS writes or reads that failed.
     pub dds_errors: u64,
-    /// Loop records lost on the way (the tap ring was full).
+    /// Loop records lost on the way: dropped by a full tap ring (counted on the loop's side,
+    /// added by `rmp run`) or not decodable.
     pub records_dropped: u64,
 }
 
