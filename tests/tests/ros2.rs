@@ -12,7 +12,13 @@
 //! Each case prints `@@RMP-ROS2 PASS <case>` when it passed (`.ci/run` counts them against the
 //! `ros2_test!` cases here) and `@@RMP-ROS2 METRIC k=v` for what it measured.
 
-use std::process::{Command, Output, Stdio};
+use std::io::{BufRead, BufReader, Write};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, Command, Output, Stdio};
+use std::sync::{Mutex, MutexGuard, OnceLock, mpsc};
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
 
 use rmp_tests::netns::Netns;
 
@@ -130,5 +136,808 @@ ros2_test! {
         // ENETUNREACH (101): no route off the machine.
         assert_eq!(probe["offhost"], 101, "{probe}");
         assert_eq!(probe["multicast"], "rmp-netns-probe", "{probe}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The processes: rmp and the Cyclone DDS peer, both inside one namespace.
+
+/// The `rmp` binary: `RMP_BIN`, or a build of rmp-cli in this target directory (as the live
+/// tests find it).
+fn rmp_bin() -> PathBuf {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        if let Some(p) = std::env::var_os("RMP_BIN") {
+            return PathBuf::from(p);
+        }
+        let root = rmp_tests::python::workspace_root();
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        let out = Command::new(cargo)
+            .args(["build", "-p", "rmp-cli", "--bin", "rmp"])
+            .arg("--message-format=json")
+            .current_dir(&root)
+            .stderr(Stdio::inherit())
+            .output()
+            .expect("run cargo build");
+        assert!(out.status.success(), "cargo build -p rmp-cli failed");
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+            .filter(|v| v["target"]["name"] == "rmp")
+            .find_map(|v| v["executable"].as_str().map(PathBuf::from))
+            .expect("cargo reports the rmp executable")
+    })
+    .clone()
+}
+
+/// One real-time case at a time: the rate and timing bounds are about one machine's two cores,
+/// not several cases' rmp instances competing for them.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn turn() -> MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Lines a child prints, as they come, each with its arrival time.
+fn lines_of(r: impl std::io::Read + Send + 'static, tag: &'static str) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(r).lines().map_while(Result::ok) {
+            if !tag.is_empty() {
+                eprintln!("[{tag}] {line}");
+            }
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+/// A running `rmp run --sim --realtime --ros2 --controller external` in a namespace.
+struct Rmp {
+    child: Child,
+    stderr: mpsc::Receiver<String>,
+    dir: PathBuf,
+}
+
+impl Rmp {
+    /// Starts rmp in `ns`, in DDS domain `domain` (`ROS_DOMAIN_ID`), with the ROS namespace
+    /// `namespace` ("" for none) and `extra` arguments.
+    fn start(ns: &Netns, name: &str, domain: u32, namespace: &str, extra: &[&str]) -> Self {
+        let dir = std::env::temp_dir().join(format!("rmp-ros2-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let config = dir.join("rmp.toml");
+        std::fs::write(&config, ros2_config(namespace)).expect("write config");
+        let mut cmd = ns.command(rmp_bin());
+        cmd.args([
+            "run",
+            "--sim",
+            "--realtime",
+            "--ros2",
+            "--controller",
+            "external",
+        ])
+        .args(["--quiet", "--no-log"])
+        .arg("--config")
+        .arg(&config)
+        .args(extra)
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .env_remove("ROS_LOCALHOST_ONLY")
+        .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE");
+        if may_use_fifo() {
+            cmd.args(["--rt-priority", "50", "--lock-memory"]);
+        }
+        let mut child = cmd
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start rmp");
+        let stderr = lines_of(child.stderr.take().expect("stderr"), "rmp");
+        Self { child, stderr, dir }
+    }
+
+    /// Waits for the process to end; its exit status.
+    fn wait(&mut self, timeout: Duration) -> std::process::ExitStatus {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(s) = self.child.try_wait().expect("wait") {
+                return s;
+            }
+            assert!(Instant::now() < deadline, "rmp did not end in {timeout:?}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn is_running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
+    /// What rmp printed on stderr so far.
+    fn stderr_lines(&self) -> Vec<String> {
+        self.stderr.try_iter().collect()
+    }
+}
+
+impl Drop for Rmp {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// Whether this process may use SCHED_FIFO (root in CI), as the live tests decide it.
+fn may_use_fifo() -> bool {
+    // SAFETY: plain libc query of this thread's scheduling limits; no pointers kept.
+    unsafe {
+        let mut rl = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        libc::geteuid() == 0
+            || (libc::getrlimit(libc::RLIMIT_RTPRIO, &mut rl) == 0 && rl.rlim_cur >= 10)
+    }
+}
+
+/// The Cyclone DDS peer (`tests/ros2/peer.py node`), and everything it reported.
+struct Peer {
+    child: Child,
+    stdin: ChildStdin,
+    rx: mpsc::Receiver<String>,
+    events: Vec<Value>,
+}
+
+impl Peer {
+    /// Starts the peer in `ns`, in DDS domain `domain`, subscribing `subs`
+    /// (`rt/odom=nav_msgs/Odometry:sensor`, …), and waits until its participant exists.
+    fn start(ns: &Netns, domain: u32, subs: &[&str]) -> Self {
+        let dir = rmp_tests::python::workspace_root().join("tests/ros2");
+        let mut cmd = ns.command(rmp_tests::python::python());
+        cmd.arg(dir.join("peer.py"))
+            .args(["node", "--domain", &domain.to_string()])
+            .current_dir(&dir);
+        for s in subs {
+            cmd.args(["--sub", s]);
+        }
+        let mut child = cmd
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start the Cyclone DDS peer");
+        let stdin = child.stdin.take().expect("stdin");
+        let rx = lines_of(child.stdout.take().expect("stdout"), "");
+        let _err = lines_of(child.stderr.take().expect("stderr"), "peer");
+        let mut peer = Self {
+            child,
+            stdin,
+            rx,
+            events: Vec::new(),
+        };
+        assert!(
+            peer.wait_for(Duration::from_secs(30), |e| e["ev"] == "ready"),
+            "the peer did not start (is cyclonedds in the venv? run scripts/setup.sh)"
+        );
+        peer
+    }
+
+    fn send(&mut self, cmd: Value) {
+        writeln!(self.stdin, "{cmd}").expect("write to the peer");
+        self.stdin.flush().expect("flush the peer's stdin");
+    }
+
+    /// Takes what the peer reported into `events`, until `done` holds for a new event (true)
+    /// or the timeout (false).
+    fn wait_for(&mut self, timeout: Duration, done: impl Fn(&Value) -> bool) -> bool {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.rx.recv_timeout(left) {
+                Ok(line) => {
+                    let ev: Value = serde_json::from_str(&line)
+                        .unwrap_or_else(|e| panic!("the peer printed {line:?}: {e}"));
+                    assert_ne!(ev["ev"], "error", "the peer: {ev}");
+                    let hit = done(&ev);
+                    self.events.push(ev);
+                    if hit {
+                        return true;
+                    }
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => return false,
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    panic!("the peer ended: {:?}", self.child.try_wait())
+                }
+            }
+        }
+    }
+
+    /// Takes what the peer reports for `d`.
+    fn collect(&mut self, d: Duration) {
+        self.wait_for(d, |_| false);
+    }
+
+    /// Samples on `topic` since event index `from`: (peer time, message).
+    fn samples(&self, topic: &str, from: usize) -> Vec<(f64, Value)> {
+        self.events[from.min(self.events.len())..]
+            .iter()
+            .filter(|e| e["ev"] == "sample" && e["topic"] == topic)
+            .map(|e| (e["t"].as_f64().expect("t"), e["msg"].clone()))
+            .collect()
+    }
+
+    /// The peer's time of its `start` event (before its participant existed).
+    fn started_at(&self) -> f64 {
+        self.events
+            .iter()
+            .find(|e| e["ev"] == "start")
+            .and_then(|e| e["t"].as_f64())
+            .expect("start event")
+    }
+
+    /// The peer's time of the last event taken.
+    fn now(&self) -> f64 {
+        self.events
+            .iter()
+            .rev()
+            .find_map(|e| e["t"].as_f64())
+            .unwrap_or(0.0)
+    }
+
+    /// Publishes `msg` on `topic` every 1/`rate_hz` s for `duration_s` (reliable, as teleop
+    /// and rviz do).
+    fn publish(&mut self, topic: &str, ros_type: &str, msg: Value, rate_hz: f64, duration_s: f64) {
+        self.send(
+            json!({"op": "pub", "topic": topic, "type": ros_type, "msg": msg,
+                         "rate_hz": rate_hz, "duration_s": duration_s, "qos": "reliable"}),
+        );
+    }
+
+    /// Calls the std_srvs/Trigger service `service` (`rmp/stop`); its reply (`success`,
+    /// `message`), and the call's latency.
+    fn call(&mut self, service: &str) -> (Value, f64) {
+        self.send(json!({"op": "call", "service": service, "timeout_s": 10}));
+        let done =
+            |e: &Value| (e["ev"] == "reply" || e["ev"] == "timeout") && e["service"] == service;
+        assert!(
+            self.wait_for(Duration::from_secs(15), done),
+            "{service}: no answer"
+        );
+        let e = self.events.last().expect("event").clone();
+        assert_eq!(e["ev"], "reply", "{service}: no reply within 10 s");
+        assert_eq!(
+            e["header_ok"], true,
+            "{service}: the reply's request header: {e}"
+        );
+        (
+            e["msg"].clone(),
+            e["latency_s"].as_f64().unwrap_or(f64::NAN),
+        )
+    }
+
+    /// The matched count last reported for `topic`'s reader or writer.
+    fn matched(&self, topic: &str) -> i64 {
+        self.events
+            .iter()
+            .rev()
+            .find(|e| e["ev"] == "matched" && e["topic"] == topic)
+            .and_then(|e| e["count"].as_i64())
+            .unwrap_or(0)
+    }
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        let _ = writeln!(self.stdin, "{}", json!({"op": "quit"}));
+        let deadline = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn metric(k: &str, v: impl std::fmt::Display) {
+    println!("@@RMP-ROS2 METRIC {k}={v}");
+}
+
+fn twist(v: f64, w: f64) -> Value {
+    json!({"linear": {"x": v}, "angular": {"z": w}})
+}
+
+fn f(v: &Value, path: &str) -> f64 {
+    v.pointer(path)
+        .and_then(Value::as_f64)
+        .unwrap_or_else(|| panic!("{path} in {v}"))
+}
+
+/// Heading (rad) of a geometry_msgs/Quaternion of a planar pose.
+fn yaw(q: &Value) -> f64 {
+    let (x, y, z, w) = (f(q, "/x"), f(q, "/y"), f(q, "/z"), f(q, "/w"));
+    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+/// The configuration of one rmp instance: its ROS namespace ("" for none).
+fn ros2_config(namespace: &str) -> String {
+    format!("[ros2]\nnamespace = {:?}\n", namespace)
+}
+
+/// The ROS name of `topic` under `namespace` as DDS sees it (`rt/odom`, `rt/r1/odom`).
+fn dds_topic(namespace: &str, topic: &str) -> String {
+    if namespace.is_empty() {
+        format!("rt/{topic}")
+    } else {
+        format!("rt/{namespace}/{topic}")
+    }
+}
+
+/// The subscriptions of a stock consumer of rmp: nav2/rviz on /odom (sensor data QoS), tf2's
+/// listener on /tf, the diagnostic aggregator on /diagnostics (reliable).
+fn consumer_subs(namespace: &str) -> Vec<String> {
+    vec![
+        format!("{}=nav_msgs/Odometry:sensor", dds_topic(namespace, "odom")),
+        format!("{}=tf2_msgs/TFMessage:tf", dds_topic(namespace, "tf")),
+        format!(
+            "{}=diagnostic_msgs/DiagnosticArray:reliable",
+            dds_topic(namespace, "diagnostics")
+        ),
+    ]
+}
+
+fn as_strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+/// Odometry samples reduced to what the cases check: (peer time, stamp s, x, y, yaw, v, ω).
+#[derive(Clone, Copy, Debug)]
+struct Odom {
+    t: f64,
+    stamp: f64,
+    x: f64,
+    y: f64,
+    yaw: f64,
+    v: f64,
+    w: f64,
+}
+
+fn odom_of(t: f64, m: &Value) -> Odom {
+    Odom {
+        t,
+        stamp: f(m, "/header/stamp/sec") + f(m, "/header/stamp/nanosec") * 1e-9,
+        x: f(m, "/pose/pose/position/x"),
+        y: f(m, "/pose/pose/position/y"),
+        yaw: yaw(&m["pose"]["pose"]["orientation"]),
+        v: f(m, "/twist/twist/linear/x"),
+        w: f(m, "/twist/twist/angular/z"),
+    }
+}
+
+fn odoms(peer: &Peer, topic: &str, from: usize) -> Vec<Odom> {
+    peer.samples(topic, from)
+        .iter()
+        .map(|(t, m)| odom_of(*t, m))
+        .collect()
+}
+
+/// Waits until the peer has `n` more samples on `topic` (false at the timeout).
+fn wait_samples(peer: &mut Peer, topic: &str, n: usize, timeout: Duration) -> bool {
+    let from = peer.events.len();
+    let topic = topic.to_string();
+    let have = std::cell::Cell::new(0usize);
+    peer.wait_for(timeout, |e| {
+        if e["ev"] == "sample" && e["topic"] == topic.as_str() {
+            have.set(have.get() + 1);
+        }
+        have.get() >= n
+    }) || peer.samples(&topic, from).len() >= n
+}
+
+ros2_test! {
+    /// A stock ROS 2 consumer and teleop/rviz against `rmp run --ros2` (simulator, real time):
+    /// discovery, /odom at the status rate without gaps, /tf and /odom agreeing, the frame ids
+    /// and covariances, /diagnostics at 1 Hz, /cmd_vel driving the robot and its timeout
+    /// stopping it, /goal_pose reached, /rmp/rearm and /rmp/stop answered and effective.
+    fn interop_with_a_stock_ros2_node() {
+        let _turn = turn();
+        let ns = netns();
+        let mut rmp = Rmp::start(&ns, "interop", 0, "", &["--duration", "0"]);
+        // rmp's participant exists before the peer starts: what is measured is the peer
+        // joining and discovering it, as a ROS tool started next to a running driver does.
+        std::thread::sleep(Duration::from_secs(2));
+        assert!(rmp.is_running(), "rmp ended: {:?}", rmp.stderr_lines());
+        let subs = consumer_subs("");
+        let mut peer = Peer::start(&ns, 0, &as_strs(&subs));
+        assert!(
+            wait_samples(&mut peer, "rt/odom", 1, Duration::from_secs(20)),
+            "no /odom within 20 s of the peer's start"
+        );
+        let first = peer.samples("rt/odom", 0)[0].0;
+        let discovery = first - peer.started_at();
+        metric("discovery_s", format!("{discovery:.3}"));
+        assert!(discovery < 10.0, "discovery took {discovery} s");
+
+        // Standing, armed: 5 s of /odom, /tf and /diagnostics.
+        let from = peer.events.len();
+        peer.collect(Duration::from_secs(5));
+        let od = odoms(&peer, "rt/odom", from);
+        let span = od.last().unwrap().t - od[0].t;
+        let hz = (od.len() - 1) as f64 / span;
+        let max_gap = od.windows(2).map(|w| w[1].t - w[0].t).fold(0.0, f64::max);
+        let stamp_steps: Vec<f64> = od.windows(2).map(|w| w[1].stamp - w[0].stamp).collect();
+        let (min_step, max_step) = stamp_steps
+            .iter()
+            .fold((f64::MAX, 0.0f64), |(lo, hi), s| (lo.min(*s), hi.max(*s)));
+        metric("odom_hz", format!("{hz:.2}"));
+        metric("odom_max_gap_ms", format!("{:.1}", max_gap * 1e3));
+        metric("odom_stamp_step_ms_min", format!("{:.3}", min_step * 1e3));
+        metric("odom_stamp_step_ms_max", format!("{:.3}", max_step * 1e3));
+        assert!(hz >= 95.0, "/odom at {hz:.2} Hz");
+        // No sample lost: consecutive stamps one status period (10 ms) apart …
+        assert!(
+            min_step > 0.009 && max_step < 0.011,
+            "/odom stamps step {min_step}..{max_step} s"
+        );
+        // … and none held back long on the way (arrival gaps).
+        assert!(max_gap < 0.1, "/odom arrivals {max_gap} s apart");
+
+        let odom_msg = &peer.samples("rt/odom", from)[0].1;
+        assert_eq!(odom_msg["header"]["frame_id"], "odom", "{odom_msg}");
+        assert_eq!(odom_msg["child_frame_id"], "base_link", "{odom_msg}");
+        check_covariances(odom_msg);
+
+        let tf = peer.samples("rt/tf", from);
+        let tf_hz = tf.len() as f64 / span;
+        metric("tf_hz", format!("{tf_hz:.2}"));
+        assert!(tf_hz >= 95.0, "/tf at {tf_hz:.2} Hz");
+        check_tf_matches_odom(&peer, from);
+
+        let diag = peer.samples("rt/diagnostics", from);
+        metric("diagnostics_in_5s", diag.len());
+        assert!((4..=12).contains(&diag.len()), "{} /diagnostics in 5 s", diag.len());
+        check_diagnostics(&diag.last().expect("diagnostics").1);
+
+        // /cmd_vel: 0.5 m/s, 0.2 rad/s at 20 Hz for 3 s, as teleop publishes it.
+        let before = *odoms(&peer, "rt/odom", from).last().unwrap();
+        let from = peer.events.len();
+        peer.publish("rt/cmd_vel", "geometry_msgs/Twist", twist(0.5, 0.2), 20.0, 3.0);
+        assert!(
+            peer.wait_for(Duration::from_secs(10), |e| e["ev"] == "published"
+                && e["topic"] == "rt/cmd_vel"),
+            "publishing ended"
+        );
+        let last_cmd = peer.now();
+        peer.collect(Duration::from_secs(3));
+        let od = odoms(&peer, "rt/odom", from);
+        let moving: Vec<&Odom> = od
+            .iter()
+            .filter(|o| o.t > last_cmd - 1.0 && o.t <= last_cmd)
+            .collect();
+        let v_mean = moving.iter().map(|o| o.v).sum::<f64>() / moving.len() as f64;
+        let w_mean = moving.iter().map(|o| o.w).sum::<f64>() / moving.len() as f64;
+        let at_last = moving.last().unwrap();
+        let moved = (at_last.x - before.x).hypot(at_last.y - before.y);
+        metric("cmd_vel_v_mean_m_s", format!("{v_mean:.3}"));
+        metric("cmd_vel_w_mean_rad_s", format!("{w_mean:.3}"));
+        metric("cmd_vel_moved_m", format!("{moved:.3}"));
+        assert!((v_mean - 0.5).abs() < 0.06, "v {v_mean} under 0.5 m/s");
+        assert!((w_mean - 0.2).abs() < 0.05, "ω {w_mean} under 0.2 rad/s");
+        assert!((1.1..1.55).contains(&moved), "moved {moved} m in 3 s at 0.5 m/s");
+        // Held for motor_timeout_s (0.5 s) after the last message, then ramped at 1 m/s²
+        // (0.5 s): still near 0.5 m/s 0.35 s after it, standing still 2 s after it.
+        let held = od
+            .iter()
+            .filter(|o| o.t > last_cmd + 0.3 && o.t < last_cmd + 0.4)
+            .map(|o| o.v)
+            .fold(f64::MAX, f64::min);
+        let after: Vec<&Odom> = od.iter().filter(|o| o.t > last_cmd + 2.0).collect();
+        let v_after = after.iter().map(|o| o.v.abs()).fold(0.0, f64::max);
+        let drift = (after.last().unwrap().x - after[0].x).hypot(after.last().unwrap().y - after[0].y);
+        let still_from = od
+            .iter()
+            .rev()
+            .take_while(|o| o.v.abs() < 0.05)
+            .last()
+            .map_or(f64::NAN, |o| o.t - last_cmd);
+        metric("cmd_vel_held_v_m_s", format!("{held:.3}"));
+        metric("standstill_after_last_cmd_vel_s", format!("{still_from:.3}"));
+        metric("standstill_v_max_m_s", format!("{v_after:.4}"));
+        assert!(held > 0.4, "v {held} m/s 0.3-0.4 s after the last /cmd_vel");
+        assert!(v_after < 0.05, "still moving at {v_after} m/s 2 s after the last /cmd_vel");
+        assert!(drift < 0.03, "drifted {drift} m standing");
+
+        // /goal_pose, as rviz's goal tool sends it (frame odom): 0.4 m ahead, 0.2 m left.
+        let here = *od.last().unwrap();
+        let goal = (here.x + 0.4, here.y + 0.2, 0.3);
+        let from = peer.events.len();
+        let (s, c) = (goal.2 / 2.0f64).sin_cos();
+        peer.publish(
+            "rt/goal_pose",
+            "geometry_msgs/PoseStamped",
+            json!({"header": {"frame_id": "odom"},
+                   "pose": {"position": {"x": goal.0, "y": goal.1},
+                            "orientation": {"z": s, "w": c}}}),
+            0.0,
+            0.0,
+        );
+        let sent = peer.now();
+        let reached = |o: &Odom| {
+            (o.x - goal.0).hypot(o.y - goal.1) <= 0.06 && (o.yaw - goal.2).abs() <= 0.06 && o.v.abs() < 0.02
+        };
+        let deadline = Instant::now() + Duration::from_secs(40);
+        let mut at = None;
+        while at.is_none() && Instant::now() < deadline {
+            peer.collect(Duration::from_millis(200));
+            at = odoms(&peer, "rt/odom", from).into_iter().find(|o| reached(o));
+        }
+        let last = *odoms(&peer, "rt/odom", from).last().unwrap();
+        let at = at.unwrap_or_else(|| panic!("goal {goal:?} not reached: at {last:?}"));
+        metric("goal_reached_s", format!("{:.2}", at.t - sent));
+
+        // /rmp/rearm while armed: answered (the supervisor's rules make it a no-op).
+        let (r, latency) = peer.call("rmp/rearm");
+        metric("rearm_call_latency_ms", format!("{:.1}", latency * 1e3));
+        assert_eq!(r["success"], true, "{r}");
+        // /rmp/stop: a controlled stop, then the run ends by itself.
+        let from = peer.events.len();
+        let (r, latency) = peer.call("rmp/stop");
+        metric("stop_call_latency_ms", format!("{:.1}", latency * 1e3));
+        assert_eq!(r["success"], true, "{r}");
+        let status = rmp.wait(Duration::from_secs(10));
+        assert!(status.success(), "{status}");
+        let od = odoms(&peer, "rt/odom", from);
+        let v_end = od.last().map_or(f64::NAN, |o| o.v);
+        assert!(v_end.abs() < 0.05, "v {v_end} at the end");
+    }
+}
+
+/// Every /tf odom → base_link transform since event `from` is the pose /odom carried with the
+/// same stamp.
+fn check_tf_matches_odom(peer: &Peer, from: usize) {
+    let od = peer.samples("rt/odom", from);
+    let by_stamp = |m: &Value| {
+        (
+            m["header"]["stamp"]["sec"].as_i64().unwrap_or(-1),
+            m["header"]["stamp"]["nanosec"].as_i64().unwrap_or(-1),
+        )
+    };
+    let mut compared = 0;
+    let tf = peer.samples("rt/tf", from);
+    for (_, m) in &tf {
+        let transforms = m["transforms"].as_array().expect("transforms");
+        let base = transforms
+            .iter()
+            .find(|t| t["child_frame_id"] == "base_link")
+            .unwrap_or_else(|| panic!("no base_link transform in {m}"));
+        assert_eq!(base["header"]["frame_id"], "odom", "{base}");
+        let Some((_, o)) = od.iter().find(|(_, o)| by_stamp(o) == by_stamp(base)) else {
+            continue;
+        };
+        let p = &o["pose"]["pose"];
+        let tr = &base["transform"];
+        for (a, b) in [
+            ("/position/x", "/translation/x"),
+            ("/position/y", "/translation/y"),
+            ("/position/z", "/translation/z"),
+            ("/orientation/x", "/rotation/x"),
+            ("/orientation/y", "/rotation/y"),
+            ("/orientation/z", "/rotation/z"),
+            ("/orientation/w", "/rotation/w"),
+        ] {
+            assert!(
+                (f(p, a) - f(tr, b)).abs() < 1e-9,
+                "/tf {b} {} against /odom {a} {}",
+                f(tr, b),
+                f(p, a)
+            );
+        }
+        compared += 1;
+    }
+    assert!(
+        compared * 10 >= tf.len() * 9,
+        "only {compared} of {} /tf samples had an /odom sample of the same stamp",
+        tf.len()
+    );
+}
+
+/// The worst level (0 OK, 1 WARN, 2 ERROR, 3 STALE) in a diagnostic_msgs/DiagnosticArray.
+fn worst_level(m: &Value) -> i64 {
+    m["status"]
+        .as_array()
+        .expect("status")
+        .iter()
+        .map(|s| s["level"].as_i64().expect("level"))
+        .max()
+        .unwrap_or(-1)
+}
+
+/// Mean odometry velocity over samples with peer time in `[t0, t1]`.
+fn mean_v(od: &[Odom], t0: f64, t1: f64) -> f64 {
+    let sel: Vec<f64> = od
+        .iter()
+        .filter(|o| o.t >= t0 && o.t <= t1)
+        .map(|o| o.v)
+        .collect();
+    assert!(!sel.is_empty(), "no /odom in [{t0}, {t1}]");
+    sel.iter().sum::<f64>() / sel.len() as f64
+}
+
+/// Publishes /cmd_vel `v` at 20 Hz for `secs`; the peer's times of the first and last write.
+fn drive(peer: &mut Peer, topic: &str, v: f64, secs: f64) -> (f64, f64) {
+    let t0 = peer.now();
+    peer.publish(topic, "geometry_msgs/Twist", twist(v, 0.0), 20.0, secs);
+    let topic = topic.to_string();
+    assert!(
+        peer.wait_for(Duration::from_secs_f64(secs + 10.0), |e| e["ev"]
+            == "published"
+            && e["topic"] == topic.as_str()),
+        "publishing {topic} ended"
+    );
+    (t0, peer.now())
+}
+
+ros2_test! {
+    /// /rmp/rearm is effective: after a safe stop (the simulator's status frames stop for
+    /// 0.3 s) /cmd_vel moves nothing and /diagnostics reports the fault; after the call the
+    /// robot is armed again and follows /cmd_vel.
+    fn rearm_after_a_safe_stop() {
+        let _turn = turn();
+        let ns = netns();
+        let started = Instant::now();
+        let mut rmp = Rmp::start(
+            &ns,
+            "rearm",
+            0,
+            "",
+            &["--duration", "0", "--fault", "drop-status@5+0.3"],
+        );
+        std::thread::sleep(Duration::from_secs(1));
+        let subs = consumer_subs("");
+        let mut peer = Peer::start(&ns, 0, &as_strs(&subs));
+        assert!(wait_samples(&mut peer, "rt/odom", 1, Duration::from_secs(20)), "no /odom");
+        // Past the fault (robot time 5.3 s; real time, as --realtime paces it) and its report.
+        let wait = Duration::from_secs(8).saturating_sub(started.elapsed());
+        peer.collect(wait);
+        let from = peer.events.len();
+        let (t0, t1) = drive(&mut peer, "rt/cmd_vel", 0.5, 1.5);
+        peer.collect(Duration::from_millis(500));
+        let od = odoms(&peer, "rt/odom", from);
+        let v_stopped = mean_v(&od, t0, t1 + 0.5);
+        let diag_stopped = peer
+            .samples("rt/diagnostics", from)
+            .iter()
+            .map(|(_, m)| worst_level(m))
+            .max()
+            .unwrap_or(-1);
+        metric("safe_stop_v_mean_m_s", format!("{v_stopped:.4}"));
+        metric("safe_stop_diagnostics_level", diag_stopped);
+        assert!(v_stopped.abs() < 0.03, "moved at {v_stopped} m/s in the safe stop");
+        assert!(diag_stopped >= 2, "/diagnostics level {diag_stopped} in the safe stop");
+
+        let (r, _) = peer.call("rmp/rearm");
+        assert_eq!(r["success"], true, "{r}");
+        // The start-up handshake again (a few status sets), then commands are followed.
+        peer.collect(Duration::from_secs(2));
+        let from = peer.events.len();
+        let (_, t1) = drive(&mut peer, "rt/cmd_vel", 0.5, 2.0);
+        let od = odoms(&peer, "rt/odom", from);
+        let v_rearmed = mean_v(&od, t1 - 0.7, t1);
+        let diag_rearmed = peer
+            .samples("rt/diagnostics", from)
+            .last()
+            .map_or(-1, |(_, m)| worst_level(m));
+        metric("rearmed_v_mean_m_s", format!("{v_rearmed:.3}"));
+        metric("rearmed_diagnostics_level", diag_rearmed);
+        assert!((v_rearmed - 0.5).abs() < 0.08, "v {v_rearmed} after the re-arm");
+        assert!(diag_rearmed < diag_stopped, "/diagnostics level {diag_rearmed} when re-armed");
+        assert!(rmp.is_running());
+    }
+}
+
+ros2_test! {
+    /// Two rmp instances: in different ROS_DOMAIN_IDs neither sees the other; in one domain with
+    /// the namespaces r1 and r2 their topics stay apart. Each starts at its own pose (x0), so an
+    /// /odom from the wrong robot shows; commands to one leave the other standing.
+    fn domains_and_namespaces_keep_two_robots_apart() {
+        let _turn = turn();
+        // Different domains (0 and 1), no namespace.
+        {
+            let ns = netns();
+            let _a = Rmp::start(&ns, "domain0", 0, "", &["--duration", "0"]);
+            let _b = Rmp::start(&ns, "domain1", 1, "", &["--duration", "0", "--x0", "3,0,0"]);
+            let subs = ["rt/odom=nav_msgs/Odometry:sensor"];
+            let mut p0 = Peer::start(&ns, 0, &subs);
+            let mut p1 = Peer::start(&ns, 1, &subs);
+            assert!(wait_samples(&mut p0, "rt/odom", 1, Duration::from_secs(20)), "domain 0: no /odom");
+            assert!(wait_samples(&mut p1, "rt/odom", 1, Duration::from_secs(20)), "domain 1: no /odom");
+            // Discovery settles (a leaked writer would match in this time too).
+            p0.collect(Duration::from_secs(3));
+            p1.collect(Duration::from_secs(1));
+            assert_eq!(p0.matched("rt/odom"), 1, "domain 0: /odom writers");
+            assert_eq!(p1.matched("rt/odom"), 1, "domain 1: /odom writers");
+            let (f0, f1) = (p0.events.len(), p1.events.len());
+            let (_, t1) = drive(&mut p0, "rt/cmd_vel", 0.5, 2.0);
+            p1.collect(Duration::from_millis(100));
+            let a = odoms(&p0, "rt/odom", f0);
+            let b = odoms(&p1, "rt/odom", f1);
+            let va = mean_v(&a, t1 - 0.7, t1);
+            let vb = b.iter().map(|o| o.v.abs()).fold(0.0, f64::max);
+            metric("domain_commanded_v_m_s", format!("{va:.3}"));
+            metric("domain_other_v_max_m_s", format!("{vb:.4}"));
+            assert!(a.iter().all(|o| o.x < 2.0), "domain 0 saw the robot at x0 = 3");
+            assert!(b.iter().all(|o| (o.x - 3.0).abs() < 0.05), "domain 1 saw the other robot");
+            assert!((va - 0.5).abs() < 0.08, "the commanded robot: v {va}");
+            assert!(vb < 0.05, "the robot in the other domain moved: {vb} m/s");
+        }
+        // One domain (7), namespaces r1 and r2.
+        {
+            let ns = netns();
+            let _a = Rmp::start(&ns, "r1", 7, "r1", &["--duration", "0"]);
+            let _b = Rmp::start(&ns, "r2", 7, "r2", &["--duration", "0", "--x0", "3,0,0"]);
+            let subs = [
+                "rt/r1/odom=nav_msgs/Odometry:sensor",
+                "rt/r2/odom=nav_msgs/Odometry:sensor",
+                "rt/odom=nav_msgs/Odometry:sensor",
+            ];
+            let mut p = Peer::start(&ns, 7, &subs);
+            assert!(wait_samples(&mut p, "rt/r1/odom", 1, Duration::from_secs(20)), "no r1 /odom");
+            assert!(wait_samples(&mut p, "rt/r2/odom", 1, Duration::from_secs(20)), "no r2 /odom");
+            p.collect(Duration::from_secs(3));
+            assert_eq!(p.matched("rt/r1/odom"), 1, "/r1/odom writers");
+            assert_eq!(p.matched("rt/r2/odom"), 1, "/r2/odom writers");
+            assert_eq!(p.matched("rt/odom"), 0, "/odom (no namespace) writers");
+            assert!(p.samples("rt/odom", 0).is_empty(), "an /odom outside the namespaces");
+            let from = p.events.len();
+            let (_, t1) = drive(&mut p, "rt/r1/cmd_vel", 0.5, 2.0);
+            let a = odoms(&p, "rt/r1/odom", from);
+            let b = odoms(&p, "rt/r2/odom", from);
+            let va = mean_v(&a, t1 - 0.7, t1);
+            let vb = b.iter().map(|o| o.v.abs()).fold(0.0, f64::max);
+            metric("namespace_commanded_v_m_s", format!("{va:.3}"));
+            metric("namespace_other_v_max_m_s", format!("{vb:.4}"));
+            assert!(a.iter().all(|o| o.x < 2.0), "/r1/odom carried the robot at x0 = 3");
+            assert!(b.iter().all(|o| (o.x - 3.0).abs() < 0.05), "/r2/odom carried the other robot");
+            assert!((va - 0.5).abs() < 0.08, "r1: v {va}");
+            assert!(vb < 0.05, "r2 moved under r1's /cmd_vel: {vb} m/s");
+        }
+    }
+}
+
+/// The 6×6 covariances of an /odom sample: finite, symmetric, non-negative variances.
+fn check_covariances(odom: &Value) {
+    for part in ["pose", "twist"] {
+        let c: Vec<f64> = odom[part]["covariance"]
+            .as_array()
+            .unwrap_or_else(|| panic!("{part}.covariance in {odom}"))
+            .iter()
+            .map(|x| x.as_f64().expect("finite covariance"))
+            .collect();
+        assert_eq!(c.len(), 36, "{part}.covariance");
+        for i in 0..6 {
+            assert!(c[i * 7] >= 0.0, "{part}.covariance[{i},{i}] = {}", c[i * 7]);
+            for j in 0..6 {
+                assert_eq!(
+                    c[i * 6 + j],
+                    c[j * 6 + i],
+                    "{part}.covariance symmetric at {i},{j}"
+                );
+            }
+        }
+    }
+}
+
+/// A /diagnostics sample: stamped, with named statuses of valid levels.
+fn check_diagnostics(m: &Value) {
+    let status = m["status"].as_array().expect("status");
+    assert!(!status.is_empty(), "{m}");
+    for s in status {
+        let level = s["level"].as_i64().expect("level");
+        assert!((0..=3).contains(&level), "{s}");
+        assert!(!s["name"].as_str().unwrap_or_default().is_empty(), "{s}");
     }
 }
