@@ -8,10 +8,12 @@ rmw_cyclonedds's request header — without any ROS installed (types: rosmsg.py)
         Prints one JSON object: for each fixed message in FIXTURES, Cyclone's serialisation
         (hex, with the encapsulation header) and the message's fields.
 
-    peer.py node [--domain N] [--sub TOPIC=ROS_TYPE[:QOS]]...
-        Joins DDS domain N (ROS_DOMAIN_ID's meaning), subscribes the topics, and then takes
+    peer.py node [--domain N] [--sub TOPIC=ROS_TYPE[:QOS]]... [--client SERVICE]...
+        Joins DDS domain N (ROS_DOMAIN_ID's meaning), subscribes the topics, makes the
+        std_srvs/Trigger clients (SERVICE: `rmp/stop`, without rq/ and Request), and then takes
         commands on stdin, one JSON object a line, answering on stdout, one JSON object a line.
-        QOS: `sensor` (best effort, volatile, keep last 5: rclcpp's SensorDataQoS), `reliable`
+        QOS: `sensor` (best effort, volatile, keep last 5: rclcpp's SensorDataQoS; readers keep
+        200 samples, see `qos`), `reliable`
         (reliable, volatile, keep last 10: rclcpp's default) or `tf` (reliable, volatile, keep
         last 100: tf2's listener). Times (`t`) are seconds of this process's monotonic clock.
 
@@ -96,6 +98,15 @@ def qos(kind):
             Policy.Durability.Volatile,
             Policy.History.KeepLast(5),
         )
+    if kind == "sensor-reader":
+        # SensorDataQoS with a deeper history: history is the reader's own (not matched
+        # against the writer), and this Python reader, taking in a listener on a loaded
+        # machine, must not lose samples a C++ node would have taken in time.
+        return Qos(
+            Policy.Reliability.BestEffort,
+            Policy.Durability.Volatile,
+            Policy.History.KeepLast(200),
+        )
     if kind == "tf":
         return Qos(
             Policy.Reliability.Reliable(duration(seconds=1)),
@@ -112,7 +123,7 @@ def qos(kind):
 
 
 class Node:
-    def __init__(self, domain, subs):
+    def __init__(self, domain, subs, clients):
         self.dp = DomainParticipant(domain)
         self.topics = {}
         self.readers = []
@@ -124,6 +135,12 @@ class Node:
             topic, _, rest = spec.partition("=")
             ros_type, _, kind = rest.partition(":")
             self._reader(topic, m.BY_ROS_NAME[ros_type], kind or "sensor")
+        # Clients made with the node, as an rclcpp node makes them in its constructor: a
+        # client made just before its first call can lose that request (volatile durability:
+        # the server's reader may not have matched the new writer yet when the client's side
+        # already has).
+        for service in clients:
+            self.client(service)
 
     def _topic(self, name, cls):
         key = (name, cls)
@@ -138,12 +155,16 @@ class Node:
         def on_data(reader):
             t = now()
             for s in reader.take(N=1000):
-                emit(ev="sample", topic=short, t=t, msg=dataclasses.asdict(s))
+                # A writer's end (dispose, unregister) comes as a sample without data.
+                if isinstance(s, cls):
+                    emit(ev="sample", topic=short, t=t, msg=dataclasses.asdict(s))
 
         def on_matched(reader, status):
             emit(ev="matched", topic=short, t=now(), count=status.current_count)
 
         listener = Listener(on_data_available=on_data, on_subscription_matched=on_matched)
+        if kind == "sensor":
+            kind = "sensor-reader"
         self.readers.append(DataReader(self.dp, topic, qos=qos(kind), listener=listener))
 
     def _writer(self, name, cls, kind):
@@ -193,15 +214,19 @@ class Node:
             stop.set()
             th.join()
 
-    def call(self, cmd):
-        """A std_srvs/Trigger call as rmw_cyclonedds_cpp makes it (rosmsg's documentation)."""
-        service = cmd["service"]
-        timeout = float(cmd.get("timeout_s", 5))
+    def client(self, service):
+        """The request writer and reply reader of a std_srvs/Trigger client of `service`."""
         req_w = self._writer(f"rq/{service}Request", m.CddsTrigger_Request, "reliable")
         key = (f"rr/{service}Reply", m.CddsTrigger_Response)
         if key not in self.replies:
             self.replies[key] = DataReader(self.dp, self._topic(*key), qos=qos("reliable"))
-        rep_r = self.replies[key]
+        return req_w, self.replies[key]
+
+    def call(self, cmd):
+        """A std_srvs/Trigger call as rmw_cyclonedds_cpp makes it (rosmsg's documentation)."""
+        service = cmd["service"]
+        timeout = float(cmd.get("timeout_s", 5))
+        req_w, rep_r = self.client(service)
         # rmw_cyclonedds's client id is its request writer's 64-bit instance handle.
         guid = req_w.get_instance_handle() & 0xFFFF_FFFF_FFFF_FFFF
         # A stock client waits for the service to be available: both endpoints matched.
@@ -240,7 +265,7 @@ class Node:
 
 def node_main(args):
     emit(ev="start", t=now())
-    node = Node(args.domain, args.sub)
+    node = Node(args.domain, args.sub, args.client)
     emit(ev="ready", t=now())
     for line in sys.stdin:
         line = line.strip()
@@ -276,15 +301,15 @@ def cov(n, scale):
 
 # Fixed messages of every type the bridge speaks, with awkward alignments: strings of lengths
 # 0..5 before doubles, empty and filled sequences, floats with all mantissa bits, negative
-# times, non-ASCII text.
+# times, non-ASCII text. Decimal literals only (no libm): tests/tests/ros2.rs builds the same
+# values in Rust.
 FIXTURES = {
     "time": m.Time(sec=-2, nanosec=999_999_999),
-    "duration": m.Duration(sec=3, nanosec=500_000_000),
     "header": stamp(1_700_000_000, 123_456_789, "odom"),
     "twist": m.Twist(m.Vector3(0.5, -0.0, 1e-300), m.Vector3(0.0, 0.1, -0.7)),
     "pose_stamped": m.PoseStamped(
         stamp(12, 34, "map"),
-        m.Pose(m.Point(0.4, 0.2, 0.0), m.Quaternion(0.0, 0.0, math.sin(0.15), math.cos(0.15))),
+        m.Pose(m.Point(0.4, 0.2, 0.0), m.Quaternion(0.0, 0.0, 0.14943813247359922, 0.9887710779360422)),
     ),
     "odometry": m.Odometry(
         stamp(5, 10_000_000, "odom"),
@@ -379,6 +404,7 @@ def main():
     n = sub.add_parser("node")
     n.add_argument("--domain", type=int, default=0)
     n.add_argument("--sub", action="append", default=[])
+    n.add_argument("--client", action="append", default=[])
     args = ap.parse_args()
     if args.mode == "fixtures":
         fixtures_main(args)

@@ -39,12 +39,6 @@ class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
     nanosec: t.uint32 = 0
 
 
-@dataclass
-class Duration(IdlStruct, typename="builtin_interfaces::msg::dds_::Duration_"):
-    sec: t.int32 = 0
-    nanosec: t.uint32 = 0
-
-
 # std_msgs
 
 
@@ -244,7 +238,6 @@ class CddsTrigger_Response(IdlStruct, typename="std_srvs::srv::dds_::Trigger_Res
 # The types by ROS name (`package/Type`), as the peer's command line and commands name them.
 BY_ROS_NAME = {
     "builtin_interfaces/Time": Time,
-    "builtin_interfaces/Duration": Duration,
     "std_msgs/Header": Header,
     "geometry_msgs/Vector3": Vector3,
     "geometry_msgs/Point": Point,
