@@ -25,6 +25,9 @@
 //! | `impulse` | — | — | required, N·s, + forward, \|value\| ≤ [`MAX_IMPULSE_N_S`] | a horizontal push at the body's centre of mass |
 //! | `watchdog-stop` | — | optional (forever) | — | the firmware's command watchdog clock stops: the last command never expires |
 //! | `estop` | — | — | — | the e-stop switch opens: motors off, latched |
+//! | `hand:tilt` | — | required | required, rad, + forward, \|value\| ≤ [`MAX_HAND_TILT_RAD`] | an operator tilts the body by `value` and back (pitch `α₀ + value·sin²(πs)`, s the fraction of the duration) |
+//! | `hand:roll` | — | required | required, m, + forward, \|value\| ≤ [`MAX_HAND_ROLL_M`] | an operator rolls the robot straight by `value` (`x₀ + value·(1 − cos πs)/2`) |
+//! | `hand:turn` | — | required | required, rad, + left (counter-clockwise), \|value\| ≤ 2π | an operator turns the robot in place by `value` |
 //!
 //! Sensors: `pitch`, `pitch-rate`, `roll`, `roll-rate`, `yaw-rate`, `left-wheel-velocity`,
 //! `right-wheel-velocity` (continuous, may be biased), and `left-wheel-position`,
@@ -32,7 +35,15 @@
 //! (may only be frozen). Angles in rad, rates in rad/s, velocities in m/s.
 //!
 //! Examples: `drop-status@5.0+0.2`, `impulse@3.0=20`, `freeze:pitch@2+1.5`,
-//! `bias:roll@1.0=1.2`, `corrupt:dlc@4.0+0.05=6`, `bus-off@7+0.3`, `watchdog-stop@2`.
+//! `bias:roll@1.0=1.2`, `corrupt:dlc@4.0+0.05=6`, `bus-off@7+0.3`, `watchdog-stop@2`,
+//! `hand:tilt@2+1.5=0.15`, `hand:roll@5+2=0.5`, `hand:turn@9+2=1.57`.
+//!
+//! The `hand:` kinds are the operator's hands of `rmp bringup`: during the interval the plant's
+//! pitch, forward position and heading follow the profile exactly (every other coordinate held,
+//! velocities the profile's), whatever the motors do, and at its end the robot is left at rest
+//! at the profile's end point. The firmware keeps running on what it measures, as a real CU
+//! would; with the motors on in tractor mode its wheel servos would fight the hands, so bring-up
+//! is done with the motors off.
 //!
 //! Every [`Fault`] prints back in this grammar (`Display`), and parsing what it prints gives the
 //! same fault.
@@ -192,6 +203,33 @@ pub enum Corruption {
 /// the body around (10¹⁰ N·s gave 73 rad of pitch) or overflow.
 pub const MAX_IMPULSE_N_S: f64 = 300.0;
 
+/// Largest `hand:tilt`, rad (≈ 29°: short of the firmware's 45° pitch trip).
+pub const MAX_HAND_TILT_RAD: f64 = 0.5;
+/// Largest `hand:roll`, m.
+pub const MAX_HAND_ROLL_M: f64 = 10.0;
+
+/// Which motion an operator's hands give the robot (the `hand:` faults).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum HandMotionKind {
+    /// The body tilted by the amount (rad, + forward) and back.
+    Tilt,
+    /// The robot rolled straight by the amount (m, + forward).
+    Roll,
+    /// The robot turned in place by the amount (rad, + left, counter-clockwise).
+    Turn,
+}
+
+impl HandMotionKind {
+    /// The name after `hand:`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Tilt => "tilt",
+            Self::Roll => "roll",
+            Self::Turn => "turn",
+        }
+    }
+}
+
 /// Default DLC of `corrupt:dlc` when no value is given.
 pub const DEFAULT_CORRUPT_DLC: u8 = 4;
 /// Default id of `corrupt:unknown-id` when no value is given (not used by the RMP protocol).
@@ -224,6 +262,13 @@ pub enum FaultKind {
     WatchdogStop,
     /// The e-stop switch opens: motors off, latched.
     EStop,
+    /// An operator moves the robot by hand over the interval (see the module docs).
+    Hand {
+        /// Tilt, roll or turn.
+        motion: HandMotionKind,
+        /// rad (tilt, turn) or m (roll).
+        amount: f64,
+    },
 }
 
 /// One scheduled fault: what, when (ns of simulated time) and for how long.
@@ -270,7 +315,7 @@ pub enum FaultSpecErrorKind {
     Empty,
     /// The kind is not one of the grammar's kinds.
     #[error(
-        "unknown fault kind `{0}` (expected drop-status, freeze, bias, corrupt, bus-off, impulse, watchdog-stop or estop)"
+        "unknown fault kind `{0}` (expected drop-status, freeze, bias, corrupt, bus-off, impulse, watchdog-stop, estop or hand)"
     )]
     UnknownKind(String),
     /// No `@start`.
@@ -312,6 +357,9 @@ pub enum FaultSpecErrorKind {
         "sensor `{0}` cannot be biased (only pitch, pitch-rate, roll, roll-rate, yaw-rate, left/right-wheel-velocity)"
     )]
     NotBiasable(Sensor),
+    /// Unknown hand motion.
+    #[error("unknown hand motion `{0}` (expected tilt, roll or turn)")]
+    UnknownHandMotion(String),
     /// Unknown corruption mode.
     #[error("unknown corruption `{0}` (expected dlc, payload or unknown-id)")]
     UnknownCorruption(String),
@@ -445,25 +493,26 @@ impl FromStr for Fault {
             "impulse" => "impulse",
             "watchdog-stop" => "watchdog-stop",
             "estop" => "estop",
+            "hand" => "hand",
             other => return Err(FaultSpecErrorKind::UnknownKind(other.to_owned())),
         };
-        let needs_target = matches!(name, "freeze" | "bias" | "corrupt");
+        let needs_target = matches!(name, "freeze" | "bias" | "corrupt" | "hand");
         match (needs_target, target) {
             (true, None) => return Err(FaultSpecErrorKind::MissingTarget(name)),
             (false, Some(_)) => return Err(FaultSpecErrorKind::UnexpectedTarget(name)),
             _ => {}
         }
-        if name == "drop-status" && duration_ns.is_none() {
+        if matches!(name, "drop-status" | "hand") && duration_ns.is_none() {
             return Err(FaultSpecErrorKind::MissingDuration(name));
         }
         if matches!(name, "impulse" | "estop") && duration_ns.is_some() {
             return Err(FaultSpecErrorKind::UnexpectedDuration(name));
         }
-        let takes_value = matches!(name, "bias" | "impulse" | "corrupt");
+        let takes_value = matches!(name, "bias" | "impulse" | "corrupt" | "hand");
         if !takes_value && value.is_some() {
             return Err(FaultSpecErrorKind::UnexpectedValue(name));
         }
-        if matches!(name, "bias" | "impulse") && value.is_none() {
+        if matches!(name, "bias" | "impulse" | "hand") && value.is_none() {
             return Err(FaultSpecErrorKind::MissingValue(name));
         }
 
@@ -508,6 +557,17 @@ impl FromStr for Fault {
                 FaultKind::Impulse { impulse_n_s }
             }
             "watchdog-stop" => FaultKind::WatchdogStop,
+            "hand" => {
+                let (motion, limit, unit) = match target.unwrap_or_default() {
+                    "tilt" => (HandMotionKind::Tilt, MAX_HAND_TILT_RAD, "rad"),
+                    "roll" => (HandMotionKind::Roll, MAX_HAND_ROLL_M, "m"),
+                    "turn" => (HandMotionKind::Turn, core::f64::consts::TAU, "rad"),
+                    other => return Err(FaultSpecErrorKind::UnknownHandMotion(other.to_owned())),
+                };
+                let amount = parse_value(value.unwrap_or_default())?;
+                within(format!("hand:{}", motion.name()), amount, limit, unit)?;
+                FaultKind::Hand { motion, amount }
+            }
             _ => FaultKind::EStop,
         };
         Ok(Fault {
@@ -545,6 +605,7 @@ impl fmt::Display for Fault {
             FaultKind::Impulse { .. } => f.write_str("impulse")?,
             FaultKind::WatchdogStop => f.write_str("watchdog-stop")?,
             FaultKind::EStop => f.write_str("estop")?,
+            FaultKind::Hand { motion, .. } => write!(f, "hand:{}", motion.name())?,
         }
         f.write_str("@")?;
         write_seconds(f, self.start_ns)?;
@@ -555,6 +616,7 @@ impl fmt::Display for Fault {
         match self.kind {
             FaultKind::Bias { offset, .. } => write!(f, "={offset}"),
             FaultKind::Impulse { impulse_n_s } => write!(f, "={impulse_n_s}"),
+            FaultKind::Hand { amount, .. } => write!(f, "={amount}"),
             FaultKind::Corrupt(Corruption::Dlc(d)) => write!(f, "={d}"),
             FaultKind::Corrupt(Corruption::UnknownId(id)) => write!(f, "={id:#05x}"),
             _ => Ok(()),
@@ -629,6 +691,37 @@ mod tests {
 
     fn p(s: &str) -> Fault {
         s.parse().expect(s)
+    }
+
+    #[test]
+    fn hand_motions_parse_and_print_back() {
+        for text in [
+            "hand:tilt@2+1.5=0.15",
+            "hand:roll@5+2=-0.5",
+            "hand:turn@9.25+2=1.57",
+        ] {
+            let f = p(text);
+            assert!(matches!(f.kind, FaultKind::Hand { .. }), "{text}");
+            assert_eq!(f.to_string(), text);
+        }
+        assert_eq!(
+            p("hand:roll@5+2=0.5").kind,
+            FaultKind::Hand {
+                motion: HandMotionKind::Roll,
+                amount: 0.5
+            }
+        );
+        for (bad, want) in [
+            ("hand:tilt@2=0.1", "needs a `+duration`"),
+            ("hand:tilt@2+1", "needs an `=value`"),
+            ("hand@2+1=0.1", "needs a `:target`"),
+            ("hand:jump@2+1=0.1", "unknown hand motion `jump`"),
+            ("hand:tilt@2+1=0.6", "beyond its physical range of ±0.5 rad"),
+            ("hand:turn@2+1=7", "beyond its physical range"),
+        ] {
+            let e = bad.parse::<Fault>().expect_err(bad).to_string();
+            assert!(e.contains(want), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -55,7 +55,7 @@ pub mod sim;
 pub mod watchdog;
 
 pub use config::{ConfigError, SimConfig, TorqueReport};
-pub use fault::{Fault, FaultKind, FaultPlan, FaultSpecError, Sensor};
+pub use fault::{Fault, FaultKind, FaultPlan, FaultSpecError, HandMotionKind, Sensor};
 pub use firmware::{OperationalMode, Power, PowerOffCause};
 pub use sim::{
     BusCondition, GroundTruth, ReceiveError, Reception, SimError, SimEvent, SimEventKind, SimStats,

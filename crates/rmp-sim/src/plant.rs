@@ -189,6 +189,11 @@ impl Plant {
         }
     }
 
+    /// Replaces the state (an operator's hands moving the robot: `hand:` faults).
+    pub(crate) fn set_state(&mut self, state: PlanarState) {
+        self.state = state;
+    }
+
     /// How many steps produced a non-finite state (and were discarded).
     pub fn diverged_steps(&self) -> u64 {
         self.diverged

@@ -34,7 +34,7 @@ use rmp_model::{Dynamics, PlanarState, Pose, State};
 
 use crate::balance::{Gain, LqrError, Mat6, dlqr};
 use crate::config::{ConfigError, DesignPayload, SimConfig, Timing};
-use crate::fault::{Corruption, Fault, FaultKind, NS_PER_S, Sensor};
+use crate::fault::{Corruption, Fault, FaultKind, HandMotionKind, NS_PER_S, Sensor};
 use crate::firmware::{Firmware, FirmwareEvent, FirmwareSensors, OperationalMode, Power};
 use crate::noise::NoiseSource;
 use crate::plant::Plant;
@@ -241,6 +241,63 @@ struct Scheduled {
 
 const EVENT_CAPACITY: usize = 4096;
 
+/// A `hand:` fault in progress: the motion, its interval and the state it started from.
+#[derive(Debug, Clone, Copy)]
+struct HandActive {
+    motion: HandMotionKind,
+    amount: f64,
+    start_ns: u64,
+    duration_ns: u64,
+    origin: PlanarState,
+}
+
+impl HandActive {
+    /// The prescribed state at `t_ns` (clamped to the interval's end, where every velocity is
+    /// zero).
+    fn state_at(&self, t_ns: u64) -> PlanarState {
+        let d = self.duration_ns.max(1) as f64;
+        let s = ((t_ns.saturating_sub(self.start_ns)) as f64 / d).min(1.0);
+        let done = s >= 1.0;
+        let d_s = d * 1e-9;
+        let pi = core::f64::consts::PI;
+        let o = &self.origin;
+        let mut z = o.state;
+        for i in 3..6 {
+            z[i] = 0.0;
+        }
+        let (mut x_m, mut y_m) = (o.x_m, o.y_m);
+        match self.motion {
+            HandMotionKind::Tilt => {
+                let (sn, _) = (pi * s).sin_cos();
+                z[index::ALPHA] = o.state[index::ALPHA] + if done { 0.0 } else { self.amount * sn * sn };
+                if !done {
+                    z[index::ALPHA_DOT] = self.amount * pi / d_s * (2.0 * pi * s).sin();
+                }
+            }
+            HandMotionKind::Roll | HandMotionKind::Turn => {
+                let frac = if done { 1.0 } else { 0.5 * (1.0 - (pi * s).cos()) };
+                let rate = if done {
+                    0.0
+                } else {
+                    self.amount * pi / (2.0 * d_s) * (pi * s).sin()
+                };
+                if self.motion == HandMotionKind::Roll {
+                    let dx = self.amount * frac;
+                    z[index::X] = o.state[index::X] + dx;
+                    z[index::X_DOT] = rate;
+                    let (sn, cs) = o.state[index::THETA].sin_cos();
+                    x_m += dx * cs;
+                    y_m += dx * sn;
+                } else {
+                    z[index::THETA] = o.state[index::THETA] + self.amount * frac;
+                    z[index::THETA_DOT] = rate;
+                }
+            }
+        }
+        PlanarState { state: z, x_m, y_m }
+    }
+}
+
 /// The virtual RMP-100.
 #[derive(Debug, Clone)]
 pub struct Simulator {
@@ -265,6 +322,8 @@ pub struct Simulator {
     torque_sum_nm: [f64; 2],
     torque_steps: u32,
     frozen: [Option<f64>; Sensor::ALL.len()],
+    /// The operator's hands, while a `hand:` fault lasts.
+    hand: Option<HandActive>,
     tx: VecDeque<Transmit>,
     events: VecDeque<SimEvent>,
     stats: SimStats,
@@ -397,6 +456,7 @@ impl Simulator {
             torque_sum_nm: [0.0; 2],
             torque_steps: 0,
             frozen: [None; Sensor::ALL.len()],
+            hand: None,
             tx: VecDeque::new(),
             events: VecDeque::new(),
             stats: SimStats::default(),
@@ -730,6 +790,16 @@ impl Simulator {
                             self.faults[i].ended = true;
                         }
                     }
+                    FaultKind::Hand { motion, amount } => {
+                        self.hand = Some(HandActive {
+                            motion,
+                            amount,
+                            start_ns: t,
+                            duration_ns: f.duration_ns.unwrap_or(0),
+                            origin: *self.plant.state(),
+                        });
+                        self.apply_hand(t);
+                    }
                     FaultKind::DropStatus
                     | FaultKind::Freeze(_)
                     | FaultKind::Corrupt(_)
@@ -767,12 +837,27 @@ impl Simulator {
         self.drain_firmware_events(t);
         self.plant.step(torque, dt as f64 * 1e-9);
         self.phys_ns = t + dt;
+        if self.hand.is_some() {
+            self.apply_hand(self.phys_ns);
+        }
         if !self.faults.is_empty() {
             self.process_faults(self.phys_ns);
         }
         self.meas = self.sensors.sample(&self.plant.signals(), &self.bias);
         if self.phys_ns.is_multiple_of(self.timing.period_ns) {
             self.emit_status(self.phys_ns);
+        }
+    }
+
+    /// Puts the plant where the operator's hands hold it at `t`; releases it (at rest) at the
+    /// end of the motion.
+    fn apply_hand(&mut self, t: u64) {
+        let Some(h) = self.hand else {
+            return;
+        };
+        self.plant.set_state(h.state_at(t));
+        if t >= h.start_ns.saturating_add(h.duration_ns) {
+            self.hand = None;
         }
     }
 
