@@ -41,6 +41,9 @@ enum Command {
     Replay(cmd::replay::Args),
     /// A live decoded view of a CAN bus for bring-up (listens only).
     Monitor(cmd::monitor::Args),
+    /// First time on a robot: listen and check, then measure every sign from the operator's
+    /// hand steps and write the matching platform table (`-o FILE`).
+    Bringup(cmd::bringup::Args),
 }
 
 fn main() -> ExitCode {
@@ -58,6 +61,7 @@ fn main() -> ExitCode {
         Command::Plot(args) => cmd::plot::run(args).map_err(Into::into),
         Command::Replay(args) => cmd::replay::run(args).map_err(Into::into),
         Command::Monitor(args) => cmd::monitor::run(args).map_err(Into::into),
+        Command::Bringup(args) => cmd::bringup::run(args).map_err(Into::into),
     };
     result.unwrap_or_else(|e| {
         eprintln!("rmp: error: {e}");

@@ -269,13 +269,18 @@ impl HandActive {
         match self.motion {
             HandMotionKind::Tilt => {
                 let (sn, _) = (pi * s).sin_cos();
-                z[index::ALPHA] = o.state[index::ALPHA] + if done { 0.0 } else { self.amount * sn * sn };
+                z[index::ALPHA] =
+                    o.state[index::ALPHA] + if done { 0.0 } else { self.amount * sn * sn };
                 if !done {
                     z[index::ALPHA_DOT] = self.amount * pi / d_s * (2.0 * pi * s).sin();
                 }
             }
             HandMotionKind::Roll | HandMotionKind::Turn => {
-                let frac = if done { 1.0 } else { 0.5 * (1.0 - (pi * s).cos()) };
+                let frac = if done {
+                    1.0
+                } else {
+                    0.5 * (1.0 - (pi * s).cos())
+                };
                 let rate = if done {
                     0.0
                 } else {

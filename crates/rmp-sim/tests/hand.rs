@@ -22,7 +22,10 @@ fn tilt_goes_forward_and_back_and_leaves_the_body_at_rest() {
     assert!((s.truth().pitch_rad - 0.15).abs() < 1e-9);
     s.advance_to(5.0).unwrap();
     let t = s.truth();
-    assert_eq!((t.pitch_rad, t.pitch_rate_rad_s, t.velocity_m_s), (0.0, 0.0, 0.0));
+    assert_eq!(
+        (t.pitch_rad, t.pitch_rate_rad_s, t.velocity_m_s),
+        (0.0, 0.0, 0.0)
+    );
     assert_eq!((t.pose.x_m, t.pose.theta_rad), (0.0, 0.0));
 }
 
