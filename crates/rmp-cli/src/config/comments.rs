@@ -279,7 +279,7 @@ const DOCS: &[(&str, &str)] = &[
     ("sim.input_map", "How wheel torques act on the body."),
     (
         "sim.faults",
-        "Faults, rmp-sim's grammar (also --fault): kind[:target]@start[+duration][=value], e.g. \"drop-status@5+0.2\", \"bus-off@7+0.3\", \"impulse@3=20\", \"estop@10\".",
+        "Faults, rmp-sim's grammar (also --fault): kind[:target]@start[+duration][=value], e.g. \"drop-status@5+0.2\", \"bus-off@7+0.3\", \"impulse@3=20\", \"estop@10\", \"hand:tilt@2+1.5=0.15\" (an operator's hands: hand:tilt|roll|turn, rmp bringup).",
     ),
     ("sim.firmware", "Firmware behaviour of the virtual CU."),
     ("sim.balance", "The virtual CU's balance controller design."),
