@@ -435,6 +435,23 @@ mod tests {
     }
 
     #[test]
+    fn ros2_notices_are_kept_apart_from_the_live_servers() {
+        let (inbox, tx) = Inbox::new(8);
+        let ros2 = tx.with_origin(Origin::Ros2);
+        let notice = |what, count| Command::Rejected { what, count };
+        ros2.send(notice(Rejection::DdsError, 2)).unwrap();
+        ros2.send(notice(Rejection::DdsError, 3)).unwrap();
+        tx.with_origin(Origin::Live { client: 4 })
+            .send(notice(Rejection::OutOfRange, 1))
+            .unwrap();
+        let d = inbox.drain();
+        assert_eq!(d.rejected_ros2[Rejection::DdsError.index()], 5);
+        assert_eq!(d.rejected[Rejection::DdsError.index()], (0, 0));
+        assert_eq!(d.rejected[Rejection::OutOfRange.index()], (1, 4));
+        assert_eq!(Rejection::DdsError.as_str(), "dds-error");
+    }
+
+    #[test]
     fn a_full_inbox_refuses_and_counts_never_blocks() {
         let (inbox, tx) = Inbox::new(4);
         for _ in 0..4 {
