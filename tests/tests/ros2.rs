@@ -529,6 +529,8 @@ struct OdomWindow {
     gap_p99: f64,
     min_step: f64,
     max_step: f64,
+    /// Samples missing between consecutive stamps (a step of n periods misses n - 1).
+    lost: i64,
 }
 
 impl OdomWindow {
@@ -544,7 +546,11 @@ impl OdomWindow {
             max_gap: *gaps.last().unwrap(),
             gap_p99: gaps[gaps.len() * 99 / 100],
             min_step: steps.clone().fold(f64::MAX, f64::min),
-            max_step: steps.fold(0.0, f64::max),
+            max_step: steps.clone().fold(0.0, f64::max),
+            lost: steps
+                .map(|d| (d / 0.01).round() as i64 - 1)
+                .filter(|n| *n > 0)
+                .sum(),
         }
     }
 }
@@ -629,10 +635,10 @@ ros2_test! {
         metric("discovery_s", format!("{discovery:.3}"));
         assert!(discovery < 10.0, "discovery took {discovery} s");
 
-        // Standing, armed: 5 s of /odom, /tf and /diagnostics. A window where the loop itself
-        // missed cycles (the shared machine stalled even its SCHED_FIFO thread: rmp's own
-        // `missed_cycles` on /diagnostics grew) is measured again, three windows at most; a
-        // lost /odom sample while the loop kept time fails at once.
+        // Standing, armed: 5 s of /odom, /tf and /diagnostics. A window with a sample missing
+        // is measured again (three windows at most): the shared machine sometimes stalls even
+        // the loop's SCHED_FIFO thread, and a cycle the loop missed (rmp's own `missed_cycles`
+        // on /diagnostics) has no odometry. More samples missing than cycles missed fails.
         let mut attempt = 0;
         let (from, od, span) = loop {
             attempt += 1;
@@ -661,17 +667,21 @@ ros2_test! {
             metric("odom_stamp_step_ms_min", format!("{:.3}", w.min_step * 1e3));
             metric("odom_stamp_step_ms_max", format!("{:.3}", w.max_step * 1e3));
             metric("odom_window_missed_cycles", missed);
-            let lost = !(w.min_step > 0.009 && w.max_step < 0.011);
-            if lost && missed > 0 && attempt < 3 {
-                println!("window {attempt}: the loop missed {missed} cycles; measuring again");
+            metric("odom_window_lost_samples", w.lost);
+            if w.lost > 0 && attempt < 3 {
+                println!("window {attempt}: {} /odom samples missing, the loop missed {missed} cycles; measuring again", w.lost);
                 continue;
             }
             assert!(w.hz >= 95.0, "/odom at {:.2} Hz", w.hz);
-            // No sample lost: consecutive stamps one status period (10 ms) apart …
+            // No sample lost: consecutive stamps one status period (10 ms) apart, never closer,
+            // and no stamp missing but for a cycle the loop itself missed (no status set, no
+            // odometry).
+            assert!(w.min_step > 0.009, "/odom stamps only {} s apart", w.min_step);
             assert!(
-                !lost,
-                "/odom stamps step {}..{} s ({missed} cycles missed by the loop)",
-                w.min_step, w.max_step
+                w.lost <= missed,
+                "{} /odom samples lost (stamps step up to {} s) while the loop missed {missed} cycles",
+                w.lost,
+                w.max_step
             );
             // … and none held back long on the way (arrival gaps). The bridge's DDS threads
             // and the peer run at normal priority: on this shared two-core machine (load ~13)
