@@ -818,6 +818,18 @@ ros2_test! {
         let replied = peer.now();
         let status = rmp.wait(Duration::from_secs(10));
         assert!(status.success(), "{status}");
+        // rmp's own measurement of the command path (its end-of-run line): /cmd_vel taken off
+        // DDS → the next 0x413 written.
+        std::thread::sleep(Duration::from_millis(100));
+        for line in rmp.stderr_lines() {
+            if let Some(rest) = line.split("0x413 median ").nth(1) {
+                let num = |s: &str| s.split_whitespace().next().unwrap_or("?").to_string();
+                metric("cmd_vel_to_0x413_median_ms", num(rest));
+                if let Some(p99) = rest.split("p99 ").nth(1) {
+                    metric("cmd_vel_to_0x413_p99_ms", num(p99));
+                }
+            }
+        }
         peer.collect(Duration::from_millis(300));
         // /diagnostics on change: the controlled stop is reported at once, not at the next
         // 1 s period.
