@@ -640,3 +640,103 @@ pub fn evaluate(
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rmp_can::{StatusFrames, StatusWord1, StatusWord2};
+
+    fn status() -> RmpStatus {
+        let mut f = StatusFrames::default();
+        f.mode_battery.operational_mode_raw = 1;
+        f.mode_battery.powerbase_battery_counts = 294; // 73.5 V
+        f.mode_battery.ui_battery_counts = 464; // 7.2 V
+        RmpStatus::from_frames(&f, &Platform::rmp100())
+    }
+
+    fn sets(periods_s: &[f64]) -> Vec<Sample> {
+        let mut t = 0.0;
+        let mut out = vec![Sample {
+            t_s: t,
+            status: status(),
+        }];
+        for p in periods_s {
+            t += p;
+            out.push(Sample {
+                t_s: t,
+                status: status(),
+            });
+        }
+        out
+    }
+
+    #[test]
+    fn cadence_passes_10_ms_and_fails_a_slow_or_jittery_robot() {
+        let lim = CadenceLimits::default();
+        assert_eq!(cadence(&sets(&[0.01; 100]), &lim).verdict, Verdict::Pass);
+        let slow = cadence(&sets(&[0.0106; 100]), &lim);
+        assert_eq!(slow.verdict, Verdict::Fail, "{}", slow.reason);
+        assert!(slow.reason.contains("median period 10.600 ms"), "{}", slow.reason);
+        // 5 % of the periods 5 ms late: the p99 of the deviation is 5 ms.
+        let mut p = vec![0.01; 100];
+        for i in (0..100).step_by(20) {
+            p[i] = 0.015;
+        }
+        assert_eq!(cadence(&sets(&p), &lim).verdict, Verdict::Fail);
+        // Within the limit: 1 ms late now and then.
+        for i in (0..100).step_by(20) {
+            p[i] = 0.011;
+        }
+        assert_eq!(cadence(&sets(&p), &lim).verdict, Verdict::Pass);
+        assert_eq!(cadence(&sets(&[0.01; 3]), &lim).verdict, Verdict::Fail);
+    }
+
+    #[test]
+    fn completeness_allows_one_cut_set_only() {
+        let mut st = AssemblerStats::default();
+        assert_eq!(completeness(300, &st, 3.0, 0.01).verdict, Verdict::Pass);
+        st.incomplete_sets = 1;
+        assert_eq!(completeness(299, &st, 3.0, 0.01).verdict, Verdict::Pass);
+        st.incomplete_sets = 2;
+        assert_eq!(completeness(298, &st, 3.0, 0.01).verdict, Verdict::Fail);
+        assert_eq!(
+            completeness(290, &AssemblerStats::default(), 3.0, 0.01).verdict,
+            Verdict::Fail
+        );
+    }
+
+    #[test]
+    fn status_words_battery_and_mode_name_what_is_wrong() {
+        let mut cu = CuStatus::default();
+        assert_eq!(status_words(Some(&cu)).verdict, Verdict::Pass);
+        assert_eq!(status_words(None).verdict, Verdict::Fail);
+        cu.status_word2 = StatusWord2::ESTOP_OPEN_A;
+        let c = status_words(Some(&cu));
+        assert_eq!(c.verdict, Verdict::Fail);
+        assert!(c.reason.contains("e-stop switch open"), "{}", c.reason);
+        cu.status_word2 = StatusWord2::empty();
+        cu.status_word1 = StatusWord1::WHEEL_SLIP;
+        assert_eq!(status_words(Some(&cu)).verdict, Verdict::Warn);
+        let s = status();
+        assert_eq!(battery(&s, None).verdict, Verdict::Pass);
+        cu.status_word1 = StatusWord1::LOW_BATTERY_HAZARD;
+        let b = battery(&s, Some(&cu));
+        assert_eq!(b.verdict, Verdict::Fail);
+        assert!(b.reason.contains("low battery hazard"), "{}", b.reason);
+        let mut dead = s;
+        dead.powerbase_battery_v = 0.0;
+        assert_eq!(battery(&dead, None).verdict, Verdict::Fail);
+        // Tractor, motors off: pass; motors on: warn; balance: fail; inconsistent: fail.
+        let mut cu = CuStatus::default();
+        assert_eq!(mode(&s, Some(&cu)).verdict, Verdict::Pass);
+        cu.status_word1 = StatusWord1::MOTORS_ENABLED;
+        assert_eq!(mode(&s, Some(&cu)).verdict, Verdict::Warn);
+        cu.status_word1 |= StatusWord1::BALANCE_MODE;
+        assert_eq!(mode(&s, Some(&cu)).verdict, Verdict::Fail);
+        let mut bal = s;
+        bal.operational_mode = Some(OperationalMode::Balance);
+        let m = mode(&bal, Some(&cu));
+        assert_eq!(m.verdict, Verdict::Fail);
+        assert!(m.reason.starts_with("balance"), "{}", m.reason);
+    }
+}
