@@ -269,3 +269,71 @@ fn a_script_declines_the_reset_and_a_step_without_motion_fails() {
         text(&o)
     );
 }
+
+/// Over the USB link: `rmp sim --usb pty` (its own process, real time, wrong signs in its table,
+/// the hands' motions at fixed times) and `rmp bringup --bus usb:/dev/pts/N`. The cadence is
+/// judged from read times on a shared machine, so only the signs are asserted; the cadence
+/// line is printed.
+#[test]
+fn over_the_usb_pty_link_every_wrong_sign_is_found() {
+    use std::io::BufRead as _;
+    let d = dir("usb");
+    let (want, table) = sim_signs(&MEASURED);
+    let cfg = d.join("sim.toml");
+    std::fs::write(
+        &cfg,
+        format!("[sim.firmware]\nmotors_enabled = false\n\n{table}"),
+    )
+    .expect("write config");
+    let mut sim = Command::new(env!("CARGO_BIN_EXE_rmp"))
+        .args([
+            "sim",
+            "--usb",
+            "pty",
+            "--config",
+            cfg.to_str().expect("utf-8"),
+            "--fault",
+            "hand:tilt@7+1.5=0.15",
+            "--fault",
+            "hand:roll@11+2=0.5",
+            "--fault",
+            "hand:turn@16+2=1.2",
+            "--duration",
+            "40",
+            "-q",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("start rmp sim");
+    let mut line = String::new();
+    std::io::BufReader::new(sim.stdout.take().expect("stdout"))
+        .read_line(&mut line)
+        .expect("first line");
+    let pty = line
+        .trim()
+        .rsplit(' ')
+        .next()
+        .filter(|p| p.starts_with("/dev/"))
+        .unwrap_or_else(|| panic!("no pty in `{line}`"))
+        .to_string();
+    let out = d.join("platform.toml");
+    let o = rmp(&[
+        "bringup",
+        "--bus",
+        &format!("usb:{pty}"),
+        "--yes",
+        "-o",
+        out.to_str().expect("utf-8"),
+    ]);
+    let _ = sim.kill();
+    let _ = sim.wait();
+    let t = text(&o);
+    for l in t
+        .lines()
+        .filter(|l| l.contains("cadence") || l.contains("seen at"))
+    {
+        println!("@@bringup-usb {l}");
+    }
+    assert!(t.contains("8 sign(s) disagree with the table"), "{t}");
+    assert_eq!(written_signs(&out), want, "{t}");
+}

@@ -676,7 +676,11 @@ mod tests {
         assert_eq!(cadence(&sets(&[0.01; 100]), &lim).verdict, Verdict::Pass);
         let slow = cadence(&sets(&[0.0106; 100]), &lim);
         assert_eq!(slow.verdict, Verdict::Fail, "{}", slow.reason);
-        assert!(slow.reason.contains("median period 10.600 ms"), "{}", slow.reason);
+        assert!(
+            slow.reason.contains("median period 10.600 ms"),
+            "{}",
+            slow.reason
+        );
         // 5 % of the periods 5 ms late: the p99 of the deviation is 5 ms.
         let mut p = vec![0.01; 100];
         for i in (0..100).step_by(20) {

@@ -110,8 +110,13 @@ pub enum BringupError {
 enum Link {
     /// The in-process simulator, in virtual time (1 ms steps).
     Sim { bus: Box<SimBus>, t_ms: u64 },
-    /// A real bus, wall-clock time since the start.
-    Real { bus: Box<dyn Bus>, start: Instant },
+    /// A real bus, time since the start: each set stamped with its last frame's kernel receive
+    /// time where the bus gives one (SocketCAN), else when it was read (USB).
+    Real {
+        bus: Box<dyn Bus>,
+        start: Instant,
+        start_wall: std::time::SystemTime,
+    },
 }
 
 impl Link {
@@ -156,7 +161,11 @@ impl Link {
                     }
                 }
             }
-            Link::Real { bus, start } => loop {
+            Link::Real {
+                bus,
+                start,
+                start_wall,
+            } => loop {
                 let now = start.elapsed().as_secs_f64();
                 if now >= until_s {
                     break;
@@ -164,7 +173,10 @@ impl Link {
                 let wait = Duration::from_secs_f64((until_s - now).min(0.02));
                 if bus.wait_readable(wait) {
                     while let Some(ev) = bus.try_recv().map_err(err)? {
-                        let t_s = start.elapsed().as_secs_f64();
+                        let t_s = bus
+                            .last_receive_time()
+                            .and_then(|t| t.duration_since(*start_wall).ok())
+                            .map_or_else(|| start.elapsed().as_secs_f64(), |d| d.as_secs_f64());
                         push(asm, sink, t_s, &ev);
                     }
                 }
@@ -408,6 +420,7 @@ pub fn run(args: Args) -> Result<ExitCode, BringupError> {
         Link::Real {
             bus,
             start: Instant::now(),
+            start_wall: std::time::SystemTime::now(),
         }
     };
     let mut asm = StatusAssembler::new(platform);
