@@ -480,6 +480,34 @@ mod tests {
     }
 
     #[test]
+    fn the_printed_default_lists_every_platform_sign() {
+        // `[platform.signs]` is not printed (no override by default): its comment names every
+        // field, and a table of all twelve, as `rmp bringup` writes it, is accepted.
+        let text = print_default();
+        let line = text
+            .lines()
+            .find(|l| l.starts_with("# Signs ([platform.signs]"))
+            .expect("the signs' comment line");
+        let mut table = String::from("[platform.signs]\n");
+        for (name, sign) in rmp_can::WireSigns::default().fields() {
+            let listed = line
+                .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+                .any(|w| w == name);
+            assert!(listed, "{name} missing from {line}");
+            table.push_str(&format!("{name} = \"{}\"\n", sign.flipped().name()));
+        }
+        let cfg = Config::from_toml_str(&table, None).unwrap_or_else(|e| panic!("{e}"));
+        let signs = cfg.platform().expect("platform").signs;
+        for ((name, got), (_, default)) in signs
+            .fields()
+            .iter()
+            .zip(rmp_can::WireSigns::default().fields())
+        {
+            assert_eq!(*got, default.flipped(), "{name}");
+        }
+    }
+
+    #[test]
     fn every_own_field_is_commented() {
         let text = print_default();
         let doc: DocumentMut = text.parse().unwrap();
