@@ -582,12 +582,12 @@ hil_test! {
     }
 }
 
-/// Bound on the simulator's true distance from the runtime's circle reference after one period:
-/// the same run in virtual time (`rmp run`, in-process simulator) keeps the truth within 0.022 m,
-/// and the runtime's own estimate measured ≈ 0.03 m over the bus; the bound is twice that. (In
-/// this session's starved VM every attempt was disturbed before one period, so the bus value of
-/// the truth error is still to be measured: `truth_tracking_max_after_period_m`.)
-const CIRCLE_TRUTH_BOUND_M: f64 = 0.06;
+/// Bound on the simulator's true distance from the runtime's circle reference after one period.
+/// Measured: 0.022 m in virtual time (`rmp run`, in-process simulator); over the bus in the
+/// emulated VM, 0.023 m and 0.0234 m max (0.018 m RMS) in two full CI runs. The bound leaves
+/// 0.017 m (≈ 70 %) for a VM whose loop overruns now and then on a loaded host; it is about what
+/// a tracker lagging the reference by 0.1 s at the circle's 0.42 m/s would show.
+const CIRCLE_TRUTH_BOUND_M: f64 = 0.04;
 
 fn max_rms(e: &[f64]) -> (f64, f64) {
     let max = e.iter().cloned().fold(0.0, f64::max);
@@ -987,14 +987,17 @@ hil_test! {
 /// Frames per second a 500 kbit/s bus carries at most with 8-byte standard frames (111 bits +
 /// 3 bits intermission each).
 const BUS_CAPACITY_FRAMES_S: f64 = 500_000.0 / 114.0;
-/// Share of the flood's target rate the injector and the bus must reach for the case to count
-/// (measured 46 % and 37 % in the emulated VM on a heavily loaded 2-core host, where each write
-/// costs the starved guest ≈ 0.6 ms).
-const FLOOD_RATE_MIN_SHARE: f64 = 0.3;
+/// Share of the flood's target rate the injector and the bus must reach for the case to count.
+/// Measured in the emulated VM: 3,437–3,508 of 3,509 frames/s (98–100 %) in the last three full
+/// CI runs; 37–46 % when the 2-core host ran at a load of 11–18 and the starved guest could not
+/// write faster (each write then costs it ≈ 0.6 ms). A flood at 39 % of its rate is not the
+/// flood the case is about, so it is not counted as one: the bound keeps a fifth of the rate
+/// for emulation on a busy host.
+const FLOOD_RATE_MIN_SHARE: f64 = 0.8;
 
 hil_test! {
     /// A third process floods the bus at 80 % of a 500 kbit/s CAN bus (≈3500 8-byte frames/s,
-    /// ids above the RMP's priority) while the robot moves: the flood reaches the bus at ≥ 90 %
+    /// ids above the RMP's priority) while the robot moves: the flood reaches the bus at ≥ 80 %
     /// of that rate, deadlines are met or every overrun and stop is logged, and after a stop only
     /// zero commands cross the bus.
     fn bus_flood_80_percent(ctx) {
@@ -1210,11 +1213,13 @@ hil_test! {
     }
 }
 
-/// Bounds of `timing_60s` that hold on every machine CI runs on, the emulated VM on a loaded
-/// 2-core host included. Measured there in two runs, with the probe seeing the VM starved for up
-/// to 1.24 s / 1.03 s: latency p99 14.5 / 34.4 ms, 16.1 / 15.0 % of cycles overrun, 203 / 296 ms
-/// the longest gap between commands. Status-to-command latency p99: five periods.
-const TIMING_LATENCY_P99_MAX_S: f64 = 0.05;
+/// Bounds of `timing_60s` that hold on every machine CI runs on, the emulated VM included.
+/// Status-to-command latency p99: one period. Measured in the VM under TCG in full CI runs:
+/// 1.04 ms and 1.30 ms (the probe saw stalls of up to 17.7 ms); a p99 past one period means
+/// more than 1 % of the status sets were answered after the next one was due. On a host
+/// starved at a load of 11–18 the VM measured 14.5, 34.4 and 49.5 ms, with the probe seeing
+/// the guest stopped for 1.0–2.3 s: there this bound, like the command-gap bound, fails.
+const TIMING_LATENCY_P99_MAX_S: f64 = 0.010;
 /// Share of the 6000 cycles that may overrun.
 const TIMING_OVERRUN_SHARE_MAX: f64 = 0.25;
 /// Longest silence between two 0x413 commands on the bus: the firmware's 0.4 s command

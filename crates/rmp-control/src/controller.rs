@@ -160,9 +160,18 @@ mod tests {
         for k in -20..=20 {
             let a = k as f64 * 0.7;
             let w = wrap_angle(a);
-            assert!(w > -PI && w <= PI);
-            assert!(((a - w) / (2.0 * PI)).round() * 2.0 * PI - (a - w) < 1e-9);
+            assert!(w > -PI && w <= PI, "wrap_angle({a}) = {w}");
+            // a − w is a whole number of turns: the distance to the nearest one, either side.
+            let turns = (a - w) / (2.0 * PI);
+            assert!(
+                (turns - turns.round()).abs() < 1e-9,
+                "wrap_angle({a}) = {w} is {turns} turns from {a}"
+            );
         }
+        // Known answers: three quarters of a turn either way is a quarter turn the other way.
+        assert!((wrap_angle(1.5 * PI) + 0.5 * PI).abs() < 1e-12);
+        assert!((wrap_angle(-1.5 * PI) - 0.5 * PI).abs() < 1e-12);
+        assert!((wrap_angle(7.0) - (7.0 - 2.0 * PI)).abs() < 1e-12);
         assert_eq!(wrap_angle(PI), PI);
         assert_eq!(wrap_angle(-PI), PI);
     }

@@ -462,20 +462,40 @@ fn every_kind_of_log_passes_a_crc_checking_mcap_reader() {
 // ---------------------------------------------------------------------------------------
 // 11: every message of every channel of every controller's log validates against its schema.
 
+/// Reads each log with the Python `mcap` reader (CRCs checked) and validates every message
+/// against its channel's schema with `jsonschema`, made strict for the check: the published
+/// schemas list their properties without `required` or `additionalProperties: false` (Foxglove
+/// and other readers need neither), and against those a misspelt or missing field would pass.
+/// Here every listed property is required and no unlisted one is allowed (`/control/<name>`'s
+/// own rule for its extra signals stays). The last line is `{file: {topic: messages}}`.
 const SCHEMA_CHECK: &str = r#"
 import json, sys
 import jsonschema
 from mcap.reader import make_reader
+
+def strict(s):
+    if isinstance(s, list):
+        return [strict(v) for v in s]
+    if not isinstance(s, dict):
+        return s
+    out = {k: (({p: strict(v) for p, v in s[k].items()}) if k == "properties" else strict(s[k]))
+           for k in s}
+    if "properties" in out:
+        out.setdefault("required", sorted(out["properties"]))
+        out.setdefault("additionalProperties", False)
+    return out
+
 bad = 0
+all_counts = {}
 for f in sys.argv[1:]:
-    reader = make_reader(open(f, "rb"))
+    reader = make_reader(open(f, "rb"), validate_crcs=True)
     validators = {}
     counts = {}
     for schema, channel, message in reader.iter_messages():
         v = validators.get(channel.id)
         if v is None:
             assert schema.encoding == "jsonschema", schema.encoding
-            s = json.loads(schema.data)
+            s = strict(json.loads(schema.data))
             cls = jsonschema.validators.validator_for(s)
             cls.check_schema(s)
             v = validators[channel.id] = cls(s)
@@ -485,9 +505,25 @@ for f in sys.argv[1:]:
             bad += 1
             if bad <= 20:
                 print(f"{f}: {channel.topic} at {message.log_time} ns: {e.json_path}: {e.message}")
-    print(f"{f}: {sorted(counts.items())}")
+    all_counts[f] = counts
+print(json.dumps(all_counts))
 sys.exit(1 if bad else 0)
 "#;
+
+/// The channels every controller's log has (the controller's own `/control/<name>` besides).
+const EVERY_LOG_HAS: [&str; 11] = [
+    "/can/rx",
+    "/can/tx",
+    "/rmp/status",
+    "/rmp/pose",
+    "/rmp/command",
+    "/executor/timing",
+    "/events",
+    "/sim/truth",
+    "/log/stats",
+    "/tf",
+    "/scene",
+];
 
 #[test]
 fn every_message_of_every_controller_validates_against_its_schema() {
@@ -508,23 +544,36 @@ fn every_message_of_every_controller_validates_against_its_schema() {
             "3",
             &["--controller", name, "--mode", mode, "--fault", "estop@2"],
         );
-        files.push(path);
+        files.push((*name, path));
     }
-    let args: Vec<&std::ffi::OsStr> = files.iter().map(|f| f.as_os_str()).collect();
+    let args: Vec<&std::ffi::OsStr> = files.iter().map(|(_, f)| f.as_os_str()).collect();
     let out = rmp_tests::python::run_script(SCHEMA_CHECK, &args);
     let report = format!("{}{}", text(&out.stdout), text(&out.stderr));
     assert!(
         out.status.success(),
         "messages that break their schema:\n{report}"
     );
-    for topic in [
-        "/rmp/command",
-        "/rmp/status",
-        "/rmp/pose",
-        "/events",
-        "/can/rx",
-    ] {
-        assert!(report.contains(topic), "{topic} not checked:\n{report}");
+    let counts: serde_json::Value = text(&out.stdout)
+        .lines()
+        .last()
+        .and_then(|l| serde_json::from_str(l).ok())
+        .unwrap_or_else(|| panic!("no message counts from the checker:\n{report}"));
+    for (name, path) in &files {
+        // The Python reader saw every channel, each with the messages rmp's own reader counts.
+        let theirs = &counts[s(path)];
+        let ours = read_log(path)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+            .channel_counts;
+        let control = format!("/control/{name}");
+        for topic in EVERY_LOG_HAS.iter().copied().chain([control.as_str()]) {
+            assert!(
+                theirs[topic].as_u64().is_some_and(|n| n > 0),
+                "{name}: {topic} has no message to check: {theirs}"
+            );
+        }
+        let theirs: std::collections::BTreeMap<String, u64> =
+            serde_json::from_value(theirs.clone()).expect("topic counts");
+        assert_eq!(theirs, ours, "{name}: messages per channel, mcap (Python) vs rmp");
     }
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -5,7 +5,8 @@
 //! same bytes serde_json writes for the same values (same field order, numbers through the
 //! same shortest round-trip float formatter `zmij`, `null` for NaN and infinities, the same
 //! string escapes), so every float reads back bit for bit; the unit tests check the output
-//! against serde_json.
+//! against serde_json's writer and reader, and the fault campaign validates every channel of
+//! real logs against its schema with Python's `jsonschema`.
 
 use super::record::{
     CanFrameRecord, CommandRecord, CommandSource, NS_PER_S, PoseRecord, SimTruthRecord,
@@ -396,8 +397,10 @@ pub(crate) fn log_stats(out: &mut Vec<u8>, t_ns: u64, s: &super::writer::LogStat
 
 #[cfg(test)]
 mod tests {
-    //! The encoders against serde_json (what the log used to be written with): the same bytes
-    //! for the same values.
+    //! The encoders against serde_json, an independent JSON implementation: the numeric records
+    //! give the same bytes as serde_json's writer with the records' own `Serialize` (the same
+    //! shortest round-trip floats), and every message reads back exactly through serde_json's
+    //! reader (floats bit for bit, texts with every escape).
     use super::*;
     use serde::Serialize;
 
@@ -512,81 +515,49 @@ mod tests {
         }
     }
 
-    #[derive(Serialize)]
-    struct Time {
-        sec: u64,
-        nsec: u64,
+    /// Parses `text` with serde_json's reader: the encoders' output must be one JSON object.
+    fn parsed(text: &str) -> serde_json::Value {
+        serde_json::from_str(text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
     }
 
-    #[derive(Serialize)]
-    struct V3 {
-        x: f64,
-        y: f64,
-        z: f64,
+    /// A float field read back: the same bits when finite, `null` for NaN and infinities.
+    fn float_reads_back(v: &serde_json::Value, want: f64, what: &str) {
+        if want.is_finite() {
+            let got = v
+                .as_f64()
+                .unwrap_or_else(|| panic!("{what}: {v} for {want:e}"));
+            assert_eq!(got.to_bits(), want.to_bits(), "{what}: {got:e} for {want:e}");
+        } else {
+            assert!(v.is_null(), "{what}: {v} for {want}");
+        }
     }
 
-    #[derive(Serialize)]
-    struct Q {
-        x: f64,
-        y: f64,
-        z: f64,
-        w: f64,
+    fn time_reads_back(v: &serde_json::Value, t_ns: u64) {
+        assert_eq!(v["sec"].as_u64(), Some(t_ns / NS_PER_S), "timestamp.sec: {v}");
+        assert_eq!(v["nsec"].as_u64(), Some(t_ns % NS_PER_S), "timestamp.nsec: {v}");
     }
 
-    #[derive(Serialize)]
-    struct FgPose {
-        position: V3,
-        orientation: Q,
+    /// A random string: any Unicode scalar value, with control characters, quotes and
+    /// backslashes (the characters JSON escapes) over-represented.
+    fn text(r: &mut Rng) -> String {
+        let len = (r.next() % 24) as usize;
+        (0..len)
+            .map(|_| match r.next() % 4 {
+                0 => char::from_u32((r.next() % 0x20) as u32).unwrap_or('?'),
+                1 => ['"', '\\', '/', '\u{7f}', '\u{2028}', '\u{fffd}'][(r.next() % 6) as usize],
+                _ => char::from_u32((r.next() % 0x11_0000) as u32).unwrap_or('\u{e000}'),
+            })
+            .collect()
     }
 
-    #[derive(Serialize)]
-    struct PoseWire<'a> {
-        t_s: f64,
-        cycle: u64,
-        timestamp: Time,
-        frame_id: &'a str,
-        pose: FgPose,
-        x_m: f64,
-        y_m: f64,
-        theta_rad: f64,
-        pitch_rad: f64,
-        pitch_rate_rad_s: f64,
-        v_m_s: f64,
-        omega_rad_s: f64,
-    }
-
-    #[derive(Serialize)]
-    struct FrameWire<'a> {
-        t_ns: u64,
-        id: u16,
-        dlc: u8,
-        data: &'a [u8],
-    }
-
-    #[derive(Serialize)]
-    struct CanBatchWire<'a> {
-        t_s: f64,
-        cycle: u64,
-        frames: &'a [FrameWire<'a>],
-    }
-
-    #[derive(Serialize)]
-    struct LogWire<'a> {
-        t_s: f64,
-        cycle: u64,
-        timestamp: Time,
-        level: u8,
-        message: &'a str,
-        name: &'a str,
-        file: &'a str,
-        line: u32,
-        kind: &'a str,
-        detail: &'a str,
-        values: &'a [f64],
-    }
+    // The shape of each message (its field names and types) is not restated here: the fault
+    // campaign validates every message of every controller's log against its channel's schema,
+    // made strict, with Python's `jsonschema` (tests/tests/fault_campaign/data.rs). What these
+    // tests hold is what a schema cannot see: every value reads back exactly through an
+    // independent JSON reader.
 
     #[test]
-    fn structured_records_match_serde_json() {
+    fn pose_and_can_batches_read_back_exactly() {
         let mut r = Rng(42);
         for _ in 0..500 {
             let t_ns = r.next() >> (r.next() % 64);
@@ -601,40 +572,30 @@ mod tests {
                 v_m_s: r.f64(),
                 omega_rad_s: r.f64(),
             };
-            let [qx, qy, qz, qw] = body_quaternion(p.theta_rad, p.pitch_rad);
-            let wire = PoseWire {
-                t_s: ns_to_s(t_ns),
-                cycle: p.cycle,
-                timestamp: Time {
-                    sec: t_ns / NS_PER_S,
-                    nsec: t_ns % NS_PER_S,
-                },
-                frame_id: "odom",
-                pose: FgPose {
-                    position: V3 {
-                        x: p.x_m,
-                        y: p.y_m,
-                        z: 0.0,
-                    },
-                    orientation: Q {
-                        x: qx,
-                        y: qy,
-                        z: qz,
-                        w: qw,
-                    },
-                },
-                x_m: p.x_m,
-                y_m: p.y_m,
-                theta_rad: p.theta_rad,
-                pitch_rad: p.pitch_rad,
-                pitch_rate_rad_s: p.pitch_rate_rad_s,
-                v_m_s: p.v_m_s,
-                omega_rad_s: p.omega_rad_s,
-            };
-            assert_eq!(
-                ours(|o| pose(o, &p)),
-                serde_json::to_string(&wire).expect("serde")
-            );
+            let j = parsed(&ours(|o| pose(o, &p)));
+            float_reads_back(&j["t_s"], ns_to_s(t_ns), "t_s");
+            assert_eq!(j["cycle"].as_u64(), Some(p.cycle));
+            time_reads_back(&j["timestamp"], t_ns);
+            assert_eq!(j["frame_id"], "odom");
+            let position = &j["pose"]["position"];
+            float_reads_back(&position["x"], p.x_m, "position.x");
+            float_reads_back(&position["y"], p.y_m, "position.y");
+            float_reads_back(&position["z"], 0.0, "position.z");
+            let q = body_quaternion(p.theta_rad, p.pitch_rad);
+            for (k, want) in ["x", "y", "z", "w"].into_iter().zip(q) {
+                float_reads_back(&j["pose"]["orientation"][k], want, k);
+            }
+            for (k, want) in [
+                ("x_m", p.x_m),
+                ("y_m", p.y_m),
+                ("theta_rad", p.theta_rad),
+                ("pitch_rad", p.pitch_rad),
+                ("pitch_rate_rad_s", p.pitch_rate_rad_s),
+                ("v_m_s", p.v_m_s),
+                ("omega_rad_s", p.omega_rad_s),
+            ] {
+                float_reads_back(&j[k], want, k);
+            }
 
             let n = 1 + (r.next() % 12) as usize;
             let cycle = r.next();
@@ -645,87 +606,70 @@ mod tests {
                     CanFrameRecord::new(cycle, r.next(), (r.next() & 0x7ff) as u16, dlc, &b)
                 })
                 .collect();
-            let fw: Vec<FrameWire<'_>> = frames
-                .iter()
-                .map(|f| FrameWire {
-                    t_ns: f.t_ns,
-                    id: f.id,
-                    dlc: f.dlc,
-                    data: f.payload(),
-                })
-                .collect();
-            let batch = CanBatchWire {
-                t_s: ns_to_s(frames[0].t_ns),
-                cycle,
-                frames: &fw,
-            };
-            assert_eq!(
-                ours(|o| can_batch(o, &frames)),
-                serde_json::to_string(&batch).expect("serde")
-            );
+            let j = parsed(&ours(|o| can_batch(o, &frames)));
+            float_reads_back(&j["t_s"], ns_to_s(frames[0].t_ns), "t_s");
+            assert_eq!(j["cycle"].as_u64(), Some(cycle));
+            let got = j["frames"].as_array().expect("frames is an array");
+            assert_eq!(got.len(), frames.len());
+            for (g, f) in got.iter().zip(&frames) {
+                assert_eq!(g["t_ns"].as_u64(), Some(f.t_ns));
+                assert_eq!(g["id"].as_u64(), Some(u64::from(f.id)));
+                assert_eq!(g["dlc"].as_u64(), Some(u64::from(f.dlc)));
+                let data: Vec<u64> = f.payload().iter().map(|&b| u64::from(b)).collect();
+                assert_eq!(g["data"], serde_json::json!(data), "payload of {g}");
+            }
         }
     }
 
     #[test]
-    fn texts_are_escaped_like_serde_json() {
-        let texts = [
-            "",
-            "plain",
-            "quote \" and backslash \\",
-            "tab\tnewline\ncr\rbell\u{7}nul\u{0}esc\u{1b}\u{8}\u{c}del\u{7f}",
-            "ünïcødé — 0x401 ✓",
-        ];
-        for (i, &message) in texts.iter().enumerate() {
-            let detail = texts[(i + 2) % texts.len()];
-            let kind = texts[(i + 3) % texts.len()];
-            let values = [1.5, f64::NAN, -0.0][..i % 4].to_vec();
+    fn event_and_signal_texts_read_back_exactly() {
+        let mut r = Rng(7);
+        for i in 0..2000 {
+            let (message, detail, kind) = (text(&mut r), text(&mut r), text(&mut r));
+            let values: Vec<f64> = (0..r.next() % 4).map(|_| r.f64()).collect();
+            let t_ns = r.next() >> (r.next() % 64);
             let e = EventFields {
-                t_ns: 12_345_678_901,
-                cycle: i as u64,
+                t_ns,
+                cycle: i,
                 level: (i % 5 + 1) as u8,
-                message,
-                detail,
-                kind,
+                message: &message,
+                detail: &detail,
+                kind: &kind,
                 values: &values,
             };
+            let j = parsed(&ours(|o| event(o, &e)));
+            float_reads_back(&j["t_s"], ns_to_s(t_ns), "t_s");
+            assert_eq!(j["cycle"].as_u64(), Some(i));
+            time_reads_back(&j["timestamp"], t_ns);
+            assert_eq!(j["level"].as_u64(), Some(i % 5 + 1));
             let full = if detail.is_empty() {
-                message.to_string()
+                message.clone()
             } else {
                 format!("{message}: {detail}")
             };
-            let name = format!("rmp.{kind}");
-            let wire = LogWire {
-                t_s: ns_to_s(e.t_ns),
-                cycle: e.cycle,
-                timestamp: Time {
-                    sec: 12,
-                    nsec: 345_678_901,
-                },
-                level: e.level,
-                message: &full,
-                name: &name,
-                file: "",
-                line: 0,
-                kind,
-                detail,
-                values: &values,
-            };
-            assert_eq!(
-                ours(|o| event(o, &e)),
-                serde_json::to_string(&wire).expect("serde")
-            );
+            assert_eq!(j["message"].as_str(), Some(full.as_str()));
+            assert_eq!(j["name"].as_str(), Some(format!("rmp.{kind}").as_str()));
+            assert_eq!((&j["file"], &j["line"]), (&serde_json::json!(""), &serde_json::json!(0)));
+            assert_eq!(j["kind"].as_str(), Some(kind.as_str()));
+            assert_eq!(j["detail"].as_str(), Some(detail.as_str()));
+            let got = j["values"].as_array().expect("values is an array");
+            assert_eq!(got.len(), values.len());
+            for (g, &v) in got.iter().zip(&values) {
+                float_reads_back(g, v, "values[]");
+            }
 
-            let mut map = serde_json::Map::new();
-            map.insert("t_s".into(), serde_json::json!(1.25));
-            map.insert("cycle".into(), serde_json::json!(3));
-            let names = [message, "x_ref_m"];
-            let vals = [0.1, f64::NAN];
-            let got = ours(|o| signals(o, 1_250_000_000, 3, names.into_iter().zip(vals)));
-            let want = format!(
-                "{{\"t_s\":1.25,\"cycle\":3,{}:0.1,\"x_ref_m\":null}}",
-                serde_json::to_string(message).expect("serde")
-            );
-            assert_eq!(got, want);
+            // Signal names are keys: a name that is not a plain identifier still reads back.
+            let other = format!("{kind}·");
+            let vals = [r.f64(), r.f64()];
+            let names = [message.as_str(), other.as_str()];
+            let j = parsed(&ours(|o| signals(o, t_ns, i, names.into_iter().zip(vals))));
+            float_reads_back(&j["t_s"], ns_to_s(t_ns), "t_s");
+            assert_eq!(j["cycle"].as_u64(), Some(i));
+            for (name, v) in names.into_iter().zip(vals) {
+                if name != "t_s" && name != "cycle" {
+                    float_reads_back(&j[name], v, name);
+                }
+            }
         }
     }
 }
