@@ -573,7 +573,10 @@ fn every_message_of_every_controller_validates_against_its_schema() {
         }
         let theirs: std::collections::BTreeMap<String, u64> =
             serde_json::from_value(theirs.clone()).expect("topic counts");
-        assert_eq!(theirs, ours, "{name}: messages per channel, mcap (Python) vs rmp");
+        assert_eq!(
+            theirs, ours,
+            "{name}: messages per channel, mcap (Python) vs rmp"
+        );
     }
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -526,15 +526,27 @@ mod tests {
             let got = v
                 .as_f64()
                 .unwrap_or_else(|| panic!("{what}: {v} for {want:e}"));
-            assert_eq!(got.to_bits(), want.to_bits(), "{what}: {got:e} for {want:e}");
+            assert_eq!(
+                got.to_bits(),
+                want.to_bits(),
+                "{what}: {got:e} for {want:e}"
+            );
         } else {
             assert!(v.is_null(), "{what}: {v} for {want}");
         }
     }
 
     fn time_reads_back(v: &serde_json::Value, t_ns: u64) {
-        assert_eq!(v["sec"].as_u64(), Some(t_ns / NS_PER_S), "timestamp.sec: {v}");
-        assert_eq!(v["nsec"].as_u64(), Some(t_ns % NS_PER_S), "timestamp.nsec: {v}");
+        assert_eq!(
+            v["sec"].as_u64(),
+            Some(t_ns / NS_PER_S),
+            "timestamp.sec: {v}"
+        );
+        assert_eq!(
+            v["nsec"].as_u64(),
+            Some(t_ns % NS_PER_S),
+            "timestamp.nsec: {v}"
+        );
     }
 
     /// A random string: any Unicode scalar value, with control characters, quotes and
@@ -649,7 +661,10 @@ mod tests {
             };
             assert_eq!(j["message"].as_str(), Some(full.as_str()));
             assert_eq!(j["name"].as_str(), Some(format!("rmp.{kind}").as_str()));
-            assert_eq!((&j["file"], &j["line"]), (&serde_json::json!(""), &serde_json::json!(0)));
+            assert_eq!(
+                (&j["file"], &j["line"]),
+                (&serde_json::json!(""), &serde_json::json!(0))
+            );
             assert_eq!(j["kind"].as_str(), Some(kind.as_str()));
             assert_eq!(j["detail"].as_str(), Some(detail.as_str()));
             let got = j["values"].as_array().expect("values is an array");
