@@ -7,6 +7,10 @@
 //! - `rmp bench realtime`: a simulated run paced at wall-clock speed — wake-up jitter p99
 //!   (target ≤ 200 µs), overruns (target 0), status-set-complete → command-written latency p99
 //!   (target ≤ 100 µs with LQR).
+//! - `rmp bench realtime --live-clients N`: the same with the live Foxglove server on, without
+//!   and with N subscribed WebSocket clients — the loop's CPU per cycle and its difference
+//!   (target ≤ +2 µs with 4 clients) — and a client's `/cmd_vel` → 0x413 on the bus latency
+//!   p99 (target one period plus 2 ms). See [`super::bench_live`].
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -38,6 +42,18 @@ fn repeat_count(text: &str) -> Result<usize, String> {
         Ok(n)
     } else {
         Err(format!("must be within 1..=1000, got {n}"))
+    }
+}
+
+/// `--live-clients`: 1..=64 WebSocket clients.
+fn client_count(text: &str) -> Result<usize, String> {
+    let n: usize = text
+        .parse()
+        .map_err(|_| format!("`{text}` is not a whole number"))?;
+    if (1..=64).contains(&n) {
+        Ok(n)
+    } else {
+        Err(format!("must be within 1..=64, got {n}"))
     }
 }
 
@@ -99,9 +115,15 @@ pub enum Which {
         /// Initial pitch, rad (the LQR balances from it).
         #[arg(long, default_value_t = 0.035, allow_hyphen_values = true)]
         pitch: f64,
-        /// Write the log here (default: a temporary file, deleted).
+        /// Write the log here (default: a temporary file, deleted; not with --live-clients).
         #[arg(long, value_name = "PATH")]
         log: Option<PathBuf>,
+        /// Run with the live Foxglove server on, without and with N subscribed WebSocket
+        /// clients (loop CPU per cycle), then with controller `external` in balance mode and
+        /// N clients, one publishing `/cmd_vel` steps (publish → 0x413 latency): three runs
+        /// of `--duration` each.
+        #[arg(long, value_name = "N", value_parser = client_count)]
+        live_clients: Option<usize>,
     },
 }
 
@@ -437,6 +459,37 @@ fn realtime_bench(
     })
 }
 
+/// `rmp bench realtime --live-clients N`: the bench's controller for the CPU runs, `external`
+/// in balance mode (same spin and priority) for the latency run.
+fn live_bench(
+    controller: &str,
+    mode: DriveMode,
+    duration: f64,
+    spin_us: u64,
+    rt_priority: Option<u8>,
+    pitch: f64,
+    clients: usize,
+) -> Result<super::bench_live::LiveReport, RunError> {
+    let args = RunArgs {
+        controller: Some(controller.to_string()),
+        mode: Some(mode),
+        duration: Some(duration),
+        x0: Some(format!("0,0,0,{pitch}")),
+        spin_us: Some(spin_us),
+        rt_priority,
+        ..RunArgs::default()
+    };
+    let cfg = prepare_config(&args)?;
+    let latency_args = RunArgs {
+        controller: Some("external".into()),
+        mode: Some(DriveMode::Balance),
+        x0: None,
+        ..args
+    };
+    let latency_cfg = prepare_config(&latency_args)?;
+    super::bench_live::live_bench(&cfg, &latency_cfg, duration, clients)
+}
+
 /// Runs `rmp bench`.
 pub fn run(args: Args) -> Result<ExitCode, RunError> {
     match args.which {
@@ -504,6 +557,43 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
             rt_priority,
             pitch,
             log,
+            live_clients: Some(clients),
+        } => {
+            if log.is_some() {
+                return Err(RunError::Arg {
+                    option: "--log",
+                    message:
+                        "not with --live-clients (three runs, each with its own temporary log)"
+                            .into(),
+                });
+            }
+            let r = live_bench(
+                &controller,
+                mode,
+                duration,
+                spin_us,
+                rt_priority,
+                pitch,
+                clients,
+            )?;
+            let text = if args.json {
+                let mut t = serde_json::to_string_pretty(&r).unwrap_or_default();
+                t.push('\n');
+                t
+            } else {
+                r.text()
+            };
+            print_stdout(&text);
+        }
+        Which::Realtime {
+            controller,
+            mode,
+            duration,
+            spin_us,
+            rt_priority,
+            pitch,
+            log,
+            live_clients: None,
         } => {
             let r = realtime_bench(
                 &controller,

@@ -1,6 +1,7 @@
 //! One module per `rmp` subcommand: each has its clap `Args` and a `run` function.
 
 pub mod bench;
+pub mod bench_live;
 pub mod bringup;
 pub mod config;
 pub mod decode;

@@ -552,7 +552,9 @@ impl Progress {
     }
 }
 
-fn drive<B: Bus, C: Clock>(
+/// Runs `cfg` on `bus` paced by `clock` (what [`execute`] picks; `rmp bench realtime
+/// --live-clients` wraps the simulator's bus and the monotonic clock to watch the loop).
+pub(crate) fn drive<B: Bus, C: Clock>(
     bus: B,
     clock: C,
     cfg: &Config,
