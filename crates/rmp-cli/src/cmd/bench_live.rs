@@ -374,14 +374,25 @@ impl Client {
                         break;
                     }
                     steps.push(Step { sent_ns, up });
-                    // 60–110 ms to the next step (a fixed LCG: the send phase drifts over
-                    // the cycle, the steps stay reproducible).
+                    // 60–110 ms to the next step, in µs from the last due time (a fixed LCG):
+                    // the send times fall anywhere in the cycle, not just after the records
+                    // arrive, and the steps stay reproducible.
                     rng = rng
                         .wrapping_mul(6_364_136_223_846_793_005)
                         .wrapping_add(1_442_695_040_888_963_407);
-                    let gap_ms = 60 + (rng >> 33) % 51;
-                    next_at = Some(due.max(now) + Duration::from_millis(gap_ms));
+                    let gap_us = 60_000 + (rng >> 33) % 50_001;
+                    // A stalled client does not make up for lost steps in a burst.
+                    next_at = Some(
+                        (due + Duration::from_micros(gap_us)).max(now + Duration::from_millis(30)),
+                    );
                 }
+                // Wake for the next step on time, not at the next message.
+                let wait = next_at
+                    .map_or(READ_TIMEOUT, |t| {
+                        t.saturating_duration_since(Instant::now())
+                    })
+                    .clamp(Duration::from_micros(50), READ_TIMEOUT);
+                let _ = self.ws.get_ref().set_read_timeout(Some(wait));
             }
             match self.ws.read() {
                 Ok(tungstenite::Message::Text(t)) => {
@@ -436,6 +447,20 @@ fn spawn_client(
             },
         })
         .map_err(|e| RunError::Live(LiveError::Thread(e)))
+}
+
+/// This thread's involuntary context switches so far (`getrusage(RUSAGE_THREAD)`; 0 if it
+/// fails).
+fn involuntary_switches() -> u64 {
+    // SAFETY: an all-zero rusage is a valid value of the plain C struct.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `ru` is a valid, writable rusage for the duration of the call.
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) };
+    if rc == 0 {
+        u64::try_from(ru.ru_nivcsw).unwrap_or(0)
+    } else {
+        0
+    }
 }
 
 /// A loopback port free now (the live server binds it a moment later).
@@ -507,6 +532,9 @@ pub struct LivePhase {
     pub jitter_p99_us: f64,
     /// Overruns.
     pub overruns: u64,
+    /// Involuntary context switches of the control thread during the run (preemptions: each
+    /// costs the cycle it hits the refill of its caches).
+    pub control_thread_preemptions: u64,
     /// Log records dropped.
     pub log_dropped: u64,
     /// Safe stops.
@@ -534,6 +562,10 @@ pub struct LiveLatency {
     pub samples: u64,
     /// Steps with no such frame.
     pub unmatched: u64,
+    /// Samples whose frame was not the first 0x413 written after the send: a cycle started
+    /// after the send and still did not have the command (the server's hop or the loop's
+    /// wake-up was late). The rest waited only for the next cycle.
+    pub shown_a_frame_late: u64,
     /// Latency median, ms.
     pub median_ms: f64,
     /// p99, ms (nearest rank).
@@ -642,7 +674,9 @@ fn run_phase(
         n: 0,
         woke_cpu_ns: None,
     };
+    let preempted0 = involuntary_switches();
     let out = drive(bus, clock, cfg, &opts, "realtime");
+    let preemptions = involuntary_switches().saturating_sub(preempted0);
     stop.store(true, Ordering::Relaxed);
     let results: Vec<ClientResult> = threads
         .into_iter()
@@ -693,6 +727,7 @@ fn run_phase(
         compute_p99_us: t.compute.p99_s * 1e6,
         jitter_p99_us: t.wake_jitter.p99_s * 1e6,
         overruns: t.overruns,
+        control_thread_preemptions: preemptions,
         log_dropped: out.log.as_ref().map_or(0, |(_, s)| s.dropped),
         safe_stops: r.counters.safe_stops,
         clients_connected: per_client.iter().filter(|c| c.connected).count(),
@@ -708,21 +743,34 @@ fn run_phase(
     })
 }
 
-/// Each step's latency, ms: from its send to the first 0x413 written after it whose velocity
-/// moved from the frame before it in the step's direction (steps alternate, so a ramp still
-/// under way from the previous step moves the other way), looked for up to the next step in
-/// the same direction. Returns (latencies, unmatched).
-fn match_steps(steps: &[Step], frames: &[(u64, i32)]) -> (Vec<f64>, u64) {
-    let mut latencies = Vec::new();
+/// A step matched to its frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Matched {
+    /// Send → frame written, ms.
+    latency_ms: f64,
+    /// 0x413 frames written between the send and that frame (0: the very next one showed it;
+    /// more: the command reached the loop only after a cycle that had not started yet when it
+    /// was sent — the server's hop, or a late wake-up).
+    frames_between: usize,
+}
+
+/// Each step matched to the first 0x413 written after it whose velocity moved from the frame
+/// before it in the step's direction (steps alternate, so a ramp still under way from the
+/// previous step moves the other way), looked for up to the next step in the same direction.
+/// Returns the matches and the count of steps without one.
+fn match_steps(steps: &[Step], frames: &[(u64, i32)]) -> (Vec<Matched>, u64) {
+    let mut matched = Vec::new();
     let mut unmatched = 0;
     for (i, s) in steps.iter().enumerate() {
-        let first = frames.partition_point(|&(t, _)| t <= s.sent_ns).max(1);
+        let after = frames.partition_point(|&(t, _)| t <= s.sent_ns);
+        let first = after.max(1);
         let until = steps.get(i + 2).map_or(u64::MAX, |n| n.sent_ns);
         let hit = frames
             .windows(2)
+            .enumerate()
             .skip(first - 1)
-            .take_while(|w| w[1].0 < until)
-            .find(|w| {
+            .take_while(|(_, w)| w[1].0 < until)
+            .find(|(_, w)| {
                 if s.up {
                     w[1].1 > w[0].1
                 } else {
@@ -730,11 +778,14 @@ fn match_steps(steps: &[Step], frames: &[(u64, i32)]) -> (Vec<f64>, u64) {
                 }
             });
         match hit {
-            Some(w) => latencies.push((w[1].0 - s.sent_ns) as f64 * 1e-6),
+            Some((j, w)) => matched.push(Matched {
+                latency_ms: (w[1].0 - s.sent_ns) as f64 * 1e-6,
+                frames_between: j + 1 - after,
+            }),
             None => unmatched += 1,
         }
     }
-    (latencies, unmatched)
+    (matched, unmatched)
 }
 
 /// Runs the three phases: `cfg` for the CPU runs, `latency_cfg` (external, balance) for the
@@ -748,8 +799,9 @@ pub fn live_bench(
     let without = run_phase(cfg, duration, 0, false)?.phase;
     let with = run_phase(cfg, duration, clients, false)?.phase;
     let lat = run_phase(latency_cfg, duration, clients, true)?;
-    let (latencies, unmatched) = match_steps(&lat.steps, &lat.frames);
-    let l = Stats::of(latencies);
+    let (matched, unmatched) = match_steps(&lat.steps, &lat.frames);
+    let l = Stats::of(matched.iter().map(|m| m.latency_ms).collect());
+    let late = matched.iter().filter(|m| m.frames_between > 0).count() as u64;
     let target_p99_ms = latency_cfg.executor.period_s * 1e3 + TARGET_LATENCY_MARGIN_MS;
     let median_delta = with.loop_cpu_us.median - without.loop_cpu_us.median;
     Ok(LiveReport {
@@ -767,6 +819,7 @@ pub fn live_bench(
             steps_sent: lat.steps.len() as u64,
             samples: l.count,
             unmatched,
+            shown_a_frame_late: late,
             median_ms: l.median,
             p99_ms: l.p99,
             max_ms: l.max,
@@ -783,7 +836,7 @@ impl LiveReport {
         let mut s = String::new();
         for p in [&self.without_clients, &self.with_clients, &self.latency.run] {
             s.push_str(&format!(
-                "{} ({}), {} clients ({} connected, {} messages decoded, {:.1} MB, {} errors): {} cycles; loop CPU per cycle median {:.2} µs, p99 {:.2} µs, max {:.1} µs ({} cycles); compute (wall) median {:.0} µs, p99 {:.0} µs; jitter p99 {:.0} µs; overruns {}; log drops {}\n",
+                "{} ({}), {} clients ({} connected, {} messages decoded, {:.1} MB, {} errors): {} cycles; loop CPU per cycle median {:.2} µs, p99 {:.2} µs, max {:.1} µs ({} cycles); compute (wall) median {:.0} µs, p99 {:.0} µs; jitter p99 {:.0} µs; overruns {}; control thread preempted {} times; log drops {}\n",
                 p.controller,
                 p.mode,
                 p.clients,
@@ -800,6 +853,7 @@ impl LiveReport {
                 p.compute_p99_us,
                 p.jitter_p99_us,
                 p.overruns,
+                p.control_thread_preemptions,
                 p.log_dropped
             ));
         }
@@ -813,10 +867,11 @@ impl LiveReport {
         ));
         let l = &self.latency;
         s.push_str(&format!(
-            "client publish → 0x413 on the bus: {} of {} steps ({} unmatched), median {:.2} ms, p99 {:.2} ms (target ≤ {:.0} ms, ratio {:.2}), max {:.2} ms\n",
+            "client publish → 0x413 on the bus: {} of {} steps ({} unmatched, {} shown a frame late), median {:.2} ms, p99 {:.2} ms (target ≤ {:.0} ms, ratio {:.2}), max {:.2} ms\n",
             l.samples,
             l.steps_sent,
             l.unmatched,
+            l.shown_a_frame_late,
             l.median_ms,
             l.p99_ms,
             l.target_p99_ms,
@@ -840,9 +895,16 @@ mod tests {
             up: true,
         }];
         let (lat, unmatched) = match_steps(&steps, &frames);
-        // 30 continues the old ramp (80 < 90); 40 turns up (85 > 80): the step's frame.
+        // 30 continues the old ramp (80 < 90); 40 turns up (85 > 80): the step's frame, one
+        // frame after the first written after the send.
         assert_eq!(unmatched, 0);
-        assert_eq!(lat, vec![(40 - 25) as f64 * 1e-6]);
+        assert_eq!(
+            lat,
+            vec![Matched {
+                latency_ms: (40 - 25) as f64 * 1e-6,
+                frames_between: 1
+            }]
+        );
     }
 
     #[test]
@@ -864,9 +926,15 @@ mod tests {
         ];
         let (lat, unmatched) = match_steps(&steps, &frames);
         // Step 0 looks only before step 2 (35): no frame above 100 there. Step 1: nothing
-        // below 100. Step 2: the frame at 40.
+        // below 100. Step 2: the frame at 40, the first after it.
         assert_eq!(unmatched, 2);
-        assert_eq!(lat, vec![(40 - 35) as f64 * 1e-6]);
+        assert_eq!(
+            lat,
+            vec![Matched {
+                latency_ms: (40 - 35) as f64 * 1e-6,
+                frames_between: 0
+            }]
+        );
     }
 
     #[test]
