@@ -409,14 +409,24 @@ impl Client {
                         e.kind(),
                         std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
                     ) => {}
-                Err(tungstenite::Error::ConnectionClosed | tungstenite::Error::AlreadyClosed) => {
+                // The server closes (or, stopping, drops) its sockets when the run ends.
+                Err(
+                    tungstenite::Error::ConnectionClosed
+                    | tungstenite::Error::AlreadyClosed
+                    | tungstenite::Error::Protocol(
+                        tungstenite::error::ProtocolError::ResetWithoutClosingHandshake,
+                    ),
+                ) => break,
+                Err(tungstenite::Error::Io(e))
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::ConnectionReset | std::io::ErrorKind::BrokenPipe
+                    ) =>
+                {
                     break;
                 }
                 Err(e) => {
-                    // The server closes its sockets when the run ends.
-                    if !stop.load(Ordering::Relaxed) {
-                        self.stats.error = Some(format!("read: {e}"));
-                    }
+                    self.stats.error = Some(format!("read: {e}"));
                     break;
                 }
             }
