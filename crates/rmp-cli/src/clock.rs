@@ -41,7 +41,7 @@ pub fn monotonic_now_ns() -> Nanos {
 
 /// Sleeps until the absolute `CLOCK_MONOTONIC` time `deadline_ns`, retrying on `EINTR` (a
 /// signal handler, e.g. SIGINT's, interrupts the sleep; the deadline stays the same).
-fn sleep_until_abs(deadline_ns: Nanos) {
+pub(crate) fn sleep_until_abs(deadline_ns: Nanos) {
     let ts = libc::timespec {
         tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
         tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
@@ -209,6 +209,8 @@ impl Clock for ScriptedClock {
 pub struct Schedule {
     start_ns: Nanos,
     period_ns: Nanos,
+    /// The phase lock's accumulated slew, ns (0 on a free grid that never locked).
+    offset_ns: i64,
 }
 
 /// Where the schedule goes after a cycle finished at some time.
@@ -228,7 +230,21 @@ impl Schedule {
         Self {
             start_ns,
             period_ns: period_ns.max(1),
+            offset_ns: 0,
         }
+    }
+
+    /// Moves every later deadline by `delta_ns` (the phase lock's bounded correction). The
+    /// sum is not bounded: locked to a CU clock 500 ppm fast, the grid gains a whole period
+    /// every 20 s (cycle `k` then runs at nominal time `(k − 1)·period`; the cycle's time
+    /// `t_s = k·period` counts cycles, i.e. the robot's periods).
+    pub fn slew(&mut self, delta_ns: i64) {
+        self.offset_ns = self.offset_ns.saturating_add(delta_ns);
+    }
+
+    /// The accumulated slew, ns.
+    pub fn offset_ns(&self) -> i64 {
+        self.offset_ns
     }
 
     /// The period in nanoseconds.
@@ -241,9 +257,9 @@ impl Schedule {
         self.start_ns
     }
 
-    /// Absolute deadline of cycle `k`.
+    /// Absolute deadline of cycle `k` (`start + k·period + slew`).
     pub fn deadline(&self, k: u64) -> Nanos {
-        self.start_ns + k * self.period_ns
+        (self.start_ns + k * self.period_ns).saturating_add_signed(self.offset_ns)
     }
 
     /// Cycle `current` finished at `now_ns`: the next cycle is `current + 1` unless its deadline
@@ -253,7 +269,8 @@ impl Schedule {
         let d = self.deadline(next);
         if now_ns >= d {
             // first k with deadline(k) > now
-            let k = (now_ns - self.start_ns) / self.period_ns + 1;
+            let since = i128::from(now_ns) - i128::from(self.start_ns) - i128::from(self.offset_ns);
+            let k = (since.max(0) as u64) / self.period_ns + 1;
             next = k.max(current + 1);
         }
         NextDeadline {

@@ -120,6 +120,38 @@ impl Default for BatteryConfig {
     }
 }
 
+/// Largest |`SimConfig::clock_drift_ppm`|.
+pub const MAX_CLOCK_DRIFT_PPM: f64 = 500.0;
+
+/// The CU's clock as a function of the host's ([`SimConfig::clock_drift_ppm`],
+/// [`SimConfig::clock_phase_s`]): what a driver hands [`crate::Simulator::advance_to_ns`]
+/// for a host time, and back. Identity for the defaults (no drift, no phase), exactly.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CuClock {
+    rate: f64,
+    phase_ns: u64,
+}
+
+impl CuClock {
+    /// The simulator's time at host time `host_ns` (ns since the driver's start).
+    pub fn sim_ns(&self, host_ns: u64) -> u64 {
+        if self.rate == 1.0 {
+            return host_ns + self.phase_ns;
+        }
+        (host_ns as f64 * self.rate).round() as u64 + self.phase_ns
+    }
+
+    /// The host time at which the simulator's clock reads `sim_ns` (the inverse of
+    /// [`CuClock::sim_ns`], to the ns; 0 before the host's start).
+    pub fn host_ns(&self, sim_ns: u64) -> u64 {
+        let local = sim_ns.saturating_sub(self.phase_ns);
+        if self.rate == 1.0 {
+            return local;
+        }
+        (local as f64 / self.rate).round() as u64
+    }
+}
+
 /// Everything that defines a simulated robot.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -134,6 +166,16 @@ pub struct SimConfig {
     pub frame_spacing_s: f64,
     /// Whole status cycles by which the reported values lag the truth (default 0).
     pub sensor_delay_cycles: u32,
+    /// The CU's clock against the host's, ppm (default 0; within ±500, what a crystal
+    /// oscillator may be off): positive runs fast, so its status sets come more often. Applied
+    /// by the drivers through [`SimConfig::cu_clock`]: the lockstep bus, the real-time bus and
+    /// `rmp sim` place the simulator's time at `CuClock::sim_ns(host time)`.
+    pub clock_drift_ppm: f64,
+    /// The CU's clock at the host's time zero, s (default 0; within one status period): where
+    /// the status cadence falls against the host's grid. A set is due at every multiple of
+    /// `status_period_s` of the CU's clock, so the first one reaches the host at
+    /// `(status_period_s − clock_phase_s) / (1 + drift)`.
+    pub clock_phase_s: f64,
     /// What 0x405 reports: the torque of the last physics step (`instant`, the default) or the
     /// mean over the status period (`period-mean`, a current sense averaged at the frame
     /// rate). The difference matters to `rmp identify`: in tractor mode the wheel servos answer
@@ -174,6 +216,8 @@ impl Default for SimConfig {
             status_period_s: 0.01,
             frame_spacing_s: 0.0,
             sensor_delay_cycles: 0,
+            clock_drift_ppm: 0.0,
+            clock_phase_s: 0.0,
             torque_report: TorqueReport::Instant,
             startup_noise_s: 0.0,
             build_id: 0x0100,
@@ -339,6 +383,14 @@ impl SimConfig {
         Ok(plan)
     }
 
+    /// The CU's clock against the host's (see [`CuClock`]).
+    pub fn cu_clock(&self) -> CuClock {
+        CuClock {
+            rate: 1.0 + self.clock_drift_ppm * 1e-6,
+            phase_ns: (self.clock_phase_s * 1e9).round().max(0.0) as u64,
+        }
+    }
+
     /// Checks every field; returns the integer timing.
     pub(crate) fn validate(&self) -> Result<Timing, ConfigError> {
         self.robot.validate()?;
@@ -364,6 +416,24 @@ impl SimConfig {
                 field: "startup_noise_s",
                 value: self.startup_noise_s,
                 reason: "must be within 0..=60 s",
+            });
+        }
+        if !(self.clock_drift_ppm.is_finite() && self.clock_drift_ppm.abs() <= MAX_CLOCK_DRIFT_PPM)
+        {
+            return Err(ConfigError::Invalid {
+                field: "clock_drift_ppm",
+                value: self.clock_drift_ppm,
+                reason: "must be within ±500 ppm",
+            });
+        }
+        if !(self.clock_phase_s.is_finite()
+            && self.clock_phase_s >= 0.0
+            && self.clock_phase_s < self.status_period_s)
+        {
+            return Err(ConfigError::Invalid {
+                field: "clock_phase_s",
+                value: self.clock_phase_s,
+                reason: "must be within 0 ≤ phase < status_period_s",
             });
         }
         if self.sensor_delay_cycles > 1000 {

@@ -54,7 +54,7 @@ pub mod servo;
 pub mod sim;
 pub mod watchdog;
 
-pub use config::{ConfigError, SimConfig, TorqueReport};
+pub use config::{ConfigError, CuClock, SimConfig, TorqueReport};
 pub use fault::{Fault, FaultKind, FaultPlan, FaultSpecError, HandMotionKind, Sensor};
 pub use firmware::{OperationalMode, Power, PowerOffCause};
 pub use sim::{

@@ -116,6 +116,14 @@ pub trait Bus {
         None
     }
 
+    /// `true` when [`Bus::last_receive_time`] is when the frame reached the host (a kernel
+    /// timestamp, the simulator's emission time), `false` when it is only when it was read (a
+    /// set found waiting at the wake-up then arrived some time before). The phase lock
+    /// (`executor/phase.rs`) measures the status cadence from arrivals only.
+    fn receive_times_are_arrivals(&self) -> bool {
+        false
+    }
+
     /// Blocks until an event may be readable or `timeout` passed; `true` if readable. Buses
     /// that cannot wait (the in-process simulator) return `false` at once.
     fn wait_readable(&mut self, _timeout: std::time::Duration) -> bool {

@@ -212,6 +212,10 @@ impl Bus for SocketCanBus {
         self.last_rx
     }
 
+    fn receive_times_are_arrivals(&self) -> bool {
+        self.timestamps
+    }
+
     fn try_send(&mut self, frame: &RawFrame) -> Result<(), SendError> {
         let Some(out) = socketcan_from_raw(frame) else {
             return Err(SendError::Io(io::Error::new(

@@ -796,10 +796,11 @@ pub fn execute(cfg: &Config, opts: &RunOptions) -> Result<RunOutcome, RunError> 
     let spin = cfg.executor.spin_us * 1000;
     match &opts.bus {
         BusChoice::Sim => {
-            let bus = SimBus::new(build_sim(cfg)?);
             if opts.realtime {
+                let bus = SimBus::realtime(build_sim(cfg)?);
                 drive(bus, MonotonicClock::with_spin(spin), cfg, opts, "realtime")
             } else {
+                let bus = SimBus::new(build_sim(cfg)?);
                 drive(bus, VirtualClock::new(), cfg, opts, "virtual")
             }
         }
@@ -1008,11 +1009,14 @@ impl RunOutcome {
         ));
         if self.clock == "realtime" {
             o.push_str(&format!(
-                "; wake-up jitter median {:.0} µs, p99 {:.0} µs, max {:.0} µs; status→command p99 {:.1} µs",
+                "; wake-up jitter median {:.0} µs, p99 {:.0} µs, max {:.0} µs; status→command p99 {:.1} µs; status age median {:.0} µs, p99 {:.0} µs, max {:.0} µs",
                 us(t.wake_jitter.median_s),
                 us(t.wake_jitter.p99_s),
                 us(t.wake_jitter.max_s),
-                us(t.status_to_command.p99_s)
+                us(t.status_to_command.p99_s),
+                us(t.status_age.median_s),
+                us(t.status_age.p99_s),
+                us(t.status_age.max_s)
             ));
         }
         o.push('\n');

@@ -117,6 +117,9 @@ pub const BOUNDS: &[Bound] = &[
     B::closed("executor.spin_us", 0.0, 1.0e6, "µs"),
     B::closed("executor.max_frames_per_cycle", 1.0, 65_536.0, "frames"),
     B::closed("executor.status_wait_us", 0.0, 1.0e6, "µs"),
+    // a set's frames take ~0.2 ms on a 500 kbit/s bus; more than 3 ms gives away the lock's
+    // point (a fresh set), and the lock never aims outside a quarter period
+    B::closed("executor.phase_guard_us", 0.0, 3000.0, "µs"),
     // 2^20 records hold minutes of backlog at 100 Hz; more is memory, not safety
     B::closed("executor.log_queue_capacity", 64.0, 1_048_576.0, "records"),
     B::closed("executor.rt.fifo_priority", 1.0, 99.0, ""),
@@ -343,6 +346,8 @@ pub const BOUNDS: &[Bound] = &[
     B::closed("sim.status_period_s", 0.001, 1.0, "s"),
     B::closed("sim.frame_spacing_s", 0.0, 0.01, "s"),
     B::closed("sim.sensor_delay_cycles", 0.0, 100.0, "cycles"),
+    B::closed("sim.clock_drift_ppm", -500.0, 500.0, "ppm"),
+    B::closed("sim.clock_phase_s", 0.0, 1.0, "s"),
     B::closed("sim.startup_noise_s", 0.0, 60.0, "s"),
     B::closed("sim.build_id", 0.0, 65_535.0, ""),
     B::closed("sim.firmware.watchdog_timeout_s", 0.01, 10.0, "s"),

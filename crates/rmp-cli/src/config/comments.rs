@@ -64,6 +64,14 @@ const DOCS: &[(&str, &str)] = &[
         "Real time: when no status set has completed at the wake-up, wait up to this long (µs) for the set in flight (a set landing just after the deadline is used in this cycle, not the next). 0 = never wait.",
     ),
     (
+        "executor.phase_lock",
+        "Real time: lock the cycle to the robot's status cadence (each cycle starts phase_guard_us after the expected arrival of a set's last frame); on losing the cadence (silence, jitter) the free grid, with an event on /events. Virtual time never locks.",
+    ),
+    (
+        "executor.phase_guard_us",
+        "Real time, locked: start of the cycle after the expected arrival of a set's last frame, µs (USB, whose receive times are read times: before it, so the set lands while the cycle waits).",
+    ),
+    (
         "executor.log_queue_capacity",
         "Records the lock-free log queue holds; when full, records are dropped and counted, the cycle never waits (real time).",
     ),
@@ -270,6 +278,14 @@ const DOCS: &[(&str, &str)] = &[
     (
         "sim.sensor_delay_cycles",
         "Whole status cycles by which the reported values lag the truth.",
+    ),
+    (
+        "sim.clock_drift_ppm",
+        "The simulated CU's clock against the host's, ppm (within ±500; positive: faster, status sets more often).",
+    ),
+    (
+        "sim.clock_phase_s",
+        "The simulated CU's clock at the host's time zero, s (within one status period): where its status cadence falls against the host's grid.",
     ),
     (
         "sim.torque_report",

@@ -22,6 +22,7 @@
 
 mod commands;
 pub mod control_path;
+pub mod phase;
 pub mod signals;
 pub mod timing;
 
@@ -65,6 +66,14 @@ pub struct ExecutorSettings {
     /// Real time: when no status set has completed at the wake-up, wait up to this long (µs)
     /// for the set in flight before deciding the cycle without it (0 = never wait).
     pub status_wait_us: u64,
+    /// Real time: lock the cycle to the robot's status cadence (`executor/phase.rs`): each
+    /// cycle starts `phase_guard_us` after the expected arrival of a set's last frame. Off:
+    /// the free grid. Virtual time never locks (there is nothing to lock to).
+    pub phase_lock: bool,
+    /// Real time, locked: how long after the expected arrival of a set's last frame the cycle
+    /// starts, µs (on links without arrival times, USB: how long before, so the set lands
+    /// while the cycle waits for it).
+    pub phase_guard_us: u64,
     /// Capacity of the log queue, records.
     pub log_queue_capacity: usize,
     /// Real-time treatment of the control thread.
@@ -78,6 +87,8 @@ impl Default for ExecutorSettings {
             spin_us: 300,
             max_frames_per_cycle: 256,
             status_wait_us: 2000,
+            phase_lock: true,
+            phase_guard_us: 300,
             log_queue_capacity: crate::log::DEFAULT_QUEUE_CAPACITY,
             rt: crate::rt::RtOptions::default(),
         }
@@ -279,6 +290,11 @@ struct ReadOutcome {
     complete_sw: Nanos,
     /// A bus fault of this cycle's read, or of the last cycle's write.
     bus_fault: Option<BusFault>,
+    /// When the set's last frame reached the host, ns on the run's clock (see
+    /// `frame_rx_ns`).
+    rx_ns: u64,
+    /// The set completed while the cycle waited for it (its read time is its arrival).
+    after_wait: bool,
 }
 
 /// What step 2 (estimate) made of the set read.
@@ -316,6 +332,8 @@ struct Written {
     encoded: rmp_can::EncodedCommand,
     /// When the write returned (`CLOCK_MONOTONIC` ns).
     written_sw: Nanos,
+    /// The same on the run's clock, ns (the cycle's time in virtual time).
+    written_run_ns: u64,
 }
 
 /// A cycle's times for its timing record.
@@ -328,6 +346,9 @@ struct CycleTimes {
     started_sw: Nanos,
     status_complete_sw: Option<Nanos>,
     written_sw: Nanos,
+    /// Arrival of the set's last frame and the write, on the run's clock (status age).
+    status_rx_ns: Option<u64>,
+    written_run_ns: u64,
 }
 
 /// The executor. See the module doc.
@@ -363,6 +384,8 @@ pub struct Executor<B: Bus, C: Clock> {
     motion: MotionAcc,
     late_after_s: f64,
     commands: commands::CommandPath,
+    /// Real time: the phase lock to the status cadence.
+    phase: phase::PhaseLock,
 }
 
 fn drive_mode_of(m: Option<OperationalMode>) -> Option<DriveMode> {
@@ -470,6 +493,11 @@ impl<B: Bus, C: Clock> Executor<B, C> {
     ) -> Self {
         let period_s = settings.period_s;
         let period_ns = (period_s * 1e9).round().max(1.0) as Nanos;
+        let phase = phase::PhaseLock::new(
+            period_ns,
+            settings.phase_guard_us * 1000,
+            settings.status_wait_us * 1000,
+        );
         Self {
             bus,
             clock,
@@ -499,6 +527,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             motion: MotionAcc::default(),
             late_after_s: f64::INFINITY,
             commands: commands::CommandPath::default(),
+            phase,
         }
     }
 
@@ -607,7 +636,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
     pub fn run(&mut self, duration_s: Option<f64>) -> RunReport {
         self.late_after_s = duration_s.map_or(f64::INFINITY, |d| 0.5 * d);
         self.start_ns = self.clock.now_ns();
-        let schedule = Schedule::new(self.start_ns, self.period_ns);
+        let mut schedule = Schedule::new(self.start_ns, self.period_ns);
         let mut k: u64 = 0;
         let mut aborted = false;
         loop {
@@ -644,6 +673,12 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 self.event(e);
             }
             k = next.cycle;
+            // The phase lock moves the next deadline (bounded; zero unless locked).
+            if self.phase_locking() {
+                let run_ns = schedule.deadline(k).saturating_sub(self.start_ns);
+                let arrivals = self.bus.receive_times_are_arrivals();
+                schedule.slew(self.phase.correction_ns(run_ns, arrivals));
+            }
         }
         let end = if aborted {
             RunEnd::Aborted
@@ -839,6 +874,8 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             started_sw,
             status_complete_sw: read.status.is_some().then_some(read.complete_sw),
             written_sw: written.written_sw,
+            status_rx_ns: read.status.is_some().then_some(read.rx_ns),
+            written_run_ns: written.written_run_ns,
         };
         self.record(k, t_s, &estimate, &act, &written, &times);
         true
@@ -858,7 +895,10 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             status: None,
             complete_sw: 0,
             bus_fault: self.pending_fault.take(),
+            rx_ns: 0,
+            after_wait: false,
         };
+        let mut waited = false;
         let mut n = 0usize;
         let wait_until_ns = if self.clock.is_virtual() || self.settings.status_wait_us == 0 {
             0
@@ -875,7 +915,11 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                     Ok(None) => break,
                     Ok(Some(ev)) => {
                         n += 1;
+                        let had = out.status.is_some();
                         self.on_bus_event(k, t_s, t_ns, ev, &mut out);
+                        if !had && out.status.is_some() {
+                            out.after_wait = waited;
+                        }
                     }
                     Err(err) => {
                         self.counters.bus_failures += 1;
@@ -901,6 +945,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 break;
             }
             let now = self.clock.now_ns();
+            waited = true;
             if now >= wait_until_ns
                 || !self
                     .bus
@@ -909,7 +954,56 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 break;
             }
         }
+        if self.phase_locking() {
+            self.track_phase(k, t_ns, woke_ns, &out);
+        }
         out
+    }
+
+    /// Whether this run locks to the status cadence (real time, `phase_lock` on).
+    fn phase_locking(&self) -> bool {
+        self.settings.phase_lock && !self.clock.is_virtual()
+    }
+
+    /// The read's part of the phase lock: this cycle's set (if any) to the estimator, the
+    /// silence check, and a change of lock state on `/events`.
+    fn track_phase(&mut self, k: u64, t_ns: u64, woke_ns: Nanos, read: &ReadOutcome) {
+        let woke_run_ns = woke_ns.saturating_sub(self.start_ns);
+        let mut ev = None;
+        if read.status.is_some() {
+            ev = if read.after_wait || self.bus.receive_times_are_arrivals() {
+                self.phase.on_arrival(read.rx_ns)
+            } else {
+                self.phase.on_arrival_before(woke_run_ns)
+            };
+        }
+        let now_run_ns = monotonic_now_ns().saturating_sub(self.start_ns);
+        ev = ev.or(self.phase.on_cycle(now_run_ns));
+        let e = match ev {
+            None => return,
+            Some(phase::LockEvent::Locked { period_ns }) => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Info,
+                "phase-locked",
+                "cycle locked to the robot's status cadence",
+            )
+            .with_detail(format_args!(
+                "period {:.3} µs ({:+.0} ppm)",
+                period_ns * 1e-3,
+                (self.period_ns as f64 / period_ns - 1.0) * 1e6
+            ))
+            .with_value(period_ns * 1e-9),
+            Some(phase::LockEvent::Unlocked(why)) => EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Warning,
+                "phase-unlocked",
+                "status cadence lost: the cycle runs on the free grid",
+            )
+            .with_detail(format_args!("{}", why.as_str())),
+        };
+        self.event(e);
     }
 
     /// One event read from the bus: a frame to the assembler, an error frame as this cycle's
@@ -1148,9 +1242,17 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         let written_sw = monotonic_now_ns();
         self.last_command = (cmd.velocity_m_s, cmd.turn_rad_s);
         self.supervisor.note_sent(cmd.velocity_m_s, cmd.turn_rad_s);
+        // The real clock is CLOCK_MONOTONIC; the virtual clock is not read (a scripted clock
+        // advances on every read).
+        let written_run_ns = if self.clock.is_virtual() {
+            t_ns
+        } else {
+            written_sw.saturating_sub(self.start_ns)
+        };
         Written {
             encoded,
             written_sw,
+            written_run_ns,
         }
     }
 
@@ -1235,6 +1337,12 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         if times.status_complete_sw.is_some() {
             self.stats.status_to_command.record(latency_s);
         }
+        let status_age_s = times.status_rx_ns.map_or(f64::NAN, |rx| {
+            times.written_run_ns.saturating_sub(rx) as f64 * 1e-9
+        });
+        if times.status_rx_ns.is_some() {
+            self.stats.status_age.record(status_age_s);
+        }
         self.log(TimingRecord {
             cycle: k,
             t_ns,
@@ -1242,6 +1350,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             wake_jitter_s: jitter_s,
             compute_s,
             latency_s,
+            status_age_s,
             overruns: self.stats.overruns,
             missed_cycles: self.stats.skipped_cycles,
         });
@@ -1377,6 +1486,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 rx_ns as f64 * 1e-9
             });
             out.status = Some(s);
+            out.rx_ns = if self.clock.is_virtual() { t_ns } else { rx_ns };
         }
     }
 

@@ -124,6 +124,9 @@ pub struct TimingStats {
     pub period: Histogram,
     /// Status set completed (read) to command written.
     pub status_to_command: Histogram,
+    /// Status age: the set's last frame arrived (receive timestamp or read time) to command
+    /// written.
+    pub status_age: Histogram,
     /// Cycles that finished after the next deadline.
     pub overruns: u64,
     /// Cycles skipped because of overruns.
@@ -149,6 +152,8 @@ pub struct TimingSummary {
     pub period: Percentiles,
     /// Status-complete to command-written latency.
     pub status_to_command: Percentiles,
+    /// Status age: the set's last frame arrived to the command written.
+    pub status_age: Percentiles,
 }
 
 impl TimingStats {
@@ -167,6 +172,7 @@ impl TimingStats {
             compute: self.compute.percentiles(),
             period: self.period.percentiles(),
             status_to_command: self.status_to_command.percentiles(),
+            status_age: self.status_age.percentiles(),
         }
     }
 }

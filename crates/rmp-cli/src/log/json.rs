@@ -249,6 +249,7 @@ pub(crate) fn timing(out: &mut Vec<u8>, t: &TimingRecord) {
         "wake_jitter_s" => t.wake_jitter_s,
         "compute_s" => t.compute_s,
         "latency_s" => t.latency_s,
+        "status_age_s" => t.status_age_s,
         "overruns" => t.overruns,
         "missed_cycles" => t.missed_cycles,
     );
@@ -495,6 +496,7 @@ mod tests {
                 wake_jitter_s: r.f64(),
                 compute_s: r.f64(),
                 latency_s: r.f64(),
+                status_age_s: r.f64(),
                 overruns: r.next(),
                 missed_cycles: r.next(),
             };

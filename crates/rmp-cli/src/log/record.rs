@@ -364,6 +364,11 @@ pub struct TimingRecord {
     /// status set completed this cycle).
     #[serde(deserialize_with = "de_f64")]
     pub latency_s: f64,
+    /// Status age: from the arrival of the set's last frame (its receive timestamp, or read
+    /// time) to the command being written (NaN when no status set completed this cycle; 0 in
+    /// virtual time, where both are the cycle's time).
+    #[serde(default = "nan", deserialize_with = "de_f64")]
+    pub status_age_s: f64,
     /// Cycles that finished after their next deadline, since the start of the run.
     pub overruns: u64,
     /// Cycles skipped because their deadline had already passed, since the start of the run.
@@ -666,4 +671,9 @@ mod tests {
         assert_eq!(ns_to_s(10_000_000), 0.01);
         assert_eq!(ns_to_s(60 * NS_PER_S), 60.0);
     }
+}
+
+/// NaN: the value of a float field a log written before the field existed does not have.
+fn nan() -> f64 {
+    f64::NAN
 }

@@ -282,6 +282,10 @@ pub fn timing() -> (&'static str, Value) {
                     "latency_s",
                     num("status set complete to command written, s"),
                 ),
+                (
+                    "status_age_s",
+                    num("status set's last frame arrived to command written, s"),
+                ),
                 ("overruns", int("late cycles since the start")),
                 ("missed_cycles", int("skipped cycles since the start")),
             ]),

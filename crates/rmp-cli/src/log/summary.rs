@@ -147,6 +147,9 @@ pub struct LogSummary {
     pub compute_s: Spread,
     /// Status-set-complete to command-written latency, s.
     pub latency_s: Spread,
+    /// Status age: the set's last frame arrived to the command written, s (the phase lock's
+    /// measure; empty for logs written before it was logged).
+    pub status_age_s: Spread,
     /// Late cycles.
     pub overruns: u64,
     /// Skipped cycles.
@@ -273,6 +276,7 @@ impl LogSummary {
             jitter_s: Spread::of(timing.iter().map(|t| t.wake_jitter_s)),
             compute_s: Spread::of(timing.iter().map(|t| t.compute_s)),
             latency_s: Spread::of(timing.iter().map(|t| t.latency_s)),
+            status_age_s: Spread::of(timing.iter().map(|t| t.status_age_s)),
             overruns: timing.iter().map(|t| t.overruns).max().unwrap_or(0),
             missed_cycles: timing.iter().map(|t| t.missed_cycles).max().unwrap_or(0),
             dropped_records: data.writer.map(|w| w.dropped),
@@ -351,6 +355,7 @@ impl fmt::Display for LogSummary {
         spread_line(f, "jitter", &self.jitter_s)?;
         spread_line(f, "compute", &self.compute_s)?;
         spread_line(f, "latency", &self.latency_s)?;
+        spread_line(f, "status age", &self.status_age_s)?;
         writeln!(
             f,
             "  overruns {}, missed cycles {}",

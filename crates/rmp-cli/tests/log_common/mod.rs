@@ -136,6 +136,7 @@ pub fn cycle_records(cycle: u64) -> Vec<LogRecord> {
             wake_jitter_s: 1e-6 * (cycle % 100) as f64,
             compute_s: 20e-6 + 1e-7 * (cycle % 10) as f64,
             latency_s: 5e-6,
+            status_age_s: 3e-4,
             overruns: cycle / 1000,
             missed_cycles: 0,
         }
