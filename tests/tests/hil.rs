@@ -1185,6 +1185,8 @@ hil_test! {
             ctx.metric(&format!("latency_{k}_us"), format!("{:.0}", lat[v].as_f64().unwrap_or(f64::NAN) * 1e6));
             ctx.metric(&format!("wake_jitter_{k}_us"), format!("{:.0}", t["wake_jitter"][v].as_f64().unwrap_or(f64::NAN) * 1e6));
         }
+        // The phase lock's measure (issue 14): set's last frame arrived → command written.
+        ctx.metric("status_age_p99_s", format!("{:.6}", t["status_age"]["p99_s"].as_f64().unwrap_or(f64::NAN)));
         let overruns = t["overruns"].as_u64().unwrap_or(u64::MAX);
         ctx.metric("overruns", overruns);
         ctx.metric("probe_worst_lateness_ms", format!("{starved_ms:.1}"));

@@ -243,6 +243,8 @@ pub fn run(args: Args) -> Result<ExitCode, SimError> {
         None => (None, None),
     };
     let mut counters = SimCounters::default();
+    // The CU's clock (drift, phase) against this process's: identity by default.
+    let cu = sim.config().cu_clock();
     let start = monotonic_now_ns();
     let tick = Duration::from_micros(args.tick_us.clamp(50, 100_000));
     let end_ns = args.duration.map(|d| (d.max(0.0) * 1e9) as u64);
@@ -265,7 +267,7 @@ pub fn run(args: Args) -> Result<ExitCode, SimError> {
         // frames in first: they act at the present time
         bus.recv_all(|ev| match ev {
             Some(f) => {
-                let _ = sim.advance_to_ns(monotonic_now_ns().saturating_sub(start));
+                let _ = sim.advance_to_ns(cu.sim_ns(monotonic_now_ns().saturating_sub(start)));
                 let _ = sim.receive(&f);
                 counters.frames_received += 1;
                 if let Some(l) = log.as_mut() {
@@ -282,7 +284,7 @@ pub fn run(args: Args) -> Result<ExitCode, SimError> {
             None => counters.ignored += 1,
         });
         let now = monotonic_now_ns().saturating_sub(start);
-        let _ = sim.advance_to_ns(now);
+        let _ = sim.advance_to_ns(cu.sim_ns(now));
         while let Some(tx) = sim.poll_transmit() {
             match tx.item {
                 TxItem::Frame(f) => {
@@ -357,7 +359,9 @@ pub fn run(args: Args) -> Result<ExitCode, SimError> {
         bus.idle(now);
         let next = sim
             .next_transmit_ns()
-            .map_or(tick, |t| Duration::from_nanos(t.saturating_sub(now)))
+            .map_or(tick, |t| {
+                Duration::from_nanos(cu.host_ns(t).saturating_sub(now))
+            })
             .min(tick);
         if !next.is_zero() {
             bus.wait(next);
