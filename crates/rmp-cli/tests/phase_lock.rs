@@ -62,6 +62,10 @@ fn scratch(name: &str) -> PathBuf {
     base.join(format!("rmp-phase-{}-{name}.mcap", std::process::id()))
 }
 
+/// What a run gave: the report, the simulator's time of each command, the log's events
+/// (kind, t_s) and its timing records.
+type Outcome = (RunReport, Vec<u64>, Vec<(String, f64)>, Vec<TimingRecord>);
+
 /// A real-time run of `duration_s` with the CU clock at `ppm` from `phase_s`; the report,
 /// the simulator's time of each command, and the log's events (kind, t_s).
 fn run(
@@ -71,7 +75,7 @@ fn run(
     duration_s: f64,
     faults: &[&str],
     lock: bool,
-) -> (RunReport, Vec<u64>, Vec<(String, f64)>, Vec<TimingRecord>) {
+) -> Outcome {
     let mut cfg = Config::default();
     cfg.run.duration_s = duration_s;
     cfg.sim.clock_drift_ppm = ppm;

@@ -331,7 +331,7 @@ mod tests {
         let mut lock = PhaseLock::new(P, 300_000, 2_000_000);
         assert_eq!(lock.correction_ns(5_000_000, true), 0);
         for n in 0..ACQUIRE_SETS as u64 {
-            assert_eq!(lock.state() == LockState::Locked, false);
+            assert_ne!(lock.state(), LockState::Locked);
             lock.on_arrival(1_000_000 + n * P);
         }
         assert_eq!(lock.state(), LockState::Locked);

@@ -619,6 +619,11 @@ impl_from_record!(
 );
 
 /// Reads a JSON number, or `null` (how JSON writes NaN and infinities) as NaN.
+/// NaN: the value of a float field a log written before the field existed does not have.
+fn nan() -> f64 {
+    f64::NAN
+}
+
 pub(crate) fn de_f64<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
@@ -671,9 +676,4 @@ mod tests {
         assert_eq!(ns_to_s(10_000_000), 0.01);
         assert_eq!(ns_to_s(60 * NS_PER_S), 60.0);
     }
-}
-
-/// NaN: the value of a float field a log written before the field existed does not have.
-fn nan() -> f64 {
-    f64::NAN
 }
