@@ -235,9 +235,10 @@ fn silence_unlocks_with_an_event_and_arrivals_relock() {
 #[test]
 fn the_free_grid_without_the_lock_acts_on_older_sets() {
     // The comparison that shows the lock does something: the same drift and phase on the
-    // free grid. Each set arrives 2.7 ms after a deadline, beyond the 2 ms wait for a set in
-    // flight, so the next cycle acts on it ~7.3 ms after it arrived.
-    let (report, _, events, timing) = run("free", 500.0, 0.0073, 3.0, &[], false);
+    // free grid. Each set arrives 5 ms after a deadline (3.5 ms at the end: the CU runs 500 ppm
+    // fast), beyond the 2 ms wait for a set in flight, so the next cycle acts on it 5–6.5 ms
+    // after it arrived.
+    let (report, _, events, timing) = run("free", 500.0, 0.005, 3.0, &[], false);
     assert!(!events.iter().any(|(k, _)| k.starts_with("phase-")));
     let t = &report.timing;
     let (age, n_on_time) = on_time_status_age(&timing, 0.5);
