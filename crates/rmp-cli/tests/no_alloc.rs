@@ -9,91 +9,12 @@
 //! subscribed to every channel, commands pushed into the inbox from another thread, the loop's
 //! records going to the server's tap.
 
+mod alloc_counter;
 mod executor_common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 
 use executor_common::*;
-use rmp_can::RawFrame;
-use rmp_cli::bus::{Bus, BusEvent, RecvError, SendError, Truth};
-
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn counting() -> bool {
-    COUNTING.try_with(Cell::get).unwrap_or(false)
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if counting() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: as above.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if counting() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: as above.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Pauses counting around the simulator's calls; counts on the control thread from `from_s`
-/// to `to_s`.
-struct Uncounted<B: Bus> {
-    inner: B,
-    from_s: f64,
-    to_s: f64,
-    armed: bool,
-}
-
-impl<B: Bus> Uncounted<B> {
-    fn pause<T>(&mut self, f: impl FnOnce(&mut B) -> T) -> T {
-        let was = counting();
-        COUNTING.with(|c| c.set(false));
-        let r = f(&mut self.inner);
-        COUNTING.with(|c| c.set(was));
-        r
-    }
-}
-
-impl<B: Bus> Bus for Uncounted<B> {
-    fn describe(&self) -> &str {
-        "uncounted"
-    }
-    fn sync(&mut self, t_s: f64) {
-        self.armed = t_s >= self.from_s && t_s < self.to_s;
-        COUNTING.with(|c| c.set(false));
-        self.inner.sync(t_s);
-        COUNTING.with(|c| c.set(self.armed));
-    }
-    fn try_recv(&mut self) -> Result<Option<BusEvent>, RecvError> {
-        self.pause(|b| b.try_recv())
-    }
-    fn try_send(&mut self, frame: &RawFrame) -> Result<(), SendError> {
-        self.pause(|b| b.try_send(frame))
-    }
-    fn truth(&self) -> Option<Truth> {
-        self.inner.truth()
-    }
-}
 
 /// Allocations counted in the armed window (1–5 s) and the cycles of that window in which the
 /// controller called its QP solver (its `iterations` signal > 0), from the run's log.
@@ -243,11 +164,10 @@ fn allocations_with(
         rmp_cli::log::LogWriter::create(&path, rmp_cli::log::LogOptions::new()).expect("log");
     let mut live_parts = live.then(|| start_live(&cfg, &mut sender));
     let rig = sim_rig(&cfg);
-    let bus = Uncounted {
+    let bus = alloc_counter::Uncounted {
         inner: rig,
         from_s: 1.0,
         to_s: 5.0,
-        armed: false,
     };
     let (control, supervisor) = rmp_cli::cmd::run::build_control(&cfg).expect("control");
     let signals = rmp_cli::executor::RunSignals::new();
@@ -264,10 +184,10 @@ fn allocations_with(
     if let Some(inbox) = live_parts.as_mut().and_then(|p| p.4.take()) {
         exec.attach_inbox(inbox);
     }
-    ALLOCATIONS.store(0, Ordering::SeqCst);
+    alloc_counter::reset();
     let report = exec.run(Some(cfg.run.duration_s));
-    COUNTING.with(|c| c.set(false));
-    let n = ALLOCATIONS.load(Ordering::SeqCst);
+    alloc_counter::set_counting(false);
+    let n = alloc_counter::allocations();
     assert!(
         report.armed_at_s.is_some_and(|t| t < 1.0),
         "{:?}",
@@ -313,12 +233,12 @@ fn allocations_with(
 fn armed_cycles_allocate_nothing() {
     use rmp_cli::supervisor::DriveMode;
     // the counter sees allocations on this thread (negative control)
-    ALLOCATIONS.store(0, Ordering::SeqCst);
-    COUNTING.with(|c| c.set(true));
+    alloc_counter::reset();
+    alloc_counter::set_counting(true);
     let v = std::hint::black_box(vec![1u8; 64]);
-    COUNTING.with(|c| c.set(false));
+    alloc_counter::set_counting(false);
     drop(v);
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 1);
+    assert_eq!(alloc_counter::allocations(), 1);
     // counting runs in one test so the global counter is not shared between threads' tests
     let mut report = Vec::new();
     for (name, mode, solver_every_step) in [

@@ -18,16 +18,13 @@
 //!    moved. Virtual time: the claim is about the loop's code path, and a real-time debug
 //!    build on a loaded machine overruns into a safe stop.
 
+mod alloc_counter;
 mod executor_common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use rmp_can::RawFrame;
-use rmp_cli::bus::{Bus, BusEvent, RecvError, SendError, Truth};
 use rmp_cli::inbox::{Command, Inbox, Origin};
 use rmp_cli::log::{EventLevel, EventRecord, LogSender, PoseRecord, StatusRecord};
 use rmp_cli::ros2::msg::{diagnostic_msgs, geometry_msgs, nav_msgs, std_srvs, tf2_msgs};
@@ -37,42 +34,6 @@ use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
     ServiceMapping, ServiceTypeName, Subscription,
 };
-
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn counting() -> bool {
-    COUNTING.try_with(Cell::get).unwrap_or(false)
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if counting() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: as above.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if counting() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: as above.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 const CHILD_ENV: &str = "RMP_ROS2_NETNS_CHILD";
 
@@ -381,57 +342,18 @@ fn contract() {
     assert_eq!(stats.dds_errors, 0);
 }
 
-/// Pauses counting around the simulator's calls; counts on the control thread from `from_s`
-/// to `to_s`.
-struct Uncounted<B: Bus> {
-    inner: B,
-    from_s: f64,
-    to_s: f64,
-}
-
-impl<B: Bus> Uncounted<B> {
-    fn pause<T>(&mut self, f: impl FnOnce(&mut B) -> T) -> T {
-        let was = counting();
-        COUNTING.with(|c| c.set(false));
-        let r = f(&mut self.inner);
-        COUNTING.with(|c| c.set(was));
-        r
-    }
-}
-
-impl<B: Bus> Bus for Uncounted<B> {
-    fn describe(&self) -> &str {
-        "uncounted"
-    }
-    fn sync(&mut self, t_s: f64) {
-        let armed = t_s >= self.from_s && t_s < self.to_s;
-        COUNTING.with(|c| c.set(false));
-        self.inner.sync(t_s);
-        COUNTING.with(|c| c.set(armed));
-    }
-    fn try_recv(&mut self) -> Result<Option<BusEvent>, RecvError> {
-        self.pause(|b| b.try_recv())
-    }
-    fn try_send(&mut self, frame: &RawFrame) -> Result<(), SendError> {
-        self.pause(|b| b.try_send(frame))
-    }
-    fn truth(&self) -> Option<Truth> {
-        self.inner.truth()
-    }
-}
-
 #[test]
 fn control_thread_allocates_nothing() {
     if std::env::var_os(CHILD_ENV).is_none() {
         return in_private_netns("control_thread_allocates_nothing");
     }
     // The counter sees allocations on this thread (negative control).
-    ALLOCATIONS.store(0, Ordering::SeqCst);
-    COUNTING.with(|c| c.set(true));
+    alloc_counter::reset();
+    alloc_counter::set_counting(true);
     let v = std::hint::black_box(vec![1u8; 64]);
-    COUNTING.with(|c| c.set(false));
+    alloc_counter::set_counting(false);
     drop(v);
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 1);
+    assert_eq!(alloc_counter::allocations(), 1);
 
     let domain = 23;
     let mut cfg = executor_common::config(5.0);
@@ -471,7 +393,7 @@ fn control_thread_allocates_nothing() {
         std::thread::sleep(Duration::from_millis(10));
     }
     let rig = executor_common::sim_rig(&cfg);
-    let bus = Uncounted {
+    let bus = alloc_counter::Uncounted {
         inner: rig,
         from_s: 1.5,
         to_s: 4.5,
@@ -489,10 +411,10 @@ fn control_thread_allocates_nothing() {
     );
     exec.attach_inbox(inbox);
     bridge.mark_run_start();
-    ALLOCATIONS.store(0, Ordering::SeqCst);
+    alloc_counter::reset();
     let report = exec.run(Some(cfg.run.duration_s));
-    COUNTING.with(|c| c.set(false));
-    let n = ALLOCATIONS.load(Ordering::SeqCst);
+    alloc_counter::set_counting(false);
+    let n = alloc_counter::allocations();
     stop.store(true, Ordering::Relaxed);
     let (odom_n, last_x) = peer.join().unwrap();
     let stats = bridge.stop();
