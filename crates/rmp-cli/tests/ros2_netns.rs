@@ -55,10 +55,16 @@ fn in_private_netns(test: &str) {
         String::from_utf8_lossy(&out.stderr)
     );
     println!("{text}");
+    // The child's libtest summary tells a failed test from a namespace that could not be made.
+    let ran = text.contains("running 1 test");
     assert!(
         out.status.success(),
-        "the test inside the network namespace failed ({}); `unshare -n` needs root or \
-         CAP_SYS_ADMIN:\n{text}",
+        "{} ({}):\n{text}",
+        if ran {
+            "the test failed inside its private network namespace"
+        } else {
+            "no private network namespace: `unshare -n` needs root or CAP_SYS_ADMIN"
+        },
         out.status
     );
     assert!(
@@ -337,8 +343,11 @@ fn contract() {
         "odom leaked outside the namespace"
     );
     let stats = bridge.stop();
-    println!("bridge: {}", stats.summary());
-    assert!(stats.published > 100, "{stats:?}");
+    println!("bridge: {} over {cycle} cycles", stats.summary());
+    // Each cycle fed one status (/joint_states, /imu) and one pose (/odom, /tf): all of them
+    // were published, however quickly the loop above was satisfied.
+    assert_eq!(stats.records_dropped, 0, "{stats:?}");
+    assert!(stats.published >= 4 * cycle, "{cycle} cycles: {stats:?}");
     assert_eq!(stats.dds_errors, 0);
 }
 
