@@ -168,6 +168,9 @@ fn allocations_with(
         inner: rig,
         from_s: 1.0,
         to_s: 5.0,
+        // With a live client: at least 0.6 s of wall time for the 600 cycles, so the client
+        // takes part in the run on any machine.
+        pace: std::time::Duration::from_millis(if live { 1 } else { 0 }),
     };
     let (control, supervisor) = rmp_cli::cmd::run::build_control(&cfg).expect("control");
     let signals = rmp_cli::executor::RunSignals::new();

@@ -223,7 +223,7 @@ fn contract() {
     let mut cycle = 0u64;
     let (mut got_odom, mut got_tf, mut got_running) = (None, None, false);
     let (mut velocity, mut goal_seen, mut stop_seen, mut stop_reply) = (None, false, false, None);
-    let mut stop_sent = false;
+    let mut next_stop_request = 0u64;
     while started.elapsed() < Duration::from_secs(30)
         && !(got_odom.is_some()
             && got_tf.is_some()
@@ -264,10 +264,15 @@ fn contract() {
         g.header.frame_id = "odom".into();
         g.pose.position.x = 1.0;
         let _ = goal.publish(g);
-        if !stop_sent && got_odom.is_some() {
-            stop_sent = stop
+        // A request sent before the client's writer matched the service's reader is lost:
+        // sent again every 20 cycles until one is answered (any answer will do).
+        if stop_reply.is_none() && got_odom.is_some() && cycle >= next_stop_request {
+            if stop
                 .send_request(std_srvs::TriggerRequest::default())
-                .is_ok();
+                .is_ok()
+            {
+                next_stop_request = cycle + 20;
+            }
         }
         while let Ok(Some((o, _))) = odom.take() {
             got_odom = Some(o);
@@ -406,6 +411,9 @@ fn control_thread_allocates_nothing() {
         inner: rig,
         from_s: 1.5,
         to_s: 4.5,
+        // 500 cycles in at least 1 s of wall time: the peer's /cmd_vel (every 10 ms of wall
+        // time) reaches every 5th cycle, inside the 0.5 s (virtual) command hold, on any machine.
+        pace: Duration::from_millis(2),
     };
     let (control, supervisor) = rmp_cli::cmd::run::build_control(&cfg).expect("control");
     let mut exec = rmp_cli::executor::Executor::new(
@@ -424,9 +432,11 @@ fn control_thread_allocates_nothing() {
     let report = exec.run(Some(cfg.run.duration_s));
     alloc_counter::set_counting(false);
     let n = alloc_counter::allocations();
+    // The bridge publishes what the run queued, then the peer takes the last of it.
+    let stats = bridge.stop();
+    std::thread::sleep(Duration::from_millis(300));
     stop.store(true, Ordering::Relaxed);
     let (odom_n, last_x) = peer.join().unwrap();
-    let stats = bridge.stop();
     println!(
         "allocations {n}; peer got {odom_n} /odom, last x {last_x:.3} m; bridge: {}",
         stats.summary()

@@ -62,11 +62,14 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 /// Pauses counting around the simulator's calls; counts on the control thread from `from_s`
-/// to `to_s`.
+/// to `to_s`. `pace` of wall time is slept at every cycle's start, so that a virtual-time run
+/// lasts long enough for threads outside the loop (a server, a DDS peer) to take part in it
+/// however fast the machine is.
 pub struct Uncounted<B: Bus> {
     pub inner: B,
     pub from_s: f64,
     pub to_s: f64,
+    pub pace: std::time::Duration,
 }
 
 impl<B: Bus> Uncounted<B> {
@@ -86,6 +89,9 @@ impl<B: Bus> Bus for Uncounted<B> {
     fn sync(&mut self, t_s: f64) {
         let armed = t_s >= self.from_s && t_s < self.to_s;
         set_counting(false);
+        if !self.pace.is_zero() {
+            std::thread::sleep(self.pace);
+        }
         self.inner.sync(t_s);
         set_counting(armed);
     }
