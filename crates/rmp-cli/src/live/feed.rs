@@ -14,7 +14,8 @@ use crate::inbox::{Command, CommandSender, Origin, Rejection};
 use crate::log::json;
 use crate::log::schema;
 use crate::log::tf::{self, RobotGeometry, TfState};
-use crate::log::wire::{self, Decoded, Entry, Kind};
+use crate::log::wire::{Entry, Kind};
+use crate::log::{TAP_CHUNK_BYTES, TapReader};
 
 /// How often refusals are reported to the loop.
 const REPORT_INTERVAL: Duration = Duration::from_millis(100);
@@ -22,8 +23,6 @@ const REPORT_INTERVAL: Duration = Duration::from_millis(100);
 const SCENE_INTERVAL: Duration = Duration::from_secs(1);
 /// Sleep of an idle feed: a fifth of a 100 Hz cycle.
 const IDLE_SLEEP: Duration = Duration::from_millis(2);
-/// Most bytes taken from the ring at once.
-const CHUNK_BYTES: usize = 256 * 1024;
 
 fn channel(
     ctx: &Arc<Context>,
@@ -100,45 +99,51 @@ struct FrameBatch {
 
 /// The feed: see the module docs.
 pub(super) struct Feed {
-    context: Arc<Context>,
-    channels: Channels,
-    consumer: rtrb::Consumer<u8>,
-    geometry: RobotGeometry,
+    tap: TapReader,
+    out: Outputs,
     commands: CommandSender,
     traffic: Arc<RejectionCounters>,
-    pending: Vec<u8>,
+    reported: [u64; Rejection::ALL.len()],
+    last_report: Instant,
+}
+
+/// Where the feed's entries go: the channels, and the messages it makes from several
+/// entries (a cycle's CAN batch, `/tf`, `/scene`).
+struct Outputs {
+    context: Arc<Context>,
+    channels: Channels,
+    geometry: RobotGeometry,
     batch: FrameBatch,
     tf: TfState,
     json: Vec<u8>,
     last_scene: Option<Instant>,
-    reported: [u64; Rejection::ALL.len()],
-    last_report: Instant,
 }
 
 impl Feed {
     pub(super) fn new(
         context: Arc<Context>,
         channels: Channels,
-        consumer: rtrb::Consumer<u8>,
+        tap: TapReader,
         geometry: RobotGeometry,
         commands: CommandSender,
         traffic: Arc<RejectionCounters>,
     ) -> Self {
         Self {
-            context,
-            channels,
-            consumer,
-            geometry,
+            tap,
+            out: Outputs {
+                context,
+                channels,
+                geometry,
+                batch: FrameBatch {
+                    json: Vec::with_capacity(64 * 96),
+                    ..FrameBatch::default()
+                },
+                tf: TfState::default(),
+                json: Vec::with_capacity(4096),
+                last_scene: None,
+            },
             commands: commands.with_origin(Origin::Live { client: 0 }),
             traffic,
-            pending: Vec::with_capacity(CHUNK_BYTES + wire::MAX_WIRE_BYTES),
-            batch: FrameBatch {
-                json: Vec::with_capacity(64 * 96),
-                ..FrameBatch::default()
-            },
-            tf: TfState::default(),
-            json: Vec::with_capacity(4096),
-            last_scene: None,
             reported: [0; Rejection::ALL.len()],
             last_report: Instant::now(),
         }
@@ -150,9 +155,7 @@ impl Feed {
             let n = self.drain();
             self.report_rejections();
             if n == 0 {
-                if stop.load(Ordering::Acquire)
-                    || self.consumer.is_abandoned() && self.consumer.is_empty()
-                {
+                if stop.load(Ordering::Acquire) || self.tap.is_finished() {
                     break;
                 }
                 std::thread::sleep(IDLE_SLEEP);
@@ -163,34 +166,45 @@ impl Feed {
 
     /// Forwards what the ring holds; returns the bytes taken.
     fn drain(&mut self) -> usize {
-        let n = self.consumer.slots().min(CHUNK_BYTES);
-        if n == 0 {
-            return 0;
+        let out = &mut self.out;
+        let n = self.tap.read(TAP_CHUNK_BYTES, |e| out.forward(e));
+        if n > 0 {
+            self.out.flush_frames();
         }
-        if let Ok(chunk) = self.consumer.read_chunk(n) {
-            let (a, b) = chunk.as_slices();
-            self.pending.extend_from_slice(a);
-            self.pending.extend_from_slice(b);
-            chunk.commit_all();
-        }
-        let pending = std::mem::take(&mut self.pending);
-        let mut at = 0;
-        while at < pending.len() {
-            match wire::decode(&pending[at..]) {
-                Decoded::Entry(e, len) => {
-                    at += len;
-                    self.forward(&e);
-                }
-                Decoded::Invalid(len) => at += len,
-                Decoded::Incomplete => break,
-            }
-        }
-        self.pending = pending;
-        self.pending.drain(..at);
-        self.flush_frames();
         n
     }
 
+    fn report_rejections(&mut self) {
+        if self.last_report.elapsed() >= REPORT_INTERVAL {
+            self.report_rejections_now();
+        }
+    }
+
+    /// Sends the loop one notice per kind refused since the last report.
+    fn report_rejections_now(&mut self) {
+        self.last_report = Instant::now();
+        for what in Rejection::ALL {
+            let total = self.traffic.count(what);
+            let new = total.saturating_sub(self.reported[what.index()]);
+            if new == 0 {
+                continue;
+            }
+            let origin = Origin::Live {
+                client: self.traffic.last_client(what),
+            };
+            let notice = Command::Rejected {
+                what,
+                count: u32::try_from(new).unwrap_or(u32::MAX),
+            };
+            // A full inbox: report these next time.
+            if self.commands.with_origin(origin).send(notice).is_ok() {
+                self.reported[what.index()] = total;
+            }
+        }
+    }
+}
+
+impl Outputs {
     fn flush_frames(&mut self) {
         if self.batch.frames == 0 {
             return;
@@ -281,34 +295,5 @@ impl Feed {
             .control
             .push((controller.to_string(), Arc::clone(&ch)));
         Some(ch)
-    }
-
-    fn report_rejections(&mut self) {
-        if self.last_report.elapsed() >= REPORT_INTERVAL {
-            self.report_rejections_now();
-        }
-    }
-
-    /// Sends the loop one notice per kind refused since the last report.
-    fn report_rejections_now(&mut self) {
-        self.last_report = Instant::now();
-        for what in Rejection::ALL {
-            let total = self.traffic.count(what);
-            let new = total.saturating_sub(self.reported[what.index()]);
-            if new == 0 {
-                continue;
-            }
-            let origin = Origin::Live {
-                client: self.traffic.last_client(what),
-            };
-            let notice = Command::Rejected {
-                what,
-                count: u32::try_from(new).unwrap_or(u32::MAX),
-            };
-            // A full inbox: report these next time.
-            if self.commands.with_origin(origin).send(notice).is_ok() {
-                self.reported[what.index()] = total;
-            }
-        }
     }
 }

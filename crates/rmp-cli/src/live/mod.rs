@@ -166,12 +166,12 @@ impl LiveServer {
             })?;
         let bound = SocketAddr::new(address.ip(), handle.port());
         let url = format!("ws://{bound}");
-        let (tap, consumer) = LiveTap::new(settings.tap_bytes);
+        let (tap, reader) = LiveTap::new(settings.tap_bytes);
         let stop = Arc::new(AtomicBool::new(false));
         let feed = feed::Feed::new(
             context,
             channels,
-            consumer,
+            reader,
             geometry,
             commands,
             Arc::clone(&traffic),

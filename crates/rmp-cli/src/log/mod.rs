@@ -44,13 +44,14 @@ mod record;
 mod scan;
 pub mod schema;
 pub mod summary;
+mod tap;
 pub mod tf;
 pub(crate) mod wire;
 mod writer;
 
 pub use error::LogError;
 pub use meta::{GIT_COMMIT, LOG_STATS_METADATA_NAME, RMP_VERSION, RUN_METADATA_NAME, RunMetadata};
-pub use queue::{DEFAULT_QUEUE_CAPACITY, LiveTap, LogSender};
+pub use queue::{DEFAULT_QUEUE_CAPACITY, LogSender};
 pub use reader::{
     EventEntry, LogData, LogEntry, LogReader, SignalsEntry, WriterCounters, read_log,
 };
@@ -60,6 +61,8 @@ pub use record::{
     SignalsRecord, SimTruthRecord, StatusRecord, TimingRecord, ns_to_s,
 };
 pub use scan::Damage;
+pub use tap::LiveTap;
+pub(crate) use tap::{TAP_CHUNK_BYTES, TapReader};
 pub use writer::{
     LogCompression, LogCompressionSetting, LogHandle, LogOptions, LogStats, LogWriter,
     thread_cpu_ns,

@@ -11,6 +11,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::Thread;
 
 use super::record::LogRecord;
+use super::tap::LiveTap;
 use super::wire::{self, MAX_WIRE_BYTES};
 
 /// Default queue capacity in records (a 1 MiB ring): about 3 s of the default 100 Hz run's
@@ -110,69 +111,6 @@ pub(crate) fn log_queue(capacity: usize) -> (LogSender, LogReceiver) {
 
 /// Most taps on one sender: the live server and the ROS 2 bridge.
 pub const MAX_TAPS: usize = 2;
-
-/// A second reader of the loop's records — the live server or the ROS 2 bridge — fed with the very entry bytes
-/// the log writer gets (no second JSON encoding; a copy into its own ring). Never blocks: a
-/// full ring drops the entry and counts it, whatever the clock (the log itself may wait in
-/// virtual time, the tap never does).
-pub struct LiveTap {
-    producer: rtrb::Producer<u8>,
-    offered: u64,
-    dropped: u64,
-}
-
-impl std::fmt::Debug for LiveTap {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("LiveTap")
-            .field("offered", &self.offered)
-            .field("dropped", &self.dropped)
-            .finish()
-    }
-}
-
-impl LiveTap {
-    /// A tap and the consumer end of its ring of `bytes` (at least one largest entry); the
-    /// ring's pages are touched here.
-    pub(crate) fn new(bytes: usize) -> (Self, rtrb::Consumer<u8>) {
-        let bytes = bytes.max(MAX_WIRE_BYTES);
-        let (mut producer, mut consumer) = rtrb::RingBuffer::new(bytes);
-        if let Ok(mut chunk) = producer.write_chunk(bytes) {
-            let (a, b) = chunk.as_mut_slices();
-            a.fill(0);
-            b.fill(0);
-            chunk.commit_all();
-        }
-        if let Ok(chunk) = consumer.read_chunk(bytes) {
-            chunk.commit_all();
-        }
-        (
-            Self {
-                producer,
-                offered: 0,
-                dropped: 0,
-            },
-            consumer,
-        )
-    }
-
-    #[inline]
-    fn offer(&mut self, entry: &[u8]) {
-        self.offered += 1;
-        if self.producer.push_entire_slice(entry).is_err() {
-            self.dropped += 1;
-        }
-    }
-
-    /// Entries offered.
-    pub fn offered(&self) -> u64 {
-        self.offered
-    }
-
-    /// Entries dropped because the live server's ring was full (or it had gone).
-    pub fn dropped(&self) -> u64 {
-        self.dropped
-    }
-}
 
 impl LogSender {
     /// A sender with no log writer behind it: its records go only to the tap (a live view
@@ -402,7 +340,19 @@ mod tests {
             chunk.commit_all();
             v
         };
-        assert_eq!(read(&mut rx.consumer), read(&mut tap_rx));
+        let fields = |e: &wire::Entry<'_>| (e.kind, e.t_ns, e.cycle, e.json.to_vec());
+        let log = read(&mut rx.consumer);
+        let mut rest = &log[..];
+        let mut logged = Vec::new();
+        while let wire::Decoded::Entry(e, len) = wire::decode(rest) {
+            logged.push(fields(&e));
+            rest = &rest[len..];
+        }
+        let mut tapped = Vec::new();
+        tap_rx.read(usize::MAX, |e| tapped.push(fields(e)));
+        assert!(rest.is_empty());
+        assert_eq!(logged.len(), 3);
+        assert_eq!(logged, tapped);
         // A full tap drops and counts; the log is not disturbed.
         let mut sent = 0;
         while tx.tap().is_some_and(|t| t.dropped() == 0) {
@@ -417,7 +367,9 @@ mod tests {
         assert!(d.try_send(ev(1)));
         assert!(d.send_or_wait(ev(2)));
         assert_eq!(d.sent(), 2);
-        assert!(!read(&mut tap_rx).is_empty());
+        let mut cycles = Vec::new();
+        tap_rx.read(usize::MAX, |e| cycles.push(e.cycle));
+        assert_eq!(cycles, [1, 2]);
     }
 
     #[test]

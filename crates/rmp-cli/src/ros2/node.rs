@@ -38,8 +38,8 @@ use super::msg::tf2_msgs::TFMessage;
 use super::{Qos, Ros2Settings, ServiceMapping, ServiceSpec, TopicSpec};
 use crate::clock::monotonic_now_ns;
 use crate::inbox::{Command, CommandSender, Origin, Rejection};
-use crate::log::wire::{self, Decoded, Entry, Kind};
-use crate::log::{LiveTap, PoseRecord, StatusRecord};
+use crate::log::wire::{Entry, Kind};
+use crate::log::{LiveTap, PoseRecord, StatusRecord, TAP_CHUNK_BYTES, TapReader};
 
 /// Longest wait for DDS input or loop records.
 const POLL_PERIOD: Duration = Duration::from_millis(2);
@@ -49,8 +49,6 @@ const REPORT_INTERVAL: Duration = Duration::from_millis(100);
 const BATTERY_PERIOD: Duration = Duration::from_secs(1);
 /// How often the discovered readers are looked through until `/odom` has one.
 const DISCOVERY_CHECK: Duration = Duration::from_millis(10);
-/// Most bytes taken from the ring at once.
-const CHUNK_BYTES: usize = 256 * 1024;
 
 /// Why the bridge could not start.
 #[derive(Debug, thiserror::Error)]
@@ -394,43 +392,44 @@ impl Ros2Bridge {
         register(reg.register(&mut endpoints.goal_pose, Token(1), Interest::READABLE))?;
         register(reg.register(&mut endpoints.stop, Token(2), Interest::READABLE))?;
         register(reg.register(&mut endpoints.rearm, Token(3), Interest::READABLE))?;
-        let (tap, consumer) = LiveTap::new(settings.tap_bytes);
+        let (tap, reader) = LiveTap::new(settings.tap_bytes);
         let stop = Arc::new(AtomicBool::new(false));
         let start = Arc::new(RunStart::default());
         let worker = Worker {
-            ep: endpoints,
             poll,
-            consumer,
-            commands: commands.with_origin(Origin::Ros2),
-            frames: Frames {
-                odom: settings.odom_frame.clone(),
-                base: settings.base_frame.clone(),
+            tap: reader,
+            relay: Relay {
+                ep: endpoints,
+                commands: commands.with_origin(Origin::Ros2),
+                frames: Frames {
+                    odom: settings.odom_frame.clone(),
+                    base: settings.base_frame.clone(),
+                },
+                options: CommandOptions {
+                    invert_linear: settings.invert_linear_vel_cmds,
+                    invert_angular: settings.invert_angular_vel_cmds,
+                    max_v: settings.max_abs_velocity_m_s,
+                    max_w: settings.max_abs_turn_rate_rad_s,
+                    max_goal: settings.max_goal_distance_m,
+                },
+                info,
+                node_name: settings.node_name.clone(),
+                diagnostics_period: Duration::from_secs_f64(settings.diagnostics_period_s),
+                start: Arc::clone(&start),
+                created,
+                odom_topic: super::dds_topic(&settings.namespace, super::ODOM.name),
+                last_discovery_check: created,
+                odom_error: OdomError::default(),
+                diag: DiagnosticsInput::default(),
+                last_status: None,
+                last_diag: None,
+                last_battery: None,
+                pending_cmd_ns: None,
+                rejected: [0; Rejection::ALL.len()],
+                reported: [0; Rejection::ALL.len()],
+                last_report: Instant::now(),
+                stats: BridgeStats::default(),
             },
-            options: CommandOptions {
-                invert_linear: settings.invert_linear_vel_cmds,
-                invert_angular: settings.invert_angular_vel_cmds,
-                max_v: settings.max_abs_velocity_m_s,
-                max_w: settings.max_abs_turn_rate_rad_s,
-                max_goal: settings.max_goal_distance_m,
-            },
-            info,
-            node_name: settings.node_name.clone(),
-            diagnostics_period: Duration::from_secs_f64(settings.diagnostics_period_s),
-            start: Arc::clone(&start),
-            created,
-            odom_topic: super::dds_topic(&settings.namespace, super::ODOM.name),
-            last_discovery_check: created,
-            pending: Vec::with_capacity(CHUNK_BYTES + wire::MAX_WIRE_BYTES),
-            odom_error: OdomError::default(),
-            diag: DiagnosticsInput::default(),
-            last_status: None,
-            last_diag: None,
-            last_battery: None,
-            pending_cmd_ns: None,
-            rejected: [0; Rejection::ALL.len()],
-            reported: [0; Rejection::ALL.len()],
-            last_report: Instant::now(),
-            stats: BridgeStats::default(),
         };
         let stop_worker = Arc::clone(&stop);
         let thread = std::thread::Builder::new()
@@ -493,10 +492,17 @@ impl Drop for Ros2Bridge {
     }
 }
 
+/// The bridge thread: waits on DDS input, reads the loop's tap, hands both to its relay.
 struct Worker {
-    ep: Endpoints,
     poll: Poll,
-    consumer: rtrb::Consumer<u8>,
+    tap: TapReader,
+    relay: Relay,
+}
+
+/// What the bridge thread's steps work on: the endpoints, the settings, and the state of
+/// the messages and counters (everything but the poll and the tap).
+struct Relay {
+    ep: Endpoints,
     commands: CommandSender,
     frames: Frames,
     options: CommandOptions,
@@ -507,7 +513,6 @@ struct Worker {
     created: Instant,
     odom_topic: String,
     last_discovery_check: Instant,
-    pending: Vec<u8>,
     odom_error: OdomError,
     diag: DiagnosticsInput,
     last_status: Option<StatusRecord>,
@@ -526,22 +531,27 @@ impl Worker {
         loop {
             // A failed poll (EINTR) only shortens this wait.
             let _ = self.poll.poll(&mut events, Some(POLL_PERIOD));
-            self.take_input();
+            self.relay.take_input();
             let n = self.drain();
-            self.periodic();
-            self.watch_discovery();
-            if n == 0
-                && (stop.load(Ordering::Acquire)
-                    || self.consumer.is_abandoned() && self.consumer.is_empty())
-            {
+            self.relay.periodic();
+            self.relay.watch_discovery();
+            if n == 0 && (stop.load(Ordering::Acquire) || self.tap.is_finished()) {
                 break;
             }
         }
-        self.report_now();
-        self.stats.cmd_latency_us.sort_unstable();
-        self.stats
+        self.relay.report_now();
+        self.relay.stats.cmd_latency_us.sort_unstable();
+        self.relay.stats
     }
 
+    /// Publishes what the ring holds; returns the bytes taken.
+    fn drain(&mut self) -> usize {
+        let relay = &mut self.relay;
+        self.tap.read(TAP_CHUNK_BYTES, |e| relay.forward(e))
+    }
+}
+
+impl Relay {
     fn refuse(&mut self, what: Rejection) {
         self.rejected[what.index()] += 1;
         self.stats.rejected += 1;
@@ -637,35 +647,6 @@ impl Worker {
                 }
             }
         }
-    }
-
-    /// Publishes what the ring holds; returns the bytes taken.
-    fn drain(&mut self) -> usize {
-        let n = self.consumer.slots().min(CHUNK_BYTES);
-        if n == 0 {
-            return 0;
-        }
-        if let Ok(chunk) = self.consumer.read_chunk(n) {
-            let (a, b) = chunk.as_slices();
-            self.pending.extend_from_slice(a);
-            self.pending.extend_from_slice(b);
-            chunk.commit_all();
-        }
-        let pending = std::mem::take(&mut self.pending);
-        let mut at = 0;
-        while at < pending.len() {
-            match wire::decode(&pending[at..]) {
-                Decoded::Entry(e, len) => {
-                    at += len;
-                    self.forward(&e);
-                }
-                Decoded::Invalid(len) => at += len,
-                Decoded::Incomplete => break,
-            }
-        }
-        self.pending = pending;
-        self.pending.drain(..at);
-        n
     }
 
     fn stamp(&self, t_ns: u64) -> Time {
