@@ -266,13 +266,13 @@ fn contract() {
         let _ = goal.publish(g);
         // A request sent before the client's writer matched the service's reader is lost:
         // sent again every 20 cycles until one is answered (any answer will do).
-        if stop_reply.is_none() && got_odom.is_some() && cycle >= next_stop_request {
-            if stop
+        let due = stop_reply.is_none() && got_odom.is_some() && cycle >= next_stop_request;
+        if due
+            && stop
                 .send_request(std_srvs::TriggerRequest::default())
                 .is_ok()
-            {
-                next_stop_request = cycle + 20;
-            }
+        {
+            next_stop_request = cycle + 20;
         }
         while let Ok(Some((o, _))) = odom.take() {
             got_odom = Some(o);
