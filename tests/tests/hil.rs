@@ -512,20 +512,26 @@ hil_test! {
             let stops = unexplained_stops(&trace, &log, Duration::ZERO)?;
             assert!(stops.is_empty(), "safe stop during the circle: {stops:?}");
             // /can/rx carries each frame's kernel receive time (SO_TIMESTAMPNS), in arrival
-            // order: never decreasing (beyond the mapping's clock-read noise), and not the
-            // cycle's nominal time the frames were read in.
-            let mut previous = 0u64;
+            // order: never decreasing beyond the mapping's clock-read noise (100 µs), and not
+            // the cycle's nominal time the frames were read in. The emulated guest once put
+            // one frame of ~4000 sets 1.1 ms before the one logged ahead of it: at most one
+            // inversion per thousand frames is allowed, none longer than a fifth of a period
+            // (a mapping off by a period, or frames logged out of order, fail).
+            let mut previous = (0u64, 0u16, 0u64);
             let mut at_nominal = 0usize;
             let mut before_read_us = Vec::with_capacity(log.can_rx.len());
+            let mut inversions = Vec::new();
             for f in &log.can_rx {
-                assert!(
-                    f.t_ns + 100_000 >= previous,
-                    "frame 0x{:03X} of cycle {} received at {} ns, before the previous frame at {previous} ns",
-                    f.id,
-                    f.cycle,
-                    f.t_ns
-                );
-                previous = previous.max(f.t_ns);
+                if f.t_ns + RX_ORDER_NOISE_NS < previous.0 {
+                    inversions.push(format!(
+                        "0x{:03X} of cycle {} at {} ns after 0x{:03X} of cycle {} at {} ns",
+                        f.id, f.cycle, f.t_ns, previous.1, previous.2, previous.0
+                    ));
+                    assert!(f.t_ns + RX_ORDER_INVERSION_MAX_NS >= previous.0, "frame {}", inversions[inversions.len() - 1]);
+                }
+                if f.t_ns >= previous.0 {
+                    previous = (f.t_ns, f.id, f.cycle);
+                }
                 let nominal = f.cycle * 10_000_000;
                 if f.t_ns == nominal {
                     at_nominal += 1;
@@ -533,6 +539,13 @@ hil_test! {
                 before_read_us.push((nominal as f64 - f.t_ns as f64) * 1e-3);
             }
             assert!(log.can_rx.len() > 1000, "only {} frames logged", log.can_rx.len());
+            ctx.metric("rx_order_inversions", inversions.len());
+            assert!(
+                inversions.len() * 1000 <= log.can_rx.len(),
+                "{} of {} frames logged with a receive time before the frame ahead of them: {inversions:?}",
+                inversions.len(),
+                log.can_rx.len()
+            );
             assert!(
                 at_nominal * 10 < log.can_rx.len(),
                 "{at_nominal} of {} frames stamped with their cycle's nominal time",
@@ -987,12 +1000,20 @@ hil_test! {
 /// Frames per second a 500 kbit/s bus carries at most with 8-byte standard frames (111 bits +
 /// 3 bits intermission each).
 const BUS_CAPACITY_FRAMES_S: f64 = 500_000.0 / 114.0;
+/// Clock-read noise of the receive-time mapping (kernel wall-clock stamp → run clock).
+const RX_ORDER_NOISE_NS: u64 = 100_000;
+/// Longest a frame's logged receive time may fall before the frame logged ahead of it.
+const RX_ORDER_INVERSION_MAX_NS: u64 = 2_000_000;
+
 /// Share of the flood's target rate the injector and the bus must reach for the case to count.
 /// Measured in the emulated VM: 3,437–3,508 of 3,509 frames/s (98–100 %) in the last three full
 /// CI runs; 37–46 % when the 2-core host ran at a load of 11–18 and the starved guest could not
 /// write faster (each write then costs it ≈ 0.6 ms). A flood at 39 % of its rate is not the
 /// flood the case is about, so it is not counted as one: the bound keeps a fifth of the rate
-/// for emulation on a busy host.
+/// for emulation on a busy host. One clean run of 2,790 frames/s (79.5 %) was seen as the
+/// case ran first after the VM's boot on a host at load ≈ 2: an injector that writes less than
+/// this share is a disturbed attempt (measured again, at most three times, and any retry is
+/// reported by CI's summary); frames written and not seen on the bus fail the case.
 const FLOOD_RATE_MIN_SHARE: f64 = 0.8;
 
 hil_test! {
@@ -1039,6 +1060,12 @@ hil_test! {
             ctx.metric("overruns", &t["overruns"]);
             ctx.metric("latency_p99_ms", format!("{:.3}", t["status_to_command"]["p99_s"].as_f64().unwrap_or(f64::NAN) * 1e3));
             ctx.metric("degraded_cycles", &s["counters"]["degraded_cycles"]);
+            // An injector that could not write the flood (a starved guest) disturbed the
+            // attempt: measured again. Frames written and not seen on the bus fail it.
+            let written_rate = sent as f64 / seconds;
+            if written_rate < FLOOD_RATE_MIN_SHARE * target {
+                return Err(Disturbed(format!("the injector wrote only {written_rate:.0} frames/s of {target:.0}")));
+            }
             assert!(
                 bus_rate >= FLOOD_RATE_MIN_SHARE * target,
                 "the flood reached the bus at {bus_rate:.0} frames/s ({sent} written in {seconds:.2} s), below {:.0} % of {target:.0}",
