@@ -489,3 +489,75 @@ fn every_controller_runs_its_scenario_from_rest_without_a_safe_stop() {
         }
     }
 }
+
+/// In virtual time the MPCs' wall-clock solver cap is lifted, so a run does not depend on how
+/// busy the machine is: with a cap no solve can meet (quantised up to 100 µs), every solved
+/// step would otherwise end in `MaxTime` and fall back to the LQR.
+#[test]
+fn virtual_time_lifts_the_mpc_wall_clock_cap() {
+    let cases = [
+        ("mpc-balance", DriveMode::Tractor, [0.0, 0.0, 0.0, 0.035]),
+        ("mpc-tracker", DriveMode::Balance, [0.0; 4]),
+    ];
+    for (name, mode, x0) in cases {
+        let mut cfg = config(3.0);
+        cfg.run.controller = name.into();
+        cfg.run.mode = mode;
+        cfg.run.x0 = x0;
+        let mut t = toml::Table::new();
+        t.insert("max_solve_time_s".into(), toml::Value::Float(1e-6));
+        t.insert("unconstrained_shortcut".into(), toml::Value::Boolean(false));
+        cfg.controller.insert(name.to_string(), t);
+        let dir = std::env::temp_dir().join(format!("rmp-mpc-cap-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("scratch dir");
+        let path = dir.join("run.mcap");
+        let _ = std::fs::remove_file(&path);
+        let (sender, handle) =
+            rmp_cli::log::LogWriter::create(&path, rmp_cli::log::LogOptions::new()).expect("log");
+        let (control, supervisor) = rmp_cli::cmd::run::build_control(&cfg).expect("control");
+        let mut exec = rmp_cli::executor::Executor::new(
+            sim_rig(&cfg),
+            rmp_cli::clock::VirtualClock::new(),
+            cfg.platform().expect("platform"),
+            control,
+            supervisor,
+            Some(sender),
+            cfg.executor.clone(),
+            rmp_cli::executor::RunSignals::new(),
+        );
+        let report = exec.run(Some(cfg.run.duration_s));
+        drop(exec);
+        handle.finish().expect("log finished");
+        let log = rmp_cli::log::read_log(&path).expect("read the log back");
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(report.end, RunEnd::Completed, "{name}");
+        let events = log
+            .events
+            .iter()
+            .filter(|e| e.kind == "mpc-fallback")
+            .count();
+        let fallbacks = log
+            .signals
+            .iter()
+            .filter_map(|s| s.get("fallbacks"))
+            .fold(0.0, f64::max) as usize
+            + events;
+        let solved = log
+            .signals
+            .iter()
+            .filter(|s| {
+                s.get("iterations").is_some_and(|i| i > 0.0)
+                    || s.get("solve_time_s").is_some_and(|t| t > 0.0)
+            })
+            .count();
+        println!("{name}: {fallbacks} fallbacks (events and count), {solved} steps solved");
+        assert!(
+            solved > 100,
+            "{name}: the solver ran in only {solved} steps"
+        );
+        assert_eq!(
+            fallbacks, 0,
+            "{name}: fell back for lack of wall time in virtual time"
+        );
+    }
+}

@@ -101,7 +101,9 @@ pub trait Controller: Send {
     /// logging. Fixed-size storage inside the controller: no allocation.
     fn signals(&self) -> &[Signal];
 
-    /// Wall time left in this cycle for the controller (seconds). Only optimisation-based
+    /// Wall time left in this cycle for the controller (seconds); `f64::INFINITY` when no
+    /// wall clock is to be kept up with (virtual time), so the solver runs to its iteration cap
+    /// and the step does not depend on how busy the machine is. Only optimisation-based
     /// controllers use it (as their solver time limit); the default ignores it.
     fn set_time_budget(&mut self, _budget_s: f64) {}
 

@@ -218,6 +218,9 @@ pub fn replay(data: &LogData, max_listed: usize) -> Result<ReplayReport, ReplayE
             path: path.clone(),
             message: e.to_string(),
         })?;
+    // Offline, as in virtual time: no wall-clock solver limit (a logged solve that completed
+    // gives the same answer; one that timed out in a real-time run is reported as a mismatch).
+    control.controller_mut().set_time_budget(f64::INFINITY);
     let mut assembler = StatusAssembler::new(platform);
     let period_s = cfg.executor.period_s;
 

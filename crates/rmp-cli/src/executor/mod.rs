@@ -1490,24 +1490,25 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         }
     }
 
-    /// Runs the controller with the time left in this cycle as its solver budget (real time
-    /// only: in virtual time the controller keeps its configured cap, so a run does not depend
-    /// on how busy the machine is). The margin leaves room for the write and the log records.
+    /// Runs the controller with the time left in this cycle as its solver budget; the margin
+    /// leaves room for the write and the log records. In virtual time the budget is infinite:
+    /// no wall-clock limit, so a run does not depend on how busy the machine is.
     fn control_with_budget(
         &mut self,
         o: &rmp_control::Observation,
         deadline_ns: Nanos,
     ) -> Result<ControlOutput, ControlError> {
-        if !self.clock.is_virtual() {
+        let budget_s = if self.clock.is_virtual() {
+            f64::INFINITY
+        } else {
             const MARGIN_NS: Nanos = 1_000_000;
             let end_ns = deadline_ns.saturating_add(self.period_ns);
             let left_ns = end_ns
                 .saturating_sub(self.clock.now_ns())
                 .saturating_sub(MARGIN_NS);
-            self.control
-                .controller_mut()
-                .set_time_budget(left_ns as f64 * 1e-9);
-        }
+            left_ns as f64 * 1e-9
+        };
+        self.control.controller_mut().set_time_budget(budget_s);
         self.control.control(o)
     }
 

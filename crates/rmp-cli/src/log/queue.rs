@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::Thread;
 
 use super::record::LogRecord;
-use super::tap::LiveTap;
+use super::tap::{LiveTap, prefaulted_ring};
 use super::wire::{self, MAX_WIRE_BYTES};
 
 /// Default queue capacity in records (a 1 MiB ring): about 3 s of the default 100 Hz run's
@@ -82,16 +82,7 @@ pub(crate) fn log_queue(capacity: usize) -> (LogSender, LogReceiver) {
     let bytes = capacity
         .saturating_mul(BYTES_PER_RECORD)
         .max(MAX_WIRE_BYTES);
-    let (mut producer, mut consumer) = rtrb::RingBuffer::new(bytes);
-    if let Ok(mut chunk) = producer.write_chunk(bytes) {
-        let (a, b) = chunk.as_mut_slices();
-        a.fill(0);
-        b.fill(0);
-        chunk.commit_all();
-    }
-    if let Ok(chunk) = consumer.read_chunk(bytes) {
-        chunk.commit_all();
-    }
+    let (producer, consumer) = prefaulted_ring(bytes);
     let counters = Arc::new(QueueCounters::default());
     (
         LogSender {

@@ -30,21 +30,27 @@ impl std::fmt::Debug for LiveTap {
     }
 }
 
+/// A byte ring of `bytes` whose pages were written once, empty again: the loop never takes a
+/// page fault on it later.
+pub(super) fn prefaulted_ring(bytes: usize) -> (rtrb::Producer<u8>, rtrb::Consumer<u8>) {
+    let (mut producer, mut consumer) = rtrb::RingBuffer::new(bytes);
+    if let Ok(mut chunk) = producer.write_chunk(bytes) {
+        let (a, b) = chunk.as_mut_slices();
+        a.fill(0);
+        b.fill(0);
+        chunk.commit_all();
+    }
+    if let Ok(chunk) = consumer.read_chunk(bytes) {
+        chunk.commit_all();
+    }
+    (producer, consumer)
+}
+
 impl LiveTap {
     /// A tap and the reader of its ring of `bytes` (at least one largest entry); the ring's
     /// pages are touched here.
     pub(crate) fn new(bytes: usize) -> (Self, TapReader) {
-        let bytes = bytes.max(MAX_WIRE_BYTES);
-        let (mut producer, mut consumer) = rtrb::RingBuffer::new(bytes);
-        if let Ok(mut chunk) = producer.write_chunk(bytes) {
-            let (a, b) = chunk.as_mut_slices();
-            a.fill(0);
-            b.fill(0);
-            chunk.commit_all();
-        }
-        if let Ok(chunk) = consumer.read_chunk(bytes) {
-            chunk.commit_all();
-        }
+        let (producer, consumer) = prefaulted_ring(bytes.max(MAX_WIRE_BYTES));
         (
             Self {
                 producer,

@@ -131,12 +131,34 @@ pub struct MpcStats {
 
 /// The time limit handed to the solver: the budget minus a margin for the code around the
 /// solve, capped at `max_s`, at least 100 µs; quantised to 50 µs so that a settings update
-/// (which clones clarabel's settings and so allocates) is rare.
+/// (which clones clarabel's settings and so allocates) is rare. An infinite budget (virtual
+/// time) lifts the limit: the iteration cap alone bounds the solve.
 pub(crate) fn quantised_time_limit(budget_s: Option<f64>, max_s: f64) -> f64 {
     let raw = match budget_s {
+        Some(f64::INFINITY) => return f64::INFINITY,
         Some(b) if b.is_finite() => (0.9 * b).min(max_s),
         _ => max_s,
     };
     let q = 50e-6;
     ((raw / q).floor() * q).max(100e-6)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::quantised_time_limit;
+
+    #[test]
+    fn time_limit_from_the_budget() {
+        // No budget: the cap. A budget: 90 % of it, capped, quantised down to 50 µs, ≥ 100 µs.
+        assert_eq!(quantised_time_limit(None, 0.008), 0.008);
+        assert!((quantised_time_limit(Some(0.005), 0.008) - 0.0045).abs() < 1e-12);
+        assert_eq!(quantised_time_limit(Some(0.5), 0.008), 0.008);
+        assert!((quantised_time_limit(Some(1e-6), 0.008) - 100e-6).abs() < 1e-12);
+        assert_eq!(quantised_time_limit(Some(f64::NAN), 0.008), 0.008);
+        // Virtual time: no wall-clock limit at all.
+        assert_eq!(
+            quantised_time_limit(Some(f64::INFINITY), 0.008),
+            f64::INFINITY
+        );
+    }
 }
