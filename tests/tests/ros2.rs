@@ -951,9 +951,18 @@ ros2_test! {
         let subs = consumer_subs("");
         let mut peer = Peer::start(&ns, 0, &as_strs(&subs));
         assert!(wait_samples(&mut peer, "rt/odom", 1, Duration::from_secs(20)), "no /odom");
-        // Past the fault (robot time 5.3 s; real time, as --realtime paces it) and its report.
-        let wait = Duration::from_secs(8).saturating_sub(started.elapsed());
-        peer.collect(wait);
+        // Past the fault (robot time 5.0–5.3 s; real time, as --realtime paces it): until
+        // /diagnostics reports the safe stop, however slow the machine.
+        let safe_stop = |peer: &Peer| {
+            peer.samples("rt/diagnostics", 0)
+                .last()
+                .is_some_and(|(_, m)| supervisor_state(m) == "safe-stop")
+        };
+        while !safe_stop(&peer) {
+            assert!(started.elapsed() < Duration::from_secs(30), "no safe stop on /diagnostics 30 s after the start");
+            peer.collect(Duration::from_millis(100));
+        }
+        metric("safe_stop_seen_after_s", format!("{:.2}", started.elapsed().as_secs_f64()));
         let from = peer.events.len();
         let (t0, t1) = drive(&mut peer, "rt/cmd_vel", 0.5, 1.5);
         peer.collect(Duration::from_millis(500));
