@@ -511,12 +511,14 @@ hil_test! {
             let log = log_of(&rig);
             let stops = unexplained_stops(&trace, &log, Duration::ZERO)?;
             assert!(stops.is_empty(), "safe stop during the circle: {stops:?}");
-            // /can/rx carries each frame's kernel receive time (SO_TIMESTAMPNS), in arrival
-            // order: never decreasing beyond the mapping's clock-read noise (100 µs), and not
-            // the cycle's nominal time the frames were read in. The emulated guest once put
-            // one frame of ~4000 sets 1.1 ms before the one logged ahead of it: at most one
-            // inversion per thousand frames is allowed, none longer than a fifth of a period
-            // (a mapping off by a period, or frames logged out of order, fail).
+            // /can/rx carries each frame's kernel receive time (SO_TIMESTAMPNS) in read order:
+            // never decreasing beyond the mapping's clock-read noise (100 µs), and not the
+            // cycle's nominal time the frames were read in. The kernel stamps a vcan frame as
+            // it is queued on the writing CPU's backlog, and the two CPUs' backlogs are drained
+            // independently, so the read order can invert two stamps: seen in the emulated
+            // guest 0–6 times in ~16,000 frames, by up to 1.1 ms, between frames read in the
+            // same cycle. At most one inversion per thousand frames is allowed, none longer
+            // than a fifth of a period (a mapping off by a period fails).
             let mut previous = (0u64, 0u16, 0u64);
             let mut at_nominal = 0usize;
             let mut before_read_us = Vec::with_capacity(log.can_rx.len());
@@ -540,6 +542,9 @@ hil_test! {
             }
             assert!(log.can_rx.len() > 1000, "only {} frames logged", log.can_rx.len());
             ctx.metric("rx_order_inversions", inversions.len());
+            for (i, inv) in inversions.iter().take(3).enumerate() {
+                ctx.metric(&format!("rx_order_inversion_{i}"), inv.replace(' ', "_"));
+            }
             assert!(
                 inversions.len() * 1000 <= log.can_rx.len(),
                 "{} of {} frames logged with a receive time before the frame ahead of them: {inversions:?}",
