@@ -515,10 +515,10 @@ hil_test! {
             // never decreasing beyond the mapping's clock-read noise (100 µs), and not the
             // cycle's nominal time the frames were read in. The kernel stamps a vcan frame as
             // it is queued on the writing CPU's backlog, and the two CPUs' backlogs are drained
-            // independently, so the read order can invert two stamps: seen in the emulated
-            // guest 0–6 times in ~16,000 frames, by up to 1.1 ms, between frames read in the
-            // same cycle. At most one inversion per thousand frames is allowed, none longer
-            // than a fifth of a period (a mapping off by a period fails).
+            // independently, so the read order can invert two stamps: the likely cause of what
+            // the emulated guest showed, 0–6 inversions in ~16,000 frames, by up to 1.1 ms,
+            // between frames read in the same cycle. At most one inversion per thousand frames
+            // is allowed, none longer than a fifth of a period (a mapping off by a period fails).
             let mut previous = (0u64, 0u16, 0u64);
             let mut at_nominal = 0usize;
             let mut before_read_us = Vec::with_capacity(log.can_rx.len());
