@@ -509,128 +509,127 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
                 no_log,
                 log_compression,
             )?;
-            let mut text = String::new();
-            if args.json {
-                text = serde_json::to_string_pretty(&r).unwrap_or_default();
-                text.push('\n');
-            } else {
-                for x in &r.runs {
-                    text.push_str(&format!(
-                        "{:<18} {:<8} {:>6.1} s robot in {:.3} s wall (median of {}): {:>7.0}x real time (loop alone {:.0}x; target {:.0}x, ratio {:.2}); log {} records, {} dropped, {:.1} MB ({})\n",
-                        x.controller,
-                        x.mode,
-                        x.robot_time_s,
-                        x.wall_median_s,
-                        x.wall_s.len(),
-                        x.speed_x_realtime,
-                        x.loop_speed_x_realtime,
-                        x.target_x_realtime,
-                        x.ratio_to_target,
-                        x.log_records,
-                        x.log_dropped,
-                        x.log_bytes as f64 / 1e6,
-                        x.log_compression
-                    ));
-                    text.push_str(&format!(
-                        "{:<27} CPU per cycle: loop {:.2} µs, log writer {:.2} µs ({:.0} records/s of writer CPU); log open {:.1} ms, close {:.1} ms (file {:.1} ms)\n",
-                        "",
-                        x.loop_cpu_us_per_cycle,
-                        x.writer_cpu_us_per_cycle,
-                        x.writer_records_per_cpu_s,
-                        x.log_open_ms,
-                        x.log_close_ms,
-                        x.log_finish_ms
-                    ));
+            let text = report_text(args.json, &r, virtual_text);
+            print_stdout(&text);
+        }
+        Which::Realtime {
+            controller,
+            mode,
+            duration,
+            spin_us,
+            rt_priority,
+            pitch,
+            log,
+            live_clients,
+        } => {
+            let text = match live_clients {
+                Some(clients) => {
+                    if log.is_some() {
+                        return Err(RunError::Arg {
+                            option: "--log",
+                            message:
+                                "not with --live-clients (three runs, each with its own temporary log)"
+                                    .into(),
+                        });
+                    }
+                    let r = live_bench(
+                        &controller,
+                        mode,
+                        duration,
+                        spin_us,
+                        rt_priority,
+                        pitch,
+                        clients,
+                    )?;
+                    report_text(args.json, &r, super::bench_live::LiveReport::text)
                 }
-                text.push_str(&format!(
-                    "peak memory (VmHWM): {:.1} MB (target ≤ {:.0} MB)\n",
-                    r.peak_rss_mb, r.target_peak_rss_mb
-                ));
-            }
-            print_stdout(&text);
-        }
-        Which::Realtime {
-            controller,
-            mode,
-            duration,
-            spin_us,
-            rt_priority,
-            pitch,
-            log,
-            live_clients: Some(clients),
-        } => {
-            if log.is_some() {
-                return Err(RunError::Arg {
-                    option: "--log",
-                    message:
-                        "not with --live-clients (three runs, each with its own temporary log)"
-                            .into(),
-                });
-            }
-            let r = live_bench(
-                &controller,
-                mode,
-                duration,
-                spin_us,
-                rt_priority,
-                pitch,
-                clients,
-            )?;
-            let text = if args.json {
-                let mut t = serde_json::to_string_pretty(&r).unwrap_or_default();
-                t.push('\n');
-                t
-            } else {
-                r.text()
-            };
-            print_stdout(&text);
-        }
-        Which::Realtime {
-            controller,
-            mode,
-            duration,
-            spin_us,
-            rt_priority,
-            pitch,
-            log,
-            live_clients: None,
-        } => {
-            let r = realtime_bench(
-                &controller,
-                mode,
-                duration,
-                spin_us,
-                rt_priority,
-                pitch,
-                log,
-            )?;
-            let text = if args.json {
-                let mut t = serde_json::to_string_pretty(&r).unwrap_or_default();
-                t.push('\n');
-                t
-            } else {
-                format!(
-                    "{} ({}) {:.1} s real time, {} cycles: wake-up jitter median {:.0} µs, p99 {:.0} µs (target ≤ {:.0}), max {:.0} µs; overruns {} (skipped {}); status→command latency median {:.1} µs, p99 {:.1} µs (target ≤ {:.0}), max {:.1} µs; compute p99 {:.1} µs; log drops {}\n",
-                    r.controller,
-                    r.mode,
-                    r.duration_s,
-                    r.cycles,
-                    r.jitter_median_us,
-                    r.jitter_p99_us,
-                    r.target_jitter_p99_us,
-                    r.jitter_max_us,
-                    r.overruns,
-                    r.skipped_cycles,
-                    r.latency_median_us,
-                    r.latency_p99_us,
-                    r.target_latency_p99_us,
-                    r.latency_max_us,
-                    r.compute_p99_us,
-                    r.log_dropped
-                )
+                None => {
+                    let r = realtime_bench(
+                        &controller,
+                        mode,
+                        duration,
+                        spin_us,
+                        rt_priority,
+                        pitch,
+                        log,
+                    )?;
+                    report_text(args.json, &r, realtime_text)
+                }
             };
             print_stdout(&text);
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The report as pretty JSON (`--json`) or as the text `text` makes of it; ends in a newline.
+fn report_text<R: Serialize>(json: bool, r: &R, text: impl FnOnce(&R) -> String) -> String {
+    if json {
+        let mut t = serde_json::to_string_pretty(r).unwrap_or_default();
+        t.push('\n');
+        t
+    } else {
+        text(r)
+    }
+}
+
+/// One line of `rmp bench realtime`'s text report.
+fn realtime_text(r: &RealtimeReport) -> String {
+    format!(
+        "{} ({}) {:.1} s real time, {} cycles: wake-up jitter median {:.0} µs, p99 {:.0} µs (target ≤ {:.0}), max {:.0} µs; overruns {} (skipped {}); status→command latency median {:.1} µs, p99 {:.1} µs (target ≤ {:.0}), max {:.1} µs; compute p99 {:.1} µs; log drops {}\n",
+        r.controller,
+        r.mode,
+        r.duration_s,
+        r.cycles,
+        r.jitter_median_us,
+        r.jitter_p99_us,
+        r.target_jitter_p99_us,
+        r.jitter_max_us,
+        r.overruns,
+        r.skipped_cycles,
+        r.latency_median_us,
+        r.latency_p99_us,
+        r.target_latency_p99_us,
+        r.latency_max_us,
+        r.compute_p99_us,
+        r.log_dropped
+    )
+}
+
+/// `rmp bench virtual`'s text report: a line per controller, then the peak memory.
+fn virtual_text(r: &VirtualReport) -> String {
+    let mut text = String::new();
+    for x in &r.runs {
+        text.push_str(&format!(
+            "{:<18} {:<8} {:>6.1} s robot in {:.3} s wall (median of {}): {:>7.0}x real time (loop alone {:.0}x; target {:.0}x, ratio {:.2}); log {} records, {} dropped, {:.1} MB ({})\n",
+            x.controller,
+            x.mode,
+            x.robot_time_s,
+            x.wall_median_s,
+            x.wall_s.len(),
+            x.speed_x_realtime,
+            x.loop_speed_x_realtime,
+            x.target_x_realtime,
+            x.ratio_to_target,
+            x.log_records,
+            x.log_dropped,
+            x.log_bytes as f64 / 1e6,
+            x.log_compression
+        ));
+        text.push_str(&format!(
+            "{:<27} CPU per cycle: loop {:.2} µs, log writer {:.2} µs ({:.0} records/s of writer CPU); log open {:.1} ms, close {:.1} ms (file {:.1} ms)\n",
+            "",
+            x.loop_cpu_us_per_cycle,
+            x.writer_cpu_us_per_cycle,
+            x.writer_records_per_cpu_s,
+            x.log_open_ms,
+            x.log_close_ms,
+            x.log_finish_ms
+        ));
+    }
+    text.push_str(&format!(
+        "peak memory (VmHWM): {:.1} MB (target ≤ {:.0} MB)\n",
+        r.peak_rss_mb, r.target_peak_rss_mb
+    ));
+    text
 }
