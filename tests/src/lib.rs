@@ -9,3 +9,4 @@ pub mod foxglove_ws;
 pub mod hil;
 pub mod netns;
 pub mod python;
+pub mod rmp_bin;

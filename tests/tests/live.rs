@@ -11,45 +11,12 @@ use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
-use std::sync::OnceLock;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use rmp_tests::foxglove_ws::{Client, DataMessage};
+use rmp_tests::rmp_bin::rmp_bin;
 use serde_json::Value;
-
-/// The `rmp` binary: `RMP_BIN`, or a build of rmp-cli in this target directory.
-fn rmp_bin() -> PathBuf {
-    static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| {
-        if let Some(p) = std::env::var_os("RMP_BIN") {
-            return PathBuf::from(p);
-        }
-        let root = rmp_tests::python::workspace_root();
-        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-        let out = Command::new(cargo)
-            .args([
-                "build",
-                "-p",
-                "rmp-cli",
-                "--bin",
-                "rmp",
-                "--message-format=json",
-            ])
-            .current_dir(&root)
-            .stderr(Stdio::inherit())
-            .output()
-            .expect("run cargo build");
-        assert!(out.status.success(), "cargo build -p rmp-cli failed");
-        String::from_utf8_lossy(&out.stdout)
-            .lines()
-            .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-            .filter(|v| v["target"]["name"] == "rmp")
-            .find_map(|v| v["executable"].as_str().map(PathBuf::from))
-            .expect("cargo reports the rmp executable")
-    })
-    .clone()
-}
 
 /// Whether this process may use SCHED_FIFO (root in CI): then the run gets it, and "zero
 /// overruns" is asserted strictly; elsewhere a starved machine may cost an overrun.

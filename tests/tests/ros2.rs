@@ -16,7 +16,7 @@
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, Command, Output, Stdio};
-use std::sync::{Mutex, MutexGuard, OnceLock, mpsc};
+use std::sync::{Mutex, MutexGuard, mpsc};
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
@@ -34,6 +34,7 @@ use rmp_cli::ros2::msg::std_srvs::{TriggerRequest, TriggerResponse};
 use rmp_cli::ros2::msg::tf2_msgs::TFMessage;
 use rmp_cli::ros2::{self, cdr};
 use rmp_tests::netns::Netns;
+use rmp_tests::rmp_bin::rmp_bin;
 
 /// A test case that reports its pass to CI's count (see the module documentation).
 macro_rules! ros2_test {
@@ -155,34 +156,6 @@ ros2_test! {
 
 // ---------------------------------------------------------------------------------------------
 // The processes: rmp and the Cyclone DDS peer, both inside one namespace.
-
-/// The `rmp` binary: `RMP_BIN`, or a build of rmp-cli in this target directory (as the live
-/// tests find it).
-fn rmp_bin() -> PathBuf {
-    static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| {
-        if let Some(p) = std::env::var_os("RMP_BIN") {
-            return PathBuf::from(p);
-        }
-        let root = rmp_tests::python::workspace_root();
-        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-        let out = Command::new(cargo)
-            .args(["build", "-p", "rmp-cli", "--bin", "rmp"])
-            .arg("--message-format=json")
-            .current_dir(&root)
-            .stderr(Stdio::inherit())
-            .output()
-            .expect("run cargo build");
-        assert!(out.status.success(), "cargo build -p rmp-cli failed");
-        String::from_utf8_lossy(&out.stdout)
-            .lines()
-            .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-            .filter(|v| v["target"]["name"] == "rmp")
-            .find_map(|v| v["executable"].as_str().map(PathBuf::from))
-            .expect("cargo reports the rmp executable")
-    })
-    .clone()
-}
 
 /// One case at a time: the rate and timing bounds are about one real-time rmp on this
 /// machine's two cores, not several cases' processes competing for them.
