@@ -15,22 +15,8 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use rmp_tests::foxglove_ws::{Client, DataMessage};
-use rmp_tests::rmp_bin::rmp_bin;
+use rmp_tests::rmp_bin::{may_use_fifo, rmp_bin};
 use serde_json::Value;
-
-/// Whether this process may use SCHED_FIFO (root in CI): then the run gets it, and "zero
-/// overruns" is asserted strictly; elsewhere a starved machine may cost an overrun.
-fn may_use_fifo() -> bool {
-    // SAFETY: plain libc query of this thread's scheduling limits; no pointers kept.
-    unsafe {
-        let mut rl = libc::rlimit {
-            rlim_cur: 0,
-            rlim_max: 0,
-        };
-        libc::geteuid() == 0
-            || (libc::getrlimit(libc::RLIMIT_RTPRIO, &mut rl) == 0 && rl.rlim_cur >= 10)
-    }
-}
 
 /// One `rmp` at a time: the timing assertions (zero overruns) are about one real-time loop
 /// on this machine, not several competing for two cores.

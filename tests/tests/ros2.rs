@@ -34,7 +34,7 @@ use rmp_cli::ros2::msg::std_srvs::{TriggerRequest, TriggerResponse};
 use rmp_cli::ros2::msg::tf2_msgs::TFMessage;
 use rmp_cli::ros2::{self, cdr};
 use rmp_tests::netns::Netns;
-use rmp_tests::rmp_bin::rmp_bin;
+use rmp_tests::rmp_bin::{may_use_fifo, rmp_bin};
 
 /// A test case that reports its pass to CI's count (see the module documentation).
 macro_rules! ros2_test {
@@ -253,19 +253,6 @@ impl Drop for Rmp {
         let _ = self.child.kill();
         let _ = self.child.wait();
         let _ = std::fs::remove_dir_all(&self.dir);
-    }
-}
-
-/// Whether this process may use SCHED_FIFO (root in CI), as the live tests decide it.
-fn may_use_fifo() -> bool {
-    // SAFETY: plain libc query of this thread's scheduling limits; no pointers kept.
-    unsafe {
-        let mut rl = libc::rlimit {
-            rlim_cur: 0,
-            rlim_max: 0,
-        };
-        libc::geteuid() == 0
-            || (libc::getrlimit(libc::RLIMIT_RTPRIO, &mut rl) == 0 && rl.rlim_cur >= 10)
     }
 }
 

@@ -392,6 +392,26 @@ fn virtual_bench(
     })
 }
 
+/// `rmp run`'s arguments for a simulated real-time bench run from `pitch` (rad) at rest.
+fn realtime_args(
+    controller: &str,
+    mode: DriveMode,
+    duration: f64,
+    spin_us: u64,
+    rt_priority: Option<u8>,
+    pitch: f64,
+) -> RunArgs {
+    RunArgs {
+        controller: Some(controller.to_string()),
+        mode: Some(mode),
+        duration: Some(duration),
+        x0: Some(format!("0,0,0,{pitch}")),
+        spin_us: Some(spin_us),
+        rt_priority,
+        ..RunArgs::default()
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn realtime_bench(
     controller: &str,
@@ -402,15 +422,7 @@ fn realtime_bench(
     pitch: f64,
     log: Option<PathBuf>,
 ) -> Result<RealtimeReport, RunError> {
-    let args = RunArgs {
-        controller: Some(controller.to_string()),
-        mode: Some(mode),
-        duration: Some(duration),
-        x0: Some(format!("0,0,0,{pitch}")),
-        spin_us: Some(spin_us),
-        rt_priority,
-        ..RunArgs::default()
-    };
+    let args = realtime_args(controller, mode, duration, spin_us, rt_priority, pitch);
     let cfg = prepare_config(&args)?;
     let tmp = log.is_none();
     let path = log.unwrap_or_else(|| {
@@ -470,15 +482,7 @@ fn live_bench(
     pitch: f64,
     clients: usize,
 ) -> Result<super::bench_live::LiveReport, RunError> {
-    let args = RunArgs {
-        controller: Some(controller.to_string()),
-        mode: Some(mode),
-        duration: Some(duration),
-        x0: Some(format!("0,0,0,{pitch}")),
-        spin_us: Some(spin_us),
-        rt_priority,
-        ..RunArgs::default()
-    };
+    let args = realtime_args(controller, mode, duration, spin_us, rt_priority, pitch);
     let cfg = prepare_config(&args)?;
     let latency_args = RunArgs {
         controller: Some("external".into()),
