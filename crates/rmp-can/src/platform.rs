@@ -119,6 +119,25 @@ impl WireSigns {
             ("turn_echo", self.turn_echo),
         ]
     }
+
+    /// The field named `name` (a name of [`fields`](Self::fields)), for changing one sign.
+    pub fn field_mut(&mut self, name: &str) -> Option<&mut Sign> {
+        Some(match name {
+            "pitch" => &mut self.pitch,
+            "pitch_rate" => &mut self.pitch_rate,
+            "roll" => &mut self.roll,
+            "roll_rate" => &mut self.roll_rate,
+            "left_wheel_velocity" => &mut self.left_wheel_velocity,
+            "right_wheel_velocity" => &mut self.right_wheel_velocity,
+            "left_wheel_displacement" => &mut self.left_wheel_displacement,
+            "right_wheel_displacement" => &mut self.right_wheel_displacement,
+            "yaw_rate" => &mut self.yaw_rate,
+            "yaw_displacement" => &mut self.yaw_displacement,
+            "turn_command" => &mut self.turn_command,
+            "turn_echo" => &mut self.turn_echo,
+            _ => return None,
+        })
+    }
 }
 
 impl Default for WireSigns {

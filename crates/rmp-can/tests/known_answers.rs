@@ -703,3 +703,29 @@ fn platform_config_signs_override_any_subset() {
     let back: PlatformConfig = toml::from_str(&toml::to_string(&full).unwrap()).unwrap();
     assert_eq!(back.build().unwrap().signs, want);
 }
+
+/// `WireSigns::field_mut` reaches, for every name `fields()` lists, that one field and no
+/// other; an unknown name reaches none.
+#[test]
+fn every_sign_field_is_reachable_by_its_name() {
+    let names = WireSigns::default().fields().map(|(n, _)| n);
+    for name in names {
+        let mut s = WireSigns::default();
+        let x = s.field_mut(name).expect(name);
+        *x = x.flipped();
+        for (other, sign) in s.fields() {
+            let default = WireSigns::default()
+                .fields()
+                .into_iter()
+                .find(|(n, _)| *n == other)
+                .map(|(_, v)| v);
+            let want = if other == name {
+                default.map(|v| v.flipped())
+            } else {
+                default
+            };
+            assert_eq!(Some(sign), want, "flipping {name} changed {other}");
+        }
+    }
+    assert!(WireSigns::default().field_mut("pitchh").is_none());
+}

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use rmp_can::{Sign, WireSigns};
+use rmp_can::WireSigns;
 
 /// The eight signs a hand step measures, as `[sim.platform.signs]` keys.
 const MEASURED: [&str; 8] = [
@@ -47,18 +47,10 @@ fn sim_signs(wrong: &[&str]) -> (WireSigns, String) {
     let mut s = WireSigns::default();
     let mut toml = String::from("[sim.platform.signs]\n");
     for name in wrong {
-        let f = |x: &mut Sign| *x = x.flipped();
-        match *name {
-            "pitch" => f(&mut s.pitch),
-            "pitch_rate" => f(&mut s.pitch_rate),
-            "left_wheel_velocity" => f(&mut s.left_wheel_velocity),
-            "right_wheel_velocity" => f(&mut s.right_wheel_velocity),
-            "left_wheel_displacement" => f(&mut s.left_wheel_displacement),
-            "right_wheel_displacement" => f(&mut s.right_wheel_displacement),
-            "yaw_rate" => f(&mut s.yaw_rate),
-            "yaw_displacement" => f(&mut s.yaw_displacement),
-            other => panic!("{other}"),
-        }
+        let x = s
+            .field_mut(name)
+            .unwrap_or_else(|| panic!("no sign field {name}"));
+        *x = x.flipped();
     }
     for (name, sign) in s.fields() {
         toml.push_str(&format!("{name} = \"{}\"\n", sign.name()));

@@ -1,7 +1,7 @@
 //! The simulator encodes with its own platform table, signs included: a `[sim.platform.signs]`
 //! that disagrees with the host's table emulates a unit whose fields have the other sign.
 
-use rmp_can::{Platform, PlatformConfig, Sign, SignOverrides, StatusAssembler, WireSigns};
+use rmp_can::{Platform, PlatformConfig, SignOverrides, StatusAssembler, WireSigns};
 use rmp_sim::{SimConfig, Simulator};
 
 /// The first complete set after `t_s` of a simulator moving forward and turning, read with the
@@ -51,17 +51,10 @@ fn each_sim_sign_flips_what_the_host_reads() {
     ];
     for (i, (name, _)) in get.iter().enumerate() {
         let mut s = WireSigns::default();
-        let flip = |x: &mut Sign| *x = x.flipped();
-        match *name {
-            "pitch" => flip(&mut s.pitch),
-            "pitch_rate" => flip(&mut s.pitch_rate),
-            "left_wheel_velocity" => flip(&mut s.left_wheel_velocity),
-            "right_wheel_velocity" => flip(&mut s.right_wheel_velocity),
-            "left_wheel_displacement" => flip(&mut s.left_wheel_displacement),
-            "right_wheel_displacement" => flip(&mut s.right_wheel_displacement),
-            "yaw_rate" => flip(&mut s.yaw_rate),
-            _ => flip(&mut s.yaw_displacement),
-        }
+        let x = s
+            .field_mut(name)
+            .unwrap_or_else(|| panic!("no sign field {name}"));
+        *x = x.flipped();
         let st = read(Some(SignOverrides::all(s)));
         for (j, (other, g)) in get.iter().enumerate() {
             let (a, b) = (g(&st), g(&base));

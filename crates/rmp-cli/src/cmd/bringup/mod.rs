@@ -26,7 +26,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use rmp_can::{
-    Command, ConfigCommand, PlatformConfig, RawFrame, ResetIntegrators, Sign, SignOverrides,
+    Command, ConfigCommand, PlatformConfig, RawFrame, ResetIntegrators, SignOverrides,
     StatusAssembler, WireSigns,
 };
 use rmp_sim::{Fault, FaultKind, HandMotionKind};
@@ -313,21 +313,12 @@ fn default_motion(step: Step) -> (f64, f64) {
     }
 }
 
+/// Flips the sign named `name` (one of the analysis' field names) when `flip`.
 fn set_sign(s: &mut WireSigns, name: &str, flip: bool) {
-    let f = |x: &mut Sign| *x = x.flipped_if(flip);
-    match name {
-        "pitch" => f(&mut s.pitch),
-        "pitch_rate" => f(&mut s.pitch_rate),
-        "roll" => f(&mut s.roll),
-        "roll_rate" => f(&mut s.roll_rate),
-        "left_wheel_velocity" => f(&mut s.left_wheel_velocity),
-        "right_wheel_velocity" => f(&mut s.right_wheel_velocity),
-        "left_wheel_displacement" => f(&mut s.left_wheel_displacement),
-        "right_wheel_displacement" => f(&mut s.right_wheel_displacement),
-        "yaw_rate" => f(&mut s.yaw_rate),
-        "yaw_displacement" => f(&mut s.yaw_displacement),
-        "turn_command" => f(&mut s.turn_command),
-        _ => f(&mut s.turn_echo),
+    let field = s.field_mut(name);
+    debug_assert!(field.is_some(), "no sign field {name}");
+    if let Some(x) = field {
+        *x = x.flipped_if(flip);
     }
 }
 
