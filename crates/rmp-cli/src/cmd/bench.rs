@@ -33,28 +33,30 @@ pub struct Args {
     pub json: bool,
 }
 
-/// `--repeats`: a count in 1..=1000 (0 runs would report a median of nothing).
-fn repeat_count(text: &str) -> Result<usize, String> {
+/// A whole number within `range`, or what is wrong with `text`.
+fn count_within(text: &str, range: std::ops::RangeInclusive<usize>) -> Result<usize, String> {
     let n: usize = text
         .parse()
         .map_err(|_| format!("`{text}` is not a whole number"))?;
-    if (1..=1000).contains(&n) {
+    if range.contains(&n) {
         Ok(n)
     } else {
-        Err(format!("must be within 1..=1000, got {n}"))
+        Err(format!(
+            "must be within {}..={}, got {n}",
+            range.start(),
+            range.end()
+        ))
     }
+}
+
+/// `--repeats`: a count in 1..=1000 (0 runs would report a median of nothing).
+fn repeat_count(text: &str) -> Result<usize, String> {
+    count_within(text, 1..=1000)
 }
 
 /// `--live-clients`: 1..=64 WebSocket clients.
 fn client_count(text: &str) -> Result<usize, String> {
-    let n: usize = text
-        .parse()
-        .map_err(|_| format!("`{text}` is not a whole number"))?;
-    if (1..=64).contains(&n) {
-        Ok(n)
-    } else {
-        Err(format!("must be within 1..=64, got {n}"))
-    }
+    count_within(text, 1..=64)
 }
 
 /// `--duration`: finite seconds > 0 (0 would mean "until SIGINT", a bench that never ends).
