@@ -8,13 +8,21 @@
 //!                                       and counted)            are Copy)                  most `capacity`)
 //! ```
 //!
-//! An entry is a [`Command`] (velocity, goal pose, stop, re-arm — or a [`Rejection`] notice
-//! from a source that refused malformed traffic, so the loop logs it on `/events`), its
-//! [`Origin`] and its receive time (`CLOCK_MONOTONIC` ns, the clock of a real-time run).
-//! Draining allocates nothing and never waits: the executor takes what is there each cycle,
-//! keeps the *last* motion command (a velocity or a goal replaces any older one), and turns
-//! stop and re-arm into the supervisor's own request inputs — so every command from outside
-//! ends in the supervisor and the `SafetyFilter` like the built-in controllers' do.
+//! An entry is a [`Command`] (velocity, goal pose, re-arm — or a [`Rejection`] notice from a
+//! source that refused malformed traffic, so the loop logs it on `/events`), its [`Origin`]
+//! and its receive time (`CLOCK_MONOTONIC` ns, the clock of a real-time run). Draining
+//! allocates nothing and never waits: the executor takes what is there each cycle, passes
+//! every motion command and re-arm through the command arbiter ([`crate::authority`]: one
+//! owner at a time, re-arm only of a safe stop), keeps the *last* motion command it let
+//! through, and turns stop and re-arm into the supervisor's own request inputs — so every
+//! command from outside ends in the supervisor and the `SafetyFilter` like the built-in
+//! controllers' do.
+//!
+//! **Stop never queues.** [`CommandSender::stop`] sets one atomic request shared by every
+//! sender (the first requester's origin), as a signal handler sets a flag: no flood of other
+//! traffic can fill it, and it cannot be refused. The loop takes it with the queue each cycle.
+//! A re-arm that the loop's last published view ([`Inbox::publish`]) already refuses is
+//! refused at the sender ([`SendError::Refused`]), so a service can answer why.
 //!
 //! Library use:
 //!
@@ -31,10 +39,11 @@
 //! (`Executor::attach_inbox(inbox)` hands the inbox to a run; the sender may go to any thread.)
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
 
 use crossbeam_queue::ArrayQueue;
 
+use crate::authority::{AuthoritySettings, Refusal, RobotPhase};
 use crate::clock::{Nanos, monotonic_now_ns};
 
 /// Default capacity of the inbox, entries: 1.3 s of a 100 Hz source per cycle drained, far
@@ -62,6 +71,11 @@ pub enum Rejection {
     /// A DDS write or read of the ROS 2 bridge failed (its topics degrade; the robot is not
     /// stopped for it).
     DdsError,
+    /// A DDS sample whose CDR does not decode (truncated, wrong layout).
+    BadCdr,
+    /// More service calls than the per-client rate limit allows (`/rmp/stop` is never
+    /// limited).
+    ServiceFlood,
 }
 
 impl Rejection {
@@ -76,11 +90,13 @@ impl Rejection {
             Rejection::OutOfRange => "out-of-range",
             Rejection::InboxFull => "inbox-full",
             Rejection::DdsError => "dds-error",
+            Rejection::BadCdr => "bad-cdr",
+            Rejection::ServiceFlood => "service-flood",
         }
     }
 
     /// Every kind, in a fixed order (for counters indexed by kind).
-    pub const ALL: [Rejection; 8] = [
+    pub const ALL: [Rejection; 10] = [
         Rejection::BadJson,
         Rejection::WrongSchema,
         Rejection::UnknownChannel,
@@ -89,6 +105,8 @@ impl Rejection {
         Rejection::OutOfRange,
         Rejection::InboxFull,
         Rejection::DdsError,
+        Rejection::BadCdr,
+        Rejection::ServiceFlood,
     ];
 
     /// Index into [`Rejection::ALL`].
@@ -120,6 +138,12 @@ pub enum Command {
     Stop,
     /// Re-arm after a safe stop (the supervisor's re-arm request, as SIGUSR1).
     Rearm,
+    /// A re-arm the sender refused already (the loop's published view said why): only
+    /// counted and logged by the loop, as its own refusals are.
+    RearmRefused {
+        /// Why.
+        why: Refusal,
+    },
     /// A source refused `count` messages of this kind since its last notice (the loop logs it
     /// on `/events`).
     Rejected {
@@ -144,7 +168,37 @@ pub enum Origin {
     Api,
 }
 
+impl std::fmt::Display for Origin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Origin::Live { client } => write!(f, "live client {client}"),
+            other => f.write_str(other.as_str()),
+        }
+    }
+}
+
 impl Origin {
+    /// The origin as one number for an atomic (never 0).
+    fn code(self) -> u64 {
+        match self {
+            Origin::Live { client } => (1 << 32) | u64::from(client),
+            Origin::Ros2 => 2 << 32,
+            Origin::Api => 3 << 32,
+        }
+    }
+
+    /// The origin of [`Origin::code`]'s number (None: 0 or not a code).
+    fn from_code(code: u64) -> Option<Origin> {
+        match code >> 32 {
+            1 => Some(Origin::Live {
+                client: (code & 0xFFFF_FFFF) as u32,
+            }),
+            2 => Some(Origin::Ros2),
+            3 => Some(Origin::Api),
+            _ => None,
+        }
+    }
+
     /// Kebab-case name.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -183,6 +237,10 @@ pub enum SendError {
         /// The inbox capacity.
         capacity: usize,
     },
+    /// The loop's last decision refuses it (a re-arm while armed, or from a source other
+    /// than the one holding command authority): see [`crate::authority`].
+    #[error("refused: {0}")]
+    Refused(Refusal),
     /// A field is NaN or infinite.
     #[error("command field `{field}` is not finite: {value}")]
     NonFinite {
@@ -193,17 +251,72 @@ pub enum SendError {
     },
 }
 
+/// What every sender and the loop share besides the queue.
 #[derive(Debug, Default)]
-struct Counters {
+struct Shared {
     sent: AtomicU64,
     refused: AtomicU64,
+    /// The first pending stop request's origin ([`Origin::code`]), 0: none. A stop never
+    /// enters the queue: like a signal, it sets this, and nothing can fill it.
+    stop: AtomicU64,
+    /// Stop requests so far.
+    stops: AtomicU64,
+    /// The loop's view for the senders' answers (see [`AuthorityView`]).
+    view: AuthorityView,
+}
+
+/// What the loop decided last cycle, published for the senders (a service answers a re-arm
+/// with it): the robot's phase, the source holding authority, the re-arm priorities. At most
+/// one cycle old; the loop applies the same rules again to the request itself.
+#[derive(Debug, Default)]
+struct AuthorityView {
+    /// 0 nothing published yet, else 1 + [`RobotPhase`] as listed.
+    phase: AtomicU8,
+    /// The active owner's [`Origin::code`] | its priority << 48; 0: nobody.
+    owner: AtomicU64,
+    /// Re-arm priorities of live, ROS 2 and API sources.
+    priorities: [AtomicU8; 3],
+}
+
+impl AuthorityView {
+    fn phase(&self) -> Option<RobotPhase> {
+        match self.phase.load(Ordering::Acquire) {
+            1 => Some(RobotPhase::Starting),
+            2 => Some(RobotPhase::Armed),
+            3 => Some(RobotPhase::SafeStop),
+            4 => Some(RobotPhase::Ending),
+            _ => None,
+        }
+    }
+
+    fn priority(&self, origin: Origin) -> u8 {
+        let i = match origin {
+            Origin::Live { .. } => 0,
+            Origin::Ros2 => 1,
+            Origin::Api => 2,
+        };
+        self.priorities[i].load(Ordering::Relaxed)
+    }
+
+    /// Why a re-arm from `origin` would be refused now, if it would.
+    fn rearm_refusal(&self, origin: Origin) -> Option<Refusal> {
+        match self.phase()? {
+            RobotPhase::Armed => return Some(Refusal::RearmWhileArmed),
+            RobotPhase::Starting | RobotPhase::Ending => return Some(Refusal::RearmNotStopped),
+            RobotPhase::SafeStop => {}
+        }
+        let owner = self.owner.load(Ordering::Acquire);
+        let who = Origin::from_code(owner & ((1 << 48) - 1))?;
+        let p = (owner >> 48) as u8;
+        (who != origin && self.priority(origin) <= p).then_some(Refusal::NotOwner { owner: who })
+    }
 }
 
 /// The sending end (any thread; clone it freely). Never blocks.
 #[derive(Debug, Clone)]
 pub struct CommandSender {
     queue: Arc<ArrayQueue<Entry>>,
-    counters: Arc<Counters>,
+    counters: Arc<Shared>,
     origin: Origin,
 }
 
@@ -226,9 +339,34 @@ impl CommandSender {
         self.send_received_at(command, monotonic_now_ns())
     }
 
-    /// Queues `command` received at `received_ns` (`CLOCK_MONOTONIC`).
+    /// Queues `command` received at `received_ns` (`CLOCK_MONOTONIC`). A stop does not queue:
+    /// it sets the shared stop request, which never fails; a re-arm the loop would refuse
+    /// (see [`SendError::Refused`]) is refused here already.
     pub fn send_received_at(&self, command: Command, received_ns: Nanos) -> Result<(), SendError> {
         check_finite(&command)?;
+        match command {
+            Command::Stop => {
+                let s = &self.counters;
+                let _ = s
+                    .stop
+                    .compare_exchange(0, self.origin.code(), Ordering::AcqRel, Ordering::Relaxed);
+                s.stops.fetch_add(1, Ordering::Relaxed);
+                s.sent.fetch_add(1, Ordering::Relaxed);
+                return Ok(());
+            }
+            Command::Rearm => {
+                if let Some(why) = self.counters.view.rearm_refusal(self.origin) {
+                    // the loop logs it (best effort: a full queue only loses the log line)
+                    let _ = self.queue.push(Entry {
+                        command: Command::RearmRefused { why },
+                        origin: self.origin,
+                        received_ns,
+                    });
+                    return Err(SendError::Refused(why));
+                }
+            }
+            _ => {}
+        }
         let entry = Entry {
             command,
             origin: self.origin,
@@ -262,9 +400,9 @@ impl CommandSender {
         })
     }
 
-    /// A controlled stop.
-    pub fn stop(&self) -> Result<(), SendError> {
-        self.send(Command::Stop)
+    /// A controlled stop. Never refused: no queue to fill, no authority to ask.
+    pub fn stop(&self) {
+        let _ = self.send(Command::Stop);
     }
 
     /// Re-arm after a safe stop.
@@ -310,7 +448,7 @@ pub struct Drained {
     pub motion: Option<Entry>,
     /// Motion commands replaced within this cycle by a newer one.
     pub superseded: u32,
-    /// A stop was asked for (and by whom, first).
+    /// A stop was asked for (and by whom, first) since the last drain.
     pub stop: Option<Origin>,
     /// A re-arm was asked for (and by whom, first).
     pub rearm: Option<Origin>,
@@ -324,14 +462,14 @@ pub struct Drained {
 #[derive(Debug)]
 pub struct Inbox {
     queue: Arc<ArrayQueue<Entry>>,
-    counters: Arc<Counters>,
+    counters: Arc<Shared>,
 }
 
 impl Inbox {
     /// An inbox of `capacity` entries (≥ 1) and its first sender (origin [`Origin::Api`]).
     pub fn new(capacity: usize) -> (Self, CommandSender) {
         let queue = Arc::new(ArrayQueue::new(capacity.max(1)));
-        let counters = Arc::new(Counters::default());
+        let counters = Arc::new(Shared::default());
         (
             Self {
                 queue: Arc::clone(&queue),
@@ -360,24 +498,40 @@ impl Inbox {
     }
 
     /// Takes what is queued now (at most `capacity` entries, so a source that keeps sending
-    /// cannot hold the loop): no allocation, no waiting.
+    /// cannot hold the loop) and the stop request: no allocation, no waiting. `Drained::motion`
+    /// is the last motion command, `rearm` the first re-arm.
     pub fn drain(&self) -> Drained {
+        let mut last = None;
+        let mut d = self.drain_with(|e| {
+            if e.command == Command::Rearm {
+                last.get_or_insert(e.origin);
+            }
+        });
+        d.rearm = last;
+        d
+    }
+
+    /// As [`Inbox::drain`], but every motion command and re-arm, in the order sent, goes to
+    /// `each` too (the executor arbitrates them one by one, [`crate::authority`]).
+    pub fn drain_with(&self, mut each: impl FnMut(&Entry)) -> Drained {
         let mut d = Drained::default();
+        let stop = self.counters.stop.swap(0, Ordering::AcqRel);
+        d.stop = Origin::from_code(stop);
         for _ in 0..self.queue.capacity() {
             let Some(e) = self.queue.pop() else { break };
             d.received += 1;
             match e.command {
                 Command::Velocity { .. } | Command::Goal { .. } => {
+                    each(&e);
                     if d.motion.replace(e).is_some() {
                         d.superseded += 1;
                     }
                 }
+                // (not queued: see `CommandSender::send_received_at`)
                 Command::Stop => {
                     d.stop.get_or_insert(e.origin);
                 }
-                Command::Rearm => {
-                    d.rearm.get_or_insert(e.origin);
-                }
+                Command::Rearm | Command::RearmRefused { .. } => each(&e),
                 Command::Rejected { what, count } if e.origin == Origin::Ros2 => {
                     let slot = &mut d.rejected_ros2[what.index()];
                     *slot = slot.saturating_add(count);
@@ -396,6 +550,39 @@ impl Inbox {
     pub fn refused(&self) -> u64 {
         self.counters.refused.load(Ordering::Relaxed)
     }
+
+    /// Stop requests so far (every sender's, however many).
+    pub fn stops(&self) -> u64 {
+        self.counters.stops.load(Ordering::Relaxed)
+    }
+
+    /// Publishes the loop's view for the senders: the robot's `phase`, the active `owner`
+    /// (origin, priority), the re-arm priorities of `settings`. Allocation-free.
+    pub fn publish(
+        &self,
+        phase: RobotPhase,
+        owner: Option<(Origin, u8)>,
+        settings: &AuthoritySettings,
+    ) {
+        let v = &self.counters.view;
+        let ps = [
+            settings.priority(Origin::Live { client: 0 }, false),
+            settings.priority(Origin::Ros2, false),
+            settings.priority(Origin::Api, false),
+        ];
+        for (a, p) in v.priorities.iter().zip(ps) {
+            a.store(p, Ordering::Relaxed);
+        }
+        let code = owner.map_or(0, |(o, p)| o.code() | (u64::from(p) << 48));
+        v.owner.store(code, Ordering::Release);
+        let ph = match phase {
+            RobotPhase::Starting => 1,
+            RobotPhase::Armed => 2,
+            RobotPhase::SafeStop => 3,
+            RobotPhase::Ending => 4,
+        };
+        v.phase.store(ph, Ordering::Release);
+    }
 }
 
 #[cfg(test)]
@@ -409,7 +596,7 @@ mod tests {
         live.velocity(0.1, 0.0).unwrap();
         live.goal(1.0, 2.0, 0.5).unwrap();
         tx.velocity(0.2, -0.1).unwrap();
-        live.stop().unwrap();
+        live.stop();
         tx.rearm().unwrap();
         live.send(Command::Rejected {
             what: Rejection::BadJson,
@@ -417,7 +604,7 @@ mod tests {
         })
         .unwrap();
         let d = inbox.drain();
-        assert_eq!(d.received, 6);
+        assert_eq!(d.received, 5, "the stop is not queued");
         assert_eq!(d.superseded, 2);
         let m = d.motion.unwrap();
         assert_eq!(
@@ -455,12 +642,50 @@ mod tests {
     fn a_full_inbox_refuses_and_counts_never_blocks() {
         let (inbox, tx) = Inbox::new(4);
         for _ in 0..4 {
-            tx.stop().unwrap();
+            tx.rearm().unwrap();
         }
-        assert_eq!(tx.stop(), Err(SendError::Full { capacity: 4 }));
+        assert_eq!(tx.rearm(), Err(SendError::Full { capacity: 4 }));
         assert_eq!(inbox.refused(), 1);
         assert_eq!(inbox.drain().received, 4);
-        tx.stop().unwrap();
+        tx.rearm().unwrap();
+    }
+
+    #[test]
+    fn stop_gets_through_a_full_inbox_from_any_sender_and_the_first_is_named() {
+        let (inbox, tx) = Inbox::new(4);
+        let flooder = tx.with_origin(Origin::Live { client: 1 });
+        while flooder.velocity(0.3, 0.0).is_ok() {}
+        let b = tx.with_origin(Origin::Live { client: 2 });
+        for _ in 0..128 {
+            b.stop();
+            assert!(b.send(Command::Stop).is_ok());
+        }
+        flooder.stop();
+        let d = inbox.drain();
+        assert_eq!(d.stop, Some(Origin::Live { client: 2 }));
+        assert_eq!(inbox.stops(), 257);
+        assert_eq!(inbox.drain().stop, None, "taken once");
+    }
+
+    #[test]
+    fn a_rearm_the_loop_would_refuse_is_refused_at_the_sender_with_its_reason() {
+        let (inbox, tx) = Inbox::new(8);
+        let a = tx.with_origin(Origin::Live { client: 1 });
+        let b = tx.with_origin(Origin::Live { client: 2 });
+        let s = AuthoritySettings::default();
+        // nothing published yet (no loop): queued, the loop decides
+        assert!(b.rearm().is_ok());
+        inbox.publish(RobotPhase::Armed, None, &s);
+        let e = b.rearm().unwrap_err();
+        assert_eq!(e, SendError::Refused(Refusal::RearmWhileArmed));
+        assert!(e.to_string().contains("armed"), "{e}");
+        inbox.publish(RobotPhase::SafeStop, Some((a.origin(), 30)), &s);
+        let e = b.rearm().unwrap_err();
+        assert!(e.to_string().contains("live client 1"), "{e}");
+        assert!(a.rearm().is_ok(), "the owner may");
+        assert!(tx.rearm().is_ok(), "the API (priority 50) may");
+        inbox.publish(RobotPhase::SafeStop, None, &s);
+        assert!(b.rearm().is_ok());
     }
 
     #[test]

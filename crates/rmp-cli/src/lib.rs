@@ -3,6 +3,7 @@
 //!
 //! Each subcommand lives in [`cmd`]`::<name>` with its clap `Args` and a `run` function;
 //! `main.rs` only parses the command line and dispatches.
+pub mod authority;
 pub mod bus;
 pub mod candump;
 pub mod clock;

@@ -194,7 +194,8 @@ impl Bus for Scripted {
     }
     fn sync(&mut self, t_s: f64) {
         for p in self.pushes.iter().filter(|p| (p.t_s - t_s).abs() < 1e-6) {
-            self.sender.send(p.command).expect("inbox has room");
+            // a re-arm while armed is refused at the sender (and logged by the loop)
+            let _ = self.sender.send(p.command);
         }
         if self.rearm_at.iter().any(|r| (r - t_s).abs() < 1e-6) {
             self.signals.request_rearm();

@@ -109,7 +109,9 @@ fn start_live(cfg: &rmp_cli::config::Config, sender: &mut rmp_cli::log::LogSende
     let reader = subscribed_client(server.address());
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let stop2 = std::sync::Arc::clone(&stop);
-    // A source: velocity at ~1 kHz, a goal and a re-arm now and then.
+    // A source: velocity at ~1 kHz, a goal and a re-arm now and then; a second source that
+    // the arbiter refuses (another holds authority: refusal episodes, their events).
+    let other = commands.with_origin(rmp_cli::inbox::Origin::Live { client: 7 });
     let source = std::thread::spawn(move || {
         let mut k = 0u64;
         while !stop2.load(Ordering::Relaxed) {
@@ -117,6 +119,10 @@ fn start_live(cfg: &rmp_cli::config::Config, sender: &mut rmp_cli::log::LogSende
             if k.is_multiple_of(500) {
                 let _ = commands.goal(0.5, 0.1, 0.2);
                 let _ = commands.rearm();
+            }
+            if k.is_multiple_of(7) {
+                let _ = other.velocity(-0.2, 0.0);
+                let _ = other.rearm();
             }
             k += 1;
             std::thread::sleep(std::time::Duration::from_millis(1));

@@ -118,6 +118,16 @@ pub trait Controller: Send {
     fn command(&mut self, _cmd: &ExternalCommand) -> bool {
         false
     }
+
+    /// Drop every outside command held (a safe stop ends what the robot was following): the
+    /// next reference is zero until a new command arrives. The default holds none.
+    fn drop_commands(&mut self) {}
+
+    /// How long an outside velocity command is held after it was received, s (the `external`
+    /// controller's `motor_timeout_s`); None for a controller that takes no outside commands.
+    fn command_timeout_s(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// Checks an observation and the time step since the previous one; shared by all controllers.

@@ -511,6 +511,16 @@ impl Controller for External {
         self.event.take()
     }
 
+    /// Back to [`Source::Idle`]: the reference ramps to zero (the supervisor sends zero during
+    /// a safe stop anyway; after the re-arm nothing old is followed).
+    fn drop_commands(&mut self) {
+        self.source = Source::Idle;
+    }
+
+    fn command_timeout_s(&self) -> Option<f64> {
+        Some(self.cfg.motor_timeout_s)
+    }
+
     /// Takes a velocity or a goal (replacing whatever was followed). A command with a
     /// non-finite field is refused (false) and changes nothing.
     fn command(&mut self, cmd: &ExternalCommand) -> bool {

@@ -124,6 +124,7 @@ pub const BOUNDS: &[Bound] = &[
     B::closed("executor.log_queue_capacity", 64.0, 1_048_576.0, "records"),
     B::closed("executor.rt.fifo_priority", 1.0, 99.0, ""),
     B::closed("executor.rt.cpu", 0.0, 1023.0, ""),
+    B::closed("executor.authority.*", 0.0, 255.0, "priority"),
     // ---- supervisor
     B::above("supervisor.startup_timeout_s", 0.0, 600.0, "s"),
     B::closed("supervisor.settle_sets", 1.0, 1000.0, "status sets"),

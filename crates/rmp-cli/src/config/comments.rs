@@ -91,6 +91,27 @@ const DOCS: &[(&str, &str)] = &[
         "executor.rt.cpu",
         "Pin the control thread to this CPU. Unset = no pinning. Example: cpu = 1",
     ),
+    (
+        "executor.authority",
+        "Who may drive (as ROS's twist_mux): one outside source holds command authority while it sends (and while a goal it sent is driven to); others are refused and logged until it has been quiet for controller.external.motor_timeout_s. A source of strictly higher priority takes over at once. Stop (/rmp/stop, ~/stop, SIGINT) is not subject to it: it always wins, from anyone. Re-arm only clears a latched safe stop, and only from the owner or once it is quiet. Priorities 0..=255:",
+    ),
+    (
+        "executor.authority.live_cmd_vel",
+        "/cmd_vel of a live (Foxglove) client, each client its own source: the operator's teleop.",
+    ),
+    (
+        "executor.authority.live_goal",
+        "/goal_pose of a live client (lower than teleop: the operator takes over a goal drive).",
+    ),
+    (
+        "executor.authority.ros2_cmd_vel",
+        "/cmd_vel of the ROS 2 bridge (every DDS writer is one source).",
+    ),
+    ("executor.authority.ros2_goal", "/goal_pose of the ROS 2 bridge."),
+    (
+        "executor.authority.api",
+        "A program using rmp-cli as a library (the one that built the run).",
+    ),
     // ---- supervisor
     (
         "supervisor",

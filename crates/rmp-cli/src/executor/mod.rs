@@ -78,6 +78,9 @@ pub struct ExecutorSettings {
     pub log_queue_capacity: usize,
     /// Real-time treatment of the control thread.
     pub rt: crate::rt::RtOptions,
+    /// Who may drive: the priorities of the outside command sources
+    /// ([`crate::authority`]).
+    pub authority: crate::authority::AuthoritySettings,
 }
 
 impl Default for ExecutorSettings {
@@ -91,6 +94,7 @@ impl Default for ExecutorSettings {
             phase_guard_us: 300,
             log_queue_capacity: crate::log::DEFAULT_QUEUE_CAPACITY,
             rt: crate::rt::RtOptions::default(),
+            authority: crate::authority::AuthoritySettings::default(),
         }
     }
 }
@@ -758,6 +762,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             Transition::Armed => {
                 self.armed_at_s = Some(t_s);
                 self.control.arm();
+                self.commands.armed(t_s);
                 EventRecord::new(
                     k,
                     t_ns,
@@ -783,6 +788,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             ),
             Transition::SafeStop(reason) => {
                 self.counters.safe_stops += 1;
+                self.drop_held_commands();
                 if self.first_safe_stop.is_none() {
                     self.first_safe_stop = Some((t_s, reason));
                 }
@@ -811,6 +817,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 "re-armed by the operator: start-up handshake again",
             ),
             Transition::Stopping(why) => {
+                self.drop_held_commands();
                 self.stop_cause
                     .get_or_insert((t_s, StopCause::Requested(why)));
                 EventRecord::new(
@@ -836,6 +843,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 .with_detail(format_args!("{e}"))
             }
             Transition::Finished => {
+                self.report_refusals(k, t_s, true);
                 let ev = EventRecord::new(k, t_ns, EventLevel::Info, "finished", "run finished");
                 match self.stop_cause {
                     Some((_, cause)) => ev.with_detail(format_args!("stop cause: {cause}")),
@@ -1115,6 +1123,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         if let Some(tr) = decision.transition {
             self.on_transition(k, t_s, tr);
         }
+        self.publish_authority(t_s);
         if let Some(e) = &est.fault {
             self.counters.control_faults += 1;
             let ev = EventRecord::new(k, t_ns, EventLevel::Error, "fault", "estimator fault")
@@ -1551,15 +1560,18 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 distance_m,
                 heading_error_rad,
                 ..
-            } => EventRecord::new(
+            } => {
+                self.commands.goal_done(t_ns as f64 * 1e-9);
+                EventRecord::new(
                 k,
                 t_ns,
                 EventLevel::Info,
                 "goal-reached",
                 "goal pose reached within the tolerances: holding",
-            )
-            .with_value(distance_m)
-            .with_value(heading_error_rad),
+                )
+                .with_value(distance_m)
+                .with_value(heading_error_rad)
+            }
             ControllerEvent::CommandTimeout { age_s, .. } => EventRecord::new(
                 k,
                 t_ns,
