@@ -549,12 +549,13 @@ fn services_stop_and_rearm_and_read_only_parameters() {
         .get_parameters(&["controller"], Duration::from_secs(5))
         .unwrap();
     assert_eq!(again["parameters"][0]["value"], "external");
-    // re-arm while armed: refused by the supervisor's rules, answered by the service
+    // re-arm while armed: refused, and the service says why (issue 22)
     let r = obs
         .call("/rmp/rearm", b"{}", Duration::from_secs(5))
         .expect("rearm call");
     let r: Value = serde_json::from_slice(&r).unwrap();
-    assert_eq!(r["success"], true, "{r}");
+    assert_eq!(r["success"], false, "{r}");
+    assert!(r["message"].as_str().unwrap().contains("armed"), "{r}");
     // stop: a controlled stop, then the run ends by itself
     let r = obs
         .call("/rmp/stop", b"{}", Duration::from_secs(5))
@@ -564,7 +565,7 @@ fn services_stop_and_rearm_and_read_only_parameters() {
     assert!(watch(&mut obs, &mut seen, Duration::from_secs(5), |s| s
         .has_event("stopping")));
     assert!(seen.has_event("stop-requested"));
-    assert!(seen.has_event("rearm-requested"));
+    assert!(seen.has_event("command-refused"));
     let status = rmp.wait(Duration::from_secs(10));
     assert!(status.success(), "{status}");
 }
@@ -602,5 +603,105 @@ fn foxglove_ws_protocol_client_library_offering_foxglove_sdk_v1() {
     assert_eq!(seen["channels"]["/scene"], "foxglove.SceneUpdate");
     assert!(seen["poses"].as_u64().unwrap() > 10);
     assert!(seen["maxCommandV"].as_f64().unwrap() > 0.25, "{seen}");
-    assert_eq!(seen["rearm"]["success"], true);
+    // re-arm while armed: refused (issue 22)
+    assert_eq!(seen["rearm"]["success"], false, "{seen}");
+}
+
+/// Runs `tests/node/authority_check.mjs` (two clients of `@foxglove/ws-protocol`) against
+/// `rmp` for `scenario`; its JSON summary.
+fn authority_check(rmp: &Rmp, scenario: &str) -> Value {
+    let dir = rmp_tests::python::workspace_root().join("tests/node");
+    assert!(
+        dir.join("node_modules/@foxglove/ws-protocol").exists(),
+        "run scripts/setup.sh (installs @foxglove/ws-protocol from npm into tests/node)"
+    );
+    let out = Command::new("node")
+        .arg(dir.join("authority_check.mjs"))
+        .arg(format!("ws://{}", rmp.addr))
+        .arg(scenario)
+        .current_dir(&dir)
+        .output()
+        .expect("run node");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    println!("{scenario}: {stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "node client failed");
+    serde_json::from_str(stdout.trim()).expect("JSON summary")
+}
+
+/// Issue 22, command authority, with two real clients: one owner at a time (priorities: teleop
+/// over a goal), a second client refused while the first drives, re-arm refused while armed
+/// and while another client streams, and after the safe stop and a re-arm the robot stands
+/// still until a fresh command. Before the fix: B's re-arm while A streamed was taken and the
+/// robot drove A's stream again (0.3 m/s) within a second.
+#[test]
+fn one_client_drives_at_a_time_and_rearm_follows_the_authority_rules() {
+    let rmp = Rmp::start(
+        "authority",
+        &["--duration", "32", "--fault", "drop-status@15+0.3"],
+    );
+    let _obs = armed_observer(&rmp);
+    let r = authority_check(&rmp, "handover");
+    let ok = |k: &str| r[k]["success"] == true;
+    let refused = |k: &str| r[k]["success"] == false;
+    // priorities: B's teleop took authority from A's goal at once; A's next goal was refused
+    let takes: Vec<&str> = r["authorityEvents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    assert!(
+        takes.iter().any(|d| d.contains("(from live client")),
+        "{takes:?}"
+    );
+    assert!(r["aGoalRefused"].as_u64().unwrap() >= 1, "{r}");
+    // while A streams: B's /cmd_vel refused and never followed (A's +0.3 m/s only)
+    assert!(r["bDriveRefused"].as_u64().unwrap() >= 1, "{r}");
+    assert!(r["minVDuringB"].as_f64().unwrap() >= 0.0, "{r}");
+    assert!(r["vDuringB"].as_f64().unwrap() > 0.25, "{r}");
+    // re-arm while armed: refused, with the reason
+    assert!(refused("bRearmWhileArmed") && refused("aRearmWhileArmed"), "{r}");
+    assert!(
+        r["bRearmWhileArmed"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("armed"),
+        "{r}"
+    );
+    // the safe stop; B's re-arm while A still streams: refused, the robot stays stopped
+    assert_eq!(r["safeStop"], true, "{r}");
+    assert!(refused("bRearmWhileAStreams"), "{r}");
+    assert!(
+        r["bRearmWhileAStreams"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("holds command authority"),
+        "{r}"
+    );
+    assert_eq!(r["vAfterRefusedRearm"].as_f64().unwrap(), 0.0, "{r}");
+    // A quiet: B's re-arm taken; the robot stands still until B's fresh command
+    assert!(ok("bRearmAfterQuiet") && r["rearmed"] == true, "{r}");
+    assert_eq!(r["vAfterRearm"].as_f64().unwrap(), 0.0, "{r}");
+    assert!(r["vFresh"].as_f64().unwrap() > 0.1, "{r}");
+    // refusals logged per episode, not per message (B sent ~10 refused, A ~20)
+    let events = r["refusalEvents"].as_u64().unwrap();
+    assert!((2..=20).contains(&events), "{r}");
+}
+
+/// Issue 22: `/rmp/stop` is never refused. Before the fix, under a flood of service calls from
+/// one client, 76 of another client's 128 calls came back "command inbox full", a stop among
+/// them, and nothing was logged. Now every stop is answered success and obeyed, the flooding
+/// client's calls are rate limited and the refusals are on /events.
+#[test]
+fn stop_is_answered_and_obeyed_under_a_flood_of_service_calls() {
+    let mut rmp = Rmp::start("stop-flood", &["--duration", "0"]);
+    let _obs = armed_observer(&rmp);
+    let r = authority_check(&rmp, "flood");
+    assert_eq!(r["bAnswered"], 128, "{r}");
+    assert_eq!(r["bSuccess"], 128, "{r}");
+    assert_eq!(r["stopping"], true, "{r}");
+    assert!(r["aRateLimited"].as_u64().unwrap() > 1000, "{r}");
+    assert!(r["serviceFloodLogged"].as_f64().unwrap() > 1000.0, "{r}");
+    let status = rmp.wait(Duration::from_secs(20));
+    assert!(status.success(), "{status}");
 }

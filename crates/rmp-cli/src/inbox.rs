@@ -421,6 +421,25 @@ impl CommandSender {
     }
 }
 
+/// Largest |‖q‖ − 1| of a goal's orientation quaternion that is taken. A goal with any other
+/// quaternion is refused as out of range, not silently normalised (a scaled quaternion is a
+/// sender's bug) nor read as zero yaw (the all-zero quaternion is no rotation at all). 0.01:
+/// about the tolerance tf2 applies before it complains that a quaternion is not normalised;
+/// float rounding of a unit quaternion is ~1e-16, an f32 one's ~1e-7.
+pub const QUATERNION_NORM_TOLERANCE: f64 = 0.01;
+
+/// The yaw (rotation about z of the z-y-x Euler angles, rad) of the quaternion (x, y, z, w),
+/// or None when a component is not finite or its norm is not within
+/// [`QUATERNION_NORM_TOLERANCE`] of 1.
+pub fn unit_quaternion_yaw(x: f64, y: f64, z: f64, w: f64) -> Option<f64> {
+    let norm = (x * x + y * y + z * z + w * w).sqrt();
+    if !norm.is_finite() || (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+        return None;
+    }
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    yaw.is_finite().then_some(yaw)
+}
+
 fn check_finite(c: &Command) -> Result<(), SendError> {
     let fields: [(&'static str, f64); 3] = match *c {
         Command::Velocity { v_m_s, omega_rad_s } => {

@@ -13,6 +13,7 @@ pub mod estimator;
 pub mod executor;
 pub mod inbox;
 pub mod live;
+pub mod rate;
 pub mod log;
 pub mod ros2;
 pub mod rt;

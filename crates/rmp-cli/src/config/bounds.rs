@@ -292,6 +292,8 @@ pub const BOUNDS: &[Bound] = &[
     B::closed("live.max_message_bytes", 64.0, 16.0 * 1_048_576.0, "bytes"),
     B::above("live.max_messages_per_s", 0.0, 100_000.0, "messages/s"),
     B::closed("live.burst_messages", 1.0, 100_000.0, "messages"),
+    B::closed("live.max_service_calls_per_s", 0.01, 10_000.0, "calls/s"),
+    B::closed("live.burst_service_calls", 1.0, 10_000.0, "calls"),
     B::above("live.max_abs_velocity_m_s", 0.0, 100.0, "m/s"),
     B::above("live.max_abs_turn_rate_rad_s", 0.0, 100.0, "rad/s"),
     B::above("live.max_goal_distance_m", 0.0, AREA_M, "m"),

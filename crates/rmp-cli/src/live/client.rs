@@ -4,15 +4,18 @@
 //! A client message is checked in this order, each failure counted as its [`Rejection`]:
 //! size (`max_message_bytes`), rate (a token bucket per client: `max_messages_per_s`,
 //! `burst_messages`), channel (topic, schema name and encoding advertised), JSON and fields,
-//! range (finite, within the `max_abs_*` bounds). Messages on a channel id the client never
+//! range (finite, within the `max_abs_*` bounds; a goal's orientation a unit quaternion within
+//! [`crate::inbox::QUATERNION_NORM_TOLERANCE`]). Who may drive is the loop's decision
+//! ([`crate::authority`]). Services: `/rmp/stop` is never refused (an atomic request, see
+//! [`crate::inbox`]); `/rmp/rearm` is rate limited per client (`max_service_calls_per_s`,
+//! `burst_service_calls`, refusals counted as `service-flood`) and answers `success: false`
+//! with the reason when the loop's rules refuse it (armed; another client holds authority).
+//! Messages on a channel id the client never
 //! advertised, and protocol messages that do not parse, are refused by the SDK itself; it
 //! reports them through `tracing`, which [`super::sdk_events`] counts the same way.
 
-use std::collections::HashMap;
 use std::sync::Arc;
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
-use std::time::Instant;
 
 use foxglove::websocket::service::{Request, Service, ServiceSchema};
 use foxglove::websocket::{
@@ -22,7 +25,8 @@ use foxglove::websocket::{
 use serde::Deserialize;
 
 use super::{LiveSettings, RunInfo};
-use crate::inbox::{Command, CommandSender, Origin, Rejection};
+use crate::inbox::{Command, CommandSender, Origin, Rejection, SendError, unit_quaternion_yaw};
+use crate::rate::PerClient;
 
 /// `/cmd_vel`.
 pub const TOPIC_CMD_VEL: &str = "/cmd_vel";
@@ -64,24 +68,15 @@ impl RejectionCounters {
     }
 }
 
-/// A token bucket: `rate` a second, up to `burst`.
-#[derive(Debug, Clone, Copy)]
-struct Bucket {
-    tokens: f64,
-    at: Instant,
-}
-
 /// The server's listener: client publish into the inbox, everything else refused and counted.
 pub struct ClientTraffic {
     commands: CommandSender,
     counters: Arc<RejectionCounters>,
     max_bytes: usize,
-    rate: f64,
-    burst: f64,
     max_v: f64,
     max_w: f64,
     max_goal: f64,
-    buckets: Mutex<HashMap<u32, Bucket>>,
+    buckets: PerClient,
 }
 
 /// `linear` of a Twist: `x` is required (the forward speed); the rest may be absent.
@@ -136,11 +131,6 @@ struct PoseStamped {
     pose: PoseJson,
 }
 
-/// Yaw of a quaternion (rotation about z of its z-y-x Euler angles), rad.
-fn yaw(q: &Quaternion) -> f64 {
-    (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-}
-
 impl ClientTraffic {
     /// A listener feeding `commands` and counting refusals in `counters`.
     pub fn new(
@@ -152,12 +142,10 @@ impl ClientTraffic {
             commands,
             counters,
             max_bytes: settings.max_message_bytes,
-            rate: settings.max_messages_per_s,
-            burst: settings.burst_messages,
             max_v: settings.max_abs_velocity_m_s,
             max_w: settings.max_abs_turn_rate_rad_s,
             max_goal: settings.max_goal_distance_m,
-            buckets: Mutex::new(HashMap::new()),
+            buckets: PerClient::new(settings.max_messages_per_s, settings.burst_messages),
         }
     }
 
@@ -167,23 +155,7 @@ impl ClientTraffic {
 
     /// Takes a token of `client`'s bucket (false: over the rate).
     fn admit(&self, client: u32) -> bool {
-        let now = Instant::now();
-        let Ok(mut buckets) = self.buckets.lock() else {
-            return false;
-        };
-        let b = buckets.entry(client).or_insert(Bucket {
-            tokens: self.burst,
-            at: now,
-        });
-        let dt = now.saturating_duration_since(b.at).as_secs_f64();
-        b.tokens = (b.tokens + dt * self.rate).min(self.burst);
-        b.at = now;
-        if b.tokens >= 1.0 {
-            b.tokens -= 1.0;
-            true
-        } else {
-            false
-        }
+        self.buckets.admit(client)
     }
 
     /// The command of one client message, or why it was refused.
@@ -218,8 +190,10 @@ impl ClientTraffic {
                     return Err(Rejection::WrongSchema);
                 }
                 let (x, y) = (p.pose.position.x, p.pose.position.y);
-                let th = yaw(&p.pose.orientation);
-                let ok = [x, y, th].iter().all(|v| v.is_finite())
+                let q = &p.pose.orientation;
+                // not normalised, not zeroed: a quaternion that is not a rotation is refused
+                let th = unit_quaternion_yaw(q.x, q.y, q.z, q.w).ok_or(Rejection::OutOfRange)?;
+                let ok = [x, y].iter().all(|v| v.is_finite())
                     && x.abs() <= self.max_goal
                     && y.abs() <= self.max_goal;
                 if !ok {
@@ -358,22 +332,51 @@ fn trigger_schema() -> ServiceSchema {
         .with_response("json", response)
 }
 
-fn trigger(
-    name: &'static str,
-    commands: CommandSender,
-    command: Command,
-    what: &'static str,
-) -> Service {
-    Service::builder(name, trigger_schema()).handler_fn(move |req: Request| {
+/// A `std_srvs/Trigger` response.
+fn trigger_response(success: bool, message: &str) -> Vec<u8> {
+    serde_json::json!({ "success": success, "message": message })
+        .to_string()
+        .into_bytes()
+}
+
+/// `/rmp/stop`: never refused, never rate limited (an atomic request shared by every sender).
+fn stop_service(commands: CommandSender) -> Service {
+    Service::builder(SERVICE_STOP, trigger_schema()).handler_fn(move |req: Request| {
         let origin = Origin::Live {
             client: u32::from(req.client_id()),
         };
-        let sent = commands.with_origin(origin).send(command);
-        let body = match sent {
-            Ok(()) => format!(r#"{{"success":true,"message":"{what} requested"}}"#),
-            Err(e) => format!(r#"{{"success":false,"message":"{e}"}}"#),
-        };
-        Ok::<Vec<u8>, String>(body.into_bytes())
+        commands.with_origin(origin).stop();
+        Ok::<Vec<u8>, String>(trigger_response(true, "controlled stop requested"))
+    })
+}
+
+/// `/rmp/rearm`: rate limited per client; refused with the reason when the loop's rules
+/// refuse it.
+fn rearm_service(
+    commands: CommandSender,
+    counters: Arc<RejectionCounters>,
+    limit: Arc<PerClient>,
+    rate: f64,
+) -> Service {
+    Service::builder(SERVICE_REARM, trigger_schema()).handler_fn(move |req: Request| {
+        let client = u32::from(req.client_id());
+        if !limit.admit(client) {
+            counters.add(Rejection::ServiceFlood, client);
+            let why = format!(
+                "refused: more than {rate} service calls a second from this client (rate limit)"
+            );
+            return Ok::<Vec<u8>, String>(trigger_response(false, &why));
+        }
+        let sent = commands.with_origin(Origin::Live { client }).rearm();
+        Ok(match sent {
+            Ok(()) => trigger_response(true, "re-arm of the safe stop requested"),
+            Err(e) => {
+                if let SendError::Full { .. } = e {
+                    counters.add(Rejection::InboxFull, client);
+                }
+                trigger_response(false, &format!("re-arm {e}"))
+            }
+        })
     })
 }
 
@@ -385,6 +388,11 @@ pub(super) fn build_server(
     traffic: Arc<ClientTraffic>,
     commands: &CommandSender,
 ) -> foxglove::WebSocketServer {
+    let limit = Arc::new(PerClient::new(
+        settings.max_service_calls_per_s,
+        settings.burst_service_calls,
+    ));
+    let counters = Arc::clone(&traffic.counters);
     foxglove::WebSocketServer::new()
         .context(context)
         .name(format!("rmp {}", crate::log::RMP_VERSION))
@@ -394,13 +402,13 @@ pub(super) fn build_server(
         .listener(traffic)
         .parameter_handler(Arc::new(ReadOnlyParameters::new(info)))
         .services([
-            trigger(
-                SERVICE_STOP,
+            stop_service(commands.clone()),
+            rearm_service(
                 commands.clone(),
-                Command::Stop,
-                "controlled stop",
+                counters,
+                limit,
+                settings.max_service_calls_per_s,
             ),
-            trigger(SERVICE_REARM, commands.clone(), Command::Rearm, "re-arm"),
         ])
 }
 
@@ -497,6 +505,33 @@ mod tests {
             ),
             Err(Rejection::WrongSchema)
         );
+    }
+
+    #[test]
+    fn a_goal_quaternion_that_is_not_a_rotation_is_refused_not_normalised_or_zeroed() {
+        let (t, _) = traffic();
+        let pose = channel(TOPIC_GOAL_POSE, "geometry_msgs/PoseStamped");
+        let goal = |x: f64, y: f64, z: f64, w: f64| {
+            format!(
+                r#"{{"pose":{{"position":{{"x":1,"y":2}},"orientation":{{"x":{x},"y":{y},"z":{z},"w":{w}}}}}}}"#
+            )
+        };
+        for q in [
+            (0.0, 0.0, 0.0, 0.0),
+            (0.0, 0.0, 0.0, 2.0),
+            (0.0, 0.0, 0.5, 0.5),
+            (0.0, 0.0, 1e-9, 1e-9),
+        ] {
+            let json = goal(q.0, q.1, q.2, q.3);
+            assert_eq!(
+                t.parse(&pose, json.as_bytes()),
+                Err(Rejection::OutOfRange),
+                "{q:?}"
+            );
+        }
+        // a unit quaternion within the tolerance is taken as it is
+        let json = goal(0.0, 0.0, 0.0, 1.005);
+        assert!(t.parse(&pose, json.as_bytes()).is_ok());
     }
 
     #[test]

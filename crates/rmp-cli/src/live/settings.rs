@@ -19,6 +19,12 @@ pub struct LiveSettings {
     pub max_messages_per_s: f64,
     /// Burst of client messages allowed above that rate.
     pub burst_messages: f64,
+    /// Service calls a second taken per client (token bucket; `/rmp/rearm` — `/rmp/stop` is
+    /// never limited nor refused); more are answered `success: false` and counted as a
+    /// service flood.
+    pub max_service_calls_per_s: f64,
+    /// Burst of service calls allowed above that rate.
+    pub burst_service_calls: f64,
     /// Largest |linear.x| of a `/cmd_vel` accepted, m/s (the controller clips to its limits;
     /// beyond this a message is refused as out of range).
     pub max_abs_velocity_m_s: f64,
@@ -40,6 +46,8 @@ impl Default for LiveSettings {
             max_message_bytes: 64 * 1024,
             max_messages_per_s: 200.0,
             burst_messages: 50.0,
+            max_service_calls_per_s: 5.0,
+            burst_service_calls: 10.0,
             max_abs_velocity_m_s: 10.0,
             max_abs_turn_rate_rad_s: 10.0,
             max_goal_distance_m: 1000.0,
@@ -76,7 +84,7 @@ impl LiveSettings {
                 return Err((f, format!("must be within {lo}..={hi}, got {v}")));
             }
         }
-        let reals: [(&'static str, f64, f64, f64); 5] = [
+        let reals: [(&'static str, f64, f64, f64); 7] = [
             (
                 "live.max_messages_per_s",
                 self.max_messages_per_s,
@@ -84,6 +92,18 @@ impl LiveSettings {
                 100_000.0,
             ),
             ("live.burst_messages", self.burst_messages, 1.0, 100_000.0),
+            (
+                "live.max_service_calls_per_s",
+                self.max_service_calls_per_s,
+                0.01,
+                10_000.0,
+            ),
+            (
+                "live.burst_service_calls",
+                self.burst_service_calls,
+                1.0,
+                10_000.0,
+            ),
             (
                 "live.max_abs_velocity_m_s",
                 self.max_abs_velocity_m_s,
