@@ -98,6 +98,14 @@ class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
 
 
 @dataclass
+class TruncatedTwist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
+    """Not a ROS type: a geometry_msgs/Twist cut to its first double (8 of its 48 bytes), as a
+    sender with a broken serialiser puts it on the wire; rmp must count it as bad CDR."""
+
+    x: t.float64 = 0.0
+
+
+@dataclass
 class TwistWithCovariance(IdlStruct, typename="geometry_msgs::msg::dds_::TwistWithCovariance_"):
     twist: Twist = _f(Twist)
     covariance: t.array[t.float64, 36] = _zeros(36)
@@ -246,6 +254,7 @@ BY_ROS_NAME = {
     "geometry_msgs/PoseStamped": PoseStamped,
     "geometry_msgs/PoseWithCovariance": PoseWithCovariance,
     "geometry_msgs/Twist": Twist,
+    "test/TruncatedTwist": TruncatedTwist,
     "geometry_msgs/TwistWithCovariance": TwistWithCovariance,
     "geometry_msgs/Transform": Transform,
     "geometry_msgs/TransformStamped": TransformStamped,

@@ -700,7 +700,8 @@ fn stop_is_answered_and_obeyed_under_a_flood_of_service_calls() {
     assert_eq!(r["bAnswered"], 128, "{r}");
     assert_eq!(r["bSuccess"], 128, "{r}");
     assert_eq!(r["stopping"], true, "{r}");
-    assert!(r["aRateLimited"].as_u64().unwrap() > 1000, "{r}");
+    // A's calls beyond its bucket (10, then 5 a second) refused and logged (its answers may be
+    // cut off by the end of the run that B's stop caused)
     assert!(r["serviceFloodLogged"].as_f64().unwrap() > 1000.0, "{r}");
     let status = rmp.wait(Duration::from_secs(20));
     assert!(status.success(), "{status}");

@@ -963,6 +963,95 @@ ros2_test! {
     }
 }
 
+/// The `kind=count` pairs of the last /diagnostics' `ros2_rejected_kinds` since `from`.
+fn rejected_kinds(peer: &Peer, from: usize) -> std::collections::BTreeMap<String, u64> {
+    let last = peer.samples("rt/diagnostics", from).last().map(|(_, m)| m.clone());
+    let mut out = std::collections::BTreeMap::new();
+    let Some(m) = last else { return out };
+    for st in m["status"].as_array().into_iter().flatten() {
+        for kv in st["values"].as_array().into_iter().flatten() {
+            if kv["key"] == "ros2_rejected" {
+                out.insert("total".into(), kv["value"].as_str().unwrap_or("0").parse().unwrap_or(0));
+            }
+            if kv["key"] == "ros2_rejected_kinds" {
+                for pair in kv["value"].as_str().unwrap_or("").split_whitespace() {
+                    if let Some((k, n)) = pair.split_once('=') {
+                        out.insert(k.to_string(), n.parse().unwrap_or(0));
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+ros2_test! {
+    /// Issue 22, what a hostile ROS 2 peer sends: truncated CDR on /cmd_vel is counted as its
+    /// own kind, `bad-cdr` (before: `bad-json`); a /cmd_vel flood is cut at the rate limit
+    /// like the live server's (before: every sample taken); a /goal_pose whose quaternion is
+    /// not a rotation (norm 2) is refused as out of range (before: silently normalised and
+    /// driven to); a re-arm while armed is refused with the reason (before: success); stop
+    /// is answered success.
+    fn hostile_input_is_named_limited_and_refused() {
+        let _turn = turn();
+        let ns = netns();
+        let mut rmp = Rmp::start(&ns, "hostile", 0, "", &["--duration", "0"]);
+        std::thread::sleep(Duration::from_secs(1));
+        let subs = consumer_subs("");
+        let mut peer = Peer::start(&ns, 0, &as_strs(&subs));
+        assert!(wait_samples(&mut peer, "rt/odom", 1, Duration::from_secs(20)), "no /odom");
+        let from = peer.events.len();
+        let goal = json!({"header": {"frame_id": "odom"},
+                          "pose": {"position": {"x": 0.5}, "orientation": {"w": 2.0}}});
+        peer.publish("rt/goal_pose", "geometry_msgs/PoseStamped", goal, 0.0, 0.0);
+        peer.publish("rt/cmd_vel", "geometry_msgs/Twist", twist(0.0, 0.0), 2000.0, 1.0);
+        assert!(
+            peer.wait_for(Duration::from_secs(20), |e| e["ev"] == "published"
+                && e["topic"] == "rt/cmd_vel"),
+            "the flood ended"
+        );
+        let flood_sent = peer
+            .events
+            .iter()
+            .rev()
+            .find(|e| e["ev"] == "published" && e["topic"] == "rt/cmd_vel")
+            .and_then(|e| e["n"].as_u64())
+            .unwrap_or(0);
+        let mut bad = Peer::start(&ns, 0, &[]);
+        bad.publish("rt/cmd_vel", "test/TruncatedTwist", json!({"x": 0.3}), 50.0, 1.0);
+        assert!(
+            bad.wait_for(Duration::from_secs(20), |e| e["ev"] == "published"),
+            "the truncated samples were written"
+        );
+        let (r, _) = peer.call("rmp/rearm");
+        metric("rearm_while_armed", &r);
+        assert_eq!(r["success"], false, "{r}");
+        assert!(r["message"].as_str().unwrap_or("").contains("armed"), "{r}");
+        // /diagnostics every second: wait for the counts to arrive
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let mut kinds = rejected_kinds(&peer, from);
+        while !(kinds.contains_key("bad-cdr") && kinds.contains_key("flood"))
+            && Instant::now() < deadline
+        {
+            peer.collect(Duration::from_millis(200));
+            kinds = rejected_kinds(&peer, from);
+        }
+        metric("flood_sent", flood_sent);
+        metric("rejected_kinds", format!("{kinds:?}"));
+        assert!(kinds.get("bad-cdr").copied().unwrap_or(0) >= 10, "{kinds:?}");
+        assert!(!kinds.contains_key("bad-json"), "{kinds:?}");
+        assert_eq!(kinds.get("out-of-range").copied(), Some(1), "{kinds:?}");
+        // the bucket: 50 at once and 200 a second; at least half of the rest refused
+        let flood = kinds.get("flood").copied().unwrap_or(0);
+        assert!(flood_sent > 600, "the peer wrote only {flood_sent}");
+        assert!(flood as f64 >= 0.5 * (flood_sent as f64 - 250.0), "{flood} of {flood_sent}");
+        let (r, _) = peer.call("rmp/stop");
+        assert_eq!(r["success"], true, "{r}");
+        let status = rmp.wait(Duration::from_secs(15));
+        assert!(status.success(), "{status}");
+    }
+}
+
 ros2_test! {
     /// Two rmp instances: in different ROS_DOMAIN_IDs neither sees the other; in one domain with
     /// the namespaces r1 and r2 their topics stay apart. Each starts at its own pose (x0), so an

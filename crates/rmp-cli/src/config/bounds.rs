@@ -306,6 +306,10 @@ pub const BOUNDS: &[Bound] = &[
     B::above("ros2.max_abs_velocity_m_s", 0.0, 100.0, "m/s"),
     B::above("ros2.max_abs_turn_rate_rad_s", 0.0, 100.0, "rad/s"),
     B::above("ros2.max_goal_distance_m", 0.0, AREA_M, "m"),
+    B::closed("ros2.max_cmd_vel_per_s", 1.0, 100_000.0, "messages/s"),
+    B::closed("ros2.burst_cmd_vel", 1.0, 100_000.0, "messages"),
+    B::closed("ros2.max_service_calls_per_s", 0.01, 10_000.0, "calls/s"),
+    B::closed("ros2.burst_service_calls", 1.0, 10_000.0, "calls"),
     B::closed("ros2.tap_bytes", 65_536.0, 256.0 * 1_048_576.0, "bytes"),
     // ---- robot (also [sim.robot])
     B::closed("robot.gravity_m_s2", 1.0, 30.0, "m/s²"),

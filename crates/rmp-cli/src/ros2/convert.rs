@@ -49,7 +49,7 @@ use super::msg::nav_msgs::Odometry;
 use super::msg::sensor_msgs::{BatteryState, Imu, JointState};
 use super::msg::std_msgs::Header;
 use super::msg::tf2_msgs::TFMessage;
-use crate::inbox::{Command, Rejection};
+use crate::inbox::{Command, Rejection, unit_quaternion_yaw};
 use crate::log::{PoseRecord, StatusRecord};
 use crate::supervisor::hazard::{HAZARDS, Reaction, Word};
 
@@ -387,10 +387,9 @@ pub fn goal_command(
     }
     let (x, y) = (p.pose.position.x, p.pose.position.y);
     let q = &p.pose.orientation;
-    let norm = (q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w).sqrt();
-    let th = yaw_of(q);
-    let ok = [x, y, th, norm].iter().all(|v| v.is_finite())
-        && norm > 1e-6
+    // not normalised, not zeroed: a quaternion that is not a rotation is refused
+    let th = unit_quaternion_yaw(q.x, q.y, q.z, q.w).ok_or(Rejection::OutOfRange)?;
+    let ok = [x, y].iter().all(|v| v.is_finite())
         && x.abs() <= o.max_goal
         && y.abs() <= o.max_goal;
     if !ok {
@@ -495,6 +494,8 @@ pub struct DiagnosticsInput {
     pub records_dropped: u64,
     /// ROS 2 input refused so far (malformed, out of range, inbox full).
     pub rejected: u64,
+    /// … by kind, as `kind=count` pairs (e.g. `bad-cdr=3 flood=950`), empty when none.
+    pub rejected_kinds: String,
     /// DDS write or read failures so far.
     pub dds_errors: u64,
 }
@@ -607,6 +608,7 @@ pub fn diagnostics(
                     kv("bus_events", d.bus_events),
                     kv("ros2_records_dropped", d.records_dropped),
                     kv("ros2_rejected", d.rejected),
+                    kv("ros2_rejected_kinds", &d.rejected_kinds),
                     kv("ros2_dds_errors", d.dds_errors),
                 ],
             ),
@@ -926,6 +928,17 @@ mod tests {
             w: 0.0,
         };
         assert_eq!(goal_command(&p, &frames(), &o), Err(Rejection::OutOfRange));
+        // not a unit quaternion: refused, not normalised (issue 22)
+        for (z, w) in [(0.0, 2.0), (0.5, 0.5), (0.0, 0.98)] {
+            p.pose.orientation = Quaternion { x: 0.0, y: 0.0, z, w };
+            assert_eq!(
+                goal_command(&p, &frames(), &o),
+                Err(Rejection::OutOfRange),
+                "{z} {w}"
+            );
+        }
+        p.pose.orientation = Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 0.995 };
+        assert!(goal_command(&p, &frames(), &o).is_ok());
     }
 
     #[test]

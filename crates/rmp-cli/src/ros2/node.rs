@@ -37,9 +37,10 @@ use super::msg::std_srvs::{TriggerRequest, TriggerResponse};
 use super::msg::tf2_msgs::TFMessage;
 use super::{Qos, Ros2Settings, ServiceMapping, ServiceSpec, TopicSpec};
 use crate::clock::monotonic_now_ns;
-use crate::inbox::{Command, CommandSender, Origin, Rejection};
+use crate::inbox::{Command, CommandSender, Origin, Rejection, SendError};
 use crate::log::wire::{Entry, Kind};
 use crate::log::{LiveTap, PoseRecord, StatusRecord, TAP_CHUNK_BYTES, TapReader};
+use crate::rate::TokenBucket;
 
 /// Longest wait for DDS input or loop records.
 const POLL_PERIOD: Duration = Duration::from_millis(2);
@@ -425,6 +426,12 @@ impl Ros2Bridge {
                 last_diag: None,
                 last_battery: None,
                 pending_cmd_ns: None,
+                cmd_vel_rate: TokenBucket::new(settings.max_cmd_vel_per_s, settings.burst_cmd_vel),
+                service_rate: TokenBucket::new(
+                    settings.max_service_calls_per_s,
+                    settings.burst_service_calls,
+                ),
+                service_rate_per_s: settings.max_service_calls_per_s,
                 rejected: [0; Rejection::ALL.len()],
                 reported: [0; Rejection::ALL.len()],
                 last_report: Instant::now(),
@@ -519,6 +526,9 @@ struct Relay {
     last_diag: Option<(Instant, SupervisorState, u16, u16)>,
     last_battery: Option<Instant>,
     pending_cmd_ns: Option<u64>,
+    cmd_vel_rate: TokenBucket,
+    service_rate: TokenBucket,
+    service_rate_per_s: f64,
     rejected: [u64; Rejection::ALL.len()],
     reported: [u64; Rejection::ALL.len()],
     last_report: Instant,
@@ -576,13 +586,17 @@ impl Relay {
         let mut velocity = None;
         loop {
             match self.ep.cmd_vel.take() {
+                Ok(Some(_)) if !self.cmd_vel_rate.admit(Instant::now()) => {
+                    self.refuse(Rejection::Flood)
+                }
                 Ok(Some((t, _))) => match convert::velocity_command(&t, &self.options) {
                     Ok(c) => velocity = Some(c),
                     Err(w) => self.refuse(w),
                 },
                 Ok(None) => break,
-                // A sample that does not decode: counted, the reader goes on.
-                Err(_) => self.refuse(Rejection::BadJson),
+                // A sample whose CDR does not decode (truncated, another layout): counted, the
+                // reader goes on.
+                Err(_) => self.refuse(Rejection::BadCdr),
             }
         }
         let mut goal = None;
@@ -593,7 +607,7 @@ impl Relay {
                     Err(w) => self.refuse(w),
                 },
                 Ok(None) => break,
-                Err(_) => self.refuse(Rejection::BadJson),
+                Err(_) => self.refuse(Rejection::BadCdr),
             }
         }
         let now = monotonic_now_ns();
@@ -620,31 +634,46 @@ impl Relay {
                     Ok(Some((id, _))) => id,
                     Ok(None) => break,
                     Err(_) => {
-                        self.refuse(Rejection::BadJson);
+                        self.refuse(Rejection::BadCdr);
                         break;
                     }
                 };
-                let queued = self.commands.send(which).is_ok();
-                let message = match (which, queued) {
-                    (Command::Stop, true) => "controlled stop requested",
-                    (_, true) => "re-arm requested (the supervisor decides, as for SIGUSR1)",
-                    (_, false) => "command inbox full: request dropped",
-                };
-                if !queued {
-                    self.refuse(Rejection::InboxFull);
-                }
+                let (success, message) = self.service_call(which);
                 let server = if which == Command::Stop {
                     &self.ep.stop
                 } else {
                     &self.ep.rearm
                 };
-                let reply = TriggerResponse {
-                    success: queued,
-                    message: message.to_string(),
-                };
+                let reply = TriggerResponse { success, message };
                 if server.send_response(req, reply).is_err() {
                     self.dds_error();
                 }
+            }
+        }
+    }
+
+    /// Does a `~/stop` (never refused: the shared stop request) or a `~/rearm` (rate limited;
+    /// refused with the loop's reason); the service's answer.
+    fn service_call(&mut self, which: Command) -> (bool, String) {
+        if which == Command::Stop {
+            self.commands.stop();
+            return (true, "controlled stop requested".into());
+        }
+        if !self.service_rate.admit(Instant::now()) {
+            self.refuse(Rejection::ServiceFlood);
+            let rate = self.service_rate_per_s;
+            return (
+                false,
+                format!("refused: more than {rate} service calls a second (rate limit)"),
+            );
+        }
+        match self.commands.send(which) {
+            Ok(()) => (true, "re-arm of the safe stop requested".into()),
+            Err(e) => {
+                if let SendError::Full { .. } = e {
+                    self.refuse(Rejection::InboxFull);
+                }
+                (false, format!("re-arm {e}"))
             }
         }
     }
@@ -836,6 +865,7 @@ impl Relay {
                 .map_or(0, |d| d.as_nanos() as u64);
             let mut input = self.diag.clone();
             input.records_dropped = self.stats.records_dropped;
+            input.rejected_kinds = rejected_kinds(&self.rejected);
             let msg = convert::diagnostics(
                 &input,
                 Time::from_ns(wall),
@@ -870,6 +900,23 @@ impl Relay {
             }
         }
     }
+}
+
+/// `kind=count` of every kind refused so far, in [`Rejection::ALL`]'s order (`/diagnostics`).
+fn rejected_kinds(counts: &[u64; Rejection::ALL.len()]) -> String {
+    let mut s = String::new();
+    for what in Rejection::ALL {
+        let n = counts[what.index()];
+        if n > 0 {
+            if !s.is_empty() {
+                s.push(' ');
+            }
+            s.push_str(what.as_str());
+            s.push('=');
+            s.push_str(&n.to_string());
+        }
+    }
+    s
 }
 
 /// Publishes `m` on `p`, counting it; false when DDS refused it.

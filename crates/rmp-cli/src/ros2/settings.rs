@@ -81,6 +81,16 @@ pub struct Ros2Settings {
     pub max_abs_turn_rate_rad_s: f64,
     /// Largest |x|, |y| of a `/goal_pose` accepted, m.
     pub max_goal_distance_m: f64,
+    /// `/cmd_vel` samples a second taken (token bucket over every writer; the live server's
+    /// per-client limit); more are refused and counted as a flood.
+    pub max_cmd_vel_per_s: f64,
+    /// Burst of `/cmd_vel` samples allowed above that rate.
+    pub burst_cmd_vel: f64,
+    /// `~/rearm` calls a second taken (token bucket; `~/stop` is never limited nor refused);
+    /// more are answered `success: false` and counted as a service flood.
+    pub max_service_calls_per_s: f64,
+    /// Burst of service calls allowed above that rate.
+    pub burst_service_calls: f64,
     /// Bytes of the ring from the loop to the bridge (a full ring drops records, counted).
     pub tap_bytes: usize,
 }
@@ -105,6 +115,10 @@ impl Default for Ros2Settings {
             max_abs_velocity_m_s: 10.0,
             max_abs_turn_rate_rad_s: 10.0,
             max_goal_distance_m: 1000.0,
+            max_cmd_vel_per_s: 200.0,
+            burst_cmd_vel: 50.0,
+            max_service_calls_per_s: 5.0,
+            burst_service_calls: 10.0,
             tap_bytes: 1 << 20,
         }
     }
@@ -189,8 +203,22 @@ impl Ros2Settings {
                 format!("must be within 65536..=268435456, got {}", self.tap_bytes),
             ));
         }
-        let reals: [(&'static str, f64, f64, f64); 5] = [
+        let reals: [(&'static str, f64, f64, f64); 9] = [
             ("ros2.motor_timeout_s", self.motor_timeout_s, 0.0, 60.0),
+            ("ros2.max_cmd_vel_per_s", self.max_cmd_vel_per_s, 1.0, 100_000.0),
+            ("ros2.burst_cmd_vel", self.burst_cmd_vel, 1.0, 100_000.0),
+            (
+                "ros2.max_service_calls_per_s",
+                self.max_service_calls_per_s,
+                0.01,
+                10_000.0,
+            ),
+            (
+                "ros2.burst_service_calls",
+                self.burst_service_calls,
+                1.0,
+                10_000.0,
+            ),
             (
                 "ros2.diagnostics_period_s",
                 self.diagnostics_period_s,
