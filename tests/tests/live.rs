@@ -623,7 +623,10 @@ fn authority_check(rmp: &Rmp, scenario: &str) -> Value {
         .output()
         .expect("run node");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    println!("{scenario}: {stdout}{}", String::from_utf8_lossy(&out.stderr));
+    println!(
+        "{scenario}: {stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(out.status.success(), "node client failed");
     serde_json::from_str(stdout.trim()).expect("JSON summary")
 }
@@ -660,7 +663,10 @@ fn one_client_drives_at_a_time_and_rearm_follows_the_authority_rules() {
     assert!(r["minVDuringB"].as_f64().unwrap() >= 0.0, "{r}");
     assert!(r["vDuringB"].as_f64().unwrap() > 0.25, "{r}");
     // re-arm while armed: refused, with the reason
-    assert!(refused("bRearmWhileArmed") && refused("aRearmWhileArmed"), "{r}");
+    assert!(
+        refused("bRearmWhileArmed") && refused("aRearmWhileArmed"),
+        "{r}"
+    );
     assert!(
         r["bRearmWhileArmed"]["message"]
             .as_str()

@@ -965,13 +965,19 @@ ros2_test! {
 
 /// The `kind=count` pairs of the last /diagnostics' `ros2_rejected_kinds` since `from`.
 fn rejected_kinds(peer: &Peer, from: usize) -> std::collections::BTreeMap<String, u64> {
-    let last = peer.samples("rt/diagnostics", from).last().map(|(_, m)| m.clone());
+    let last = peer
+        .samples("rt/diagnostics", from)
+        .last()
+        .map(|(_, m)| m.clone());
     let mut out = std::collections::BTreeMap::new();
     let Some(m) = last else { return out };
     for st in m["status"].as_array().into_iter().flatten() {
         for kv in st["values"].as_array().into_iter().flatten() {
             if kv["key"] == "ros2_rejected" {
-                out.insert("total".into(), kv["value"].as_str().unwrap_or("0").parse().unwrap_or(0));
+                out.insert(
+                    "total".into(),
+                    kv["value"].as_str().unwrap_or("0").parse().unwrap_or(0),
+                );
             }
             if kv["key"] == "ros2_rejected_kinds" {
                 for pair in kv["value"].as_str().unwrap_or("").split_whitespace() {
@@ -1023,10 +1029,6 @@ ros2_test! {
             bad.wait_for(Duration::from_secs(20), |e| e["ev"] == "published"),
             "the truncated samples were written"
         );
-        let (r, _) = peer.call("rmp/rearm");
-        metric("rearm_while_armed", &r);
-        assert_eq!(r["success"], false, "{r}");
-        assert!(r["message"].as_str().unwrap_or("").contains("armed"), "{r}");
         // /diagnostics every second: wait for the counts to arrive
         let deadline = Instant::now() + Duration::from_secs(10);
         let mut kinds = rejected_kinds(&peer, from);
@@ -1038,6 +1040,11 @@ ros2_test! {
         }
         metric("flood_sent", flood_sent);
         metric("rejected_kinds", format!("{kinds:?}"));
+        let (r, _) = peer.call("rmp/rearm");
+        metric("rearm_while_armed", &r);
+        assert_eq!(r["success"], false, "{r}");
+        assert!(r["message"].as_str().unwrap_or("").contains("armed"), "{r}");
+
         assert!(kinds.get("bad-cdr").copied().unwrap_or(0) >= 10, "{kinds:?}");
         assert!(!kinds.contains_key("bad-json"), "{kinds:?}");
         assert_eq!(kinds.get("out-of-range").copied(), Some(1), "{kinds:?}");

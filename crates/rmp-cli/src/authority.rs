@@ -227,7 +227,9 @@ impl Arbiter {
     ) -> Result<Granted, Refusal> {
         let p = self.settings.priority(origin, goal);
         let taken_from = self.claim(origin, p, t_s)?;
-        let held_goal = self.owner.is_some_and(|o| o.origin == origin && o.goal_active);
+        let held_goal = self
+            .owner
+            .is_some_and(|o| o.origin == origin && o.goal_active);
         let follow = match (phase, self.armed_s) {
             (RobotPhase::Armed, Some(armed_s)) if received_s >= armed_s => Ok(()),
             (RobotPhase::Armed, Some(_)) => Err(Refusal::Stale),
@@ -341,7 +343,12 @@ impl RefusalEpisodes {
     /// Counts one refusal at `t_s`.
     pub fn note(&mut self, key: EpisodeKey, t_s: f64) {
         self.total += 1;
-        if let Some(e) = self.slots.iter_mut().flatten().find(|e| e.key.same_kind(&key)) {
+        if let Some(e) = self
+            .slots
+            .iter_mut()
+            .flatten()
+            .find(|e| e.key.same_kind(&key))
+        {
             e.key = key;
             e.count = e.count.saturating_add(1);
             e.last_s = t_s;
@@ -422,7 +429,10 @@ mod tests {
         let ros2 = Origin::Ros2;
         // a ROS 2 goal holds authority while it is driven to …
         assert!(a.motion(ros2, true, 1.0, 1.0, ARMED).is_ok());
-        assert!(a.motion(Origin::Live { client: 9 }, true, 5.0, 5.0, ARMED).is_err());
+        assert!(
+            a.motion(Origin::Live { client: 9 }, true, 5.0, 5.0, ARMED)
+                .is_err()
+        );
         // … teleop (priority 30 > 20) takes over at once
         assert!(a.motion(B, false, 5.0, 5.0, ARMED).is_ok());
         assert!(a.motion(ros2, true, 5.1, 5.1, ARMED).is_err());
@@ -432,8 +442,14 @@ mod tests {
         let mut a = armed_arbiter();
         assert!(a.motion(A, true, 1.0, 1.0, ARMED).is_ok());
         a.goal_done(3.0);
-        assert!(a.motion(Origin::Live { client: 5 }, true, 3.4, 3.4, ARMED).is_err());
-        assert!(a.motion(Origin::Live { client: 5 }, true, 3.6, 3.6, ARMED).is_ok());
+        assert!(
+            a.motion(Origin::Live { client: 5 }, true, 3.4, 3.4, ARMED)
+                .is_err()
+        );
+        assert!(
+            a.motion(Origin::Live { client: 5 }, true, 3.6, 3.6, ARMED)
+                .is_ok()
+        );
     }
 
     #[test]
@@ -464,7 +480,10 @@ mod tests {
         let mut a = armed_arbiter();
         assert!(a.motion(A, true, 1.0, 1.0, ARMED).is_ok());
         a.disarmed();
-        assert!(a.owner(60.0).is_none(), "the goal hold ended with the safe stop");
+        assert!(
+            a.owner(60.0).is_none(),
+            "the goal hold ended with the safe stop"
+        );
         a.armed(2.0);
         assert_eq!(a.motion(A, false, 1.99, 2.01, ARMED), Err(Refusal::Stale));
         assert!(a.motion(A, false, 2.0, 2.01, ARMED).is_ok());
@@ -490,8 +509,14 @@ mod tests {
             reports.push(r);
         }
         assert_eq!(reports.len(), 2, "{reports:?}");
-        assert!(matches!(reports[0], Report::Began(Episode { count: 1, .. })));
-        assert!(matches!(reports[1], Report::Ended(Episode { count: 1000, .. })));
+        assert!(matches!(
+            reports[0],
+            Report::Began(Episode { count: 1, .. })
+        ));
+        assert!(matches!(
+            reports[1],
+            Report::Ended(Episode { count: 1000, .. })
+        ));
         assert_eq!(e.total, 1000);
         assert_eq!(e.open(), 0);
     }

@@ -347,9 +347,12 @@ impl CommandSender {
         match command {
             Command::Stop => {
                 let s = &self.counters;
-                let _ = s
-                    .stop
-                    .compare_exchange(0, self.origin.code(), Ordering::AcqRel, Ordering::Relaxed);
+                let _ = s.stop.compare_exchange(
+                    0,
+                    self.origin.code(),
+                    Ordering::AcqRel,
+                    Ordering::Relaxed,
+                );
                 s.stops.fetch_add(1, Ordering::Relaxed);
                 s.sent.fetch_add(1, Ordering::Relaxed);
                 return Ok(());

@@ -107,7 +107,10 @@ const DOCS: &[(&str, &str)] = &[
         "executor.authority.ros2_cmd_vel",
         "/cmd_vel of the ROS 2 bridge (every DDS writer is one source).",
     ),
-    ("executor.authority.ros2_goal", "/goal_pose of the ROS 2 bridge."),
+    (
+        "executor.authority.ros2_goal",
+        "/goal_pose of the ROS 2 bridge.",
+    ),
     (
         "executor.authority.api",
         "A program using rmp-cli as a library (the one that built the run).",

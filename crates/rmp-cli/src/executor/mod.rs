@@ -1563,11 +1563,11 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             } => {
                 self.commands.goal_done(t_ns as f64 * 1e-9);
                 EventRecord::new(
-                k,
-                t_ns,
-                EventLevel::Info,
-                "goal-reached",
-                "goal pose reached within the tolerances: holding",
+                    k,
+                    t_ns,
+                    EventLevel::Info,
+                    "goal-reached",
+                    "goal pose reached within the tolerances: holding",
                 )
                 .with_value(distance_m)
                 .with_value(heading_error_rad)

@@ -389,9 +389,7 @@ pub fn goal_command(
     let q = &p.pose.orientation;
     // not normalised, not zeroed: a quaternion that is not a rotation is refused
     let th = unit_quaternion_yaw(q.x, q.y, q.z, q.w).ok_or(Rejection::OutOfRange)?;
-    let ok = [x, y].iter().all(|v| v.is_finite())
-        && x.abs() <= o.max_goal
-        && y.abs() <= o.max_goal;
+    let ok = [x, y].iter().all(|v| v.is_finite()) && x.abs() <= o.max_goal && y.abs() <= o.max_goal;
     if !ok {
         return Err(Rejection::OutOfRange);
     }
@@ -930,14 +928,24 @@ mod tests {
         assert_eq!(goal_command(&p, &frames(), &o), Err(Rejection::OutOfRange));
         // not a unit quaternion: refused, not normalised (issue 22)
         for (z, w) in [(0.0, 2.0), (0.5, 0.5), (0.0, 0.98)] {
-            p.pose.orientation = Quaternion { x: 0.0, y: 0.0, z, w };
+            p.pose.orientation = Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z,
+                w,
+            };
             assert_eq!(
                 goal_command(&p, &frames(), &o),
                 Err(Rejection::OutOfRange),
                 "{z} {w}"
             );
         }
-        p.pose.orientation = Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 0.995 };
+        p.pose.orientation = Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 0.995,
+        };
         assert!(goal_command(&p, &frames(), &o).is_ok());
     }
 

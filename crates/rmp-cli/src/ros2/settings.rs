@@ -205,7 +205,12 @@ impl Ros2Settings {
         }
         let reals: [(&'static str, f64, f64, f64); 9] = [
             ("ros2.motor_timeout_s", self.motor_timeout_s, 0.0, 60.0),
-            ("ros2.max_cmd_vel_per_s", self.max_cmd_vel_per_s, 1.0, 100_000.0),
+            (
+                "ros2.max_cmd_vel_per_s",
+                self.max_cmd_vel_per_s,
+                1.0,
+                100_000.0,
+            ),
             ("ros2.burst_cmd_vel", self.burst_cmd_vel, 1.0, 100_000.0),
             (
                 "ros2.max_service_calls_per_s",
