@@ -766,10 +766,11 @@ ros2_test! {
         let at = at.unwrap_or_else(|| panic!("goal {goal:?} not reached: at {last:?}"));
         metric("goal_reached_s", format!("{:.2}", at.t - sent));
 
-        // /rmp/rearm while armed: answered (the supervisor's rules make it a no-op).
+        // /rmp/rearm while armed: answered, refused with the reason (issue 22).
         let (r, latency) = peer.call("rmp/rearm");
         metric("rearm_call_latency_ms", format!("{:.1}", latency * 1e3));
-        assert_eq!(r["success"], true, "{r}");
+        assert_eq!(r["success"], false, "{r}");
+        assert!(r["message"].as_str().unwrap_or("").contains("armed"), "{r}");
         // /rmp/stop: a controlled stop, then the run ends by itself.
         let from = peer.events.len();
         let (r, latency) = peer.call("rmp/stop");
