@@ -341,8 +341,13 @@ fn malformed_once() -> u64 {
     bad.advertise(2, "/cmd_vel", "std_msgs/String")
         .expect("adv");
     bad.publish(2, br#"{"data":"go"}"#).expect("publish");
-    // out of range
+    // out of range: a speed, and a goal whose quaternion is not a rotation (norm 2; issue 22:
+    // before, silently normalised and driven to)
     bad.publish(1, &Client::twist(1e6, 0.0)).expect("publish");
+    bad.advertise(3, "/goal_pose", "geometry_msgs/PoseStamped")
+        .expect("adv");
+    let scaled = br#"{"header":{"frame_id":"odom"},"pose":{"position":{"x":0.3,"y":0},"orientation":{"x":0,"y":0,"z":0,"w":2}}}"#;
+    bad.publish(3, scaled).expect("publish");
     // unknown channel id
     bad.publish(99, &Client::twist(0.5, 0.0)).expect("publish");
     // 10 MB
@@ -388,10 +393,27 @@ fn malformed_once() -> u64 {
             .filter_map(|e| e["values"][0].as_f64())
             .sum()
     };
+    let total_of = |s: &Seen, kind: &str| -> f64 {
+        s.events()
+            .iter()
+            .filter(|e| {
+                e["kind"] == "live-rejected"
+                    && e["detail"].as_str().is_some_and(|d| d.starts_with(kind))
+            })
+            .filter_map(|e| e["values"][0].as_f64())
+            .sum()
+    };
     let expected_flood = 0.9 * f64::from(sent) - 500.0;
     let logged = watch(&mut obs, &mut seen, Duration::from_secs(15), |s| {
-        all(s) && flood_total(s) >= expected_flood
+        all(s) && flood_total(s) >= expected_flood && total_of(s, "out-of-range") >= 2.0
     });
+    let out_of_range = total_of(&seen, "out-of-range");
+    println!("out-of-range refusals: {out_of_range} (the speed and the scaled quaternion)");
+    assert!(out_of_range >= 2.0, "{out_of_range}");
+    assert!(
+        !seen.has_event("goal"),
+        "the scaled-quaternion goal was taken"
+    );
     let counts: Vec<(String, f64)> = seen
         .events()
         .iter()

@@ -689,6 +689,36 @@ mod tests {
         assert_eq!(inbox.drain().stop, None, "taken once");
     }
 
+    proptest::proptest! {
+        /// Stop always gets through: whatever else any sender queues, in whatever amount
+        /// (the queue full or not), a stop sent before a drain is in that drain, with the
+        /// first stopper's origin, and never refused.
+        #[test]
+        fn stop_always_wins(
+            before in proptest::collection::vec((0u32..4, 0u8..3), 0..64),
+            stopper in 0u32..4,
+            after in proptest::collection::vec((0u32..4, 0u8..3), 0..64),
+        ) {
+            let (inbox, tx) = Inbox::new(8);
+            let send = |(client, what): (u32, u8)| {
+                let s = tx.with_origin(Origin::Live { client });
+                let _ = match what {
+                    0 => s.velocity(0.1, 0.0),
+                    1 => s.goal(1.0, 0.0, 0.0),
+                    _ => s.rearm(),
+                };
+            };
+            before.into_iter().for_each(send);
+            let stop = tx.with_origin(Origin::Live { client: 100 + stopper });
+            stop.stop();
+            proptest::prop_assert!(stop.send(Command::Stop).is_ok());
+            after.into_iter().for_each(send);
+            let d = inbox.drain();
+            proptest::prop_assert_eq!(d.stop, Some(Origin::Live { client: 100 + stopper }));
+            proptest::prop_assert_eq!(inbox.drain().stop, None);
+        }
+    }
+
     #[test]
     fn a_rearm_the_loop_would_refuse_is_refused_at_the_sender_with_its_reason() {
         let (inbox, tx) = Inbox::new(8);

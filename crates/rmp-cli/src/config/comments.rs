@@ -105,7 +105,7 @@ const DOCS: &[(&str, &str)] = &[
     ),
     (
         "executor.authority.ros2_cmd_vel",
-        "/cmd_vel of the ROS 2 bridge (every DDS writer is one source).",
+        "/cmd_vel of the ROS 2 bridge (the bridge is one source, whichever DDS writer sent).",
     ),
     (
         "executor.authority.ros2_goal",
