@@ -1037,6 +1037,12 @@ impl RunOutcome {
                 c.hazard_warnings, c.timing_degradations, c.degraded_limit_cycles
             ));
         }
+        if c.commands_refused > 0 {
+            o.push_str(&format!(
+                "  commands: {} outside command(s) refused (command authority: see command-refused on /events)\n",
+                c.commands_refused
+            ));
+        }
         if c.assembly_events
             + c.error_frames
             + c.foreign_frames

@@ -224,6 +224,9 @@ pub struct RunCounters {
     pub degraded_limit_cycles: u64,
     /// Times the overrun policy degraded the timing.
     pub timing_degradations: u64,
+    /// Outside commands refused by the command arbiter (not the owner, not armed, stale,
+    /// re-arm refused; see `authority.rs`).
+    pub commands_refused: u64,
 }
 
 /// Tracking and attitude numbers for the run summary.
@@ -726,7 +729,10 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             first_safe_stop: self.first_safe_stop,
             stop_cause: self.stop_cause,
             timing: self.stats.summary(),
-            counters: self.counters,
+            counters: RunCounters {
+                commands_refused: self.commands.refused(),
+                ..self.counters
+            },
             motion: MotionSummary {
                 tracked_cycles: m.n,
                 tracking_rms_m: if m.n > 0 {
