@@ -29,6 +29,15 @@ impl TokenBucket {
         }
     }
 
+    /// Whether the bucket would be full at `now` (its client idle long enough that forgetting
+    /// it changes nothing).
+    pub fn is_full(&self, now: Instant) -> bool {
+        let dt = self
+            .at
+            .map_or(0.0, |at| now.saturating_duration_since(at).as_secs_f64());
+        self.tokens + dt * self.rate >= self.burst
+    }
+
     /// Takes a token at `now` (false: over the rate, nothing taken).
     pub fn admit(&mut self, now: Instant) -> bool {
         let dt = self
@@ -45,7 +54,12 @@ impl TokenBucket {
     }
 }
 
-/// One bucket per client id (any thread).
+/// Client buckets kept before the full ones (idle clients, gone ones: the SDK does not say
+/// which client disconnected) are dropped.
+const MAX_BUCKETS: usize = 1024;
+
+/// One bucket per client id (any thread). The map stays bounded: past [`MAX_BUCKETS`]
+/// clients, the buckets that are full again are forgotten (a fresh bucket is full too).
 #[derive(Debug)]
 pub struct PerClient {
     rate: f64,
@@ -70,6 +84,9 @@ impl PerClient {
         let Ok(mut buckets) = self.buckets.lock() else {
             return false;
         };
+        if buckets.len() >= MAX_BUCKETS && !buckets.contains_key(&client) {
+            buckets.retain(|_, b| !b.is_full(now));
+        }
         buckets
             .entry(client)
             .or_insert_with(|| TokenBucket::new(self.rate, self.burst))
@@ -104,6 +121,16 @@ mod tests {
             t += Duration::from_millis(100);
             assert!(b.admit(t));
         }
+    }
+
+    #[test]
+    fn the_map_of_client_buckets_stays_bounded() {
+        let p = PerClient::new(1.0e9, 2.0);
+        for c in 0..5000 {
+            assert!(p.admit(c));
+        }
+        let n = p.buckets.lock().unwrap().len();
+        assert!(n <= MAX_BUCKETS + 1, "{n}");
     }
 
     #[test]
