@@ -1129,7 +1129,7 @@ ros2_test! {
     }
 }
 
-/// One count of the RMP-100's quantities (PROTOCOL.md's scale table), as the bridge's covariance
+/// One count of the RMP-100's quantities (docs/protocol.md's scale table), as the bridge's covariance
 /// table in `rmp_cli::ros2::convert` uses them: wheel displacement (m), yaw displacement (rad),
 /// velocity (m/s), yaw rate (rad/s).
 const Q_D: f64 = 1.0 / 40181.0;

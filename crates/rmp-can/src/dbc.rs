@@ -489,7 +489,7 @@ pub const FRAMES: &[Frame] = &[
         name: "RMP_CuStatus",
         sender: "CU",
         receiver: "HOST",
-        comment: "CU status: controller mode (low bits, raw), status word 1 and 2 as their sixteen bits each (SW1_/SW2_ flags; SWn_Bit<k> are bits PROTOCOL.md does not name; word = sum of bit k * 2^k), raw slot 3.",
+        comment: "CU status: controller mode (low bits, raw), status word 1 and 2 as their sixteen bits each (SW1_/SW2_ flags; SWn_Bit<k> are bits docs/protocol.md does not name; word = sum of bit k * 2^k), raw slot 3.",
         parts: &[
             word(
                 "ControllerMode",
@@ -680,7 +680,7 @@ impl fmt::Display for SignalName {
     }
 }
 
-/// The bitflags name (`MOTORS_ENABLED`) of a status word bit, if PROTOCOL.md names it.
+/// The bitflags name (`MOTORS_ENABLED`) of a status word bit, if docs/protocol.md names it.
 fn flag_name(word: u8, mask: u16) -> Option<&'static str> {
     if word == 1 {
         StatusWord1::all()

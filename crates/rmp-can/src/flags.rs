@@ -5,7 +5,7 @@
 //! bits are kept (`from_bits_retain`) so that a frame re-encodes to the same bytes.
 
 bitflags::bitflags! {
-    /// 0x680 slot 1: CU status word 1 (PROTOCOL.md, "Status word 1 bits").
+    /// 0x680 slot 1: CU status word 1 (docs/protocol.md, "Status word 1 bits").
     #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
     pub struct StatusWord1: u16 {
         /// Safety shutdown, type 1.

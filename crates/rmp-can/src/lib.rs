@@ -10,7 +10,7 @@
 //! **Never does:** I/O, clocks, threads or allocation. It is `#![no_std]`, decodes
 //! [`RawFrame`]s you give it and returns frames for you to send; sockets live in `rmp-cli`.
 //!
-//! The protocol reference is `PROTOCOL.md` (project shared docs) and the thesis' chapter 5.3.3
+//! The protocol reference is `docs/protocol.md` and the thesis' chapter 5.3.3
 //! (tables 5.2 and 5.3). Conventions at the API: SI units with the unit in the name, x forward,
 //! z up, counter-clockwise yaw positive. Raw counts stay reachable in the typed frame structs.
 //!

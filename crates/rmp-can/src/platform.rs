@@ -354,7 +354,7 @@ fn saturating_round(x: f64, lo: i64, hi: i64) -> (i64, Conversion) {
 }
 
 /// The scale table of one robot: counts per unit of every raw field, the battery formulas, the
-/// command limits and the sign mapping of the fields (PROTOCOL.md, "Scale factors").
+/// command limits and the sign mapping of the fields (docs/protocol.md, "Scale factors").
 ///
 /// Fields use the units of the manuals' tables (per degree, per revolution) so that an override
 /// can be copied from a datasheet; the conversions to SI happen in the methods. Every field is

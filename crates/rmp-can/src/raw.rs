@@ -2,7 +2,7 @@
 
 use crate::Error;
 
-/// The identifiers of the RMP protocol's frames (PROTOCOL.md, "Frames").
+/// The identifiers of the RMP protocol's frames (docs/protocol.md, "Frames").
 pub mod id {
     /// First frame of each 10 ms status set (payload kept raw).
     pub const SET_START: u16 = 0x400;

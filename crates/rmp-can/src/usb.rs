@@ -1,6 +1,6 @@
 //! The RMP's factory USB link: the 18-byte frame that wraps one CAN frame ([`UsbFrame`]), its
 //! checksum ([`checksum`]) and a streaming [`Deframer`] that finds frame boundaries in a byte
-//! stream with no gaps (PROTOCOL.md, "USB link").
+//! stream with no gaps (docs/protocol.md, "USB link").
 //!
 //! Frame layout (offsets in bytes):
 //!
@@ -33,7 +33,7 @@ pub const CHANNEL_BOARD_A: u8 = 0xAA;
 /// Channel byte of frames from controller board B (the open drivers ignore them).
 pub const CHANNEL_BOARD_B: u8 = 0xBB;
 
-/// The checksum of a USB frame's first 17 bytes (PROTOCOL.md): the bytes summed as a 16-bit
+/// The checksum of a USB frame's first 17 bytes (docs/protocol.md): the bytes summed as a 16-bit
 /// value, the sum folded twice (`s = (s & 0xFF) + (s >> 8)`), and the two's complement of the
 /// folded sum's low byte.
 pub fn checksum(bytes: &[u8; FRAME_LEN - 1]) -> u8 {

@@ -1,4 +1,4 @@
-//! Known-answer vectors from PROTOCOL.md and the thesis' tables 5.2 and 5.3.
+//! Known-answer vectors from docs/protocol.md and the thesis' tables 5.2 and 5.3.
 
 use rmp_can::*;
 use std::f64::consts::PI;
@@ -13,7 +13,7 @@ fn close(a: f64, b: f64) {
 
 #[test]
 fn sixteen_bit_slots_are_signed_big_endian() {
-    // PROTOCOL.md: `80 00` → −32768, `FF F7` → −9, `00 4E` → 78.
+    // docs/protocol.md: `80 00` → −32768, `FF F7` → −9, `00 4E` → 78.
     let f = frame(0x401, [0xFF, 0xF7, 0x00, 0x4E, 0x80, 0x00, 0x7F, 0xFF]);
     let pr = PitchRoll::try_from(&f).unwrap();
     assert_eq!(pr.pitch_counts, -9);
@@ -25,7 +25,7 @@ fn sixteen_bit_slots_are_signed_big_endian() {
 
 #[test]
 fn integrators_are_low_word_first_each_word_big_endian() {
-    // PROTOCOL.md: `FE 06 FF FF` → −506 counts.
+    // docs/protocol.md: `FE 06 FF FF` → −506 counts.
     let f = frame(0x403, [0xFE, 0x06, 0xFF, 0xFF, 0x00, 0x01, 0x00, 0x02]);
     let wd = WheelDisplacement::try_from(&f).unwrap();
     assert_eq!(wd.left_wheel_counts, -506);

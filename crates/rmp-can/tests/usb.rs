@@ -1,5 +1,5 @@
 //! The USB link's frame, checksum and deframer: known answers worked out by hand from the rule in
-//! PROTOCOL.md ("USB link"), then properties over arbitrary streams.
+//! docs/protocol.md ("USB link"), then properties over arbitrary streams.
 
 use proptest::prelude::*;
 use rmp_can::usb::{FRAME_LEN, checksum};

@@ -1,6 +1,6 @@
 //! Closed loops of the self-balance mode controllers against an ideal unicycle (4.2) at 100 Hz,
 //! through the safety filter. Bounds come from the thesis' figures (§6.1–6.2) and from
-//! THESIS-NOTES.md's ideal simulations.
+//! docs/thesis-notes.md's ideal simulations.
 
 use core::f64::consts::PI;
 
@@ -94,7 +94,7 @@ fn oriolo_regulator_thesis_start_position_converges() {
         p20.theta_rad
     );
     assert!(d20 < 5e-3, "|p|(20 s) = {d20}");
-    // The heading lags far behind (THESIS-NOTES: ≈ −0.49 rad at 20 s), the reason for the
+    // The heading lags far behind (docs/thesis-notes.md: ≈ −0.49 rad at 20 s), the reason for the
     // alignment phase.
     assert!(wrapped(p20.theta_rad).abs() > 0.1);
 }
@@ -210,7 +210,7 @@ fn tanner_regulator_reaches_the_origin_slowly() {
         d(150.0),
         wrapped(at(&run, 150.0).theta_rad)
     );
-    // THESIS-NOTES (ideal unicycle, kinematic law): 0.30 m at 20 s, 0.10 m at 150 s.
+    // docs/thesis-notes.md (ideal unicycle, kinematic law): 0.30 m at 20 s, 0.10 m at 150 s.
     assert!(d(20.0) < 0.40);
     assert!(d(150.0) < 0.12);
     assert!(d(150.0) < d(40.0) && d(40.0) < d(20.0) && d(20.0) < 2f64.sqrt());
@@ -333,7 +333,7 @@ fn oriolo_tracker_locks_onto_the_circle() {
     };
     let (p1, p2, p3) = (rms(0.0, 15.0), rms(15.0, 30.0), rms(30.0, 60.0));
     println!("oriolo tracker RMS error: period 1 {p1:.3} m, period 2 {p2:.4} m, after {p3:.5} m");
-    // THESIS-NOTES: 0.20 m, 4 mm, < 1 mm. Thesis figure 6.15: error up to 0.4 m, ~0 after 15 s.
+    // docs/thesis-notes.md: 0.20 m, 4 mm, < 1 mm. Thesis figure 6.15: error up to 0.4 m, ~0 after 15 s.
     assert!(p1 < 0.3);
     assert!(p2 < 0.01);
     assert!(p3 < 1e-3);

@@ -126,7 +126,7 @@ fn coefficients_match_the_chapter_7_closed_forms() {
             && close(printed.b3, b3_printed)
     );
 
-    // The physical model (reaction on the body): b1, b3 of THESIS-NOTES.md.
+    // The physical model (reaction on the body): b1, b3 of docs/thesis-notes.md.
     let phys = Dynamics::rmp100().linearize_upright().coefficients();
     assert!(close(phys.a1, -a1_printed) && close(phys.a2, a2) && close(phys.b2, b2));
     assert!(close(phys.b1, (m33 / r + mp * lp) / d), "b1 {}", phys.b1);

@@ -182,7 +182,7 @@ pub struct SimConfig {
     /// each 10 ms command step with a transient that a snapshot misses.
     pub torque_report: TorqueReport,
     /// For this long after power-up the status frames carry random payloads, s (default 0;
-    /// PROTOCOL.md: "on start-up the CU emits noise for a short while" — drivers must discard
+    /// docs/protocol.md: "on start-up the CU emits noise for a short while" — drivers must discard
     /// early frames). Same as the fault `corrupt:payload@0+T`.
     pub startup_noise_s: f64,
     /// Value of 0x400 slot 0 (drivers disagree on its meaning; Orca reads a firmware build id).

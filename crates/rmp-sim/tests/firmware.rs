@@ -79,7 +79,7 @@ fn frames_carry_quantised_truth() {
             w.right_wheel_velocity_counts,
             (t.wheel_velocity_m_s[1] * 401.0).round() as i16
         );
-        // Yaw rate is clockwise-positive on the wire (PROTOCOL.md): the SI accessor undoes it.
+        // Yaw rate is clockwise-positive on the wire (docs/protocol.md): the SI accessor undoes it.
         assert_eq!(
             w.yaw_rate_counts,
             -(t.yaw_rate_rad_s.to_degrees() * 7.8).round() as i16

@@ -334,7 +334,7 @@ def path(obj, dotted):
 def snake(camel):
     return re.sub(r"(?<=[a-z])(?=[A-Z0-9])|(?<=[0-9])(?=[A-Za-z])", "_", camel).lower()
 
-DERIVED = {  # rmp's SI values of the raw counter words, from PROTOCOL.md's scales
+DERIVED = {  # rmp's SI values of the raw counter words, from docs/protocol.md's scales
     "left_wheel_displacement_m": ("left_wheel_counts", 1 / 40181),
     "right_wheel_displacement_m": ("right_wheel_counts", 1 / 40181),
     "fore_aft_displacement_m": ("fore_aft_counts", 1 / 40181),

@@ -1,6 +1,6 @@
 //! The RMP's factory USB link: a serial tty (`/dev/ttyUSB0` through the kernel's `ftdi_sio`
 //! driver, or any tty such as one side of a pty pair) carrying 18-byte frames that each wrap one
-//! CAN frame (PROTOCOL.md, "USB link"; the framing is [`rmp_can::usb`]).
+//! CAN frame (docs/protocol.md, "USB link"; the framing is [`rmp_can::usb`]).
 //!
 //! **Plain termios on the fd, not the `serialport` crate.** The real-time path needs exactly
 //! four things from the port: a non-blocking `read(2)` of whatever bytes are waiting, a

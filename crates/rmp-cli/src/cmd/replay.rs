@@ -28,7 +28,7 @@ use serde::Serialize;
 use crate::config::{Config, ConfigError};
 use crate::log::{CommandRecord, CommandSource, LogData, LogError, read_log};
 
-/// Configuration command id of "reset integrators" (PROTOCOL.md, table 5.2).
+/// Configuration command id of "reset integrators" (docs/protocol.md, table 5.2).
 const CONFIG_RESET_INTEGRATORS: u16 = 50;
 
 /// Arguments of `rmp replay`.

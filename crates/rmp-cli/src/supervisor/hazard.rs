@@ -1,4 +1,4 @@
-//! The decided reaction to every bit of the 0x680 status words (PROTOCOL.md, "Status word 1
+//! The decided reaction to every bit of the 0x680 status words (docs/protocol.md, "Status word 1
 //! bits" / "Status word 2 bits").
 //!
 //! [`HAZARDS`] is the one table: the supervisor classifies a status set's words through it, and
@@ -59,7 +59,7 @@ pub struct HazardBit {
     pub word: Word,
     /// The bit (word 2: side A and side B together).
     pub mask: u16,
-    /// What it means (PROTOCOL.md's words).
+    /// What it means (docs/protocol.md's words).
     pub name: &'static str,
     /// What the supervisor does.
     pub reaction: Reaction,

@@ -6,7 +6,7 @@
 //! ([`crate::riccati::solve_care`], as the thesis) or, with `design = "discrete"`, the discrete
 //! one on the zero-order-hold model at `dt_s` ([`crate::riccati::solve_dare`]). Defaults:
 //! `Q = 100·I`, `R = I` — with the thesis' printed (no reaction) input map these reproduce the
-//! x and θ columns of the printed K of §7.1.1 to four digits (THESIS-NOTES.md). The default
+//! x and θ columns of the printed K of §7.1.1 to four digits (docs/thesis-notes.md). The default
 //! input map is rmp-model's default, [`InputMap::BodyReaction`] (motor torque reacts on the
 //! body, as on the real RMP); `input_map = "thesis-printed"` gives the thesis' model. A fixed
 //! `gain` may be given instead of a design.
@@ -57,7 +57,7 @@ pub const THESIS_INTEGRAL_GAIN: [[f64; 7]; 2] = [
 ];
 
 /// The printed 6-state gain of §7.1.1 (rows τ_l, τ_r; z = [x, θ, α, ẋ, θ̇, α̇]) with the sign
-/// of the ẋ column in row 2 corrected (a print error, THESIS-NOTES.md).
+/// of the ẋ column in row 2 corrected (a print error, docs/thesis-notes.md).
 pub const THESIS_GAIN: [[f64; 6]; 2] = [
     [-7.0711, -7.0711, -175.501, -14.8468, -7.836, -41.4221],
     [-7.0711, 7.0711, -175.501, -14.8468, 7.836, -41.4221],
@@ -706,7 +706,7 @@ mod tests {
 
     #[test]
     fn printed_coefficients_give_the_notes_gain() {
-        // Known answer (THESIS-NOTES.md): chapter 7's printed A, B (a1 > 0, no reaction),
+        // Known answer (docs/thesis-notes.md): chapter 7's printed A, B (a1 > 0, no reaction),
         // Q = 100·I, R = I → rows [−7.07, ∓7.07, −198.2, −13.3, ∓8.0, −41.9].
         let c = rmp_model::ThesisCoefficients::printed(&Parameters::rmp100());
         let mut a = DMatrix::<f64>::zeros(6, 6);

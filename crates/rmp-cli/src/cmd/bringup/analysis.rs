@@ -155,7 +155,7 @@ pub fn completeness(n_sets: usize, stats: &AssemblerStats, window_s: f64, period
 }
 
 /// Battery voltages (0x406) and the battery bits of 0x680. The plausible ranges are guesses
-/// (PROTOCOL.md gives no thresholds): a reading outside them is a wrong scale or a missing field.
+/// (docs/protocol.md gives no thresholds): a reading outside them is a wrong scale or a missing field.
 pub fn battery(last: &RmpStatus, cu: Option<&CuStatus>) -> Check {
     let pb = last.powerbase_battery_v;
     let ui = last.ui_battery_v;
