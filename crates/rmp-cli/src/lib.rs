@@ -11,6 +11,7 @@ pub mod cmd;
 pub mod config;
 pub mod estimator;
 pub mod executor;
+pub mod files;
 pub mod inbox;
 pub mod live;
 pub mod log;

@@ -338,9 +338,11 @@ pub fn run(args: Args) -> Result<ExitCode, DecodeError> {
         Some(p) if p.as_os_str() == "-" => ("<stdin>".into(), Box::new(std::io::stdin().lock())),
         Some(p) => {
             let name = p.display().to_string();
-            let file = std::fs::File::open(p).map_err(|source| DecodeError::Open {
-                path: name.clone(),
-                source,
+            let file = crate::files::open_bounded(p, crate::files::CAPTURE).map_err(|source| {
+                DecodeError::Open {
+                    path: name.clone(),
+                    source,
+                }
             })?;
             (name, Box::new(file))
         }

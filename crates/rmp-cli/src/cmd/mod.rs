@@ -74,9 +74,11 @@ pub fn load_platform(arg: &str) -> Result<Platform, PlatformArgError> {
     if !path.exists() {
         return Err(PlatformArgError::Unknown(arg.to_string()));
     }
-    let text = std::fs::read_to_string(&path).map_err(|source| PlatformArgError::Read {
-        path: path.clone(),
-        source,
+    let text = crate::files::read_text(&path, crate::files::PLATFORM).map_err(|source| {
+        PlatformArgError::Read {
+            path: path.clone(),
+            source,
+        }
     })?;
     let config: PlatformConfig =
         toml::from_str(&text).map_err(|source| PlatformArgError::Toml {

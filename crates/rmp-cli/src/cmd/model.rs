@@ -130,9 +130,11 @@ impl ModelOptions {
         let Some(path) = &self.config else {
             return Ok(Parameters::rmp100());
         };
-        let text = std::fs::read_to_string(path).map_err(|source| ModelError::Read {
-            path: path.clone(),
-            source,
+        let text = crate::files::read_text(path, crate::files::CONFIG).map_err(|source| {
+            ModelError::Read {
+                path: path.clone(),
+                source,
+            }
         })?;
         if is_whole_config(&text) {
             return Ok(crate::config::Config::from_toml_str(&text, Some(path))?.robot);

@@ -311,7 +311,7 @@ pub fn parse_x0(s: &str) -> Result<[f64; 4], RunError> {
 pub fn parse_trajectory(spec: &str) -> Result<toml::Table, RunError> {
     let path = Path::new(spec);
     if path.extension().is_some_and(|e| e == "toml") || path.is_file() {
-        let text = std::fs::read_to_string(path)
+        let text = crate::files::read_text(path, crate::files::TRAJECTORY)
             .map_err(|e| arg_err("--trajectory", format!("cannot read {spec}: {e}")))?;
         let t: toml::Table =
             toml::from_str(&text).map_err(|e| arg_err("--trajectory", format!("{spec}: {e}")))?;
@@ -340,9 +340,15 @@ pub fn parse_trajectory(spec: &str) -> Result<toml::Table, RunError> {
 pub fn prepare_config(args: &Args) -> Result<Config, RunError> {
     let (mut cfg, text, file) = match &args.config {
         Some(path) => {
-            let cfg = Config::load(path)?;
-            let text = std::fs::read_to_string(path).ok();
-            (cfg, text, Some(path.clone()))
+            // Read once (bounded), parsed from the same text: a FIFO or `<(…)` has no second read.
+            let text = crate::files::read_text(path, crate::files::CONFIG).map_err(|source| {
+                LoadError::Read {
+                    path: path.clone(),
+                    source,
+                }
+            })?;
+            let cfg = Config::from_toml_str(&text, Some(path)).map_err(LoadError::from)?;
+            (cfg, Some(text), Some(path.clone()))
         }
         None => (Config::default(), None, None),
     };

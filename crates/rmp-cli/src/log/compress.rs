@@ -168,7 +168,7 @@ fn copy_log(
         source,
     };
     let mcap_out = |source| LogError::from_mcap(out_path, source);
-    let source = File::open(input).map_err(io_in)?;
+    let source = crate::files::open_regular(input, crate::files::LOG).map_err(io_in)?;
     let mut report = CompressReport {
         bytes_in: source.metadata().map_err(io_in)?.len(),
         ..CompressReport::default()

@@ -203,7 +203,7 @@ impl LogReader<File> {
             path: path.clone(),
             source,
         };
-        let mut file = File::open(&path).map_err(io)?;
+        let mut file = crate::files::open_regular(&path, crate::files::LOG).map_err(io)?;
         let summary = summary_channels(&mut file).unwrap_or_default();
         file.seek(SeekFrom::Start(0)).map_err(io)?;
         Ok(Self::with_known_channels(path, file, summary))

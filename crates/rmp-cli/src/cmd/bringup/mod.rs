@@ -291,7 +291,7 @@ impl Operator {
 }
 
 fn read_script(path: &Path) -> Result<VecDeque<(usize, String)>, BringupError> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
+    let text = crate::files::read_text(path, crate::files::SCRIPT).map_err(|e| {
         BringupError::Operator(format!("cannot read --script {}: {e}", path.display()))
     })?;
     Ok(text
