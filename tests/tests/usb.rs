@@ -436,6 +436,19 @@ fn simulator_killed_is_a_bus_fault_and_a_latched_safe_stop_within_a_cycle() {
                 "no bus-down event after the hang-up\n{}",
                 run.output()
             );
+            // One episode: one bus-down event, and one bus-down-end at the run's end with the
+            // count of failed reads and writes (before: one bus-down per failure, two a cycle).
+            metric("sim_killed", "bus_down_events", down.len());
+            let end = events(&rl, "bus-down-end");
+            assert_eq!(down.len(), 1, "bus-down events: {}", down.len());
+            assert_eq!(end.len(), 1, "bus-down-end events: {end:?}");
+            let failures = end[0].values.first().copied().unwrap_or(0.0);
+            metric("sim_killed", "bus_down_end_failures", failures);
+            assert!(
+                failures >= 50.0 && end[0].detail.contains("failed reads/writes"),
+                "episode end {:?}",
+                end[0]
+            );
             assert_eq!(stop.len(), 1, "safe-stop events: {stop:?}");
             assert!(stop[0].detail.contains("Bus"), "reason {}", stop[0].detail);
             metric("sim_killed", "bus_down_detail", &down[0].detail);
@@ -474,6 +487,100 @@ fn simulator_killed_is_a_bus_fault_and_a_latched_safe_stop_within_a_cycle() {
                 })
                 .count();
             assert_eq!(moving_after, 0, "non-zero commands after the safe stop");
+            Ok(())
+        },
+    );
+}
+
+/// `rmp ARGS…` to completion (at most `limit`): exit status and output.
+fn rmp_once(dir: &Path, name: &str, a: &[&str], limit: Duration) -> (bool, String) {
+    let mut p = Proc::spawn(dir, name, &rmp_bin(), &args(a));
+    let status = p.wait_for(limit);
+    if status.is_none() {
+        p.kill();
+    }
+    (status.is_some_and(|s| s.success()), p.output())
+}
+
+#[test]
+fn a_second_run_and_a_monitor_are_refused_while_a_run_holds_the_tty() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    with_retries(
+        "a_second_run_and_a_monitor_are_refused_while_a_run_holds_the_tty",
+        || {
+            let dir = work_dir("exclusive");
+            let (mut sim, pty) = start_sim(&dir, &[]);
+            let mut run = start_run(&dir, &pty, &strs(&circle(Some(6.0))));
+            wait_moving(&mut run, Duration::from_secs(2));
+            let bus = format!("usb:{pty}");
+            let holder = format!("held by pid {}", run.pid());
+            // A second run on the same tty: refused at once, naming the device and the holder.
+            let (ok, out) = rmp_once(
+                &dir,
+                "run2",
+                &[
+                    "run",
+                    "--bus",
+                    &bus,
+                    "--duration",
+                    "2",
+                    "--log",
+                    "run2.mcap",
+                ],
+                Duration::from_secs(20),
+            );
+            metric(
+                "exclusive",
+                "second_run",
+                out.lines().find(|l| l.contains("busy")).unwrap_or(""),
+            );
+            assert!(!ok, "second run not refused:\n{out}");
+            assert!(
+                out.contains(&pty) && out.contains("is busy") && out.contains(&holder),
+                "second run's message:\n{out}"
+            );
+            // The monitor ("listens only") is refused too: it would steal the run's bytes.
+            let (ok, out) = rmp_once(
+                &dir,
+                "monitor",
+                &["monitor", "--bus", &bus, "--plain", "--duration", "1"],
+                Duration::from_secs(20),
+            );
+            assert!(!ok, "monitor not refused:\n{out}");
+            assert!(
+                out.contains("is busy") && out.contains(&holder),
+                "monitor's message:\n{out}"
+            );
+            run.expect_success(Duration::from_secs(40));
+            // The claim went with the run: the tty opens again while the simulator serves it.
+            let (ok, out) = rmp_once(
+                &dir,
+                "monitor_after",
+                &["monitor", "--bus", &bus, "--plain", "--duration", "0.5"],
+                Duration::from_secs(20),
+            );
+            assert!(ok, "the monitor cannot open the tty after the run:\n{out}");
+            finish_sim(&mut sim);
+            let rl = log(&dir, "run.mcap");
+            disturbed(&rl)?;
+            assert!(
+                events(&rl, "safe-stop").is_empty(),
+                "the first run was disturbed: {:?}",
+                events(&rl, "safe-stop")
+            );
+            // Every 0x413 that reached the robot is one the first run sent: nothing mixed in.
+            let sent = rl.can_tx.iter().filter(|f| f.id == 0x413).count();
+            let sl = log(&dir, "sim.mcap");
+            let received = sl.can_rx.iter().filter(|f| f.id == 0x413).count();
+            metric(
+                "exclusive",
+                "commands_sent_received",
+                format!("{sent}/{received}"),
+            );
+            assert!(
+                received <= sent + 2,
+                "the robot received {received} commands, the run sent {sent}"
+            );
             Ok(())
         },
     );

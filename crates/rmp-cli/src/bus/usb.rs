@@ -68,6 +68,20 @@ pub enum UsbOpenError {
         /// The OS error.
         source: io::Error,
     },
+    /// Another program holds the device (its exclusive claim: `flock` and `TIOCEXCL`).
+    #[error(
+        "USB serial device '{path}' is busy: held by {holder}. A second program on the link \
+         would mix its bytes with the run's (commands interleaved, status frames stolen), so it \
+         is refused: stop that program first (`rmp monitor` too only listens when nothing else \
+         has the device)",
+        holder = holder.as_deref().unwrap_or("another program (`fuser -v DEVICE` names it)")
+    )]
+    Busy {
+        /// The device path.
+        path: PathBuf,
+        /// The holder: `pid N (command line)`, when it can be found.
+        holder: Option<String>,
+    },
     /// A terminal setting was refused.
     #[error("cannot configure USB serial device '{path}' ({what}): {source}")]
     Configure {
@@ -92,7 +106,6 @@ fn open_hint(e: &io::Error) -> &'static str {
              /dev/serial/by-id/` lists the serial devices; the RMP is an FTDI chip, USB id \
              0403:e729 (`lsusb`)"
         }
-        Some(libc::EBUSY) => ". Another program has the port open (`fuser -v DEVICE`)",
         _ => "",
     }
 }
@@ -183,8 +196,17 @@ pub fn set_ftdi_latency(path: &Path) -> LatencyTimer {
     }
 }
 
-/// Opens `path` as a raw 460800 8N1 tty, non-blocking, its input queue flushed.
+/// Opens `path` as a raw 460800 8N1 tty, non-blocking, its input queue flushed — shared with
+/// any other opener (the simulator's own side of its pty); the runtime and the monitor use
+/// [`open_exclusive_tty`].
 pub fn open_raw_tty(path: &Path) -> Result<OwnedFd, UsbOpenError> {
+    let fd = open_tty_fd(path)?;
+    configure_fd(path, fd.as_raw_fd())?;
+    Ok(fd)
+}
+
+/// `open(2)` of `path`, read-write, non-blocking, not as the controlling terminal.
+fn open_tty_fd(path: &Path) -> Result<OwnedFd, UsbOpenError> {
     let c = CString::new(path.as_os_str().as_encoded_bytes()).map_err(|_| UsbOpenError::Open {
         path: path.to_path_buf(),
         source: io::Error::new(io::ErrorKind::InvalidInput, "path contains a NUL byte"),
@@ -203,8 +225,12 @@ pub fn open_raw_tty(path: &Path) -> Result<OwnedFd, UsbOpenError> {
         });
     }
     // SAFETY: fd is a fresh descriptor nobody else owns.
-    let fd = unsafe { OwnedFd::from_raw_fd(fd) };
-    configure_raw(fd.as_raw_fd()).map_err(|(what, source)| {
+    Ok(unsafe { OwnedFd::from_raw_fd(fd) })
+}
+
+/// [`configure_raw`] with the errors named for `path`.
+fn configure_fd(path: &Path, fd: RawFd) -> Result<(), UsbOpenError> {
+    configure_raw(fd).map_err(|(what, source)| {
         if what == "tcgetattr" {
             UsbOpenError::NotATty {
                 path: path.to_path_buf(),
@@ -217,8 +243,126 @@ pub fn open_raw_tty(path: &Path) -> Result<OwnedFd, UsbOpenError> {
                 source,
             }
         }
+    })
+}
+
+/// Opens `path` as [`open_raw_tty`] does, claimed for this process alone: an exclusive
+/// `flock(2)` on the device (what serial tools such as `picocom` and ModemManager honour; it also
+/// binds root, which `TIOCEXCL` does not) taken before any line setting is touched, then
+/// `TIOCEXCL` (no further `open(2)` of the tty by anyone without `CAP_SYS_ADMIN`, so even a tool
+/// that ignores locks cannot open it). A device someone else holds is [`UsbOpenError::Busy`],
+/// naming the holder from `/proc/locks` when it can. The lock goes with the descriptor;
+/// [`ExclusiveTty`]'s drop clears `TIOCEXCL` (the flag lives as long as the tty, which outlives
+/// this process when another one, such as the simulator's pty side, keeps it open).
+pub fn open_exclusive_tty(path: &Path) -> Result<ExclusiveTty, UsbOpenError> {
+    let busy = |path: &Path| UsbOpenError::Busy {
+        path: path.to_path_buf(),
+        holder: lock_holder(path),
+    };
+    let fd = match open_tty_fd(path) {
+        Err(UsbOpenError::Open { source, .. }) if source.raw_os_error() == Some(libc::EBUSY) => {
+            return Err(busy(path));
+        }
+        other => other?,
+    };
+    // Read-only, so a non-tty is named as such before anything is locked or set.
+    // SAFETY: isatty on a valid fd.
+    if unsafe { libc::isatty(fd.as_raw_fd()) } != 1 {
+        return Err(UsbOpenError::NotATty {
+            path: path.to_path_buf(),
+            source: io::Error::last_os_error(),
+        });
+    }
+    // SAFETY: flock on a valid fd.
+    if unsafe { libc::flock(fd.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        let e = io::Error::last_os_error();
+        if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
+            return Err(busy(path));
+        }
+        return Err(UsbOpenError::Configure {
+            path: path.to_path_buf(),
+            what: "flock",
+            source: e,
+        });
+    }
+    // SAFETY: TIOCEXCL on a valid tty fd takes no argument.
+    if unsafe { libc::ioctl(fd.as_raw_fd(), libc::TIOCEXCL) } != 0 {
+        return Err(UsbOpenError::Configure {
+            path: path.to_path_buf(),
+            what: "TIOCEXCL",
+            source: io::Error::last_os_error(),
+        });
+    }
+    configure_fd(path, fd.as_raw_fd())?;
+    Ok(ExclusiveTty { fd })
+}
+
+/// A tty this process holds exclusively ([`open_exclusive_tty`]).
+#[derive(Debug)]
+pub struct ExclusiveTty {
+    fd: OwnedFd,
+}
+
+impl AsRawFd for ExclusiveTty {
+    fn as_raw_fd(&self) -> RawFd {
+        self.fd.as_raw_fd()
+    }
+}
+
+impl Drop for ExclusiveTty {
+    fn drop(&mut self) {
+        // SAFETY: TIOCNXCL on a valid fd takes no argument; failure changes nothing.
+        unsafe { libc::ioctl(self.fd.as_raw_fd(), libc::TIOCNXCL) };
+    }
+}
+
+/// `pid N (command line)` of the process whose `flock` holds the device at `path`, read from
+/// `/proc/locks` (lines `1: FLOCK  ADVISORY  WRITE 1234 00:18:5 0 EOF`, the file as
+/// `major:minor:inode` of its filesystem device in hex).
+pub fn lock_holder(path: &Path) -> Option<String> {
+    use std::os::unix::fs::MetadataExt;
+    let meta = std::fs::metadata(path).ok()?;
+    let dev = meta.dev();
+    let key = format!(
+        "{:02x}:{:02x}:{}",
+        libc::major(dev),
+        libc::minor(dev),
+        meta.ino()
+    );
+    let limit = crate::files::Limit {
+        what: "/proc/locks",
+        bytes: 4 * 1024 * 1024,
+    };
+    let locks = std::fs::File::open("/proc/locks").ok()?;
+    let text = String::from_utf8(crate::files::read_to_end_bounded(locks, limit).ok()?).ok()?;
+    let pid: u32 = text.lines().find_map(|l| {
+        let w: Vec<&str> = l.split_whitespace().collect();
+        (w.len() >= 6 && w[1] == "FLOCK" && w[5] == key)
+            .then(|| w[4].parse().ok())
+            .flatten()
     })?;
-    Ok(fd)
+    let cmdline = std::fs::File::open(format!("/proc/{pid}/cmdline"))
+        .ok()
+        .and_then(|f| {
+            let limit = crate::files::Limit {
+                what: "command line",
+                bytes: 64 * 1024,
+            };
+            crate::files::read_to_end_bounded(f, limit).ok()
+        })
+        .map(|b| {
+            let words: Vec<String> = b
+                .split(|&c| c == 0)
+                .filter(|w| !w.is_empty())
+                .map(|w| String::from_utf8_lossy(w).into_owned())
+                .collect();
+            words.join(" ")
+        })
+        .filter(|s| !s.is_empty());
+    Some(match cmdline {
+        Some(c) => format!("pid {pid} ({c})"),
+        None => format!("pid {pid}"),
+    })
 }
 
 /// Raw mode, 460800 baud, 8N1, no flow control, `VMIN = 1`, `VTIME = 0` (a non-blocking read
@@ -326,7 +470,7 @@ const READ_CHUNK: usize = 512;
 /// A USB serial link to the RMP, as a [`Bus`].
 #[derive(Debug)]
 pub struct UsbBus {
-    fd: OwnedFd,
+    fd: ExclusiveTty,
     name: String,
     deframer: Deframer,
     buf: [u8; READ_CHUNK],
@@ -343,9 +487,11 @@ pub struct UsbBus {
 }
 
 impl UsbBus {
-    /// Opens the tty at `path` (460800 8N1 raw, non-blocking) and sets the FTDI latency timer.
+    /// Opens the tty at `path` for this process alone ([`open_exclusive_tty`]: a device
+    /// another run or monitor holds is refused), 460800 8N1 raw, non-blocking, and sets the FTDI
+    /// latency timer.
     pub fn open(path: &Path) -> Result<Self, UsbOpenError> {
-        let fd = open_raw_tty(path)?;
+        let fd = open_exclusive_tty(path)?;
         let latency = set_ftdi_latency(path);
         Ok(Self {
             fd,
