@@ -20,6 +20,7 @@
 //! the clock only decides when the cycle runs. After [`Executor::new`] the cycle allocates
 //! nothing (see `tests/no_alloc.rs`).
 
+mod bus_down;
 mod commands;
 pub mod control_path;
 pub mod phase;
@@ -379,6 +380,8 @@ pub struct Executor<B: Bus, C: Clock> {
     counters: RunCounters,
     tx_full_last: bool,
     pending_fault: Option<BusFault>,
+    /// Read and write failures as episodes: one `bus-down` event each, not one per failure.
+    bus_down: bus_down::BusDown,
     last_status_rx_s: Option<f64>,
     last_command: (f64, f64),
     prev_wake_ns: Option<Nanos>,
@@ -523,6 +526,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             counters: RunCounters::default(),
             tx_full_last: false,
             pending_fault: None,
+            bus_down: bus_down::BusDown::default(),
             last_status_rx_s: None,
             last_command: (0.0, 0.0),
             prev_wake_ns: None,
@@ -687,6 +691,9 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 schedule.slew(self.phase.correction_ns(run_ns, arrivals));
             }
         }
+        if let Some(ep) = self.bus_down.on_run_end(k * self.period_ns) {
+            self.bus_down_end(k, k * self.period_ns, ep);
+        }
         let end = if aborted {
             RunEnd::Aborted
         } else if let Some(e) = self.startup_error {
@@ -850,6 +857,9 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             }
             Transition::Finished => {
                 self.report_refusals(k, t_s, true);
+                if let Some(ep) = self.bus_down.on_run_end(t_ns) {
+                    self.bus_down_end(k, t_ns, ep);
+                }
                 let ev = EventRecord::new(k, t_ns, EventLevel::Info, "finished", "run finished");
                 match self.stop_cause {
                     Some((_, cause)) => ev.with_detail(format_args!("stop cause: {cause}")),
@@ -929,6 +939,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                     Ok(None) => break,
                     Ok(Some(ev)) => {
                         n += 1;
+                        self.on_bus_working(k, t_ns);
                         let had = out.status.is_some();
                         self.on_bus_event(k, t_s, t_ns, ev, &mut out);
                         if !had && out.status.is_some() {
@@ -938,15 +949,18 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                     Err(err) => {
                         self.counters.bus_failures += 1;
                         out.bus_fault = Some(BusFault::Down);
-                        let e = EventRecord::new(
-                            k,
-                            t_ns,
-                            EventLevel::Error,
-                            "bus-down",
-                            "bus read failed",
-                        )
-                        .with_detail(format_args!("{err}"));
-                        self.event(e);
+                        if self.bus_down.on_failure(t_ns) {
+                            let e = EventRecord::new(
+                                k,
+                                t_ns,
+                                EventLevel::Error,
+                                "bus-down",
+                                "bus read failed (further failures counted, not logged, until \
+                                 bus-down-end)",
+                            )
+                            .with_detail(format_args!("{err}"));
+                            self.event(e);
+                        }
                         break;
                     }
                 }
@@ -1233,6 +1247,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         match self.bus.try_send(&raw) {
             Ok(()) => {
                 self.counters.tx_frames += 1;
+                self.on_bus_working(k, t_ns);
                 self.log(LogRecord::CanTx(CanFrameRecord::new(
                     k,
                     t_ns,
@@ -1248,10 +1263,18 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             Err(SendError::Io(err)) => {
                 self.counters.bus_failures += 1;
                 self.pending_fault = Some(BusFault::Down);
-                let e =
-                    EventRecord::new(k, t_ns, EventLevel::Error, "bus-down", "bus write failed")
-                        .with_detail(format_args!("{err}"));
-                self.event(e);
+                if self.bus_down.on_failure(t_ns) {
+                    let e = EventRecord::new(
+                        k,
+                        t_ns,
+                        EventLevel::Error,
+                        "bus-down",
+                        "bus write failed (further failures counted, not logged, until \
+                         bus-down-end)",
+                    )
+                    .with_detail(format_args!("{err}"));
+                    self.event(e);
+                }
             }
         }
         let written_sw = monotonic_now_ns();
@@ -1269,6 +1292,29 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             written_sw,
             written_run_ns,
         }
+    }
+
+    /// The bus read or wrote at `t_ns`: ends an open failure episode with its event.
+    fn on_bus_working(&mut self, k: u64, t_ns: u64) {
+        if let Some(ep) = self.bus_down.on_success(t_ns) {
+            self.bus_down_end(k, t_ns, ep);
+        }
+    }
+
+    /// The `bus-down-end` event of an episode: its failure count and duration.
+    fn bus_down_end(&mut self, k: u64, t_ns: u64, ep: bus_down::Episode) {
+        let (level, msg) = match ep.end {
+            bus_down::End::Recovered => (EventLevel::Info, "bus works again"),
+            bus_down::End::RunEnded => (EventLevel::Error, "bus still down at the end of the run"),
+        };
+        let e = EventRecord::new(k, t_ns, level, "bus-down-end", msg)
+            .with_detail(format_args!(
+                "{} failed reads/writes over {:.3} s",
+                ep.failures, ep.duration_s
+            ))
+            .with_value(ep.failures as f64)
+            .with_value(ep.duration_s);
+        self.event(e);
     }
 
     /// The status and pose records of the set read this cycle.
