@@ -22,6 +22,10 @@ Output lines:
     {"ev": "ready", "t"}                       participant, readers and writers made
     {"ev": "sample", "topic", "t", "msg"}      every sample taken on a subscribed topic
     {"ev": "matched", "topic", "t", "count"}   a writer's or reader's match count changed
+    {"ev": "lost", "topic", "t", "total", "change"}  DDS sample-lost status: samples the writer
+                                               wrote (sequence numbers) that never arrived
+    {"ev": "overflow", "topic", "t", "n"}      a take found the reader's history full (this
+                                               peer may have lost samples it was too slow for)
     {"ev": "published", "topic", "t", "n"}     a `pub` command's writes ended
     {"ev": "reply", "service", "t", "latency_s", "msg", "header_ok"}
     {"ev": "timeout", "service", "t"}          no reply in time
@@ -91,6 +95,10 @@ def from_dict(cls, d):
     return obj
 
 
+# The reader history depth of each QoS kind (a `take` of this many may have lost samples).
+HISTORY = {"sensor": 5, "sensor-reader": 200, "tf": 100, "reliable": 10}
+
+
 def qos(kind):
     if kind == "sensor":
         return Qos(
@@ -105,7 +113,7 @@ def qos(kind):
         return Qos(
             Policy.Reliability.BestEffort,
             Policy.Durability.Volatile,
-            Policy.History.KeepLast(200),
+            Policy.History.KeepLast(HISTORY["sensor-reader"]),
         )
     if kind == "tf":
         return Qos(
@@ -152,9 +160,18 @@ class Node:
         topic = self._topic(name, cls)
         short = name
 
+        if kind == "sensor":
+            kind = "sensor-reader"
+        depth = HISTORY[kind]
+
         def on_data(reader):
             t = now()
-            for s in reader.take(N=1000):
+            taken = reader.take(N=1000)
+            if len(taken) >= depth:
+                # The history was full: older samples may have been overwritten before this
+                # (stalled) listener took them. The peer's loss, not the writer's.
+                emit(ev="overflow", topic=short, t=t, n=len(taken))
+            for s in taken:
                 # A writer's end (dispose, unregister) comes as a sample without data.
                 if isinstance(s, cls):
                     emit(ev="sample", topic=short, t=t, msg=dataclasses.asdict(s))
@@ -162,9 +179,16 @@ class Node:
         def on_matched(reader, status):
             emit(ev="matched", topic=short, t=now(), count=status.current_count)
 
-        listener = Listener(on_data_available=on_data, on_subscription_matched=on_matched)
-        if kind == "sensor":
-            kind = "sensor-reader"
+        def on_lost(reader, status):
+            # Cyclone DDS counts a sample lost when the writer's sequence numbers skip one
+            # (best effort: a datagram the network or a socket buffer dropped). A sample the
+            # writer never wrote has no sequence number and is not counted.
+            emit(ev="lost", topic=short, t=now(), total=status.total_count,
+                 change=status.total_count_change)
+
+        listener = Listener(
+            on_data_available=on_data, on_subscription_matched=on_matched, on_sample_lost=on_lost
+        )
         self.readers.append(DataReader(self.dp, topic, qos=qos(kind), listener=listener))
 
     def _writer(self, name, cls, kind):
@@ -353,9 +377,10 @@ FIXTURES = {
         voltage=73.5,
         temperature=21.25,
         current=-1.5,
-        charge=float("nan"),
-        capacity=float("nan"),
-        design_capacity=float("nan"),
+        # Distinct values (NaN would hide a swap of these fields).
+        charge=17.5,
+        capacity=20.25,
+        design_capacity=24.0,
         percentage=0.875,
         power_supply_status=2,
         power_supply_health=1,

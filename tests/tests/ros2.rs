@@ -515,6 +515,19 @@ impl OdomWindow {
     }
 }
 
+/// What the peer reports it or the network lost on `topic` since event index `from`: the DDS
+/// sample-lost count (samples written but never delivered) and whether its reader's history
+/// overflowed (samples it took too late to keep).
+fn peer_losses(peer: &Peer, topic: &str, from: usize) -> (i64, bool) {
+    let evs = &peer.events[from.min(peer.events.len())..];
+    let of = |kind: &'static str| {
+        evs.iter()
+            .filter(move |e| e["ev"] == kind && e["topic"] == topic)
+    };
+    let lost = of("lost").map(|e| e["change"].as_i64().unwrap_or(0)).sum();
+    (lost, of("overflow").next().is_some())
+}
+
 /// The loop's missed cycles so far, from a /diagnostics sample (`rmp: timing`).
 fn missed_cycles(m: &Value) -> i64 {
     m["status"]
@@ -596,9 +609,12 @@ ros2_test! {
         assert!(discovery < 10.0, "discovery took {discovery} s");
 
         // Standing, armed: 5 s of /odom, /tf and /diagnostics. A window with a sample missing
-        // is measured again (three windows at most): the shared machine sometimes stalls even
-        // the loop's SCHED_FIFO thread, and a cycle the loop missed (rmp's own `missed_cycles`
-        // on /diagnostics) has no odometry. More samples missing than cycles missed fails.
+        // is measured again (three windows at most; each retry's cause is printed): the shared
+        // machine sometimes stalls even the loop's SCHED_FIFO thread. The last window must
+        // lose no sample but those the peer or the network explains: DDS's sample-lost count
+        // (the writer's sequence numbers skipped: written, never delivered) or the peer's own
+        // reader history overflowing. A cycle rmp missed (its `missed_cycles`) is rmp's loss
+        // and excuses nothing: it is printed, not subtracted.
         let mut attempt = 0;
         let (from, od, span) = loop {
             attempt += 1;
@@ -626,20 +642,26 @@ ros2_test! {
             metric("odom_gap_p99_ms", format!("{:.1}", w.gap_p99 * 1e3));
             metric("odom_stamp_step_ms_min", format!("{:.3}", w.min_step * 1e3));
             metric("odom_stamp_step_ms_max", format!("{:.3}", w.max_step * 1e3));
+            let (dds_lost, overflowed) = peer_losses(&peer, "rt/odom", from);
+            let explained = if overflowed { i64::MAX } else { dds_lost };
             metric("odom_window_missed_cycles", missed);
             metric("odom_window_lost_samples", w.lost);
-            if w.lost > 0 && attempt < 3 {
-                println!("window {attempt}: {} /odom samples missing, the loop missed {missed} cycles; measuring again", w.lost);
+            metric("odom_window_dds_lost_samples", dds_lost);
+            metric("odom_window_peer_overflowed", overflowed);
+            if w.lost > explained && attempt < 3 {
+                println!(
+                    "window {attempt}: {} /odom samples missing, DDS lost {dds_lost}, the peer's history overflowed: {overflowed}, the loop missed {missed} cycles; measuring again",
+                    w.lost
+                );
                 continue;
             }
             assert!(w.hz >= 95.0, "/odom at {:.2} Hz", w.hz);
             // No sample lost: consecutive stamps one status period (10 ms) apart, never closer,
-            // and no stamp missing but for a cycle the loop itself missed (no status set, no
-            // odometry).
+            // and no stamp missing but for one the transport lost (see above).
             assert!(w.min_step > 0.009, "/odom stamps only {} s apart", w.min_step);
             assert!(
-                w.lost <= missed,
-                "{} /odom samples lost (stamps step up to {} s) while the loop missed {missed} cycles",
+                w.lost <= explained,
+                "{} /odom samples lost (stamps step up to {} s); DDS lost {dds_lost}, the peer's history never overflowed, so rmp did not publish them (its loop missed {missed} cycles)",
                 w.lost,
                 w.max_step
             );
@@ -879,6 +901,19 @@ fn mean_v(od: &[Odom], t0: f64, t1: f64) -> f64 {
     sel.iter().sum::<f64>() / sel.len() as f64
 }
 
+/// Asserts that `od` has samples over the whole of `[t0, t1]` (peer time): at least a quarter
+/// of the status rate's 100 Hz, none of its gaps 0.5 s or longer, from the start to the end. A
+/// case judging what a robot did by `all` or `max` over its samples passes on none.
+fn cover_drive(od: &[Odom], t0: f64, t1: f64, what: &str) {
+    let t: Vec<f64> = od.iter().map(|o| o.t).filter(|t| (t0..=t1).contains(t)).collect();
+    let need = ((t1 - t0) * 25.0) as usize;
+    metric(&format!("samples {what}"), t.len());
+    assert!(t.len() >= need.max(10), "{what}: {} samples in the {:.2} s drive (need {need})", t.len(), t1 - t0);
+    let edges = [t0].into_iter().chain(t.iter().copied()).chain([t1]);
+    let gap = edges.clone().zip(edges.skip(1)).map(|(a, b)| b - a).fold(0.0, f64::max);
+    assert!(gap < 0.5, "{what}: no sample for {gap:.3} s of the drive");
+}
+
 /// Publishes /cmd_vel `v` at 20 Hz for `secs`; the peer's times of the first and last write.
 fn drive(peer: &mut Peer, topic: &str, v: f64, secs: f64) -> (f64, f64) {
     let t0 = peer.now();
@@ -1083,9 +1118,15 @@ ros2_test! {
             assert_eq!(p1.matched("rt/odom"), 1, "domain 1: /odom writers");
             let (f0, f1) = (p0.events.len(), p1.events.len());
             let (_, t1) = drive(&mut p0, "rt/cmd_vel", 0.5, 2.0);
+            // The drive's span by the peer's clock: its last write less its 2 s (the time
+            // `drive` starts from is the peer's last event, which may be older).
+            let t0 = t1 - 2.0;
             p1.collect(Duration::from_millis(100));
             let a = odoms(&p0, "rt/odom", f0);
             let b = odoms(&p1, "rt/odom", f1);
+            // Both robots' /odom over the whole drive: `all` and `max` of nothing would pass.
+            cover_drive(&a, t0, t1, "domain 0 /odom");
+            cover_drive(&b, t0, t1, "domain 1 /odom");
             let va = mean_v(&a, t1 - 0.7, t1);
             let vb = b.iter().map(|o| o.v.abs()).fold(0.0, f64::max);
             metric("domain_commanded_v_m_s", format!("{va:.3}"));
@@ -1115,8 +1156,11 @@ ros2_test! {
             assert!(p.samples("rt/odom", 0).is_empty(), "an /odom outside the namespaces");
             let from = p.events.len();
             let (_, t1) = drive(&mut p, "rt/r1/cmd_vel", 0.5, 2.0);
+            let t0 = t1 - 2.0;
             let a = odoms(&p, "rt/r1/odom", from);
             let b = odoms(&p, "rt/r2/odom", from);
+            cover_drive(&a, t0, t1, "/r1/odom");
+            cover_drive(&b, t0, t1, "/r2/odom");
             let va = mean_v(&a, t1 - 0.7, t1);
             let vb = b.iter().map(|o| o.v.abs()).fold(0.0, f64::max);
             metric("namespace_commanded_v_m_s", format!("{va:.3}"));
@@ -1414,9 +1458,11 @@ ros2_test! {
                 voltage: 73.5,
                 temperature: 21.25,
                 current: -1.5,
-                charge: f32::NAN,
-                capacity: f32::NAN,
-                design_capacity: f32::NAN,
+                // Distinct, exactly representable values (not NaN, which all look alike):
+                // swapping any two float fields changes the bytes.
+                charge: 17.5,
+                capacity: 20.25,
+                design_capacity: 24.0,
                 percentage: 0.875,
                 power_supply_status: 2,
                 power_supply_health: 1,

@@ -6,7 +6,10 @@ use rmp_can::{
     ResetIntegrators, RmpFrame, Scale16, Scale256,
 };
 use rmp_sim::firmware::FirmwareEvent;
+use rmp_sim::fault::{MAX_HAND_ROLL_M, MAX_HAND_TILT_RAD};
+use rmp_sim::link::LinkFault;
 use rmp_sim::{Fault, FaultPlan, SimEventKind, Simulator};
+use std::f64::consts::TAU;
 
 /// A configuration command of thesis table 5.2 with a valid value (mode changes included).
 fn valid_config() -> impl Strategy<Value = ConfigCommand> {
@@ -151,7 +154,7 @@ proptest! {
 
     #[test]
     fn fault_specs_round_trip(
-        kind in 0usize..10,
+        kind in 0usize..13,
         start_us in 0u64..100_000_000,
         dur_us in proptest::option::of(0u64..10_000_000),
         value in -1.0e3f64..1.0e3,
@@ -160,6 +163,7 @@ proptest! {
         let s = rmp_sim::Sensor::ALL[sensor];
         let start = start_us as f64 * 1e-6;
         let dur = dur_us.map(|d| format!("+{}", d as f64 * 1e-6)).unwrap_or_default();
+        let hand_dur = dur_us.unwrap_or(1) as f64 * 1e-6;
         let text = match kind {
             0 => format!("drop-status@{start}+{}", dur_us.unwrap_or(1) as f64 * 1e-6),
             1 => format!("freeze:{s}@{start}{dur}"),
@@ -171,13 +175,62 @@ proptest! {
             6 => format!("bus-off@{start}{dur}"),
             7 => format!("impulse@{start}={}", value * 0.3),
             8 => format!("watchdog-stop@{start}{dur}"),
-            _ => format!("estop@{start}"),
+            9 => format!("estop@{start}"),
+            // The operator's hands (a duration and a value within each motion's range).
+            10 => format!("hand:tilt@{start}+{}={}", hand_dur, value * 1e-3 * MAX_HAND_TILT_RAD),
+            11 => format!("hand:roll@{start}+{}={}", hand_dur, value * 1e-3 * MAX_HAND_ROLL_M),
+            _ => format!("hand:turn@{start}+{}={}", hand_dur, value * 1e-3 * TAU),
         };
         let f: Fault = text.parse().map_err(|e| TestCaseError::fail(format!("{text}: {e}")))?;
+        if let rmp_sim::FaultKind::Hand { motion, amount } = f.kind {
+            prop_assert_eq!(format!("hand:{}", motion.name()), text.split('@').next().unwrap());
+            prop_assert!(amount.abs() <= TAU, "{}", text);
+        }
         let again: Fault = f.to_string().parse().unwrap();
         prop_assert_eq!(again, f);
         let plan: FaultPlan = format!("{f};{f}").parse().unwrap();
         prop_assert_eq!(plan.faults.len(), 2);
         prop_assert_eq!(plan.to_string().parse::<FaultPlan>().unwrap(), plan);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// The USB link's faults (`usb-*`, parsed apart from the robot's faults) print back in
+    /// their grammar, and parsing what they print gives the same fault: every kind, with and
+    /// without a duration and a rate.
+    #[test]
+    fn link_fault_specs_round_trip(
+        kind in 0usize..5,
+        start_us in 0u64..100_000_000,
+        dur_us in proptest::option::of(1u64..10_000_000),
+        rate_mhz in proptest::option::of(1u64..100_000_000),
+    ) {
+        let start = start_us as f64 * 1e-6;
+        let dur = dur_us.map(|d| format!("+{}", d as f64 * 1e-6)).unwrap_or_default();
+        let rate = rate_mhz.map(|r| format!("={}", r as f64 * 1e-3)).unwrap_or_default();
+        let text = match kind {
+            0 => format!("usb-garbage@{start}{dur}{rate}"),
+            1 => format!("usb-bad-frame@{start}{dur}{rate}"),
+            2 => format!("usb-checksum@{start}{dur}{rate}"),
+            3 => format!("usb-drop-byte@{start}{dur}{rate}"),
+            // A stall needs a duration and takes no rate.
+            _ => format!("usb-stall@{start}+{}", dur_us.unwrap_or(1) as f64 * 1e-6),
+        };
+        prop_assert!(rmp_sim::link::is_link_fault(&text), "{}", text);
+        let f: LinkFault = text.parse().map_err(|e| TestCaseError::fail(format!("{text}: {e}")))?;
+        prop_assert_eq!(f.kind.name(), text.split('@').next().unwrap());
+        prop_assert_eq!(f.start_ns, start_us * 1000);
+        if kind < 4 {
+            prop_assert_eq!(f.duration_ns, dur_us.map(|d| d * 1000));
+        }
+        let printed = f.to_string();
+        let again: LinkFault = printed
+            .parse()
+            .map_err(|e| TestCaseError::fail(format!("{text} printed as {printed}: {e}")))?;
+        prop_assert_eq!(again, f, "{} printed as {}", text, printed);
+        // A link fault is not a robot fault.
+        prop_assert!(printed.parse::<Fault>().is_err(), "{}", printed);
     }
 }

@@ -527,16 +527,20 @@ fn shell_quote(s: &str) -> String {
 /// set on the host (the guest's `/init` otherwise starts the cases with only its own variables).
 pub const FORWARDED_ENV: [&str; 1] = ["RMP_HIL_STRICT_TIMING"];
 
-/// `NAME='value' ` for each of [`FORWARDED_ENV`] set on the host, for the guest's command line.
-fn forwarded_env() -> String {
+/// `NAME='value' ` for each of [`FORWARDED_ENV`] that `host_env` has, for the guest's command
+/// line.
+fn forwarded_env(host_env: &dyn Fn(&str) -> Option<String>) -> String {
     FORWARDED_ENV
         .iter()
-        .filter_map(|k| {
-            std::env::var(k)
-                .ok()
-                .map(|v| format!("{k}={} ", shell_quote(&v)))
-        })
+        .filter_map(|k| host_env(k).map(|v| format!("{k}={} ", shell_quote(&v))))
         .collect()
+}
+
+/// The guest's `/init` for `test_args`, with the host's [`FORWARDED_ENV`] variables (looked up
+/// with `host_env`: `std::env::var` in [`initramfs`], a table in the tests) on the test
+/// binary's command line.
+fn guest_init(test_args: &[String], host_env: &dyn Fn(&str) -> Option<String>) -> String {
+    init_script(test_args, &forwarded_env(host_env))
 }
 
 /// The guest's `/init`: modules, vcan0, the test binary, the exit marker, power-off.
@@ -601,7 +605,8 @@ fn initramfs(
         std::fs::copy(src, &dst).map_err(|e| io(src, e))?;
     }
     let init = root.join("init");
-    std::fs::write(&init, init_script(test_args, &forwarded_env())).map_err(|e| io(&init, e))?;
+    let host_env = |k: &str| std::env::var(k).ok();
+    std::fs::write(&init, guest_init(test_args, &host_env)).map_err(|e| io(&init, e))?;
     use std::os::unix::fs::PermissionsExt;
     std::fs::set_permissions(&init, std::fs::Permissions::from_mode(0o755))
         .map_err(|e| io(&init, e))?;
@@ -914,5 +919,36 @@ mod tests {
             "{line}"
         );
         assert!(script.contains("/bin/hil --nocapture --test-threads=1 'timing_60s'"));
+    }
+
+    /// The command line of the guest's test binary in an `/init`.
+    fn test_command(script: &str) -> &str {
+        script
+            .lines()
+            .find(|l| l.contains("RMP_HIL_INSIDE=1"))
+            .expect("the test binary's command line")
+    }
+
+    /// What the host has set reaches the guest's test binary through `guest_init` (the path
+    /// `initramfs` takes): each forwarded variable, quoted, and nothing the host has not set.
+    #[test]
+    fn guest_init_forwards_the_hosts_variables() {
+        let strict = |k: &str| (k == "RMP_HIL_STRICT_TIMING").then(|| "1 x".to_string());
+        let script = guest_init(&["timing_60s".into()], &strict);
+        let line = test_command(&script);
+        assert!(
+            line.starts_with("RMP_HIL_STRICT_TIMING='1 x' RMP_HIL_INSIDE=1"),
+            "the host's RMP_HIL_STRICT_TIMING did not reach the guest: {line}"
+        );
+        let unset = |_: &str| None;
+        let script = guest_init(&["timing_60s".into()], &unset);
+        assert!(test_command(&script).starts_with("RMP_HIL_INSIDE=1"), "{script}");
+        assert!(!script.contains("RMP_HIL_STRICT_TIMING"), "{script}");
+        // Every variable the list names is forwarded, not only the first.
+        let all = |k: &str| FORWARDED_ENV.contains(&k).then(|| "on".to_string());
+        let script = guest_init(&[], &all);
+        for k in FORWARDED_ENV {
+            assert!(test_command(&script).contains(&format!("{k}='on' ")), "{k}: {script}");
+        }
     }
 }
