@@ -905,12 +905,25 @@ fn mean_v(od: &[Odom], t0: f64, t1: f64) -> f64 {
 /// of the status rate's 100 Hz, none of its gaps 0.5 s or longer, from the start to the end. A
 /// case judging what a robot did by `all` or `max` over its samples passes on none.
 fn cover_drive(od: &[Odom], t0: f64, t1: f64, what: &str) {
-    let t: Vec<f64> = od.iter().map(|o| o.t).filter(|t| (t0..=t1).contains(t)).collect();
+    let t: Vec<f64> = od
+        .iter()
+        .map(|o| o.t)
+        .filter(|t| (t0..=t1).contains(t))
+        .collect();
     let need = ((t1 - t0) * 25.0) as usize;
     metric(&format!("samples {what}"), t.len());
-    assert!(t.len() >= need.max(10), "{what}: {} samples in the {:.2} s drive (need {need})", t.len(), t1 - t0);
+    assert!(
+        t.len() >= need.max(10),
+        "{what}: {} samples in the {:.2} s drive (need {need})",
+        t.len(),
+        t1 - t0
+    );
     let edges = [t0].into_iter().chain(t.iter().copied()).chain([t1]);
-    let gap = edges.clone().zip(edges.skip(1)).map(|(a, b)| b - a).fold(0.0, f64::max);
+    let gap = edges
+        .clone()
+        .zip(edges.skip(1))
+        .map(|(a, b)| b - a)
+        .fold(0.0, f64::max);
     assert!(gap < 0.5, "{what}: no sample for {gap:.3} s of the drive");
 }
 

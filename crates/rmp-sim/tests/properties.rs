@@ -5,8 +5,8 @@ use rmp_can::{
     BalanceLockout, CommandFrame, ConfigCommand, GainSchedule, ModeRequest, RawFrame,
     ResetIntegrators, RmpFrame, Scale16, Scale256,
 };
-use rmp_sim::firmware::FirmwareEvent;
 use rmp_sim::fault::{MAX_HAND_ROLL_M, MAX_HAND_TILT_RAD};
+use rmp_sim::firmware::FirmwareEvent;
 use rmp_sim::link::LinkFault;
 use rmp_sim::{Fault, FaultPlan, SimEventKind, Simulator};
 use std::f64::consts::TAU;
@@ -184,7 +184,12 @@ proptest! {
         let f: Fault = text.parse().map_err(|e| TestCaseError::fail(format!("{text}: {e}")))?;
         if let rmp_sim::FaultKind::Hand { motion, amount } = f.kind {
             prop_assert_eq!(format!("hand:{}", motion.name()), text.split('@').next().unwrap());
-            prop_assert!(amount.abs() <= TAU, "{}", text);
+            let limit = match motion {
+                rmp_sim::HandMotionKind::Tilt => MAX_HAND_TILT_RAD,
+                rmp_sim::HandMotionKind::Roll => MAX_HAND_ROLL_M,
+                rmp_sim::HandMotionKind::Turn => TAU,
+            };
+            prop_assert!(amount.abs() <= limit, "{}", text);
         }
         let again: Fault = f.to_string().parse().unwrap();
         prop_assert_eq!(again, f);

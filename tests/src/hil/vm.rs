@@ -942,13 +942,19 @@ mod tests {
         );
         let unset = |_: &str| None;
         let script = guest_init(&["timing_60s".into()], &unset);
-        assert!(test_command(&script).starts_with("RMP_HIL_INSIDE=1"), "{script}");
+        assert!(
+            test_command(&script).starts_with("RMP_HIL_INSIDE=1"),
+            "{script}"
+        );
         assert!(!script.contains("RMP_HIL_STRICT_TIMING"), "{script}");
         // Every variable the list names is forwarded, not only the first.
         let all = |k: &str| FORWARDED_ENV.contains(&k).then(|| "on".to_string());
         let script = guest_init(&[], &all);
         for k in FORWARDED_ENV {
-            assert!(test_command(&script).contains(&format!("{k}='on' ")), "{k}: {script}");
+            assert!(
+                test_command(&script).contains(&format!("{k}='on' ")),
+                "{k}: {script}"
+            );
         }
     }
 }
