@@ -171,11 +171,15 @@ fn check_locked(name: &str, ppm: f64, phase_s: f64) {
         t.skipped_cycles
     );
     // A skipped deadline (overrun) leaves one period without a command and a wake-up late
-    // into the next period doubles one: allow those, nothing else.
-    let late = t.skipped_cycles as usize + t.overruns as usize;
+    // into the next period doubles one. The bound is fixed — 2.5 % of the periods, at least
+    // 4 — not grown with rmp's own overrun count: an rmp that overruns by itself would excuse
+    // its own misses (measured on the loaded 2-core machine: 0–1 of 338, 1–2 overruns).
+    let allowed = (n / 40).max(4);
     assert!(
-        none + doubled <= 2 * late + n / 100,
-        "{name}: {none} periods without and {doubled} with two commands of {n} ({late} overruns/skips)"
+        none + doubled <= allowed,
+        "{name}: {none} periods without and {doubled} with two commands of {n} (allowed {allowed}; rmp overran {} times, skipped {})",
+        t.overruns,
+        t.skipped_cycles
     );
     let (age, n_on_time) = on_time_status_age(&timing, locked_at + 0.5);
     eprintln!(
