@@ -1046,7 +1046,9 @@ ros2_test! {
     /// like the live server's (before: every sample taken); a /goal_pose whose quaternion is
     /// not a rotation (norm 2) is refused as out of range (before: silently normalised and
     /// driven to); a re-arm while armed is refused with the reason (before: success); stop
-    /// is answered success.
+    /// is answered success. Issue 24: a /cmd_vel beyond max_abs_velocity_m_s, one beyond
+    /// max_abs_turn_rate_rad_s and a /goal_pose beyond max_goal_distance_m are each refused
+    /// and counted as out of range, and the robot does not move.
     fn hostile_input_is_named_limited_and_refused() {
         let _turn = turn();
         let ns = netns();
@@ -1088,7 +1090,49 @@ ros2_test! {
             kinds = rejected_kinds(&peer, from);
         }
         metric("flood_sent", flood_sent);
+        // Out of range, each beyond its own limit of the [ros2] defaults (max_abs_velocity_m_s
+        // 10, max_abs_turn_rate_rad_s 10, max_goal_distance_m 1000) and nothing else wrong:
+        // each sample is refused and counted, and the robot stays where it is. The bucket
+        // refills first (the flood emptied it), so none of these is counted as a flood.
+        peer.collect(Duration::from_millis(1500));
+        let before = *odoms(&peer, "rt/odom", 0).last().expect("odom");
+        let from_range = peer.events.len();
+        let far_goal = json!({"header": {"frame_id": "odom"},
+                              "pose": {"position": {"x": 1500.0}, "orientation": {"w": 1.0}}});
+        let sends = [
+            ("rt/cmd_vel", "geometry_msgs/Twist", twist(12.0, 0.0)),
+            ("rt/cmd_vel", "geometry_msgs/Twist", twist(0.0, -12.0)),
+            ("rt/goal_pose", "geometry_msgs/PoseStamped", far_goal),
+        ];
+        let mut range_sent = 0;
+        for (topic, ty, msg) in sends {
+            peer.publish(topic, ty, msg, 5.0, 0.5);
+            assert!(
+                peer.wait_for(Duration::from_secs(10), |e| e["ev"] == "published"
+                    && e["topic"] == topic),
+                "publishing {topic} ended"
+            );
+            let n = peer.events.last().and_then(|e| e["n"].as_u64()).unwrap_or(0);
+            metric(&format!("out_of_range_sent {topic}"), n);
+            assert!(n >= 1, "{topic}: nothing written");
+            range_sent += n;
+        }
+        let want = 1 + range_sent;
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while kinds.get("out-of-range").copied().unwrap_or(0) < want && Instant::now() < deadline {
+            peer.collect(Duration::from_millis(200));
+            kinds = rejected_kinds(&peer, from);
+        }
+        peer.collect(Duration::from_millis(1200));
+        kinds = rejected_kinds(&peer, from);
         metric("rejected_kinds", format!("{kinds:?}"));
+        let od = odoms(&peer, "rt/odom", from_range);
+        let v_max = od.iter().map(|o| o.v.abs()).fold(0.0, f64::max);
+        let moved = od.last().map_or(0.0, |o| (o.x - before.x).hypot(o.y - before.y));
+        metric("out_of_range_v_max_m_s", format!("{v_max:.4}"));
+        metric("out_of_range_moved_m", format!("{moved:.4}"));
+        assert!(od.len() > 100, "{} /odom samples while out-of-range input came", od.len());
+        assert!(v_max < 0.05 && moved < 0.05, "the robot moved on refused input: v {v_max} m/s, {moved} m");
         let (r, _) = peer.call("rmp/rearm");
         metric("rearm_while_armed", &r);
         assert_eq!(r["success"], false, "{r}");
@@ -1096,7 +1140,12 @@ ros2_test! {
 
         assert!(kinds.get("bad-cdr").copied().unwrap_or(0) >= 10, "{kinds:?}");
         assert!(!kinds.contains_key("bad-json"), "{kinds:?}");
-        assert_eq!(kinds.get("out-of-range").copied(), Some(1), "{kinds:?}");
+        // The norm-2 quaternion, and every out-of-range /cmd_vel and /goal_pose written.
+        assert_eq!(
+            kinds.get("out-of-range").copied(),
+            Some(want),
+            "out-of-range: 1 bad quaternion + {range_sent} beyond a limit written: {kinds:?}"
+        );
         // the bucket: 50 at once and 200 a second; at least half of the rest refused
         let flood = kinds.get("flood").copied().unwrap_or(0);
         assert!(flood_sent > 600, "the peer wrote only {flood_sent}");
