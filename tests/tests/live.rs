@@ -348,6 +348,11 @@ fn malformed_once() -> u64 {
         .expect("adv");
     let scaled = br#"{"header":{"frame_id":"odom"},"pose":{"position":{"x":0.3,"y":0},"orientation":{"x":0,"y":0,"z":0,"w":2}}}"#;
     bad.publish(3, scaled).expect("publish");
+    // issue 24: beyond the other two limits ([live] defaults max_abs_turn_rate_rad_s 10,
+    // max_goal_distance_m 1000), each with nothing else wrong
+    bad.publish(1, &Client::twist(0.0, 12.0)).expect("publish");
+    let far = br#"{"header":{"frame_id":"odom"},"pose":{"position":{"x":1500,"y":0},"orientation":{"x":0,"y":0,"z":0,"w":1}}}"#;
+    bad.publish(3, far).expect("publish");
     // unknown channel id
     bad.publish(99, &Client::twist(0.5, 0.0)).expect("publish");
     // 10 MB
@@ -405,14 +410,16 @@ fn malformed_once() -> u64 {
     };
     let expected_flood = 0.9 * f64::from(sent) - 500.0;
     let logged = watch(&mut obs, &mut seen, Duration::from_secs(15), |s| {
-        all(s) && flood_total(s) >= expected_flood && total_of(s, "out-of-range") >= 2.0
+        all(s) && flood_total(s) >= expected_flood && total_of(s, "out-of-range") >= 4.0
     });
     let out_of_range = total_of(&seen, "out-of-range");
-    println!("out-of-range refusals: {out_of_range} (the speed and the scaled quaternion)");
-    assert!(out_of_range >= 2.0, "{out_of_range}");
+    println!(
+        "out-of-range refusals: {out_of_range} (the speed, the turn rate, the scaled quaternion, the far goal)"
+    );
+    assert_eq!(out_of_range, 4.0, "out-of-range refusals");
     assert!(
         !seen.has_event("goal"),
-        "the scaled-quaternion goal was taken"
+        "the scaled-quaternion or the far goal was taken"
     );
     let counts: Vec<(String, f64)> = seen
         .events()
