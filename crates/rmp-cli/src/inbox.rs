@@ -76,6 +76,22 @@ pub enum Rejection {
     /// More service calls than the per-client rate limit allows (`/rmp/stop` is never
     /// limited).
     ServiceFlood,
+    /// The live server's guard: a web page's `Origin` that is not allowed (403).
+    ForeignOrigin,
+    /// The guard: a `Host` that is not the server (DNS rebinding) (403).
+    WrongHost,
+    /// The guard: the connection cap was reached (503).
+    TooManyConnections,
+    /// The guard: no complete upgrade request within the handshake timeout (408).
+    HandshakeTimeout,
+    /// The guard: a malformed or oversized request head (400, 431).
+    BadRequest,
+    /// The guard: a WebSocket frame whose header announces more than the limit (closed).
+    FrameTooLarge,
+    /// The guard: a client that read nothing while data waited for it (dropped).
+    SlowClient,
+    /// The guard: a failed accept (e.g. no file descriptor left); the listener goes on.
+    AcceptError,
 }
 
 impl Rejection {
@@ -92,11 +108,19 @@ impl Rejection {
             Rejection::DdsError => "dds-error",
             Rejection::BadCdr => "bad-cdr",
             Rejection::ServiceFlood => "service-flood",
+            Rejection::ForeignOrigin => "foreign-origin",
+            Rejection::WrongHost => "wrong-host",
+            Rejection::TooManyConnections => "too-many-connections",
+            Rejection::HandshakeTimeout => "handshake-timeout",
+            Rejection::BadRequest => "bad-request",
+            Rejection::FrameTooLarge => "frame-too-large",
+            Rejection::SlowClient => "slow-client",
+            Rejection::AcceptError => "accept-error",
         }
     }
 
     /// Every kind, in a fixed order (for counters indexed by kind).
-    pub const ALL: [Rejection; 10] = [
+    pub const ALL: [Rejection; 18] = [
         Rejection::BadJson,
         Rejection::WrongSchema,
         Rejection::UnknownChannel,
@@ -107,6 +131,14 @@ impl Rejection {
         Rejection::DdsError,
         Rejection::BadCdr,
         Rejection::ServiceFlood,
+        Rejection::ForeignOrigin,
+        Rejection::WrongHost,
+        Rejection::TooManyConnections,
+        Rejection::HandshakeTimeout,
+        Rejection::BadRequest,
+        Rejection::FrameTooLarge,
+        Rejection::SlowClient,
+        Rejection::AcceptError,
     ];
 
     /// Index into [`Rejection::ALL`].

@@ -264,6 +264,8 @@ pub struct RunOutcome {
     pub peak_rss_bytes: Option<u64>,
     /// The ROS 2 bridge's measurements (with `--ros2`).
     pub ros2: Option<crate::ros2::BridgeStats>,
+    /// The live server's health at the end (with `--live`).
+    pub live: Option<crate::live::HealthReport>,
 }
 
 /// A nominal sensor-noise profile of the RMP (one standard deviation), scaled by `--noise`:
@@ -647,8 +649,9 @@ pub(crate) fn drive<B: Bus, C: Clock>(
         }
         None => (None, None),
     };
-    if let Some(server) = live {
-        server.stop();
+    let live = live.map(crate::live::LiveServer::stop);
+    if let Some(h) = &live {
+        eprintln!("rmp run: live: {h}");
     }
     let ros2 = ros2.map(|b| {
         let mut st = b.stop();
@@ -671,6 +674,7 @@ pub(crate) fn drive<B: Bus, C: Clock>(
         clock: clock_name,
         peak_rss_bytes: peak_rss_bytes(),
         ros2,
+        live,
     })
 }
 
@@ -873,6 +877,9 @@ pub struct SummaryJson<'a> {
     /// The ROS 2 bridge's measurements (with `--ros2`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ros2: Option<Ros2Json>,
+    /// The live server's health at the end (with `--live`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live: Option<&'a crate::live::HealthReport>,
 }
 
 /// The ROS 2 bridge's part of the JSON summary.
@@ -945,6 +952,7 @@ impl RunOutcome {
                 dds_errors: b.dds_errors,
                 records_dropped: b.records_dropped,
             }),
+            live: self.live.as_ref(),
         }
     }
 

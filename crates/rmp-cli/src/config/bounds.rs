@@ -299,6 +299,11 @@ pub const BOUNDS: &[Bound] = &[
     B::above("live.max_goal_distance_m", 0.0, AREA_M, "m"),
     B::closed("live.tap_bytes", 65_536.0, 256.0 * 1_048_576.0, "bytes"),
     B::closed("live.server_threads", 1.0, 16.0, "threads"),
+    B::closed("live.max_connections", 1.0, 4096.0, "connections"),
+    B::closed("live.handshake_timeout_s", 0.1, 60.0, "s"),
+    B::closed("live.max_frame_bytes", 1024.0, 64.0 * 1_048_576.0, "bytes"),
+    B::closed("live.client_output_bytes", 16_384.0, 256.0 * 1_048_576.0, "bytes"),
+    B::closed("live.client_stall_timeout_s", 0.5, 600.0, "s"),
     // ---- ROS 2 bridge (`Ros2Settings::check` also checks names, frames, addresses)
     B::closed("ros2.domain_id", -1.0, 232.0, ""),
     B::closed("ros2.motor_timeout_s", 0.0, 60.0, "s"),

@@ -1,7 +1,8 @@
 //! The feed thread ("rmp-live"): the loop's record entries from the tap ring to the Foxglove
 //! channels, as the log writer writes them to the file — the same topics, schemas, message
-//! bytes and log times — plus `/tf` at every pose and `/scene` once a second; and every
-//! 100 ms the count of refused client traffic into the inbox, for the loop's `/events`.
+//! bytes and log times — plus `/tf` at every pose, `/scene` and the server's health on
+//! `/diagnostics` ([`super::health`], live only) once a second; and every 100 ms the count of
+//! refused client traffic into the inbox, for the loop's `/events`.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -10,6 +11,7 @@ use std::time::{Duration, Instant};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema};
 
 use super::client::RejectionCounters;
+use super::health::{self, Health};
 use crate::inbox::{Command, CommandSender, Origin, Rejection};
 use crate::log::json;
 use crate::log::schema;
@@ -21,6 +23,8 @@ use crate::log::{TAP_CHUNK_BYTES, TapReader};
 const REPORT_INTERVAL: Duration = Duration::from_millis(100);
 /// How often `/scene` is sent (a client that connects later gets it within this).
 const SCENE_INTERVAL: Duration = Duration::from_secs(1);
+/// How often `/diagnostics` is sent.
+const DIAGNOSTICS_INTERVAL: Duration = Duration::from_secs(1);
 /// Sleep of an idle feed: a fifth of a 100 Hz cycle.
 const IDLE_SLEEP: Duration = Duration::from_millis(2);
 
@@ -51,6 +55,7 @@ pub(super) struct Channels {
     sim_truth: Option<Arc<RawChannel>>,
     tf: Option<Arc<RawChannel>>,
     scene: Option<Arc<RawChannel>>,
+    diagnostics: Option<Arc<RawChannel>>,
     control: Vec<(String, Arc<RawChannel>)>,
 }
 
@@ -71,6 +76,11 @@ impl Channels {
                 .flatten(),
             tf: channel(ctx, tf::TOPIC_TF, schema::frame_transforms()),
             scene: channel(ctx, tf::TOPIC_SCENE, schema::scene_update()),
+            diagnostics: channel(
+                ctx,
+                health::TOPIC_DIAGNOSTICS,
+                (health::DIAGNOSTICS_SCHEMA, health::diagnostics_schema()),
+            ),
             control: Vec::new(),
         }
     }
@@ -103,8 +113,10 @@ pub(super) struct Feed {
     out: Outputs,
     commands: CommandSender,
     traffic: Arc<RejectionCounters>,
+    health: Arc<Health>,
     reported: [u64; Rejection::ALL.len()],
     last_report: Instant,
+    last_diagnostics: Option<Instant>,
 }
 
 /// Where the feed's entries go: the channels, and the messages it makes from several
@@ -117,6 +129,8 @@ struct Outputs {
     tf: TfState,
     json: Vec<u8>,
     last_scene: Option<Instant>,
+    /// The log time of the last entry forwarded, ns (the time `/diagnostics` carries).
+    last_t_ns: u64,
 }
 
 impl Feed {
@@ -127,6 +141,7 @@ impl Feed {
         geometry: RobotGeometry,
         commands: CommandSender,
         traffic: Arc<RejectionCounters>,
+        health: Arc<Health>,
     ) -> Self {
         Self {
             tap,
@@ -141,11 +156,14 @@ impl Feed {
                 tf: TfState::default(),
                 json: Vec::with_capacity(4096),
                 last_scene: None,
+                last_t_ns: 0,
             },
             commands: commands.with_origin(Origin::Live { client: 0 }),
             traffic,
+            health,
             reported: [0; Rejection::ALL.len()],
             last_report: Instant::now(),
+            last_diagnostics: None,
         }
     }
 
@@ -154,6 +172,7 @@ impl Feed {
         loop {
             let n = self.drain();
             self.report_rejections();
+            self.publish_diagnostics();
             if n == 0 {
                 if stop.load(Ordering::Acquire) || self.tap.is_finished() {
                     break;
@@ -177,6 +196,22 @@ impl Feed {
     fn report_rejections(&mut self) {
         if self.last_report.elapsed() >= REPORT_INTERVAL {
             self.report_rejections_now();
+        }
+    }
+
+    /// `/diagnostics` once a second: the server's health.
+    fn publish_diagnostics(&mut self) {
+        if self
+            .last_diagnostics
+            .is_some_and(|t| t.elapsed() < DIAGNOSTICS_INTERVAL)
+        {
+            return;
+        }
+        self.last_diagnostics = Some(Instant::now());
+        let t_ns = self.out.last_t_ns;
+        let d = self.health.report(&self.traffic).diagnostics(t_ns);
+        if let Ok(bytes) = serde_json::to_vec(&d) {
+            publish(&self.out.channels.diagnostics, t_ns, &bytes);
         }
     }
 
@@ -241,6 +276,7 @@ impl Outputs {
     }
 
     fn forward(&mut self, e: &Entry<'_>) {
+        self.last_t_ns = self.last_t_ns.max(e.t_ns);
         if let Kind::CanRx | Kind::CanTx = e.kind {
             return self.add_frame(e);
         }

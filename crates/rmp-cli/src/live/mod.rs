@@ -4,11 +4,13 @@
 //!
 //! ```text
 //!  control loop ─LogSender─┬─▶ log ring ──▶ "rmp-log" ──▶ run.mcap
-//!   (one JSON encoding)    └─▶ LiveTap ring ──▶ "rmp-live" feed ──▶ foxglove channels ──▶ clients
-//!                                                (CAN batches, /tf, /scene)   (tokio "rmp-live-ws"
-//!                                                                              threads; bounded
-//!  clients ─/cmd_vel, /goal_pose, /rmp/stop, /rmp/rearm─▶ ClientTraffic ─▶ Inbox ─▶ loop
-//!           (malformed: counted, refused, reported on /events)
+//!   (one JSON encoding)    └─▶ LiveTap ring ──▶ "rmp-live" feed ──▶ foxglove channels ──▶ SDK server
+//!                                                (CAN batches, /tf,      (tokio "rmp-live-ws"  (internal
+//!                                                 /scene, /diagnostics)   threads)            127.a.b.c)
+//!                                                                                                │
+//!  clients ◀──────────────── guard on ADDR (Origin/Host, caps, timeouts, frame limits) ◀────────┘
+//!  clients ─/cmd_vel, /goal_pose, /rmp/stop, /rmp/rearm─▶ guard ─▶ SDK ─▶ ClientTraffic ─▶ Inbox ─▶ loop
+//!           (malformed or refused: counted, reported on /events)
 //! ```
 //!
 //! - Channels: every channel of the MCAP log, same topics, schema names and schemas, the same
@@ -23,22 +25,32 @@
 //!   `angular.z`), `/goal_pose` as `geometry_msgs/PoseStamped` (frame `odom`); services
 //!   `/rmp/stop` and `/rmp/rearm`; read-only parameters (controller, mode, platform, limits).
 //!   See [`client`].
-//! - Security: the default address is 127.0.0.1; any other prints a warning. Malformed
-//!   traffic is counted per kind and reported on `/events` by the loop (a [`crate::inbox`]
-//!   notice); nothing a client sends can panic the server or reach the loop other than as an
-//!   inbox entry.
+//! - Security: the default address is 127.0.0.1; any other prints a warning. The [`guard`]
+//!   listens there and relays what it admits to the SDK on an internal loopback address: web
+//!   origins other than loopback and `allowed_origins` are refused, as are foreign `Host`
+//!   names, connections beyond `max_connections`, requests slower than
+//!   `handshake_timeout_s`, frames beyond `max_frame_bytes` and clients that stop reading.
+//!   Malformed traffic and refusals are counted per kind and reported on `/events` by the
+//!   loop (a [`crate::inbox`] notice); the server's health is on `/diagnostics` and in the
+//!   run's summary ([`health`]); nothing a client sends can panic the server or reach the
+//!   loop other than as an inbox entry.
 
 mod client;
+pub mod episodes;
 mod feed;
+pub mod frames;
+pub mod guard;
+pub mod health;
 mod sdk_events;
 mod settings;
 
-use std::net::{IpAddr, SocketAddr};
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 
 pub use client::{ClientTraffic, RejectionCounters};
+pub use health::HealthReport;
 pub use settings::LiveSettings;
 
 use crate::inbox::CommandSender;
@@ -118,6 +130,7 @@ pub struct LiveServer {
     server: Option<foxglove::WebSocketServerHandle>,
     runtime: Option<tokio::runtime::Runtime>,
     traffic: Arc<RejectionCounters>,
+    health: Arc<health::Health>,
 }
 
 impl std::fmt::Debug for LiveServer {
@@ -146,25 +159,55 @@ impl LiveServer {
             .enable_all()
             .build()
             .map_err(LiveError::Thread)?;
-        let context = foxglove::Context::new();
-        let channels = feed::Channels::advertise(&context, info.simulated);
-        let traffic_handler = ClientTraffic::new(settings, commands.clone(), Arc::clone(&traffic));
-        let server = client::build_server(
-            &context,
-            settings,
-            &info,
-            Arc::new(traffic_handler),
-            &commands,
-        )
-        .bind(address.ip().to_string(), address.port())
-        .tokio_runtime(runtime.handle());
-        let handle = runtime
-            .block_on(server.start())
+        // The guard's listener first: its address is the one the user gave.
+        let listener = std::net::TcpListener::bind(address)
+            .and_then(|l| l.set_nonblocking(true).map(|()| l))
             .map_err(|e| LiveError::Start {
                 address,
                 message: e.to_string(),
             })?;
-        let bound = SocketAddr::new(address.ip(), handle.port());
+        let bound = listener.local_addr().map_err(|e| LiveError::Start {
+            address,
+            message: e.to_string(),
+        })?;
+        let context = foxglove::Context::new();
+        let channels = feed::Channels::advertise(&context, info.simulated);
+        let traffic_handler = Arc::new(ClientTraffic::new(
+            settings,
+            commands.clone(),
+            Arc::clone(&traffic),
+        ));
+        let (handle, upstream) = start_sdk(&runtime, |ip| {
+            client::build_server(
+                &context,
+                settings,
+                &info,
+                Arc::clone(&traffic_handler),
+                &commands,
+            )
+            .bind(ip.to_string(), 0)
+            .tokio_runtime(runtime.handle())
+        })
+        .map_err(|message| LiveError::Start { address, message })?;
+        let health = Arc::new(health::Health::default());
+        let shared = Arc::new(guard::Shared::new(
+            settings,
+            bound.port(),
+            upstream,
+            Arc::clone(&health),
+            Arc::clone(&traffic),
+        ));
+        {
+            let _enter = runtime.enter();
+            let listener = tokio::net::TcpListener::from_std(listener).map_err(|e| {
+                LiveError::Start {
+                    address,
+                    message: e.to_string(),
+                }
+            })?;
+            runtime.spawn(guard::run(listener, shared));
+            runtime.spawn(flush_episodes());
+        }
         let url = format!("ws://{bound}");
         let (tap, reader) = LiveTap::new(settings.tap_bytes);
         let stop = Arc::new(AtomicBool::new(false));
@@ -175,6 +218,7 @@ impl LiveServer {
             geometry,
             commands,
             Arc::clone(&traffic),
+            Arc::clone(&health),
         );
         let stop_feed = Arc::clone(&stop);
         let thread = std::thread::Builder::new()
@@ -190,6 +234,7 @@ impl LiveServer {
                 server: Some(handle),
                 runtime: Some(runtime),
                 traffic,
+                health,
             },
             tap,
         ))
@@ -215,9 +260,16 @@ impl LiveServer {
         &self.traffic
     }
 
-    /// Stops the feed (after it forwarded what the loop queued) and the server.
-    pub fn stop(mut self) {
+    /// The server's health now: connections, refusals per cause, accept errors.
+    pub fn health(&self) -> HealthReport {
+        self.health.report(&self.traffic)
+    }
+
+    /// Stops the feed (after it forwarded what the loop queued) and the server; the health
+    /// at the end.
+    pub fn stop(mut self) -> HealthReport {
         self.shutdown();
+        self.health()
     }
 
     fn shutdown(&mut self) {
@@ -231,6 +283,50 @@ impl LiveServer {
         if let Some(rt) = self.runtime.take() {
             rt.shutdown_timeout(std::time::Duration::from_millis(500));
         }
+        episodes::global().flush(std::time::Instant::now(), true);
+    }
+}
+
+/// A random address of 127.0.0.0/8 (not 127.0.0.1, not .0 or .255 in the last byte): where
+/// the SDK listens behind the guard, hard for a web page to guess with its random port.
+fn internal_ip() -> Ipv4Addr {
+    use std::hash::BuildHasher;
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    let r = std::collections::hash_map::RandomState::new().hash_one((nanos, std::process::id()));
+    let b = r.to_le_bytes();
+    Ipv4Addr::new(127, 1 + b[0] % 254, b[1], 1 + b[2] % 254)
+}
+
+/// Starts the SDK's server (built by `build` for an IP) on a random internal loopback
+/// address, or 127.0.0.1 if that cannot be bound; the handle and the address.
+fn start_sdk(
+    runtime: &tokio::runtime::Runtime,
+    build: impl Fn(Ipv4Addr) -> foxglove::WebSocketServer,
+) -> Result<(foxglove::WebSocketServerHandle, SocketAddr), String> {
+    let first = internal_ip();
+    match runtime.block_on(build(first).start()) {
+        Ok(h) => {
+            let port = h.port();
+            Ok((h, SocketAddr::new(first.into(), port)))
+        }
+        Err(_) => {
+            let h = runtime
+                .block_on(build(Ipv4Addr::LOCALHOST).start())
+                .map_err(|e| format!("internal server: {e}"))?;
+            let port = h.port();
+            Ok((h, SocketAddr::new(Ipv4Addr::LOCALHOST.into(), port)))
+        }
+    }
+}
+
+/// Ends quiet log episodes ([`episodes`]) twice a second.
+async fn flush_episodes() {
+    let mut tick = tokio::time::interval(episodes::QUIET / 2);
+    loop {
+        tick.tick().await;
+        episodes::global().flush(std::time::Instant::now(), false);
     }
 }
 

@@ -2,7 +2,9 @@
 //! data on a channel id the client never advertised, subscriptions to unknown channels —
 //! never reaches the server's listener; the SDK reports it through `tracing`. This subscriber
 //! counts those reports as [`Rejection`]s (so the loop logs them on `/events` like the others)
-//! and passes every other warning or error of the SDK to stderr.
+//! and passes every other warning or error of the SDK to stderr, one line per episode
+//! ([`super::episodes`]: a broken pipe for each message queued to 200 vanished clients is two
+//! lines, not 20,000).
 
 use std::fmt::Write as _;
 use std::sync::{Arc, OnceLock};
@@ -80,7 +82,10 @@ impl Subscriber for SdkEvents {
         match classify(&m.0) {
             // The SDK's messages name the peer address, not the client id.
             Some(what) => self.counters.add(what, 0),
-            None => eprintln!("rmp live server: {}: {}", event.metadata().level(), m.0),
+            None => {
+                let line = format!("{}: {}", event.metadata().level(), m.0);
+                super::episodes::global().note(&line, std::time::Instant::now());
+            }
         }
     }
 

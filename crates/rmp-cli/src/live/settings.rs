@@ -36,6 +36,30 @@ pub struct LiveSettings {
     pub tap_bytes: usize,
     /// Worker threads of the server's tokio runtime.
     pub server_threads: usize,
+    /// Web origins (`scheme://host[:port]`, as a browser sends them in `Origin`) allowed to
+    /// connect besides loopback ones (`http://localhost:*`, `http://127.0.0.1:*`, ...). A
+    /// request without `Origin` (a program, not a web page) is allowed; any other origin is
+    /// refused with 403, so a web page cannot drive the robot. Foxglove's web app:
+    /// `["https://app.foxglove.dev"]`.
+    pub allowed_origins: Vec<String>,
+    /// Host names a client may put in `Host` besides IP addresses and `localhost` (e.g.
+    /// `"robot.local"`); any other name is refused with 403 (DNS rebinding). The port must be
+    /// the listen port.
+    pub allowed_hosts: Vec<String>,
+    /// Connections held at once (handshaking or open); more are answered 503 and closed.
+    pub max_connections: usize,
+    /// Time a client has to send its complete HTTP upgrade request, s; a slower one is
+    /// answered 408 and closed (half-open requests cannot hold the server's sockets).
+    pub handshake_timeout_s: f64,
+    /// Largest WebSocket frame, or fragmented message, a client may send, bytes: a frame
+    /// whose header announces more closes the connection before any of it is read.
+    pub max_frame_bytes: usize,
+    /// Bytes queued for a client on top of the socket's own buffer; when full, the server's
+    /// older messages for that client are dropped (the per-client queue above).
+    pub client_output_bytes: usize,
+    /// A client that reads nothing for this long while data waits for it is dropped and its
+    /// buffers freed, s.
+    pub client_stall_timeout_s: f64,
 }
 
 impl Default for LiveSettings {
@@ -53,6 +77,13 @@ impl Default for LiveSettings {
             max_goal_distance_m: 1000.0,
             tap_bytes: 1 << 20,
             server_threads: 1,
+            allowed_origins: Vec::new(),
+            allowed_hosts: Vec::new(),
+            max_connections: 32,
+            handshake_timeout_s: 5.0,
+            max_frame_bytes: 1 << 20,
+            client_output_bytes: 1 << 20,
+            client_stall_timeout_s: 10.0,
         }
     }
 }
@@ -63,7 +94,20 @@ impl LiveSettings {
         if let Err(e) = super::parse_address(&self.address) {
             return Err(("live.address", e.to_string()));
         }
-        let counts: [(&'static str, usize, usize, usize); 4] = [
+        for o in &self.allowed_origins {
+            if let Err(e) = super::guard::Rules::parse_origin(o) {
+                return Err(("live.allowed_origins", e));
+            }
+        }
+        for h in &self.allowed_hosts {
+            if h.is_empty() || h.contains([':', '/', ' ']) {
+                return Err((
+                    "live.allowed_hosts",
+                    format!("'{h}' is not a host name (no port, no scheme)"),
+                ));
+            }
+        }
+        let counts: [(&'static str, usize, usize, usize); 7] = [
             (
                 "live.client_queue_messages",
                 self.client_queue_messages,
@@ -78,13 +122,33 @@ impl LiveSettings {
             ),
             ("live.tap_bytes", self.tap_bytes, 64 << 10, 256 << 20),
             ("live.server_threads", self.server_threads, 1, 16),
+            ("live.max_connections", self.max_connections, 1, 4096),
+            ("live.max_frame_bytes", self.max_frame_bytes, 1 << 10, 64 << 20),
+            (
+                "live.client_output_bytes",
+                self.client_output_bytes,
+                16 << 10,
+                256 << 20,
+            ),
         ];
         for (f, v, lo, hi) in counts {
             if !(lo..=hi).contains(&v) {
                 return Err((f, format!("must be within {lo}..={hi}, got {v}")));
             }
         }
-        let reals: [(&'static str, f64, f64, f64); 7] = [
+        let reals: [(&'static str, f64, f64, f64); 9] = [
+            (
+                "live.handshake_timeout_s",
+                self.handshake_timeout_s,
+                0.1,
+                60.0,
+            ),
+            (
+                "live.client_stall_timeout_s",
+                self.client_stall_timeout_s,
+                0.5,
+                600.0,
+            ),
             (
                 "live.max_messages_per_s",
                 self.max_messages_per_s,
