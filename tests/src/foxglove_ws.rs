@@ -454,6 +454,12 @@ impl Client {
         Ok(())
     }
 
+    /// The TCP stream under the WebSocket (for tests that then write raw frames or stop
+    /// reading).
+    pub fn into_tcp(self) -> TcpStream {
+        self.ws.into_inner()
+    }
+
     /// Drops the TCP connection without a close handshake (a client that vanishes).
     pub fn vanish(self) {
         let stream = self.ws.get_ref();

@@ -355,8 +355,9 @@ fn malformed_once() -> u64 {
     bad.publish(3, far).expect("publish");
     // unknown channel id
     bad.publish(99, &Client::twist(0.5, 0.0)).expect("publish");
-    // 10 MB
-    bad.publish(1, &vec![b' '; 10 << 20]).expect("publish");
+    // 200 KiB: over the 64 KiB message limit, within the 1 MiB frame limit (a larger frame
+    // closes the connection at its header: tests/tests/live_guard.rs)
+    bad.publish(1, &vec![b' '; 200 << 10]).expect("publish");
     // a 10 kHz flood for one second
     let flood = Instant::now();
     let msg = Client::twist(0.2, 0.0);

@@ -5,7 +5,8 @@
 //!
 //! ```text
 //!  client ──TCP──▶ guard (ADDR)                                      SDK server
-//!                  accept loop: survives EMFILE (backoff 10 ms → 0.5 s), caps connections
+//!                  accept loop: survives EMFILE (a reserve descriptor to answer 503, else
+//!                    backoff 10 ms → 0.5 s), caps connections
 //!                  handshake: the HTTP head within handshake_timeout_s, ≤ 16 KiB,
 //!                    Origin (none, loopback, allowed_origins) and Host (an IP, localhost,
 //!                    allowed_hosts; the listen port) — else 403/408/431/503, logged
@@ -78,7 +79,7 @@ pub enum Refusal {
     HeadTooLarge,
     /// The request head does not parse.
     BadRequest(String),
-    /// The internal connection to the SDK failed (e.g. no file descriptor left).
+    /// No file descriptor left to serve it, or the internal connection to the SDK failed.
     Internal(String),
 }
 
@@ -87,11 +88,10 @@ impl Refusal {
     pub fn status(&self) -> (u16, &'static str) {
         match self {
             Refusal::ForeignOrigin(_) | Refusal::WrongHost(_) => (403, "Forbidden"),
-            Refusal::TooManyConnections(_) => (503, "Service Unavailable"),
+            Refusal::TooManyConnections(_) | Refusal::Internal(_) => (503, "Service Unavailable"),
             Refusal::HandshakeTimeout(_) => (408, "Request Timeout"),
             Refusal::HeadTooLarge => (431, "Request Header Fields Too Large"),
             Refusal::BadRequest(_) => (400, "Bad Request"),
-            Refusal::Internal(_) => (502, "Bad Gateway"),
         }
     }
 
@@ -134,7 +134,7 @@ impl std::fmt::Display for Refusal {
                 "request head over {MAX_HEAD_BYTES} bytes or {MAX_HEADERS} headers"
             ),
             Refusal::BadRequest(m) => write!(f, "malformed request: {m}"),
-            Refusal::Internal(m) => write!(f, "cannot reach the internal server: {m}"),
+            Refusal::Internal(m) => write!(f, "no resources to serve it: {m}"),
         }
     }
 }
@@ -321,11 +321,26 @@ fn per_connection(e: &io::Error) -> bool {
     )
 }
 
-/// The accept loop: runs until the runtime stops. A failed accept (EMFILE: every file
-/// descriptor in use) is counted and logged, and the loop waits (10 ms, doubling to 0.5 s)
-/// and goes on: connections that were refused or timed out give their descriptors back.
+/// Out of file descriptors (the process's or the system's).
+fn out_of_descriptors(e: &io::Error) -> bool {
+    matches!(e.raw_os_error(), Some(libc::EMFILE | libc::ENFILE))
+}
+
+/// A descriptor held in reserve: given back when accept fails for want of one, so the
+/// pending connection can be taken, answered 503 and closed instead of waiting in the
+/// backlog.
+fn reserve() -> Option<std::fs::File> {
+    std::fs::File::open("/dev/null").ok()
+}
+
+/// The accept loop: runs until the runtime stops. A failed accept is counted and logged, and
+/// the loop goes on. Out of descriptors (EMFILE), it gives back its reserve descriptor to
+/// take the pending connection and answer it 503, and takes the reserve again; without one
+/// it waits (10 ms, doubling to 0.5 s): connections that are refused or time out give their
+/// descriptors back.
 pub async fn run(listener: TcpListener, shared: Arc<Shared>) {
     let mut backoff = BACKOFF_MIN;
+    let mut spare = reserve();
     loop {
         match listener.accept().await {
             Ok((stream, peer)) => {
@@ -339,12 +354,27 @@ pub async fn run(listener: TcpListener, shared: Arc<Shared>) {
                     note(&format!("accept failed: {e}"));
                     continue;
                 }
+                if out_of_descriptors(&e) && spare.take().is_some() {
+                    note(&format!(
+                        "accept failed: {e}; new connections are answered 503 until descriptors are free (the listener keeps going)"
+                    ));
+                    if let Ok((stream, peer)) = listener.accept().await {
+                        let r = Refusal::Internal(e.to_string());
+                        let _ = stream.try_write(response(&r).as_bytes());
+                        note(&format!("refused {peer}: {r} (503)"));
+                    }
+                    spare = reserve();
+                    if spare.is_some() {
+                        continue;
+                    }
+                }
                 note(&format!(
                     "accept failed: {e}; retrying in {} ms (the listener keeps going)",
                     backoff.as_millis()
                 ));
                 tokio::time::sleep(backoff).await;
                 backoff = (backoff * 2).min(BACKOFF_MAX);
+                spare = spare.or_else(reserve);
             }
         }
     }
@@ -492,9 +522,12 @@ async fn serve(mut client: TcpStream, peer: SocketAddr, slot: Slot, shared: Arc<
     }
     let upstream = match tokio::time::timeout(t, TcpStream::connect(shared.upstream)).await {
         Ok(Ok(s)) => s,
-        Ok(Err(e)) => return refuse(client, peer, &shared, Refusal::Internal(e.to_string())).await,
+        Ok(Err(e)) => {
+            let r = Refusal::Internal(format!("internal connection: {e}"));
+            return refuse(client, peer, &shared, r).await;
+        }
         Err(_) => {
-            let r = Refusal::Internal("connect timed out".into());
+            let r = Refusal::Internal("internal connection timed out".into());
             return refuse(client, peer, &shared, r).await;
         }
     };
