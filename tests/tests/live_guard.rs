@@ -80,7 +80,11 @@ impl Rmp {
         std::thread::spawn(move || {
             for line in BufReader::new(stderr).lines().map_while(Result::ok) {
                 if let Some(rest) = line.split("live view on ws://").nth(1) {
-                    let a = rest.split_whitespace().next().unwrap_or_default().to_string();
+                    let a = rest
+                        .split_whitespace()
+                        .next()
+                        .unwrap_or_default()
+                        .to_string();
                     let _ = tx.send(a);
                 }
                 sink.lock().unwrap().push((Instant::now(), line));
@@ -328,7 +332,12 @@ fn a_client_that_pings_and_never_reads_is_dropped_with_memory_bounded() {
     s.set_write_timeout(Some(Duration::from_secs(2))).unwrap();
     let mut ping = frame_header(0x9, 125);
     ping.extend_from_slice(&[b'p'; 125]);
-    let batch: Vec<u8> = ping.iter().copied().cycle().take(ping.len() * 100).collect();
+    let batch: Vec<u8> = ping
+        .iter()
+        .copied()
+        .cycle()
+        .take(ping.len() * 100)
+        .collect();
     let rss0 = rmp.rss();
     let t0 = Instant::now();
     let mut peak = rss0;
@@ -363,7 +372,10 @@ fn a_client_that_pings_and_never_reads_is_dropped_with_memory_bounded() {
     assert!(growth_mb < 100.0, "+{growth_mb} MB");
     assert!(dropped_at.is_some(), "the client was never dropped");
     let logged = rmp.all_lines();
-    assert!(logged.iter().any(|l| l.contains("read nothing")), "{logged:?}");
+    assert!(
+        logged.iter().any(|l| l.contains("read nothing")),
+        "{logged:?}"
+    );
 }
 
 #[test]
@@ -401,7 +413,12 @@ fn a_frame_whose_header_announces_16_mib_is_refused_before_its_payload() {
     // Closed at the header: at most what the kernel buffers took.
     assert!(written.iter().all(|n| *n < 8), "{written:?}");
     let logged = rmp.all_lines();
-    assert!(logged.iter().any(|l| l.contains("announces 16777216 bytes")), "{logged:?}");
+    assert!(
+        logged
+            .iter()
+            .any(|l| l.contains("announces 16777216 bytes")),
+        "{logged:?}"
+    );
 }
 
 #[test]
@@ -427,7 +444,11 @@ fn connections_beyond_the_cap_are_refused() {
         d.iter().any(|x| x.starts_with("too-many-connections"))
     });
     println!("/events live-rejected: {details:?}");
-    assert!(details.iter().any(|x| x.starts_with("too-many-connections")));
+    assert!(
+        details
+            .iter()
+            .any(|x| x.starts_with("too-many-connections"))
+    );
     // A slot freed is a slot taken again.
     open.pop();
     std::thread::sleep(Duration::from_millis(300));
@@ -490,7 +511,10 @@ fn half_open_requests_time_out_and_the_listener_survives_running_out_of_descript
     let status = rmp.wait(Duration::from_secs(20));
     assert!(status.is_some_and(|s| s.success()), "{status:?}");
     let logged = rmp.all_lines();
-    let accept_lines = logged.iter().filter(|l| l.contains("accept failed")).count();
+    let accept_lines = logged
+        .iter()
+        .filter(|l| l.contains("accept failed"))
+        .count();
     let summary = logged.iter().find(|l| l.starts_with("rmp run: live:"));
     println!("accept-failure lines: {accept_lines}; summary: {summary:?}");
     assert!(accept_lines <= 10, "{accept_lines}");

@@ -302,7 +302,12 @@ pub const BOUNDS: &[Bound] = &[
     B::closed("live.max_connections", 1.0, 4096.0, "connections"),
     B::closed("live.handshake_timeout_s", 0.1, 60.0, "s"),
     B::closed("live.max_frame_bytes", 1024.0, 64.0 * 1_048_576.0, "bytes"),
-    B::closed("live.client_output_bytes", 16_384.0, 256.0 * 1_048_576.0, "bytes"),
+    B::closed(
+        "live.client_output_bytes",
+        16_384.0,
+        256.0 * 1_048_576.0,
+        "bytes",
+    ),
     B::closed("live.client_stall_timeout_s", 0.5, 600.0, "s"),
     // ---- ROS 2 bridge (`Ros2Settings::check` also checks names, frames, addresses)
     B::closed("ros2.domain_id", -1.0, 232.0, ""),

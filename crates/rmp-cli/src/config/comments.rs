@@ -278,7 +278,7 @@ const DOCS: &[(&str, &str)] = &[
     // ---- live
     (
         "live",
-        "The live view and teleop server of `rmp run --live [ADDR]` (Foxglove WebSocket, subprotocol foxglove.sdk.v1). Loopback by default: any other address lets anyone on that network drive the robot.",
+        "The live view and teleop server of `rmp run --live [ADDR]` (Foxglove WebSocket, subprotocol foxglove.sdk.v1). Loopback by default: any other address lets anyone on that network drive the robot. A guard takes each connection first (web origins, Host names, connection cap, handshake timeout, frame size, stalled clients); Foxglove's web app needs allowed_origins = [\"https://app.foxglove.dev\"].",
     ),
     // ---- ros2
     (

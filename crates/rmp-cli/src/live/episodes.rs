@@ -125,11 +125,17 @@ mod tests {
         assert_eq!(end.len(), 1);
         assert!(end[0].contains("20554 more like"), "{end:?}");
         // A new episode of the same kind starts with a line again.
-        assert!(e.note("error: Error sending message to client 127.0.0.1:1: x", t0 + Duration::from_secs(3)));
+        assert!(e.note(
+            "error: Error sending message to client 127.0.0.1:1: x",
+            t0 + Duration::from_secs(3)
+        ));
     }
 
     #[test]
     fn kinds_mask_digits() {
-        assert_eq!(kind_of("client 127.0.0.1:5555 (os error 32)"), "client #.#.#.#:# (os error #)");
+        assert_eq!(
+            kind_of("client 127.0.0.1:5555 (os error 32)"),
+            "client #.#.#.#:# (os error #)"
+        );
     }
 }

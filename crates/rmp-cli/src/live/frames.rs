@@ -112,7 +112,12 @@ impl FrameScanner {
 
     /// Scans `input` (bytes as read from the client, any split), appending to `out` what to
     /// forward. A refusal ends the stream: nothing of the refused frame is forwarded.
-    pub fn scan(&mut self, mut input: &[u8], now: Instant, out: &mut Vec<u8>) -> Result<(), Refused> {
+    pub fn scan(
+        &mut self,
+        mut input: &[u8],
+        now: Instant,
+        out: &mut Vec<u8>,
+    ) -> Result<(), Refused> {
         while !input.is_empty() {
             if self.payload_left > 0 {
                 let n = usize::try_from(self.payload_left)
@@ -213,7 +218,11 @@ mod tests {
         f
     }
 
-    fn scan_split(s: &mut FrameScanner, bytes: &[u8], step: usize) -> (Vec<u8>, Result<(), Refused>) {
+    fn scan_split(
+        s: &mut FrameScanner,
+        bytes: &[u8],
+        step: usize,
+    ) -> (Vec<u8>, Result<(), Refused>) {
         let now = Instant::now();
         let mut out = Vec::new();
         for c in bytes.chunks(step) {
@@ -260,7 +269,16 @@ mod tests {
         stream.extend(frame(true, 9, b"ping"));
         stream.extend(frame(true, 0, &[2; 600]));
         let (out, r) = scan_split(&mut s, &stream, 7);
-        assert!(matches!(r, Err(Refused::TooLarge { announced: 1200, .. })), "{r:?}");
+        assert!(
+            matches!(
+                r,
+                Err(Refused::TooLarge {
+                    announced: 1200,
+                    ..
+                })
+            ),
+            "{r:?}"
+        );
         // The first fragment and the ping passed; nothing of the second.
         assert_eq!(out.len(), 2 + 2 + 4 + 600 + 2 + 4 + 4);
     }

@@ -199,7 +199,9 @@ impl Rules {
             return Ok(o);
         }
         let bad = || {
-            format!("'{text}' is not a web origin: scheme://host[:port], e.g. https://app.foxglove.dev")
+            format!(
+                "'{text}' is not a web origin: scheme://host[:port], e.g. https://app.foxglove.dev"
+            )
         };
         let (scheme, rest) = o.split_once("://").ok_or_else(bad)?;
         let valid_scheme = !scheme.is_empty()
@@ -248,9 +250,8 @@ impl Rules {
         let name = name.to_ascii_lowercase();
         // A DNS name other than localhost is how a rebinding attack reaches a loopback
         // server; an IP address is what the client itself dialled.
-        let name_ok = name.parse::<IpAddr>().is_ok()
-            || name == "localhost"
-            || self.hosts.contains(&name);
+        let name_ok =
+            name.parse::<IpAddr>().is_ok() || name == "localhost" || self.hosts.contains(&name);
         if port_ok && name_ok {
             Ok(())
         } else {
@@ -444,7 +445,10 @@ fn parse_head(head: &[u8]) -> Result<(Option<String>, Option<String>), Refusal> 
         Err(e) => return Err(Refusal::BadRequest(e.to_string())),
     }
     let one = |name: &str| -> Result<Option<String>, Refusal> {
-        let mut found = req.headers.iter().filter(|h| h.name.eq_ignore_ascii_case(name));
+        let mut found = req
+            .headers
+            .iter()
+            .filter(|h| h.name.eq_ignore_ascii_case(name));
         let first = found.next();
         if found.next().is_some() {
             return Err(Refusal::BadRequest(format!("two {name} headers")));
@@ -517,7 +521,10 @@ async fn serve(mut client: TcpStream, peer: SocketAddr, slot: Slot, shared: Arc<
         Ok(Err(HeadError::Refused(r))) => return refuse(client, peer, &shared, r).await,
         Ok(Ok(h)) => h,
     };
-    if let Err(r) = shared.rules.check(head.origin.as_deref(), head.host.as_deref()) {
+    if let Err(r) = shared
+        .rules
+        .check(head.origin.as_deref(), head.host.as_deref())
+    {
         return refuse(client, peer, &shared, r).await;
     }
     let upstream = match tokio::time::timeout(t, TcpStream::connect(shared.upstream)).await {
@@ -754,7 +761,10 @@ mod tests {
             "",
             "[::1",
         ] {
-            assert!(matches!(r.check(None, Some(bad)), Err(Refusal::WrongHost(_))), "{bad}");
+            assert!(
+                matches!(r.check(None, Some(bad)), Err(Refusal::WrongHost(_))),
+                "{bad}"
+            );
         }
         assert!(matches!(r.check(None, None), Err(Refusal::WrongHost(_))));
     }
@@ -777,6 +787,9 @@ mod tests {
         );
         let two = b"GET / HTTP/1.1\r\nHost: a\r\nhost: b\r\n\r\n";
         assert!(matches!(parse_head(two), Err(Refusal::BadRequest(_))));
-        assert!(matches!(parse_head(b"\x00\x01\r\n\r\n"), Err(Refusal::BadRequest(_))));
+        assert!(matches!(
+            parse_head(b"\x00\x01\r\n\r\n"),
+            Err(Refusal::BadRequest(_))
+        ));
     }
 }

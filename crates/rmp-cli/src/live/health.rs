@@ -145,7 +145,11 @@ impl HealthReport {
             kv("connections admitted", self.admitted),
             kv("accept errors", self.accept_errors),
         ];
-        values.extend(self.refused.iter().map(|(k, n)| kv(&format!("refused {k}"), n)));
+        values.extend(
+            self.refused
+                .iter()
+                .map(|(k, n)| kv(&format!("refused {k}"), n)),
+        );
         let (level, message) = if self.accept_errors > 0 {
             (1, format!("accept errors: {}", self.accept_errors))
         } else {

@@ -199,12 +199,11 @@ impl LiveServer {
         ));
         {
             let _enter = runtime.enter();
-            let listener = tokio::net::TcpListener::from_std(listener).map_err(|e| {
-                LiveError::Start {
+            let listener =
+                tokio::net::TcpListener::from_std(listener).map_err(|e| LiveError::Start {
                     address,
                     message: e.to_string(),
-                }
-            })?;
+                })?;
             runtime.spawn(guard::run(listener, shared));
             runtime.spawn(flush_episodes());
         }

@@ -94,6 +94,14 @@ impl LiveSettings {
         if let Err(e) = super::parse_address(&self.address) {
             return Err(("live.address", e.to_string()));
         }
+        for (f, n) in [
+            ("live.allowed_origins", self.allowed_origins.len()),
+            ("live.allowed_hosts", self.allowed_hosts.len()),
+        ] {
+            if n > 64 {
+                return Err((f, format!("at most 64 entries, got {n}")));
+            }
+        }
         for o in &self.allowed_origins {
             if let Err(e) = super::guard::Rules::parse_origin(o) {
                 return Err(("live.allowed_origins", e));
@@ -123,7 +131,12 @@ impl LiveSettings {
             ("live.tap_bytes", self.tap_bytes, 64 << 10, 256 << 20),
             ("live.server_threads", self.server_threads, 1, 16),
             ("live.max_connections", self.max_connections, 1, 4096),
-            ("live.max_frame_bytes", self.max_frame_bytes, 1 << 10, 64 << 20),
+            (
+                "live.max_frame_bytes",
+                self.max_frame_bytes,
+                1 << 10,
+                64 << 20,
+            ),
             (
                 "live.client_output_bytes",
                 self.client_output_bytes,
@@ -193,5 +206,42 @@ impl LiveSettings {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_guard_settings_are_checked() {
+        assert_eq!(LiveSettings::default().check(), Ok(()));
+        let with = |f: &dyn Fn(&mut LiveSettings)| {
+            let mut s = LiveSettings::default();
+            f(&mut s);
+            s.check().map_err(|(field, _)| field)
+        };
+        let ok = with(&|s| s.allowed_origins = vec!["https://app.foxglove.dev".into()]);
+        assert_eq!(ok, Ok(()));
+        assert_eq!(
+            with(&|s| s.allowed_origins = vec!["app.foxglove.dev".into()]),
+            Err("live.allowed_origins")
+        );
+        assert_eq!(
+            with(&|s| s.allowed_hosts = vec!["robot.local:8765".into()]),
+            Err("live.allowed_hosts")
+        );
+        assert_eq!(
+            with(&|s| s.max_connections = 0),
+            Err("live.max_connections")
+        );
+        assert_eq!(
+            with(&|s| s.handshake_timeout_s = f64::NAN),
+            Err("live.handshake_timeout_s")
+        );
+        assert_eq!(
+            with(&|s| s.max_frame_bytes = 10),
+            Err("live.max_frame_bytes")
+        );
     }
 }
