@@ -558,7 +558,9 @@ async fn serve(mut client: TcpStream, peer: SocketAddr, slot: Slot, shared: Arc<
     drop(slot);
 }
 
-/// Bytes waiting to be written, consumed from the front.
+/// Bytes waiting to be written, consumed from the front. Its buffer is kept once grown (at
+/// most the queue's bound plus one read): no allocation churn per message, which with
+/// `--lock-memory` (mlockall) would map and lock pages again and again.
 #[derive(Debug, Default)]
 struct Queue {
     buf: Vec<u8>,
@@ -581,14 +583,6 @@ impl Queue {
             self.start = 0;
         } else if self.start >= 64 << 10 && self.start * 2 >= self.buf.len() {
             self.buf.drain(..self.start);
-            self.start = 0;
-        }
-    }
-
-    /// Frees the memory of an emptied queue that grew large.
-    fn shrink(&mut self) {
-        if self.len() == 0 && self.buf.capacity() > 256 << 10 {
-            self.buf = Vec::new();
             self.start = 0;
         }
     }
@@ -681,7 +675,6 @@ async fn relay(client: &TcpStream, upstream: &TcpStream, head: Head, shared: &Sh
                 match io_result(client.try_write(down.pending())) {
                     Io::Bytes(n) => {
                         down.consume(n);
-                        down.shrink();
                         progress = Instant::now();
                         if sdk_closed && down.len() == 0 {
                             return End::Closed;
