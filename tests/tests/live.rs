@@ -246,10 +246,58 @@ fn moves_under_cmd_vel_and_stands_still_within_the_timeout_and_ramp() {
         to_zero <= 1.3,
         "zero only {to_zero} s after the last command"
     );
+    // … by the configured ramp (external.timeout_decel_m_s2, 1 m/s²), not a step: in robot
+    // time (the commands' own t_s, not their arrival here) v falls from 0.5 to 0 over ~0.5 s.
+    let (ramp_n, decel, ramp_s) = timeout_ramp(&seen, last_publish, 0.5);
+    println!(
+        "timeout ramp: {ramp_n} commands strictly between 0.5 and 0 m/s, {decel:.3} m/s² over {ramp_s:.3} s (configured 1 m/s², 0.5 s)"
+    );
+    assert!(
+        ramp_n >= 10,
+        "a step, not a ramp: {ramp_n} intermediate commands"
+    );
+    assert!(
+        (0.8..=1.25).contains(&decel),
+        "ramp at {decel} m/s², configured 1"
+    );
+    assert!(
+        (0.4..=0.65).contains(&ramp_s),
+        "ramp over {ramp_s} s, configured 0.5"
+    );
     // The firmware's balance loop rocks the body back after the stop (~0.04 m/s at 1.5 s).
     assert!(v_end.abs() < 0.05, "still moving at {v_end} m/s");
     assert!(seen.has_event("command-timeout"));
     assert!(!seen.has_event("safe-stop"));
+}
+
+/// The decay of `/rmp/command` after `after` from `held` m/s to zero: the number of commands
+/// strictly between (a step has none), the mean deceleration over them (m/s², by the
+/// commands' robot time `t_s`), and the time from the last held command to the first zero (s).
+fn timeout_ramp(seen: &Seen, after: Instant, held: f64) -> (usize, f64, f64) {
+    let mut cmds: Vec<(f64, f64)> = seen
+        .on("/rmp/command")
+        .filter(|(t, _)| *t > after)
+        .filter_map(|(_, v)| Some((v["t_s"].as_f64()?, v_cmd(&v))))
+        .collect();
+    cmds.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let last_held = cmds
+        .iter()
+        .rfind(|(_, v)| (v - held).abs() < 1e-9)
+        .map_or(f64::NAN, |c| c.0);
+    let first_zero = cmds
+        .iter()
+        .find(|(t, v)| *t > last_held && *v == 0.0)
+        .map_or(f64::NAN, |c| c.0);
+    let between: Vec<(f64, f64)> = cmds
+        .iter()
+        .copied()
+        .filter(|(t, v)| *t > last_held && *t < first_zero && *v > 0.0 && *v < held)
+        .collect();
+    let decel = match (between.first(), between.last()) {
+        (Some(a), Some(b)) if b.0 > a.0 => (a.1 - b.1) / (b.0 - a.0),
+        _ => f64::INFINITY,
+    };
+    (between.len(), decel, first_zero - last_held)
 }
 
 #[test]
@@ -324,7 +372,7 @@ fn malformed_traffic_is_refused_counted_and_logged_without_disturbing_the_cycle(
 }
 
 fn malformed_once() -> u64 {
-    let rmp = Rmp::start("malformed", &["--duration", "30"]);
+    let mut rmp = Rmp::start("malformed", &["--duration", "30"]);
     let (mut obs, mut seen) = armed_observer(&rmp);
     let mut bad = rmp.connect();
     // bad JSON at the protocol level (a text frame that is not JSON) …
@@ -454,15 +502,28 @@ fn malformed_once() -> u64 {
         .unwrap_or(0);
     let o = overruns(&seen).saturating_sub(at_start);
     println!("overruns: {o}");
+    // Still running once the flooding client has gone (its going away is handled too).
     drop(bad);
-    assert!(rmp.child_is_running());
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(
+        rmp.child_is_running(),
+        "rmp ended after the malformed traffic"
+    );
     o
 }
 
 impl Rmp {
-    fn child_is_running(&self) -> bool {
-        // SAFETY: kill with signal 0 only checks the process exists.
-        unsafe { libc::kill(self.child.id() as i32, 0) == 0 }
+    /// Whether the child has not ended. `try_wait` reaps it: a crashed `rmp` is a zombie
+    /// until reaped, and `kill(pid, 0)` on a zombie still succeeds.
+    fn child_is_running(&mut self) -> bool {
+        match self.child.try_wait() {
+            Ok(None) => true,
+            Ok(Some(status)) => {
+                println!("rmp ended: {status}");
+                false
+            }
+            Err(e) => panic!("waiting for rmp: {e}"),
+        }
     }
 }
 

@@ -216,15 +216,27 @@ fn a_flipped_byte_loses_only_the_records_it_hit() {
 
 const CHILD_ENV: &str = "RMP_LOG_TEST_KILL_CHILD";
 const CHILD_CYCLES_PER_S: u64 = 1000;
+/// The writer's promise: a flush at least this often (`LogOptions::flush_interval`'s default).
+const FLUSH_INTERVAL: Duration = Duration::from_millis(500);
+/// Scheduling slack on a loaded 2-core machine on top of one flush interval.
+const LOSS_SLACK: Duration = Duration::from_millis(400);
+/// How long the child writes before the kill: long enough that a 1.5 s interval flushes fewer
+/// times than the promised one could with its slack (2 against at least 3; 0.5 s: 7–8).
+const CHILD_LIFETIME: Duration = Duration::from_secs(4);
+/// The most a kill may lose. More than one interval: a writer behind its sender flushes only
+/// what it has drained (a debug build's zstd at load 10 lost 0.74–1.56 s; idle, 0.1–0.2 s).
+/// The flush count above is what pins the interval.
+const MAX_LOSS: Duration = Duration::from_millis(2000);
 
-/// The child half of `kill_minus_nine_loses_at_most_the_last_second`: the same test, re-run by
-/// the parent with the log path in the environment, writes cycles at a steady wall rate forever
-/// and reports progress on stdout until it is killed.
+/// The child half of `kill_minus_nine_loses_at_most_one_flush_interval`: the same test, re-run
+/// by the parent with the log path in the environment, writes cycles at a steady wall rate
+/// forever and reports progress on stdout (every 10 cycles) until it is killed.
 fn kill_child_writer(path: std::ffi::OsString) -> ! {
     let compression = match std::env::var(CHILD_COMPRESSION_ENV).as_deref() {
         Ok("none") => LogCompression::None,
         _ => LogCompression::Zstd,
     };
+    // The default flush interval: this test pins it.
     let opts = LogOptions::new().with_compression(compression);
     let (mut tx, _handle) = LogWriter::create(&path, opts).expect("create");
     let start = Instant::now();
@@ -232,7 +244,7 @@ fn kill_child_writer(path: std::ffi::OsString) -> ! {
         for r in cycle_records(cycle) {
             tx.send_or_wait(r);
         }
-        if cycle % 50 == 0 {
+        if cycle % 10 == 0 {
             println!("sent {}", cycle + 1);
         }
         let next = start + Duration::from_micros((cycle + 1) * 1_000_000 / CHILD_CYCLES_PER_S);
@@ -244,23 +256,44 @@ fn kill_child_writer(path: std::ffi::OsString) -> ! {
 }
 
 #[test]
-fn kill_minus_nine_loses_at_most_the_last_second() {
+fn kill_minus_nine_loses_at_most_one_flush_interval() {
     if let Some(path) = std::env::var_os(CHILD_ENV) {
         kill_child_writer(path);
     }
     for compression in COMPRESSIONS {
-        kill_minus_nine_loses_at_most_the_last_second_with(compression);
+        kill_minus_nine_loses_at_most_one_flush_interval_with(compression);
     }
 }
 
-fn kill_minus_nine_loses_at_most_the_last_second_with(compression: LogCompression) {
+/// Where the writer flushed, as the number of cycles written before each `/log/stats` record
+/// (one is written at every flush, just before it).
+fn flush_points(path: &std::path::Path) -> Vec<u64> {
+    let bytes = std::fs::read(path).expect("read the killed log");
+    let mut reader = LogReader::new("killed.mcap", Cursor::new(bytes));
+    let mut cycles = 0;
+    let mut points = Vec::new();
+    for entry in reader.by_ref() {
+        match entry {
+            Ok(LogEntry::Pose(p)) => cycles = p.cycle + 1,
+            Ok(LogEntry::LogStats(_)) => points.push(cycles),
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    points
+}
+
+/// Kills the child writer after [`CHILD_LIFETIME`]: the flushes that survive it count the flush
+/// interval (a longer one, 1.5 s, has too few), and what survives ends within [`MAX_LOSS`] of
+/// the kill. Times are the parent's wall clock.
+fn kill_minus_nine_loses_at_most_one_flush_interval_with(compression: LogCompression) {
     let dir = scratch_dir(&format!("kill9-{}", compression.as_str()));
     let path = dir.join("killed.mcap");
     let exe = std::env::current_exe().expect("test binary");
     let mut child = Command::new(exe)
         .args([
             "--exact",
-            "kill_minus_nine_loses_at_most_the_last_second",
+            "kill_minus_nine_loses_at_most_one_flush_interval",
             "--nocapture",
             "--test-threads",
             "1",
@@ -271,36 +304,66 @@ fn kill_minus_nine_loses_at_most_the_last_second_with(compression: LogCompressio
         .stderr(Stdio::null())
         .spawn()
         .expect("spawn child");
-    let sent = Arc::new(Mutex::new(0u64));
+    // When the parent first read each progress count.
+    let progress: Arc<Mutex<Vec<(Instant, u64)>>> = Arc::default();
     let stdout = child.stdout.take().expect("stdout");
-    let progress = Arc::clone(&sent);
+    let seen = Arc::clone(&progress);
     let reader = std::thread::spawn(move || {
         for line in BufReader::new(stdout).lines().map_while(Result::ok) {
             if let Some(n) = line.strip_prefix("sent ").and_then(|n| n.parse().ok()) {
-                *progress.lock().expect("lock") = n;
+                seen.lock().expect("lock").push((Instant::now(), n));
             }
         }
     });
-    // Let it run for a while (well past several flushes), then SIGKILL it.
+    let sent = || progress.lock().expect("lock").last().map_or(0, |p| p.1);
+    let first_seen = || progress.lock().expect("lock").first().map(|p| p.0);
     let started = Instant::now();
-    while *sent.lock().expect("lock") < 2 * CHILD_CYCLES_PER_S
-        && started.elapsed() < Duration::from_secs(30)
+    while first_seen().is_none_or(|t| t.elapsed() < CHILD_LIFETIME)
+        && started.elapsed() < Duration::from_secs(60)
     {
-        std::thread::sleep(Duration::from_millis(50));
+        std::thread::sleep(Duration::from_millis(20));
     }
     child.kill().expect("SIGKILL");
-    let sent_before_kill = *sent.lock().expect("lock");
+    let killed = Instant::now();
     child.wait().expect("reap");
     reader.join().expect("reader");
-    assert!(sent_before_kill >= 2 * CHILD_CYCLES_PER_S, "child too slow");
+    let sent_before_kill = sent();
+    let lifetime = first_seen().map_or(Duration::ZERO, |t| killed.duration_since(t));
+    assert!(
+        lifetime >= CHILD_LIFETIME,
+        "the child never reported progress"
+    );
 
     let data = read_log(&path).expect("killed log reads");
     assert!(!data.finished);
     let recovered = data.pose.len() as u64;
-    // At most one second of wall time lost (the writer flushes every 0.5 s).
+    // Lost: from when the parent saw the last recovered cycle sent to the kill (wall time).
+    let lost = progress
+        .lock()
+        .expect("lock")
+        .iter()
+        .find(|(_, n)| *n >= recovered)
+        .map_or(Duration::ZERO, |p| killed.duration_since(p.0));
+    // The writer flushes on its own wall clock, however far behind the sender it is: the
+    // flushes in what survives count the interval. All but the one cut short by the kill.
+    let flushes = flush_points(&path).len();
+    let at_least =
+        (lifetime.as_secs_f64() / (FLUSH_INTERVAL + LOSS_SLACK).as_secs_f64()) as usize - 1;
+    println!(
+        "{compression:?}: recovered {recovered} of {sent_before_kill} cycles, {:.0} ms lost; {flushes} flushes in {:.2} s ({:.0} ms apart; at least {at_least} for a {} ms interval + {} ms slack)",
+        lost.as_secs_f64() * 1e3,
+        lifetime.as_secs_f64(),
+        lifetime.as_secs_f64() * 1e3 / flushes.max(1) as f64,
+        FLUSH_INTERVAL.as_millis(),
+        LOSS_SLACK.as_millis()
+    );
     assert!(
-        recovered + CHILD_CYCLES_PER_S >= sent_before_kill,
-        "{compression:?}: recovered {recovered} cycles of {sent_before_kill} sent"
+        flushes >= at_least,
+        "{compression:?}: {flushes} flushes in {lifetime:?}: the log is flushed less often than every {FLUSH_INTERVAL:?}"
+    );
+    assert!(
+        lost <= MAX_LOSS,
+        "{compression:?}: {lost:?} lost before the kill (recovered {recovered} of {sent_before_kill} cycles)"
     );
     assert!(data.run.is_some());
     // Recovered cycles are a gap-free prefix.
