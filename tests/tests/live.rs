@@ -803,3 +803,72 @@ fn stop_is_answered_and_obeyed_under_a_flood_of_service_calls() {
     let status = rmp.wait(Duration::from_secs(20));
     assert!(status.success(), "{status}");
 }
+
+/// Issue 24: the phase lock, on by default, holds in a live run with the default [executor]
+/// (only the simulated CU's clock is set, 5 ms out of phase and 300 ppm fast, so that a free
+/// grid would act on sets ~6 ms old): the log has a `phase-locked` event in the first second
+/// and no `phase-unlocked`, and the status age the live view's `/executor/timing` carries
+/// has a median under 2.5 ms (locked: ~0.6 ms in a debug build; the free grid at this phase:
+/// ~6.4 ms, crates/rmp-cli/tests/phase_lock.rs).
+#[test]
+fn phase_locked_with_the_default_config() {
+    let dir = std::env::temp_dir().join(format!("rmp-live-{}-phase-cfg", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let cfg = dir.join("rmp.toml");
+    std::fs::write(
+        &cfg,
+        "[sim]\nclock_phase_s = 0.005\nclock_drift_ppm = 300.0\n",
+    )
+    .expect("config");
+    let mut rmp = Rmp::start(
+        "phase",
+        &["--duration", "8", "--config", cfg.to_str().expect("utf-8")],
+    );
+    let (mut obs, mut seen) = armed_observer(&rmp);
+    watch(&mut obs, &mut seen, Duration::from_secs(3), |_| false);
+    let mut ages: Vec<f64> = seen
+        .on("/executor/timing")
+        .filter_map(|(_, t)| t["status_age_s"].as_f64())
+        .filter(|a| a.is_finite())
+        .collect();
+    ages.sort_by(f64::total_cmp);
+    drop(obs);
+    let log = rmp.dir.join("run.mcap");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while rmp.child.try_wait().expect("wait").is_none() {
+        assert!(Instant::now() < deadline, "rmp did not end");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let data = rmp_cli::log::read_log(&log).expect("read the run's log");
+    let _ = std::fs::remove_dir_all(&dir);
+    let kinds: Vec<(&str, f64)> = data
+        .events
+        .iter()
+        .filter(|e| e.kind.starts_with("phase-"))
+        .map(|e| (e.kind.as_str(), e.t_ns as f64 * 1e-9))
+        .collect();
+    let median = ages.get(ages.len() / 2).copied().unwrap_or(f64::NAN);
+    println!(
+        "phase events {kinds:?}; /executor/timing status age over {} cycles: median {:.0} µs",
+        ages.len(),
+        median * 1e6
+    );
+    let locked = kinds.iter().find(|(k, _)| *k == "phase-locked");
+    assert!(
+        locked.is_some_and(|(_, t)| *t < 1.0),
+        "no phase-locked event in the first second with the default [executor]: {kinds:?}"
+    );
+    assert!(
+        !kinds.iter().any(|(k, _)| *k == "phase-unlocked"),
+        "{kinds:?}"
+    );
+    assert!(
+        ages.len() >= 50,
+        "only {} status ages on /executor/timing",
+        ages.len()
+    );
+    assert!(
+        median < 2.5e-3,
+        "status age median {median} s: the free grid's, not the lock's"
+    );
+}
