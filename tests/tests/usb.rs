@@ -44,8 +44,12 @@ fn rmp_bin() -> PathBuf {
     .clone()
 }
 
+/// Marks this suite's lines in the test output (`.ci/run` summarises the retries).
+const MARK: &str = "@@RMP-USB";
+
+/// A measured value, written past libtest's capture so CI output shows it for passing tests.
 fn metric(case: &str, name: &str, value: impl std::fmt::Display) {
-    eprintln!("METRIC usb.{case}.{name} = {value}");
+    rmp_tests::hil::visible(&format!("{MARK} METRIC {case} {name}={value}"));
 }
 
 fn ms(d: f64) -> String {
@@ -95,6 +99,10 @@ fn start_run(dir: &Path, pty: &str, extra: &[&str]) -> Proc {
         "run.mcap",
         "--json",
     ]);
+    if rmp_tests::rmp_bin::may_use_fifo() {
+        // The host cannot starve a SCHED_FIFO loop alone: a gap in its reads is its own.
+        a.extend(args(&["--rt-priority", "50", "--lock-memory"]));
+    }
     a.extend(args(extra));
     Proc::spawn(dir, "run", &rmp_bin(), &a)
 }
@@ -166,35 +174,94 @@ fn finish_sim(sim: &mut Proc) {
     sim.expect_success(Duration::from_secs(10));
 }
 
-/// A case whose run the host disturbed rather than the case's own fault: a `StatusLost` safe
-/// stop after a gap of 40 ms or more in the frames the runtime read (the simulator or the
-/// runtime was not scheduled; with 2 cores and parallel builds it happens). Such a case runs
-/// again, three times at most; any other deviation fails at once.
-fn disturbed(rl: &LogData) -> Result<(), String> {
+/// The simulator's clock minus the runtime's (ns): the k-th 0x413 the runtime wrote is the k-th
+/// the simulator read, and the median of those pairs' differences maps one base onto the other.
+fn sim_offset_ns(run: &LogData, sim: &LogData) -> f64 {
+    let tx = run.can_tx.iter().filter(|f| f.id == 0x413);
+    let rx = sim.can_rx.iter().filter(|f| f.id == 0x413);
+    let mut offsets: Vec<f64> = tx
+        .zip(rx)
+        .map(|(t, r)| r.t_ns as f64 - t.t_ns as f64)
+        .collect();
+    assert!(
+        offsets.len() > 100,
+        "only {} commands to align the logs",
+        offsets.len()
+    );
+    offsets.sort_by(f64::total_cmp);
+    offsets[offsets.len() / 2]
+}
+
+/// Longest pause (ns) in the simulator's emission (its `/can/tx`, stamped when written to the
+/// pty) over `[from_ns, to_ns]` on its clock; a log that ends early (a killed simulator) pauses
+/// from its last frame on.
+fn emission_gap_ns(sim: &LogData, from_ns: f64, to_ns: f64) -> f64 {
+    let margin = 50e6;
+    let mut t: Vec<f64> = sim
+        .can_tx
+        .iter()
+        .map(|f| f.t_ns as f64)
+        .filter(|t| *t >= from_ns - margin && *t <= to_ns + margin)
+        .collect();
+    if t.first().is_none_or(|first| *first > from_ns) {
+        t.insert(0, from_ns);
+    }
+    if t.last().is_none_or(|last| *last < to_ns) {
+        t.push(to_ns);
+    }
+    t.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max)
+}
+
+/// A `StatusLost` safe stop after a gap of 40 ms or more in the frames the runtime read, and
+/// who caused it. The simulator's own log says when it wrote each frame to the pty: when it
+/// paused for most of the gap (it was not scheduled; with 2 cores and parallel builds it
+/// happens), the host disturbed the case, which then runs again (three times at most); when it
+/// kept writing while the runtime read nothing, the runtime's reader is at fault, and the case
+/// fails at once, as it does for any other deviation. The runtime runs SCHED_FIFO where it may,
+/// so the host cannot starve it alone; without SCHED_FIFO it can, and such a gap is excused
+/// with a line that says the rule could not be applied.
+fn disturbed(dir: &Path, rl: &LogData) -> Result<(), String> {
     let Some(stop) = rl.events.iter().find(|e| e.kind == "safe-stop") else {
         return Ok(());
     };
     if !stop.detail.contains("StatusLost") {
         return Ok(());
     }
-    let gap_ns = rl
+    let Some((from, to)) = rl
         .can_rx
         .windows(2)
         .filter(|w| w[1].t_ns <= stop.t_ns)
-        .map(|w| w[1].t_ns.saturating_sub(w[0].t_ns))
-        .max()
-        .unwrap_or(0);
-    if gap_ns >= 40_000_000 {
+        .map(|w| (w[0].t_ns, w[1].t_ns))
+        .max_by_key(|(a, b)| b.saturating_sub(*a))
+    else {
+        return Ok(());
+    };
+    let gap_ns = to.saturating_sub(from) as f64;
+    if gap_ns < 40e6 {
+        return Ok(());
+    }
+    let sl = log(dir, "sim.mcap");
+    let offset = sim_offset_ns(rl, &sl);
+    let sim_gap_ns = emission_gap_ns(&sl, from as f64 + offset, to as f64 + offset);
+    let what = format!(
+        "StatusLost at {:.3} s after a {:.0} ms gap in the frames the runtime read; the simulator's longest pause in writing them then: {:.0} ms",
+        stop.t_ns as f64 * 1e-9,
+        gap_ns * 1e-6,
+        sim_gap_ns * 1e-6
+    );
+    if sim_gap_ns >= 0.5 * gap_ns {
+        return Err(format!("cause=simulator {what}"));
+    }
+    if !rmp_tests::rmp_bin::may_use_fifo() {
         return Err(format!(
-            "StatusLost at {:.3} s after a {:.0} ms gap in the frames read",
-            stop.t_ns as f64 * 1e-9,
-            gap_ns as f64 * 1e-6
+            "cause=unknown (no SCHED_FIFO: the host may have starved the runtime alone) {what}"
         ));
     }
-    Ok(())
+    panic!("cause=runtime: {what} (the frames were there; the runtime's reader did not read them)");
 }
 
-/// Runs `attempt` up to three times while it reports a disturbed run; prints every attempt.
+/// Runs `attempt` up to three times while it reports a disturbed run; prints every attempt's
+/// cause past libtest's capture (`@@RMP-USB RETRY case attempt=N cause=…`).
 fn with_retries(case: &str, mut attempt: impl FnMut() -> Result<(), String>) {
     let mut why = Vec::new();
     for n in 1..=3 {
@@ -204,7 +271,7 @@ fn with_retries(case: &str, mut attempt: impl FnMut() -> Result<(), String>) {
                 return;
             }
             Err(w) => {
-                eprintln!("usb.{case}: attempt {n} disturbed: {w}");
+                rmp_tests::hil::visible(&format!("{MARK} RETRY {case} attempt={n} {w}"));
                 why.push(w);
             }
         }
@@ -227,7 +294,7 @@ fn handshake() {
         metric("handshake", "armed_at_ms", ms(armed));
         assert!(armed < 1.0, "armed only at {armed} s");
         let rl = log(&dir, "run.mcap");
-        disturbed(&rl)?;
+        disturbed(&dir, &rl)?;
         assert_eq!(events(&rl, "armed").len(), 1, "armed events");
         assert!(events(&rl, "safe-stop").is_empty(), "safe stop");
         // The simulator saw the handshake: 0x413 frames with configuration commands (slot 2 ≠ 0)
@@ -274,7 +341,7 @@ fn circle_oriolo_balance_and_timing() {
         finish_sim(&mut sim);
         let s = summary(&run);
         let rl = log(&dir, "run.mcap");
-        disturbed(&rl)?;
+        disturbed(&dir, &rl)?;
         assert!(
             events(&rl, "safe-stop").is_empty(),
             "safe stop during the circle"
@@ -334,12 +401,83 @@ fn circle_oriolo_balance_and_timing() {
             );
             previous = previous.max(f.t_ns);
         }
+        // The judge is the simulator's truth, not the runtime's own estimate (which a wrong
+        // odometry scale would fool: it tracks its own belief).
+        let sl = log(&dir, "sim.mcap");
+        let truth = truth_tracking_errors(&rl, &sl, &table, armed + CIRCLE_PERIOD_S);
         assert!(
-            max < 0.15,
-            "tracking error after one period {max:.3} m (bound 0.15 m)"
+            truth.len() > 200,
+            "only {} truth records after one period",
+            truth.len()
+        );
+        let t_max = truth.iter().copied().fold(0.0, f64::max);
+        let t_rms = (truth.iter().map(|e| e * e).sum::<f64>() / truth.len() as f64).sqrt();
+        metric(
+            "circle",
+            "truth_tracking_max_after_period_m",
+            format!("{t_max:.4}"),
+        );
+        metric(
+            "circle",
+            "truth_tracking_rms_after_period_m",
+            format!("{t_rms:.4}"),
+        );
+        metric("circle", "truth_tracking_bound_m", CIRCLE_TRUTH_BOUND_M);
+        assert!(
+            t_max < CIRCLE_TRUTH_BOUND_M,
+            "true tracking error after one period {t_max:.4} m (bound {CIRCLE_TRUTH_BOUND_M} m; the runtime's estimate says {max:.4} m)"
         );
         Ok(())
     });
+}
+
+/// Bound on the simulator's true distance from the runtime's circle reference after one
+/// period (the HIL suite's over CAN; measured over the pty: see README).
+const CIRCLE_TRUTH_BOUND_M: f64 = 0.04;
+
+/// The simulator's true position against the runtime's reference at the same instant, for every
+/// truth record at runtime time `from_s` or later (the logs' clocks aligned by
+/// [`sim_offset_ns`]); the errors (m).
+fn truth_tracking_errors(
+    run: &LogData,
+    sim: &LogData,
+    table: &rmp_cli::log::export::CycleTable,
+    from_s: f64,
+) -> Vec<f64> {
+    let offset_ns = sim_offset_ns(run, sim);
+    let rows: Vec<_> = table
+        .rows
+        .iter()
+        .filter(|r| !r.t_s.is_nan() && !r.x_ref_m.is_nan())
+        .collect();
+    sim.sim_truth
+        .iter()
+        .filter_map(|t| {
+            let t_run = (t.t_ns as f64 - offset_ns) * 1e-9;
+            if t_run < from_s {
+                return None;
+            }
+            let i = rows.partition_point(|r| r.t_s < t_run);
+            let r = rows.get(i)?;
+            (r.t_s - t_run < 2.0 * PERIOD_S).then(|| (t.x_m - r.x_ref_m).hypot(t.y_m - r.y_ref_m))
+        })
+        .collect()
+}
+
+/// The pitch (degrees) the simulator put on the bus — its 0x401 frames as written, in counts
+/// of 1/7.8° (table 5.3) — with the runtime-clock time (s) of each.
+fn bus_pitch_deg(run: &LogData, sim: &LogData) -> Vec<(f64, f64)> {
+    let offset_ns = sim_offset_ns(run, sim);
+    sim.can_tx
+        .iter()
+        .filter_map(|f| match decode(f)? {
+            RmpFrame::PitchRoll(p) => Some((
+                (f.t_ns as f64 - offset_ns) * 1e-9,
+                f64::from(p.pitch_counts) / 7.8,
+            )),
+            _ => None,
+        })
+        .collect()
 }
 
 #[test]
@@ -373,32 +511,54 @@ fn tractor_lqr_stands_the_robot_up() {
         let s = summary(&run);
         let armed = s["armed_at_s"].as_f64().expect("never armed");
         let rl = log(&dir, "run.mcap");
-        disturbed(&rl)?;
+        disturbed(&dir, &rl)?;
         assert!(
             events(&rl, "safe-stop").is_empty(),
             "safe stop in tractor mode"
         );
-        let first = rl
-            .status
+        // Judged on what the simulator put on the bus and its truth, not on the runtime's log.
+        let sl = log(&dir, "sim.mcap");
+        let first = sl
+            .sim_truth
             .first()
-            .map_or(f64::NAN, |r| r.pitch_rad.to_degrees());
-        let late: Vec<f64> = rl
-            .status
-            .iter()
-            .filter(|r| r.t_ns as f64 * 1e-9 >= armed + 5.0)
-            .map(|r| r.pitch_rad.to_degrees())
+            .map_or(f64::NAN, |t| t.pitch_rad.to_degrees());
+        let late: Vec<f64> = bus_pitch_deg(&rl, &sl)
+            .into_iter()
+            .filter(|(t, _)| *t >= armed + 5.0)
+            .map(|(_, p)| p)
             .collect();
         assert!(
             late.len() > 100,
-            "only {} status records after 5 s",
+            "only {} pitch frames on the bus after 5 s",
             late.len()
         );
         let worst = late.iter().fold(0.0f64, |a, p| a.max(p.abs()));
-        metric("tractor", "pitch_first_status_deg", format!("{first:.2}"));
+        let offset_s = sim_offset_ns(&rl, &sl) * 1e-9;
+        let truth_worst = sl
+            .sim_truth
+            .iter()
+            .filter(|t| t.t_ns as f64 * 1e-9 - offset_s >= armed + 5.0)
+            .fold(0.0f64, |a, t| a.max(t.pitch_rad.to_degrees().abs()));
+        let logged_worst = rl
+            .status
+            .iter()
+            .filter(|r| r.t_ns as f64 * 1e-9 >= armed + 5.0)
+            .fold(0.0f64, |a, r| a.max(r.pitch_rad.to_degrees().abs()));
+        metric("tractor", "pitch_first_truth_deg", format!("{first:.2}"));
         metric(
             "tractor",
-            "max_abs_pitch_after_5s_deg",
+            "max_abs_bus_pitch_after_5s_deg",
             format!("{worst:.3}"),
+        );
+        metric(
+            "tractor",
+            "max_abs_truth_pitch_after_5s_deg",
+            format!("{truth_worst:.3}"),
+        );
+        metric(
+            "tractor",
+            "max_abs_logged_pitch_after_5s_deg",
+            format!("{logged_worst:.3}"),
         );
         assert!(
             first > 1.5,
@@ -428,7 +588,7 @@ fn simulator_killed_is_a_bus_fault_and_a_latched_safe_stop_within_a_cycle() {
             run.signal(libc::SIGINT);
             run.expect_success(Duration::from_secs(20));
             let rl = log(&dir, "run.mcap");
-            disturbed(&rl)?;
+            disturbed(&dir, &rl)?;
             let down = events(&rl, "bus-down");
             let stop = events(&rl, "safe-stop");
             assert!(
@@ -562,7 +722,7 @@ fn a_second_run_and_a_monitor_are_refused_while_a_run_holds_the_tty() {
             assert!(ok, "the monitor cannot open the tty after the run:\n{out}");
             finish_sim(&mut sim);
             let rl = log(&dir, "run.mcap");
-            disturbed(&rl)?;
+            disturbed(&dir, &rl)?;
             assert!(
                 events(&rl, "safe-stop").is_empty(),
                 "the first run was disturbed: {:?}",
@@ -723,7 +883,7 @@ fn garbage_and_checksum_errors_at_1khz_are_counted_without_a_stop() {
                 get("link_discarded_bytes")
             );
             let rl = log(&dir, "run.mcap");
-            disturbed(&rl)?;
+            disturbed(&dir, &rl)?;
             assert!(
                 events(&rl, "link-resync").len() as u64 + s["log_dropped"].as_u64().unwrap_or(0)
                     >= get("link_resyncs")
@@ -758,7 +918,7 @@ fn sigint_is_a_controlled_stop() {
                 ss.detail
             );
         }
-        disturbed(&rl)?;
+        disturbed(&dir, &rl)?;
         assert!(
             s["first_safe_stop"].is_null(),
             "safe stop: {}",

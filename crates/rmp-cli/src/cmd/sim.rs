@@ -297,9 +297,13 @@ pub fn run(args: Args) -> Result<ExitCode, SimError> {
                         Err(SendError::Io(_)) => counters.send_failures += 1,
                     }
                     if let Some(l) = log.as_mut() {
+                        // Stamped when written, not when due: a simulator that was not
+                        // scheduled shows the pause in its own log (the USB suite's retry
+                        // rule tells such a pause from the runtime's own).
+                        let written = monotonic_now_ns().saturating_sub(start);
                         l.try_send(LogRecord::CanTx(CanFrameRecord::new(
                             sets,
-                            tx.at_ns,
+                            written,
                             f.id(),
                             f.dlc(),
                             f.data(),
