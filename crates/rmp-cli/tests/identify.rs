@@ -280,7 +280,9 @@ fn no_excitation_is_not_identifiable() {
         log_s,
         "-q",
     ]);
-    let v = identify_json(&[log_s]);
+    // The JSON report is still printed when nothing is identifiable (exit 1 without
+    // --allow-priors, checked below).
+    let v = identify_json(&[log_s, "--allow-priors"]);
     for (path, p) in v["parameters"].as_object().expect("parameters") {
         let verdict = p["verdict"].as_str().expect("verdict");
         eprintln!("{path}: {verdict}");
@@ -290,16 +292,47 @@ fn no_excitation_is_not_identifiable() {
         );
         assert!(p["value"].is_null() && p["std"].is_null(), "{path}: {p}");
     }
-    // The text output says the same, and -o keeps the tables for what the log cannot tell.
+    // The text output says the same, and nothing identifiable is a failure that writes nothing
+    // (before: exit 0 and a robot.toml labelled "identified" holding the priors).
     let out = dir.join("robot.toml");
-    let text = rmp_ok(&["identify", log_s, "-o", out.to_str().expect("utf-8")]);
-    let text = String::from_utf8_lossy(&text.stdout);
+    let refused = rmp(&["identify", log_s, "-o", out.to_str().expect("utf-8")]);
+    let text = String::from_utf8_lossy(&refused.stdout);
+    let err = String::from_utf8_lossy(&refused.stderr);
     assert!(
         text.contains("not identifiable (missing excitation: "),
         "{text}"
     );
+    assert_eq!(refused.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("nothing in these logs is identifiable") && err.contains("--allow-priors"),
+        "{err}"
+    );
+    assert!(
+        !out.exists(),
+        "robot.toml written although nothing was identified"
+    );
+    // Asked for, the priors are written, labelled as priors.
+    let ok = rmp_ok(&[
+        "identify",
+        log_s,
+        "--allow-priors",
+        "-o",
+        out.to_str().expect("utf-8"),
+    ]);
+    assert!(String::from_utf8_lossy(&ok.stderr).contains("priors only"));
+    let written = std::fs::read_to_string(&out).expect("robot.toml");
+    assert!(
+        written.starts_with("# PRIORS ONLY, NOTHING IDENTIFIED"),
+        "{written}"
+    );
     // An existing -o file is not overwritten without --force.
-    let again = rmp(&["identify", log_s, "-o", out.to_str().expect("utf-8")]);
+    let again = rmp(&[
+        "identify",
+        log_s,
+        "--allow-priors",
+        "-o",
+        out.to_str().expect("utf-8"),
+    ]);
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
     // The written [robot] is a config `rmp config check` and `rmp run` accept.

@@ -38,6 +38,10 @@ pub struct Args {
     /// Replace the `-o` file if it exists.
     #[arg(long, requires = "output")]
     pub force: bool,
+    /// When nothing in the logs is identifiable, still succeed and write `-o` with the priors
+    /// (labelled as priors in the file). Without it such a run exits 1 and writes nothing.
+    #[arg(long)]
+    pub allow_priors: bool,
     /// Plot the logged pitch and velocity against re-simulations with the fitted parameters
     /// and with the prior (PNG or SVG).
     #[arg(long, value_name = "FILE.png|FILE.svg")]
@@ -84,6 +88,22 @@ pub enum IdentifyCmdError {
     /// The fit could not run.
     #[error("identification: {0}")]
     Fit(#[from] identify::IdentifyError),
+    /// No parameter is identifiable from these logs and `--allow-priors` was not given.
+    #[error(
+        "nothing in these logs is identifiable (every parameter would stay at its prior; the \
+         report above says which excitation is missing); {written}",
+        written = match output {
+            Some(p) => format!(
+                "{} not written (give --allow-priors to write the priors, labelled as such)",
+                p.display()
+            ),
+            None => "give --allow-priors to accept the priors".to_string(),
+        }
+    )]
+    NothingIdentifiable {
+        /// The `-o` file that was not written.
+        output: Option<PathBuf>,
+    },
     /// The output file exists and `--force` was not given.
     #[error("{path}: exists; not overwriting it without --force", path = .path.display())]
     Exists {
@@ -247,6 +267,13 @@ pub fn run(args: Args) -> Result<ExitCode, IdentifyCmdError> {
         Some(t) => Some(identify::predict(&segments, &prior, t, &options)?),
         None => None,
     };
+    let not_identified: Vec<&'static str> = id
+        .estimates
+        .iter()
+        .filter(|e| !matches!(e.verdict, identify::Verdict::Identified))
+        .map(|e| e.path)
+        .collect();
+    let nothing = not_identified.len() == id.estimates.len();
     let report = Report {
         logs: &logs,
         id: &id,
@@ -256,8 +283,15 @@ pub fn run(args: Args) -> Result<ExitCode, IdentifyCmdError> {
         tables: &tables,
         truth_prediction: truth_prediction.as_ref(),
     };
+    if nothing && !args.allow_priors {
+        // The report says why; the error says that nothing was written.
+        print_report(&report, args.json);
+        return Err(IdentifyCmdError::NothingIdentifiable {
+            output: args.output.clone(),
+        });
+    }
     if let Some(out) = &args.output {
-        write_robot_toml(out, &id.parameters, &args.logs, args.force)?;
+        write_robot_toml(out, &id.parameters, &args.logs, &not_identified, args.force)?;
     }
     if let Some(png) = &args.plot {
         plot(png, &fitted, &tables).map_err(|message| IdentifyCmdError::Plot {
@@ -265,19 +299,31 @@ pub fn run(args: Args) -> Result<ExitCode, IdentifyCmdError> {
             message,
         })?;
     }
-    if args.json {
-        let text = serde_json::to_string_pretty(&report.json()).unwrap_or_default();
-        super::print_stdout(&format!("{text}\n"));
-    } else {
-        super::print_stdout(&report.text());
-    }
+    print_report(&report, args.json);
     if let Some(out) = &args.output {
-        eprintln!("wrote {}", out.display());
+        if nothing {
+            eprintln!(
+                "wrote {} with the priors only (--allow-priors: nothing was identifiable)",
+                out.display()
+            );
+        } else {
+            eprintln!("wrote {}", out.display());
+        }
     }
     if let Some(png) = &args.plot {
         eprintln!("wrote {}", png.display());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The report on stdout, as JSON or text.
+fn print_report(report: &Report<'_>, json: bool) {
+    if json {
+        let text = serde_json::to_string_pretty(&report.json()).unwrap_or_default();
+        super::print_stdout(&format!("{text}\n"));
+    } else {
+        super::print_stdout(&report.text());
+    }
 }
 
 struct Report<'a> {
@@ -466,12 +512,14 @@ impl Report<'_> {
 /// on, with the Coulomb term left out (a linear design would count its slope at rest,
 /// `coulomb_nm / coulomb_smoothing_rad_s`, as a damping the real friction never gives: tens of
 /// N·m·s/rad, enough to destabilise the tractor LQR), and `[sim.robot]`, everything identified,
-/// for the simulator. Written to a temporary file beside `out` and renamed over it only when
-/// complete.
+/// for the simulator. The header names what was not identified (kept at the prior), and says
+/// PRIORS ONLY when that is everything (`--allow-priors`). Written to a temporary file beside
+/// `out` and renamed over it only when complete.
 fn write_robot_toml(
     out: &Path,
     params: &Parameters,
     logs: &[PathBuf],
+    not_identified: &[&str],
     force: bool,
 ) -> Result<(), IdentifyCmdError> {
     let werr = |source| IdentifyCmdError::Write {
@@ -494,8 +542,22 @@ fn write_robot_toml(
         ser(&sim)?
     );
     let sources: Vec<String> = logs.iter().map(|p| p.display().to_string()).collect();
+    let label = if !not_identified.is_empty()
+        && not_identified.len() == identify::PARAMETER_PATHS.len()
+    {
+        "# PRIORS ONLY, NOTHING IDENTIFIED: these logs identified no parameter; every value below\n\
+         # is the prior (written because of --allow-priors).\n"
+            .to_string()
+    } else if not_identified.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "# Not identified by these logs (kept at the prior): {}.\n",
+            not_identified.join(", ")
+        )
+    };
     let text = format!(
-        "# Written by `rmp identify {}` (rmp {}).\n# Use it with `rmp run --config {}` or `rmp sim --config {}`.\n# [robot]: the identified robot the controllers are designed on, without the Coulomb\n# friction (identified: {:.4} N·m; a linear design would take its slope at rest,\n# coulomb_nm / coulomb_smoothing_rad_s, for a damping). [sim.robot]: all of it.\n{body}",
+        "{label}# Written by `rmp identify {}` (rmp {}).\n# Use it with `rmp run --config {}` or `rmp sim --config {}`.\n# [robot]: the identified robot the controllers are designed on, without the Coulomb\n# friction (identified: {:.4} N·m; a linear design would take its slope at rest,\n# coulomb_nm / coulomb_smoothing_rad_s, for a damping). [sim.robot]: all of it.\n{body}",
         sources.join(" "),
         crate::log::RMP_VERSION,
         out.display(),
