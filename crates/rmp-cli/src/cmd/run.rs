@@ -830,6 +830,15 @@ pub fn execute(cfg: &Config, opts: &RunOptions) -> Result<RunOutcome, RunError> 
     }
 }
 
+/// A stop a re-arm cleared (`earlier_stops` of the summary).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct EarlierStop {
+    /// Why: as `stop_reason`.
+    pub reason: String,
+    /// When, s.
+    pub t_s: f64,
+}
+
 /// The JSON form of a run summary.
 #[derive(Debug, Serialize)]
 pub struct SummaryJson<'a> {
@@ -860,6 +869,8 @@ pub struct SummaryJson<'a> {
     pub stop_reason: Option<String>,
     /// When, s.
     pub stop_reason_s: Option<f64>,
+    /// The stops before `stop_reason` that a re-arm cleared, oldest first.
+    pub earlier_stops: Vec<EarlierStop>,
     /// Tracking and attitude.
     pub motion: crate::executor::MotionSummary,
     /// Timing.
@@ -933,6 +944,14 @@ impl RunOutcome {
             first_safe_stop_s: r.first_safe_stop.map(|(t, _)| t),
             stop_reason: r.stop_cause.map(|(_, c)| c.to_string()),
             stop_reason_s: r.stop_cause.map(|(t, _)| t),
+            earlier_stops: r
+                .earlier_stops
+                .iter()
+                .map(|(t_s, c)| EarlierStop {
+                    reason: c.to_string(),
+                    t_s,
+                })
+                .collect(),
             motion: r.motion,
             timing: r.timing,
             counters: r.counters,
@@ -1044,6 +1063,15 @@ impl RunOutcome {
         }
         if let Some((t, cause)) = r.stop_cause {
             o.push_str(&format!("  stopped at {t:.2} s: {cause}\n"));
+        }
+        for (t, cause) in r.earlier_stops.iter() {
+            o.push_str(&format!("  earlier stop at {t:.2} s (re-armed): {cause}\n"));
+        }
+        if r.earlier_stops.more > 0 {
+            o.push_str(&format!(
+                "  … and {} more earlier stops\n",
+                r.earlier_stops.more
+            ));
         }
         if c.hazard_warnings + c.timing_degradations > 0 {
             o.push_str(&format!(

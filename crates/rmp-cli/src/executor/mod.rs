@@ -152,7 +152,8 @@ impl RunSignals {
 }
 
 /// Why the robot was stopped: the first of a safe stop, a stop request (signal, duration end,
-/// operator) and a refused start-up.
+/// operator) and a refused start-up since the run was last armed (a re-arm moves the cause
+/// before it to [`EarlierStops`], so the final cause is the one that ended the run).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum StopCause {
     /// A controlled stop was asked for.
@@ -170,6 +171,37 @@ impl std::fmt::Display for StopCause {
             StopCause::Fault(r) => write!(f, "fault: {r}"),
             StopCause::StartupFailed(e) => write!(f, "start-up failed: {e}"),
         }
+    }
+}
+
+/// The stops a re-arm cleared, oldest first: the first [`EarlierStops::CAPACITY`] kept (fixed
+/// storage: the control thread allocates nothing), the rest counted.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EarlierStops {
+    kept: [Option<(f64, StopCause)>; EarlierStops::CAPACITY],
+    len: usize,
+    /// Earlier stops beyond the capacity (counted, not kept).
+    pub more: u64,
+}
+
+impl EarlierStops {
+    /// Stops kept.
+    pub const CAPACITY: usize = 16;
+
+    /// Records a stop a re-arm cleared.
+    pub fn push(&mut self, stop: (f64, StopCause)) {
+        match self.kept.get_mut(self.len) {
+            Some(slot) => {
+                *slot = Some(stop);
+                self.len += 1;
+            }
+            None => self.more += 1,
+        }
+    }
+
+    /// The kept stops, oldest first: when (s) and why.
+    pub fn iter(&self) -> impl Iterator<Item = (f64, StopCause)> + '_ {
+        self.kept[..self.len].iter().flatten().copied()
     }
 }
 
@@ -266,6 +298,8 @@ pub struct RunReport {
     /// Why the robot was stopped, and when (None: the loop ended without a stop, e.g. the
     /// second signal before the first was acted on).
     pub stop_cause: Option<(f64, StopCause)>,
+    /// The stops before it that a re-arm cleared, oldest first.
+    pub earlier_stops: EarlierStops,
     /// Timing.
     pub timing: TimingSummary,
     /// Counters.
@@ -388,6 +422,7 @@ pub struct Executor<B: Bus, C: Clock> {
     armed_at_s: Option<f64>,
     first_safe_stop: Option<(f64, SafeStopReason)>,
     stop_cause: Option<(f64, StopCause)>,
+    earlier_stops: EarlierStops,
     startup_error: Option<StartupError>,
     /// Deadlines the last overrun skipped, for the next cycle's supervisor inputs.
     missed_cycles: u32,
@@ -533,6 +568,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             armed_at_s: None,
             first_safe_stop: None,
             stop_cause: None,
+            earlier_stops: EarlierStops::default(),
             startup_error: None,
             missed_cycles: 0,
             motion: MotionAcc::default(),
@@ -735,6 +771,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             armed_at_s: self.armed_at_s,
             first_safe_stop: self.first_safe_stop,
             stop_cause: self.stop_cause,
+            earlier_stops: self.earlier_stops,
             timing: self.stats.summary(),
             counters: RunCounters {
                 commands_refused: self.commands.refused(),
@@ -822,13 +859,24 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 "transmit queue full (ENOBUFS/EAGAIN): command dropped",
             )
             .with_value(f64::from(n)),
-            Transition::Rearmed => EventRecord::new(
-                k,
-                t_ns,
-                EventLevel::Info,
-                "rearm",
-                "re-armed by the operator: start-up handshake again",
-            ),
+            Transition::Rearmed => {
+                // The stop this re-arm clears is history: the run's cause is what ends it next.
+                let cleared = self.stop_cause.take();
+                if let Some(c) = cleared {
+                    self.earlier_stops.push(c);
+                }
+                let ev = EventRecord::new(
+                    k,
+                    t_ns,
+                    EventLevel::Info,
+                    "rearm",
+                    "re-armed by the operator: start-up handshake again",
+                );
+                match cleared {
+                    Some((_, cause)) => ev.with_detail(format_args!("cleared: {cause}")),
+                    None => ev,
+                }
+            }
             Transition::Stopping(why) => {
                 self.drop_held_commands();
                 self.stop_cause

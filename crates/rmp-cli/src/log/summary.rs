@@ -123,8 +123,17 @@ pub struct LogSummary {
     pub compression: Option<String>,
     /// The writer finished the file (summary and footer present).
     pub finished: bool,
-    /// Why reading stopped early, when it did (e.g. cut short by `kill -9`).
+    /// Why reading stopped early, when it did (e.g. cut short by `kill -9`). (Until issue 22
+    /// this was called `stop_reason`, which read as the run's and was null for every whole log.)
+    pub cut_short: Option<String>,
+    /// Why the run stopped the robot, as the run's own summary says it (`duration end`,
+    /// `signal SIGINT`, `fault: …`, `start-up failed: …`): the stop that ended the run, not
+    /// one a re-arm cleared (None: the log records no stop, e.g. cut short before it).
     pub stop_reason: Option<String>,
+    /// When, s.
+    pub stop_reason_s: Option<f64>,
+    /// Stops before the final one that a re-arm cleared, oldest first.
+    pub earlier_stops: Vec<StopLine>,
     /// Damaged stretches skipped (their bytes and the time range lost); the rest was read.
     pub damage: Vec<super::Damage>,
     /// rmp version that wrote it.
@@ -168,6 +177,65 @@ pub struct LogSummary {
     pub tracking: Option<Tracking>,
     /// Messages per channel.
     pub channels: BTreeMap<String, u64>,
+}
+
+/// A stop of the robot, for the summary.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StopLine {
+    /// Why.
+    pub reason: String,
+    /// When, s.
+    pub t_s: f64,
+}
+
+/// The run's stops from its events: the one that ended it and those a re-arm cleared before.
+/// A stop is the first `safe-stop`, `stopping` or `startup-failed` since the start or the last
+/// `rearm`; the `finished` event's `stop cause: …` names the final one in the run's own words.
+pub fn stops(data: &LogData) -> (Option<StopLine>, Vec<StopLine>) {
+    let mut current: Option<StopLine> = None;
+    let mut earlier = Vec::new();
+    let mut finished: Option<String> = None;
+    for e in &data.events {
+        let detail = e.detail.as_str();
+        let reason = match e.kind.as_str() {
+            "safe-stop" => Some(format!("fault: {}", non_empty(detail, &e.message))),
+            "stopping" => Some(
+                detail
+                    .strip_prefix("cause: ")
+                    .unwrap_or(non_empty(detail, &e.message))
+                    .to_string(),
+            ),
+            "startup-failed" => Some(format!(
+                "start-up failed: {}",
+                non_empty(detail, &e.message)
+            )),
+            "rearm" => {
+                earlier.extend(current.take());
+                None
+            }
+            "finished" => {
+                finished = detail.strip_prefix("stop cause: ").map(str::to_string);
+                None
+            }
+            _ => None,
+        };
+        if let Some(reason) = reason
+            && current.is_none()
+        {
+            current = Some(StopLine {
+                reason,
+                t_s: ns_to_s(e.t_ns),
+            });
+        }
+    }
+    if let (Some(c), Some(f)) = (current.as_mut(), finished) {
+        c.reason = f;
+    }
+    (current, earlier)
+}
+
+fn non_empty<'a>(a: &'a str, b: &'a str) -> &'a str {
+    if a.is_empty() { b } else { a }
 }
 
 const MAX_EVENT_LINES: usize = 20;
@@ -259,12 +327,16 @@ impl LogSummary {
             max_second_half_m: late.iter().copied().reduce(f64::max),
             max_m: errors.iter().copied().fold(0.0, f64::max),
         });
+        let (stop, earlier_stops) = stops(data);
         Self {
             file: data.path.display().to_string(),
             bytes: data.bytes,
             compression: run.and_then(|r| r.extra.get("log_compression").cloned()),
             finished: data.finished,
-            stop_reason: data.stop_reason.clone(),
+            cut_short: data.stop_reason.clone(),
+            stop_reason: stop.as_ref().map(|s| s.reason.clone()),
+            stop_reason_s: stop.as_ref().map(|s| s.t_s),
+            earlier_stops,
             damage: data.damage.clone(),
             rmp_version: run.and_then(|r| non_empty(&r.rmp_version)),
             git_commit: run.and_then(|r| non_empty(&r.git_commit)),
@@ -322,7 +394,7 @@ impl fmt::Display for LogSummary {
             )?,
             None => writeln!(f, "log       {} ({} bytes)", self.file, self.bytes)?,
         }
-        match (&self.finished, &self.stop_reason) {
+        match (&self.finished, &self.cut_short) {
             (true, _) if !self.damage.is_empty() => writeln!(
                 f,
                 "state     finished, DAMAGED: {} stretch(es) skipped, the rest read",
@@ -380,6 +452,17 @@ impl fmt::Display for LogSummary {
                 t.rms_m,
                 t.max_m,
                 t.second_half_text()
+            )?;
+        }
+        match (&self.stop_reason, self.stop_reason_s) {
+            (Some(r), Some(t)) => writeln!(f, "stopped   at {t:.3} s: {r}")?,
+            _ => writeln!(f, "stopped   no stop recorded")?,
+        }
+        for s in &self.earlier_stops {
+            writeln!(
+                f,
+                "earlier   stop at {:.3} s, cleared by a re-arm: {}",
+                s.t_s, s.reason
             )?;
         }
         writeln!(f, "faults    {} (warnings {})", self.faults, self.warnings)?;
