@@ -266,6 +266,9 @@ pub enum BusFault {
     ErrorFrame(u32),
     /// Reading or writing the socket failed (interface down, …).
     Down,
+    /// A 0x413 command this process did not send arrived: another program commands the robot
+    /// on the same bus (a shared CAN bus cannot be claimed exclusively, so it is detected).
+    SecondWriter,
 }
 
 /// What the monitors saw this cycle.
@@ -445,6 +448,7 @@ impl SafeStopReason {
             SafeStopReason::StatusLost { .. } => "StatusLost",
             SafeStopReason::Bus(BusFault::ErrorFrame(_)) => "ErrorFrame",
             SafeStopReason::Bus(BusFault::Down) => "BusDown",
+            SafeStopReason::Bus(BusFault::SecondWriter) => "SecondWriter",
             SafeStopReason::TxQueueFull { .. } => "TxQueueFull",
             SafeStopReason::PitchLimit { .. } => "PitchLimit",
             SafeStopReason::ControllerFault => "ControllerFault",
@@ -466,6 +470,9 @@ impl fmt::Display for SafeStopReason {
                 write!(f, "CAN error frame (class 0x{c:03X})")
             }
             SafeStopReason::Bus(BusFault::Down) => f.write_str("bus down (read or write failed)"),
+            SafeStopReason::Bus(BusFault::SecondWriter) => {
+                f.write_str("another program sends commands (0x413) on the bus")
+            }
             SafeStopReason::TxQueueFull { cycles } => {
                 write!(f, "transmit queue full for {cycles} cycles")
             }

@@ -73,6 +73,15 @@ impl SocketCanBus {
                 what: "CAN_RAW_ERR_FILTER",
                 source,
             })?;
+        // Our own frames are never read back (the kernel default, set explicitly): every 0x413
+        // read is then another writer's, which the executor reports (`second-writer`).
+        socket
+            .set_recv_own_msgs(false)
+            .map_err(|source| OpenError::Configure {
+                iface: iface.to_string(),
+                what: "CAN_RAW_RECV_OWN_MSGS",
+                source,
+            })?;
         // Receive timestamps are a refinement: a kernel without them still runs (frames are
         // then stamped when read).
         let timestamps = socket.set_recv_timestamp(true).is_ok();

@@ -1107,6 +1107,12 @@ impl RunOutcome {
                 c.degraded_cycles
             ));
         }
+        if c.second_writer_frames > 0 {
+            o.push_str(&format!(
+                "  SECOND WRITER: {} command frame(s) (0x413) on the bus that this run did not send: another program commands the robot (safe stop)\n",
+                c.second_writer_frames
+            ));
+        }
         if c.link_resyncs > 0 {
             o.push_str(&format!(
                 "  usb: {} resyncs ({} checksum errors), {} bytes discarded\n",

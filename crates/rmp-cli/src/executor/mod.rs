@@ -231,6 +231,8 @@ pub struct RunCounters {
     pub error_frames: u64,
     /// 29-bit or remote frames (not part of the protocol).
     pub foreign_frames: u64,
+    /// 0x413 commands read from the bus, which another program sent (`second-writer`).
+    pub second_writer_frames: u64,
     /// USB link resynchronisations (bytes skipped, checksum errors; 0 on CAN).
     pub link_resyncs: u64,
     /// USB link checksum errors.
@@ -1569,6 +1571,11 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             f.dlc(),
             f.data(),
         )));
+        if f.id() == rmp_can::id::COMMAND {
+            self.on_second_writer(k, t_ns, f);
+            out.bus_fault.get_or_insert(BusFault::SecondWriter);
+            return;
+        }
         let p = self.assembler.push(f);
         if let Some(ev) = p.event {
             self.counters.assembly_events += 1;
@@ -1596,6 +1603,27 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             });
             out.status = Some(s);
             out.rx_ns = if self.clock.is_virtual() { t_ns } else { rx_ns };
+        }
+    }
+
+    /// A 0x413 command read from the bus: no bus returns this process's own frames (SocketCAN
+    /// does not loop them back to the sending socket, USB and the simulator never echo them), so
+    /// another program is commanding the robot. Two commanders interleave on a balancing robot
+    /// that follows whichever came last: a bus fault, so a safe stop (latched; a re-arm fails
+    /// its handshake while the other writer goes on). The first frame is an event, every one
+    /// counted (`second_writer_frames`).
+    fn on_second_writer(&mut self, k: u64, t_ns: u64, f: &RawFrame) {
+        self.counters.second_writer_frames += 1;
+        if self.counters.second_writer_frames == 1 {
+            let e = EventRecord::new(
+                k,
+                t_ns,
+                EventLevel::Error,
+                "second-writer",
+                "a 0x413 command this process did not send: another program commands the robot",
+            )
+            .with_detail(format_args!("data {:02X?}", f.data()));
+            self.event(e);
         }
     }
 
@@ -1738,6 +1766,9 @@ fn safe_stop_text(r: &SafeStopReason) -> (&'static str, f64) {
             f64::from(*c),
         ),
         SafeStopReason::Bus(BusFault::Down) => ("bus down: safe stop (latched)", 0.0),
+        SafeStopReason::Bus(BusFault::SecondWriter) => {
+            ("second writer on the bus: safe stop (latched)", 0.0)
+        }
         SafeStopReason::TxQueueFull { cycles } => (
             "transmit queue full for too long: safe stop (latched)",
             f64::from(*cycles),
