@@ -863,21 +863,16 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             .with_value(f64::from(n)),
             Transition::Rearmed => {
                 // The stop this re-arm clears is history: the run's cause is what ends it next.
-                let cleared = self.stop_cause.take();
-                if let Some(c) = cleared {
+                if let Some(c) = self.stop_cause.take() {
                     self.earlier_stops.push(c);
                 }
-                let ev = EventRecord::new(
+                EventRecord::new(
                     k,
                     t_ns,
                     EventLevel::Info,
                     "rearm",
                     "re-armed by the operator: start-up handshake again",
-                );
-                match cleared {
-                    Some((_, cause)) => ev.with_detail(format_args!("cleared: {cause}")),
-                    None => ev,
-                }
+                )
             }
             Transition::Stopping(why) => {
                 self.drop_held_commands();
