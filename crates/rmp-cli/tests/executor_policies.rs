@@ -218,7 +218,7 @@ impl rmp_control::Controller for Slow {
 fn a_controller_slow_on_purpose_degrades_then_safe_stops_in_real_time() {
     let cfg = config(2.5);
     let estimator = rmp_cli::estimator::Estimator::new(&cfg.robot, cfg.run.initial_pose()).unwrap();
-    let filter = rmp_control::SafetyFilter::new(cfg.limits).unwrap();
+    let filter = rmp_control::SafetyFilter::new(cfg.command_limits()).unwrap();
     let inner = cfg.build_controller().expect("oriolo-tracker");
     let control = rmp_cli::executor::ControlPath::new(
         estimator,

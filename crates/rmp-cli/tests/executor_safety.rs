@@ -366,7 +366,7 @@ impl rmp_control::Controller for NanAfter {
 fn controller_fault_safe_stops_in_the_same_cycle() {
     let cfg = config(4.0);
     let estimator = rmp_cli::estimator::Estimator::new(&cfg.robot, cfg.run.initial_pose()).unwrap();
-    let filter = rmp_control::SafetyFilter::new(cfg.limits).unwrap();
+    let filter = rmp_control::SafetyFilter::new(cfg.command_limits()).unwrap();
     let control = rmp_cli::executor::ControlPath::new(
         estimator,
         Box::new(NanAfter {

@@ -95,7 +95,7 @@ fn start_live(cfg: &rmp_cli::config::Config, sender: &mut rmp_cli::log::LogSende
         controller: cfg.run.controller.clone(),
         mode: cfg.run.mode.as_str().into(),
         platform: "rmp100".into(),
-        limits: cfg.limits,
+        limits: cfg.command_limits(),
         simulated: true,
     };
     let (server, tap) = rmp_cli::live::LiveServer::start(

@@ -10,7 +10,11 @@
 //!   `timeout_turn_decel_rad_s2` (the supervisor's stop ramp, 1 m/s² and 2 rad/s²): a source
 //!   that goes quiet gets a ramp, never a jump. Magnitudes are clipped to `limits` and every
 //!   change of the reference is rate limited by `limits.max_accel_m_s2` /
-//!   `max_yaw_accel_rad_s2`.
+//!   `max_yaw_accel_rad_s2`. `limits` (and the timeout ramp) never exceed what the balancing
+//!   robot can follow, [`CommandLimits::balance`] of its parameters (the lean a steady
+//!   acceleration needs, [`rmp_model::envelope`]): a larger configured value is lowered to it
+//!   ([`ExternalConfig::within_envelope`]). That holds for goals too — the posture regulator
+//!   drives within the same limits.
 //! - **Goal pose** (x, y, θ in the odometry frame): driven to with the Oriolo posture regulator
 //!   (3.8)–(3.9) of [`crate::unicycle::oriolo`], whose last phase aligns the heading; the goal
 //!   is *reached* when the position is within `goal_tolerance_m` and the heading within
@@ -124,7 +128,9 @@ pub struct ExternalConfig {
     pub goal_tolerance_m: f64,
     /// … and this heading error (rad).
     pub goal_tolerance_rad: f64,
-    /// Magnitude and rate limits of the reference.
+    /// Magnitude and rate limits of the reference (default: [`CommandLimits::balance`] of the
+    /// RMP-100; never more than that of the robot in use, see
+    /// [`ExternalConfig::within_envelope`]).
     pub limits: CommandLimits,
     /// The posture regulator driving to a goal (its `goal` is ignored; its heading alignment's
     /// position and heading tolerances are the goal tolerances above).
@@ -141,7 +147,7 @@ impl Default for ExternalConfig {
             timeout_turn_decel_rad_s2: 2.0,
             goal_tolerance_m: 0.05,
             goal_tolerance_rad: 0.05,
-            limits: CommandLimits::RMP100,
+            limits: CommandLimits::default(),
             regulator: OrioloRegulatorConfig::default(),
             tractor: ExternalTractorConfig::default(),
         }
@@ -169,6 +175,19 @@ impl ExternalConfig {
             self.tractor.max_heading_error_rad,
         )?;
         Ok(())
+    }
+
+    /// This configuration with its reference limits within what the balancing robot `params`
+    /// can follow ([`CommandLimits::balance`]: each limit the smaller of the two) and the
+    /// timeout ramp within them, so no velocity command, goal or timeout asks for more lean
+    /// than the robot has (in both modes: in tractor mode rmp's tracker balances the same body).
+    pub fn within_envelope(mut self, params: &Parameters) -> Self {
+        self.limits = self.limits.min(&CommandLimits::balance(params));
+        self.timeout_decel_m_s2 = self.timeout_decel_m_s2.min(self.limits.max_accel_m_s2);
+        self.timeout_turn_decel_rad_s2 = self
+            .timeout_turn_decel_rad_s2
+            .min(self.limits.max_yaw_accel_rad_s2);
+        self
     }
 
     /// The regulator's configuration: alignment tolerances from the goal tolerances, the
@@ -294,6 +313,7 @@ impl External {
         params: &Parameters,
     ) -> Result<Self, ConfigError> {
         cfg.validate()?;
+        let cfg = cfg.within_envelope(params);
         let regulator =
             OrioloRegulator::new(cfg.regulator_config()).map_err(|e| e.within("regulator"))?;
         let tracker = match mode {
@@ -303,7 +323,7 @@ impl External {
                 let k = lqr.gain_for(params).map_err(|e| e.within("tractor"))?;
                 Some(VelocityTracker {
                     k,
-                    stage: TorqueStage::new(params, cfg.limits, lqr.dt_s),
+                    stage: TorqueStage::new(params, CommandLimits::tractor(params), lqr.dt_s),
                     x_ref_m: 0.0,
                     theta_ref_rad: 0.0,
                     max_position_error_m: cfg.tractor.max_position_error_m,

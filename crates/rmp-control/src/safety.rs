@@ -1,13 +1,23 @@
 //! The safety filter every controller's output passes through before it is encoded: saturation
-//! to the platform limits (table 4.1: 2.8 m/s, 2.5 rad/s), a rate limit, and NaN/±inf → 0.
+//! to the command limits, a rate limit, and NaN/±inf → 0.
+//!
+//! The limits come from the model ([`rmp_model::envelope`]), per operational mode:
+//! [`CommandLimits::balance`] is what a balancing robot can follow (its acceleration bounded by
+//! the lean it needs, `a = m_p g l_p sin α / (m_p l_p cos α + m11 r)` from (4.4)), and
+//! [`CommandLimits::tractor`] what a tractor-mode balance loop may command (the platform limits
+//! of table 4.1 and a share of the peak torque). [`CommandLimits::RMP100`] keeps the old
+//! platform-table limits that the thesis' controllers use internally.
 
 use serde::{Deserialize, Serialize};
+
+use rmp_model::{Envelope, EnvelopeMargins, Parameters};
 
 use crate::config::{ConfigError, positive};
 use crate::observation::VelocityCommand;
 
 /// Limits enforced by the [`SafetyFilter`] (and used as hard constraints by the MPCs and as the
-/// feasibility check of trajectories).
+/// feasibility check of trajectories). Its `Default` is [`CommandLimits::balance`] of the
+/// RMP-100 (≈ 1.93 m/s, 1.69 rad/s, 0.51 m/s², 7.9 rad/s²).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CommandLimits {
@@ -23,12 +33,49 @@ pub struct CommandLimits {
 
 impl Default for CommandLimits {
     fn default() -> Self {
-        Self::RMP100
+        Self::balance(&Parameters::rmp100())
+    }
+}
+
+impl From<Envelope> for CommandLimits {
+    fn from(e: Envelope) -> Self {
+        Self {
+            max_v_m_s: e.max_v_m_s,
+            max_omega_rad_s: e.max_omega_rad_s,
+            max_accel_m_s2: e.max_accel_m_s2,
+            max_yaw_accel_rad_s2: e.max_yaw_accel_rad_s2,
+        }
     }
 }
 
 impl CommandLimits {
-    /// The RMP-100's command limits (table 4.1) with rate limits of 5 m/s² and 10 rad/s².
+    /// What a balancing robot `p` can follow, with the default margins
+    /// ([`Envelope::balance`]): the limits of self-balance mode's commands, and of the reference
+    /// a tractor-mode controller that balances the robot follows.
+    pub fn balance(p: &Parameters) -> Self {
+        Envelope::balance(p, &EnvelopeMargins::DEFAULT).into()
+    }
+
+    /// What a tractor-mode balance loop may command to the wheel servos of robot `p`
+    /// ([`Envelope::tractor_command`]).
+    pub fn tractor(p: &Parameters) -> Self {
+        Envelope::tractor_command(p, &EnvelopeMargins::DEFAULT).into()
+    }
+
+    /// Each limit the smaller of `self`'s and `other`'s.
+    pub fn min(&self, other: &Self) -> Self {
+        Self {
+            max_v_m_s: self.max_v_m_s.min(other.max_v_m_s),
+            max_omega_rad_s: self.max_omega_rad_s.min(other.max_omega_rad_s),
+            max_accel_m_s2: self.max_accel_m_s2.min(other.max_accel_m_s2),
+            max_yaw_accel_rad_s2: self.max_yaw_accel_rad_s2.min(other.max_yaw_accel_rad_s2),
+        }
+    }
+
+    /// The RMP-100's platform limits (table 4.1) with rate limits of 5 m/s² and 10 rad/s²: the
+    /// thesis' controllers' own defaults. Not what a balancing robot can follow (5 m/s² needs a
+    /// lean of ≈ 1.2 rad): the executor's filter applies [`CommandLimits::balance`] or
+    /// [`CommandLimits::tractor`] after them.
     pub const RMP100: Self = Self {
         max_v_m_s: 2.8,
         max_omega_rad_s: 2.5,

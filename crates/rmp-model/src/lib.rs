@@ -8,6 +8,8 @@
 //! - [`Odometry`], [`CounterOdometry`]: exact arc integration of wheel displacements, wrap-safe.
 //! - [`Dynamics`]: the reduced nonlinear model (4.4) — `M`, `C`, `g`, input map, forward dynamics,
 //!   RK4, energy, optional wheel friction, planar pose.
+//! - [`envelope`]: the speeds, turn rates and accelerations a balancing robot can follow,
+//!   from (4.4) and a lean margin.
 //! - [`linear`]: linearisation about upright rest (analytic and by numerical Jacobian), ZOH
 //!   discretisation, and the thesis' printed closed forms for cross-checks.
 //!
@@ -45,6 +47,7 @@
 #![warn(missing_docs)]
 
 pub mod dynamics;
+pub mod envelope;
 #[cfg(feature = "std")]
 pub mod identify;
 pub mod kinematics;
@@ -57,6 +60,7 @@ pub mod pose;
 /// The linear algebra crate of every matrix and vector in this API.
 pub use nalgebra;
 
+pub use envelope::{Envelope, EnvelopeMargins};
 pub use dynamics::{Dynamics, INPUT_NAMES, Input, InputMap, PlanarState, STATE_NAMES, State};
 pub use kinematics::{ConfigurationRates, DiffDrive, Twist, WheelRates, WheelSpeeds};
 pub use linear::{DiscreteLinearization, Linearization, LinearizeError, ThesisCoefficients};

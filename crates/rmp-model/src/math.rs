@@ -21,7 +21,7 @@ macro_rules! unary {
     )*};
 }
 
-unary!(sin, cos, sqrt, tanh);
+unary!(sin, cos, sqrt, tanh, asin);
 
 /// `(sin x, cos x)` in one call.
 #[inline(always)]

@@ -499,10 +499,14 @@ pub fn build_control(cfg: &Config) -> Result<(ControlPath, Supervisor), RunError
     let controller = cfg.build_controller()?;
     let estimator = Estimator::new(&cfg.robot, cfg.run.initial_pose())
         .map_err(|e| ConfigError::at_field(None, None, "robot", e.to_string()))?;
-    let filter = rmp_control::SafetyFilter::new(cfg.limits)
+    let filter = rmp_control::SafetyFilter::new(cfg.command_limits())
         .map_err(|e| ConfigError::at_field(None, None, "limits", e.to_string()))?;
     let control = ControlPath::new(estimator, controller, filter, cfg.run.initial_pose());
-    let supervisor = Supervisor::new(cfg.supervisor, cfg.run.mode, cfg.executor.period_s);
+    let supervisor = Supervisor::new(
+        cfg.supervisor_settings(),
+        cfg.run.mode,
+        cfg.executor.period_s,
+    );
     Ok((control, supervisor))
 }
 
@@ -775,7 +779,7 @@ fn start_live(
         controller: cfg.run.controller.clone(),
         mode: cfg.run.mode.as_str().to_string(),
         platform: format!("{:?}", cfg.platform.base).to_lowercase(),
-        limits: cfg.limits,
+        limits: cfg.command_limits(),
         simulated: matches!(opts.bus, BusChoice::Sim),
     };
     let geometry = RobotGeometry::from_parameters(&cfg.robot);

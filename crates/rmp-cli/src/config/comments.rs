@@ -227,18 +227,24 @@ const DOCS: &[(&str, &str)] = &[
     // ---- limits
     (
         "limits",
-        "Safety filter every command passes through: saturation, rate limit, NaN -> 0 (a fault: safe stop).",
+        "Safety filter every command passes through (built-in controllers, external, goals): saturation, rate limit, NaN -> 0 (a fault: safe stop). Every field is optional: an absent one is derived from [robot] for run.mode. Balance mode: what a balancing robot can follow. It accelerates only by leaning; the steady lean of an acceleration a is a = m_p g l_p sin(lean) / (m_p l_p cos(lean) + m11 r) (model (4.4)), about 3.9 m/s² per rad for the RMP-100, so the 0.13 rad lean margin (half the 0.26 rad of the supports) allows 0.51 m/s²; the speed keeps the balance loop's headroom and a quarter of the wheel speed budget for turning (1.93 m/s); the turn rate fits that share and half the tipping lateral acceleration at full speed (1.69 rad/s); yaw acceleration a quarter of the continuous torque (7.9 rad/s²). Tractor mode: what rmp's balance loop may command to the wheel servos: table 4.1's 2.8 m/s, 2.5 rad/s, and the rates a third of the peak torque gives through (7.1) (5.18 m/s², 37.3 rad/s²). The supervisor's stop ramps never exceed the acceleration limits. See rmp-model's envelope module.",
     ),
     (
         "limits.max_v_m_s",
-        "Largest |v| command, m/s (table 4.1: 2.8).",
+        "Largest |v| command, m/s (RMP-100 derived: 1.93 balance, 2.8 tractor).",
     ),
     (
         "limits.max_omega_rad_s",
-        "Largest |ω| command, rad/s (table 4.1: 2.5).",
+        "Largest |ω| command, rad/s (derived: 1.69 balance, 2.5 tractor).",
     ),
-    ("limits.max_accel_m_s2", "Largest |dv/dt|, m/s²."),
-    ("limits.max_yaw_accel_rad_s2", "Largest |dω/dt|, rad/s²."),
+    (
+        "limits.max_accel_m_s2",
+        "Largest |dv/dt|, m/s² (derived: 0.51 balance, 5.18 tractor).",
+    ),
+    (
+        "limits.max_yaw_accel_rad_s2",
+        "Largest |dω/dt|, rad/s² (derived: 7.9 balance, 37.3 tractor).",
+    ),
     // ---- controller
     (
         "controller",

@@ -14,6 +14,7 @@
 pub mod bounds;
 pub mod comments;
 pub mod controllers;
+pub mod limits;
 pub mod locate;
 
 use std::collections::BTreeMap;
@@ -21,6 +22,7 @@ use std::path::{Path, PathBuf};
 
 use rmp_can::{Platform, PlatformConfig};
 use rmp_control::CommandLimits;
+pub use limits::LimitSettings;
 use rmp_model::{Parameters, Pose};
 use rmp_sim::SimConfig;
 use serde::{Deserialize, Serialize};
@@ -84,8 +86,9 @@ pub struct Config {
     pub executor: ExecutorSettings,
     /// Safety rules.
     pub supervisor: SupervisorConfig,
-    /// Limits of the safety filter every command passes through.
-    pub limits: CommandLimits,
+    /// Limits of the safety filter every command passes through: each field given here, else
+    /// derived from `robot` for `run.mode` ([`Config::command_limits`], [`limits`]).
+    pub limits: LimitSettings,
     /// Per-controller settings: `[controller.<name>]` holds the fields of that controller's
     /// config (rmp-control); absent fields take the thesis' defaults.
     pub controller: BTreeMap<String, toml::Table>,
@@ -312,8 +315,9 @@ impl Config {
             return Ok(()); // until SIGINT: every start time may come
         }
         let s = &self.supervisor;
-        let ramp = (self.limits.max_v_m_s / s.stop_decel_m_s2)
-            .max(self.limits.max_omega_rad_s / s.stop_turn_decel_rad_s2);
+        let limits = self.command_limits();
+        let ramp = (limits.max_v_m_s / s.stop_decel_m_s2)
+            .max(limits.max_omega_rad_s / s.stop_turn_decel_rad_s2);
         let end = duration + ramp + s.stop_hold_s;
         for entry in &self.sim.faults {
             let Ok(plan) = entry.parse::<rmp_sim::FaultPlan>() else {
@@ -406,6 +410,23 @@ impl Config {
             }
         })?;
         Ok(Self::from_toml_str(&text, Some(path))?)
+    }
+
+    /// The limits of the safety filter in force for this run: `[limits]`'s fields, the others
+    /// derived from `[robot]` for `run.mode` (see [`limits`]).
+    pub fn command_limits(&self) -> CommandLimits {
+        self.limits.resolve(&self.robot, self.run.mode)
+    }
+
+    /// The supervisor's settings for this run: its controlled-stop ramps never faster than the
+    /// command limits in force (in balance mode a faster stop would need more lean than the
+    /// robot has: the stop ramp bypasses the safety filter).
+    pub fn supervisor_settings(&self) -> SupervisorConfig {
+        let limits = self.command_limits();
+        let mut s = self.supervisor;
+        s.stop_decel_m_s2 = s.stop_decel_m_s2.min(limits.max_accel_m_s2);
+        s.stop_turn_decel_rad_s2 = s.stop_turn_decel_rad_s2.min(limits.max_yaw_accel_rad_s2);
+        s
     }
 
     /// The platform scale table.
@@ -611,7 +632,7 @@ impl Config {
                 ));
             }
         }
-        if let Err(err) = self.limits.validate() {
+        if let Err(err) = self.command_limits().validate() {
             let msg = err.to_string();
             let f = match &err {
                 rmp_control::ConfigError::Invalid { field, .. } => format!("limits.{field}"),
