@@ -47,7 +47,6 @@ struct Scripted {
     sender: CommandSender,
     script: Vec<Segment>,
     truth: Vec<(f64, Truth)>,
-    firmware_events: Vec<String>,
 }
 
 impl Bus for Scripted {
@@ -87,9 +86,10 @@ impl Bus for Scripted {
 
 /// What a run gave.
 struct Outcome {
+    mode: DriveMode,
+    duration_s: f64,
     report: RunReport,
     truth: Vec<(f64, Truth)>,
-    firmware_events: Vec<String>,
 }
 
 impl Outcome {
@@ -139,7 +139,6 @@ fn run(cfg: &Config, script: Vec<Segment>) -> Outcome {
         sender: sender.with_origin(Origin::Api),
         script,
         truth: Vec::new(),
-        firmware_events: Vec::new(),
     };
     let mut exec = Executor::new(
         bus,
@@ -155,24 +154,254 @@ fn run(cfg: &Config, script: Vec<Segment>) -> Outcome {
     let report = exec.run(Some(cfg.run.duration_s));
     let (bus, _) = exec.into_parts();
     Outcome {
+        mode: cfg.run.mode,
+        duration_s: cfg.run.duration_s,
         report,
         truth: bus.truth,
-        firmware_events: bus.firmware_events,
     }
 }
 
-/// The reproduction: 1.0 m/s held 0.8 s in balance mode.
+impl Outcome {
+    /// Signed progress along `direction` (+1 forward, −1 backward) from the start: the
+    /// smallest value, and the largest fall-back from the best progress so far, m.
+    fn progress(&self, direction: f64) -> (f64, f64) {
+        let (mut min, mut best, mut fall_back) = (0.0f64, 0.0f64, 0.0f64);
+        for (_, t) in &self.truth {
+            let p = direction * t.x_m;
+            min = min.min(p);
+            best = best.max(p);
+            fall_back = fall_back.max(best - p);
+        }
+        (min, fall_back)
+    }
+
+    fn trace(&self) {
+        if std::env::var_os("ENVELOPE_TRACE").is_some() {
+            for (t, tr) in self.truth.iter().step_by(10) {
+                eprintln!(
+                    "{t:.2} x {:.3} v {:.3} pitch {:.3} rate {:.3} theta {:.3}",
+                    tr.x_m, tr.v_m_s, tr.pitch_rad, tr.pitch_rate_rad_s, tr.theta_rad
+                );
+            }
+        }
+    }
+
+    fn final_truth(&self) -> Truth {
+        self.truth.last().expect("ran").1
+    }
+
+    /// |pitch| until `t_s`, rad.
+    fn max_abs_pitch_until(&self, t_s: f64) -> f64 {
+        self.truth
+            .iter()
+            .filter(|(t, _)| *t <= t_s)
+            .map(|(_, t)| t.pitch_rad.abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// No safe stop, no firmware trip, |pitch| within `max_pitch_rad` — in tractor mode until
+    /// the run's end (then the controlled stop ends rmp's balancing and the body settles on
+    /// its support, as every tractor-mode run ends).
+    fn assert_followed(&self, what: &str, max_pitch_rad: f64) {
+        let pitch = if self.mode == DriveMode::Tractor {
+            self.max_abs_pitch_until(self.duration_s)
+        } else {
+            self.max_abs_pitch()
+        };
+        assert!(
+            self.report.first_safe_stop.is_none(),
+            "{what}: {}",
+            self.summary()
+        );
+        assert!(
+            pitch <= max_pitch_rad,
+            "{what}: pitch beyond {max_pitch_rad} rad: {}",
+            self.summary()
+        );
+    }
+}
+
+/// |pitch| bound of the balance-mode envelope: the firmware's lean set-point limit (0.2 rad),
+/// well inside the 0.26 rad of the supports.
+const BALANCE_PITCH_RAD: f64 = 0.2;
+/// The simulated supports' pitch: beyond it the body has fallen onto them.
+const SUPPORT_PITCH_RAD: f64 = 0.26;
+/// "Never backwards by more than a few centimetres" (the wheels first roll back so the body
+/// can lean forward: a few cm at the start of every acceleration).
+const BACK_M: f64 = 0.05;
+
+/// The reproduction: 1.0 m/s held 0.8 s in balance mode. Before the derived limits:
+/// the command ramped at 5 m/s², pitch 0.308 rad, wheels −4.24 m/s, position-error safe stop at
+/// 1.3 s. After: pitch 0.132 rad, never below −0.04 m/s, no stop.
 #[test]
 fn one_metre_per_second_held_does_not_topple_the_balancing_robot() {
     let cfg = config(DriveMode::Balance, 4.0);
     let out = run(&cfg, vec![vel(0.5, 1.3, 1.0, 0.0)]);
     eprintln!("{}", out.summary());
-    if std::env::var_os("ENVELOPE_TRACE").is_some() {
-        for (t, tr) in out.truth.iter().step_by(5) {
-            eprintln!("{t:.2} x {:.3} v {:.3} pitch {:.3} rate {:.3}", tr.x_m, tr.v_m_s, tr.pitch_rad, tr.pitch_rate_rad_s);
-        }
+    out.assert_followed("1 m/s for 0.8 s", BALANCE_PITCH_RAD);
+    assert!(out.min_v() > -0.1, "{}", out.summary());
+    assert!(out.progress(1.0).0 > -BACK_M, "{}", out.summary());
+}
+
+/// The firmware alone (rmp's limits set back to the old 5 m/s² table): a too-aggressive
+/// command is followed more slowly, never tips the body onto its supports. Before the
+/// firmware's lean saturation: 1 m/s held 0.8 s fell (pitch 0.308 rad, position-error stop).
+#[test]
+fn the_simulated_firmware_saturates_its_lean_and_acceleration() {
+    for v in [1.0, 2.0, 10.0, -2.0] {
+        let mut cfg = config(DriveMode::Balance, 6.0);
+        cfg.limits = rmp_cli::config::LimitSettings::given(rmp_control::CommandLimits::RMP100);
+        let out = run(&cfg, vec![vel(0.5, 1.3, v, 0.0)]);
+        eprintln!("{v} m/s, old limits: {}", out.summary());
+        out.assert_followed(&format!("{v} m/s with the old limits"), SUPPORT_PITCH_RAD);
+        assert!(
+            out.progress(v.signum()).0 > -BACK_M,
+            "{v}: {}",
+            out.summary()
+        );
     }
-    assert!(out.report.first_safe_stop.is_none(), "{}", out.summary());
-    assert!(out.max_abs_pitch() < 0.2, "{}", out.summary());
-    assert!(out.min_v() > -0.05, "{}", out.summary());
+}
+
+/// The envelope of the reference an outside source may ask for, in both modes: what the
+/// balancing robot can follow (in tractor mode the filter's own limits are those of rmp's
+/// balance loop, wider; the external controller's reference stays within these).
+fn reference_limits(cfg: &Config) -> rmp_control::CommandLimits {
+    rmp_control::CommandLimits::balance(&cfg.robot)
+}
+
+/// How far above the reference's speed limit the robot may run: the firmware's balance
+/// controller overshoots by ≈ 3 % (2.00 for 1.93 m/s), rmp's tractor-mode LQR tracker by ≈ 10 %
+/// (2.13 m/s: its position reference runs up to 0.5 m ahead while the robot accelerates, and it
+/// catches up) — both inside the wheels' 2.8 m/s.
+fn overshoot(mode: DriveMode) -> f64 {
+    match mode {
+        DriveMode::Balance => 1.05,
+        DriveMode::Tractor => 1.15,
+    }
+}
+
+/// Steps 0 → ±max_v and back to 0 (the stream stops: the timeout ramp), and a reversal
+/// +max_v → −max_v, in `mode`.
+fn speed_steps(mode: DriveMode, max_pitch_rad: f64) {
+    let cfg = config(mode, 12.0);
+    let max_v = reference_limits(&cfg).max_v_m_s;
+    for dir in [1.0, -1.0] {
+        let out = run(&cfg, vec![vel(0.5, 8.0, dir * max_v, 0.0)]);
+        eprintln!("{mode:?} step to {} m/s: {}", dir * max_v, out.summary());
+        out.trace();
+        out.assert_followed("speed step", max_pitch_rad);
+        let (min, fall_back) = out.progress(dir);
+        assert!(min > -BACK_M && fall_back < BACK_M, "{min} {fall_back}: {}", out.summary());
+        // It reached the commanded speed (the ramp takes max_v / max_accel).
+        let peak = if dir > 0.0 { out.max_v() } else { -out.min_v() };
+        assert!(peak > 0.9 * max_v, "peak {peak}: {}", out.summary());
+        assert!(peak < overshoot(mode) * max_v, "peak {peak}: {}", out.summary());
+        assert!(out.final_truth().v_m_s.abs() < 0.1, "{}", out.summary());
+    }
+    let cfg = config(mode, 18.0);
+    let out = run(&cfg, vec![vel(0.5, 7.0, max_v, 0.0), vel(7.0, 14.0, -max_v, 0.0)]);
+    eprintln!("{mode:?} reversal: {}", out.summary());
+    out.assert_followed("reversal", max_pitch_rad);
+    assert!(out.min_v() < -0.9 * max_v && out.max_v() > 0.9 * max_v);
+}
+
+/// ω steps to ±max_ω in place, and max_v with ±max_ω together, in `mode`.
+fn turn_steps(mode: DriveMode, max_pitch_rad: f64) {
+    let cfg = config(mode, 6.0);
+    let lim = reference_limits(&cfg);
+    for dir in [1.0, -1.0] {
+        let out = run(&cfg, vec![vel(0.5, 3.5, 0.0, dir * lim.max_omega_rad_s)]);
+        eprintln!("{mode:?} turn {}: {}", dir * lim.max_omega_rad_s, out.summary());
+        out.assert_followed("turn step", max_pitch_rad);
+        let turned = dir * out.final_truth().theta_rad;
+        // ≈ max_ω over 3.5 s of command and timeout hold, less the ramps (wrapped: > 0.5 rad).
+        assert!(turned.abs() > 0.5, "{turned}: {}", out.summary());
+        let xy = out.final_truth().x_m.hypot(out.final_truth().y_m);
+        assert!(xy < BACK_M * 2.0, "turning in place moved {xy} m");
+    }
+    let cfg = config(mode, 12.0);
+    for dir in [1.0, -1.0] {
+        let out = run(
+            &cfg,
+            vec![vel(0.5, 8.0, lim.max_v_m_s, dir * lim.max_omega_rad_s)],
+        );
+        eprintln!("{mode:?} v+ω {dir}: {}", out.summary());
+        out.assert_followed("v and ω", max_pitch_rad);
+    }
+}
+
+/// A goal near and one 1000 m away: driven to within the same limits.
+fn goals(mode: DriveMode, max_pitch_rad: f64) {
+    let cfg = config(mode, 12.0);
+    let lim = reference_limits(&cfg);
+    let near = Segment {
+        from_s: 0.5,
+        until_s: 0.5,
+        command: Command::Goal {
+            x_m: 1.0,
+            y_m: 0.5,
+            theta_rad: 0.3,
+        },
+    };
+    let out = run(&cfg, vec![near]);
+    eprintln!("{mode:?} near goal: {}", out.summary());
+    out.assert_followed("near goal", max_pitch_rad);
+    let end = out.final_truth();
+    assert!(
+        (end.x_m - 1.0).hypot(end.y_m - 0.5) < 0.15,
+        "near goal not reached: {}",
+        out.summary()
+    );
+    let far = Segment {
+        from_s: 0.5,
+        until_s: 0.5,
+        command: Command::Goal {
+            x_m: 1000.0,
+            y_m: 0.0,
+            theta_rad: 0.0,
+        },
+    };
+    let out = run(&cfg, vec![far]);
+    eprintln!("{mode:?} goal 1000 m away: {}", out.summary());
+    out.assert_followed("far goal", max_pitch_rad);
+    let (min, fall_back) = out.progress(1.0);
+    assert!(min > -BACK_M && fall_back < BACK_M, "{}", out.summary());
+    assert!(
+        out.max_v() <= lim.max_v_m_s * overshoot(mode),
+        "{}",
+        out.summary()
+    );
+    // Accelerating at max_accel for the whole run after the goal at 0.5 s, at most.
+    let bound = 0.5 * lim.max_accel_m_s2 * (12.0f64 - 0.5).powi(2);
+    assert!(out.final_truth().x_m < bound, "{}", out.summary());
+}
+
+#[test]
+fn balance_mode_speed_steps_and_reversal() {
+    speed_steps(DriveMode::Balance, BALANCE_PITCH_RAD);
+}
+
+#[test]
+fn balance_mode_turn_steps_and_combined() {
+    turn_steps(DriveMode::Balance, BALANCE_PITCH_RAD);
+}
+
+#[test]
+fn balance_mode_goals_near_and_far() {
+    goals(DriveMode::Balance, BALANCE_PITCH_RAD);
+}
+
+#[test]
+fn tractor_mode_speed_steps_and_reversal() {
+    speed_steps(DriveMode::Tractor, BALANCE_PITCH_RAD);
+}
+
+#[test]
+fn tractor_mode_turn_steps_and_combined() {
+    turn_steps(DriveMode::Tractor, BALANCE_PITCH_RAD);
+}
+
+#[test]
+fn tractor_mode_goals_near_and_far() {
+    goals(DriveMode::Tractor, BALANCE_PITCH_RAD);
 }

@@ -11,6 +11,17 @@
 //!
 //! The position error `x − x_ref` is clipped in the feedback (so a push is recovered with bounded
 //! effort) and reported, so the firmware can drop to tractor mode when it grows beyond its limit.
+//!
+//! # Lean saturation (an assumption: the RMP's firmware is not published)
+//! A real balancing firmware limits the lean it asks for — a ridden Segway pushes back rather
+//! than tip its rider over. This one does so by splitting the LQR law into a lean set-point and
+//! a pitch loop: the torque the position and velocity errors ask for, `f = K_x e_x + K_v e_v`,
+//! is the torque of a lean set-point `α_d = −(k_αᵀ f)/(k_αᵀ k_α)` (`k_α` the pitch column of
+//! `K`, `f = −k_α α_d + r`), and the law is `u = −(r + k_α(α − sat(α_d)) + K_θ e_θ + K_ω e_ω +
+//! k_α̇ α̇)`. Within `±max_lean_rad` this is the LQR law exactly; beyond it the robot leans at
+//! most `max_lean_rad` and so accelerates at most at the steady acceleration of that lean
+//! (rmp-model's `envelope`): a too-aggressive command is followed more slowly instead of
+//! tipping the body over.
 
 use nalgebra::{SMatrix, SVector};
 
@@ -100,6 +111,8 @@ pub struct BalanceController {
     heading_clip_rad: f64,
     position_error_m: f64,
     leak_per_s: f64,
+    max_lean_rad: f64,
+    lean_setpoint_rad: f64,
 }
 
 impl BalanceController {
@@ -118,7 +131,21 @@ impl BalanceController {
             heading_clip_rad,
             position_error_m: 0.0,
             leak_per_s,
+            max_lean_rad: f64::INFINITY,
+            lean_setpoint_rad: 0.0,
         }
+    }
+
+    /// The same controller with its lean set-point saturated at `±max_lean_rad` (see the
+    /// module docs; infinite: the plain LQR law).
+    pub fn with_max_lean(mut self, max_lean_rad: f64) -> Self {
+        self.max_lean_rad = max_lean_rad;
+        self
+    }
+
+    /// The lean set-point of the last update (before saturation), rad.
+    pub fn lean_setpoint_rad(&self) -> f64 {
+        self.lean_setpoint_rad
     }
 
     /// Engage: references start at the present position and heading (bumpless).
@@ -158,8 +185,32 @@ impl BalanceController {
             input.yaw_rate_rad_s - yaw_rate_sp_rad_s,
             input.pitch_rate_rad_s,
         );
-        let u = -(gain * e);
-        [u[0], u[1]]
+        [
+            -self.saturated_law(gain, &e, 0),
+            -self.saturated_law(gain, &e, 1),
+        ]
+    }
+
+    /// `(K e)_row` with the lean set-point the forward errors ask for saturated (module docs).
+    fn saturated_law(&mut self, gain: &Gain, e: &SVector<f64, 6>, row: usize) -> f64 {
+        let k_alpha = gain.column(2);
+        let forward = gain.column(0) * e[0] + gain.column(3) * e[3];
+        let norm2 = k_alpha.dot(&k_alpha);
+        let alpha_d = if norm2 > 0.0 {
+            -k_alpha.dot(&forward) / norm2
+        } else {
+            0.0
+        };
+        if row == 0 {
+            self.lean_setpoint_rad = alpha_d;
+        }
+        let residual = forward[row] + k_alpha[row] * alpha_d;
+        let alpha_c = alpha_d.clamp(-self.max_lean_rad, self.max_lean_rad);
+        residual
+            + k_alpha[row] * (e[2] - alpha_c)
+            + gain[(row, 1)] * e[1]
+            + gain[(row, 4)] * e[4]
+            + gain[(row, 5)] * e[5]
     }
 }
 

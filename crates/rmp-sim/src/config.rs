@@ -458,6 +458,8 @@ impl SimConfig {
         )?;
         non_negative("firmware.servo_kp_nm_s_per_m", f.servo_kp_nm_s_per_m)?;
         non_negative("firmware.servo_ki_nm_per_m", f.servo_ki_nm_per_m)?;
+        non_negative("firmware.max_lean_rad", f.max_lean_rad)?;
+        non_negative("firmware.ramp_lean_rad", f.ramp_lean_rad)?;
         non_negative("firmware.position_error_limit_m", f.position_error_limit_m)?;
         non_negative("firmware.position_error_clip_m", f.position_error_clip_m)?;
         non_negative("firmware.heading_error_clip_rad", f.heading_error_clip_rad)?;

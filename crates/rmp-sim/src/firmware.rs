@@ -20,6 +20,10 @@
 //! - 0x412 cuts motor power at once; so do |pitch| > 45°, |roll| > 60° (measured) and the e-stop.
 //!   Power stays off (latched) until [`crate::Simulator::enable_motors`], the UI's motor button.
 //! - In balance mode a position error beyond `position_error_limit_m` drops to tractor mode.
+//! - In balance mode the balance controller's lean set-point saturates at `max_lean_rad` and
+//!   the forward set-point ramp (and the watchdog's ramp to zero) at the steady acceleration of
+//!   `ramp_lean_rad`: a real firmware limits its own lean and acceleration, so a command that
+//!   needs more is followed more slowly instead of tipping the robot over.
 
 use crate::balance::{BalanceController, BalanceInput, Gain};
 use rmp_can::{
@@ -115,6 +119,14 @@ pub struct FirmwareConfig {
     pub servo_kp_nm_s_per_m: f64,
     /// Wheel servo integral gain, N·m per m of integrated rim speed error.
     pub servo_ki_nm_per_m: f64,
+    /// Balance mode: the largest lean set-point the balance controller asks for, rad (an
+    /// assumption: 0.2, ≈ 11.5°, inside the 0.26 rad of the simulated supports). A command
+    /// that needs more is followed more slowly (see `balance.rs`).
+    pub max_lean_rad: f64,
+    /// Balance mode: the set-point ramps accelerate at most at the steady acceleration of this
+    /// lean, rad (an assumption: 0.15, so the transient lean of a ramp stays within
+    /// `max_lean_rad`; 0.59 m/s² for the RMP-100). Also caps the watchdog's ramp to zero.
+    pub ramp_lean_rad: f64,
     /// Balance mode drops to tractor when |x − x_ref| exceeds this, m (a guess: 1.0).
     pub position_error_limit_m: f64,
     /// The balance feedback clips the position error at this, m.
@@ -156,6 +168,8 @@ impl Default for FirmwareConfig {
             max_yaw_acceleration_rad_s2: 6.0,
             servo_kp_nm_s_per_m: 400.0,
             servo_ki_nm_per_m: 1600.0,
+            max_lean_rad: 0.2,
+            ramp_lean_rad: 0.15,
             position_error_limit_m: 1.0,
             position_error_clip_m: 0.3,
             heading_error_clip_rad: 0.5,
@@ -216,6 +230,7 @@ pub struct Firmware {
     servos: [crate::servo::WheelServo; 2],
     balance: BalanceController,
     position_error_latched: bool,
+    balance_accel_m_s2: f64,
     last_torque_nm: [f64; 2],
     last_sensors: FirmwareSensors,
     events: Vec<FirmwareEvent>,
@@ -262,13 +277,23 @@ impl Firmware {
                 cfg.position_error_clip_m,
                 cfg.heading_error_clip_rad,
                 cfg.position_leak_per_s,
-            ),
+            )
+            .with_max_lean(cfg.max_lean_rad),
             position_error_latched: false,
+            balance_accel_m_s2: f64::INFINITY,
             last_torque_nm: [0.0; 2],
             last_sensors: FirmwareSensors::default(),
             events: Vec::new(),
             cfg,
         }
+    }
+
+    /// The same firmware with its balance-mode set-point ramps capped at `accel_m_s2`, the
+    /// steady acceleration of `ramp_lean_rad` for the robot (the simulator computes it with
+    /// rmp-model's `envelope`; infinite: no cap).
+    pub fn with_balance_acceleration(mut self, accel_m_s2: f64) -> Self {
+        self.balance_accel_m_s2 = accel_m_s2;
+        self
     }
 
     /// A 0x413 motion command arrived: its SI values after the platform's count limits.
@@ -459,6 +484,11 @@ impl Firmware {
                 self.cfg.max_acceleration_m_s2 * self.acceleration_scale,
                 self.cfg.max_yaw_acceleration_rad_s2 * self.acceleration_scale,
             )
+        };
+        // A balancing robot accelerates only by leaning: cap the ramps at what the lean allows.
+        let accel_v = match self.mode {
+            OperationalMode::Balance => accel_v.min(self.balance_accel_m_s2),
+            OperationalMode::Tractor => accel_v,
         };
         if self.power != Power::On {
             self.velocity_sp_m_s = 0.0;

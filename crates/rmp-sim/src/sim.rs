@@ -427,7 +427,11 @@ impl Simulator {
             config.robot.half_track_m,
             limits.peak_wheel_torque_nm(),
             gains,
-        );
+        )
+        .with_balance_acceleration(rmp_model::envelope::steady_acceleration_m_s2(
+            &config.robot,
+            config.firmware.ramp_lean_rad,
+        ));
         let sensors = SensorModel::new(config.noise.clone(), seed);
         let bias = InjectedBias::default();
         let meas = Measurement::default();

@@ -131,3 +131,48 @@ fn stands_within_one_degree_with_noisy_sensors() {
     );
     assert!(max_pitch < 1f64.to_radians());
 }
+
+/// A too-aggressive command sent straight to the firmware (no host limits: 1, 2, 10 m/s and
+/// −2 m/s held 0.8 s, then zero): the firmware limits its own lean and acceleration and
+/// follows more slowly instead of falling. Before the lean saturation and the lean-limited
+/// ramp (the ramp at 2 m/s²): 1 m/s held 0.8 s pitched the body onto its support (max
+/// 0.309 rad), ran it 1.22 m backwards and left balance mode 1.0 s after the command (position
+/// error). After: 0.125 rad, 1.6 cm back, 0.38 m forward (lean saturation alone: 0.197 rad).
+#[test]
+fn a_too_aggressive_command_is_followed_more_slowly_not_fallen_from() {
+    for v in [1.0, 2.0, 10.0, -2.0] {
+        too_aggressive(v, rmp_sim::SimConfig::default(), 0.2);
+    }
+    // The lean saturation alone (the ramp at the full 2 m/s², not lean-limited): the lean
+    // set-point stops at 0.2 rad, the body a little beyond it while the pitch loop catches it.
+    let mut config = rmp_sim::SimConfig::default();
+    config.firmware.ramp_lean_rad = 1.5;
+    for v in [1.0, -2.0] {
+        too_aggressive(v, config.clone(), 0.25);
+    }
+}
+
+fn too_aggressive(v: f64, mut config: rmp_sim::SimConfig, max_pitch_rad: f64) {
+    {
+        config.firmware.initial_mode = rmp_sim::OperationalMode::Balance;
+        let mut h = Host::new(config, 1);
+        let stop = h.command(0.0, 0.0);
+        h.run(50, &[stop]);
+        let go = h.command(v, 0.0);
+        let (mut max_pitch, mut back) = (0.0f64, 0.0f64);
+        for k in 0..500 {
+            let frame = if k < 80 { go } else { stop };
+            let c = h.cycle(&[frame]);
+            assert!(c.cu().balance_mode(), "{v} m/s, cycle {k}: left balance mode");
+            max_pitch = max_pitch.max(c.pitch_rad(&h.platform).abs());
+            back = back.min(v.signum() * h.sim.truth().forward_m);
+        }
+        println!(
+            "{v} m/s for 0.8 s: max |pitch| {max_pitch:.3} rad, backwards {back:.3} m, x {:.2} m",
+            h.sim.truth().forward_m
+        );
+        assert!(max_pitch < max_pitch_rad, "{v} m/s: pitch {max_pitch}");
+        assert!(back > -0.05, "{v} m/s: went {back} m the wrong way");
+        assert!(v.signum() * h.sim.truth().forward_m > 0.2, "{v} m/s: did not move");
+    }
+}

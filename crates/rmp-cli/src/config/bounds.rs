@@ -385,6 +385,8 @@ pub const BOUNDS: &[Bound] = &[
     ),
     B::closed("sim.firmware.servo_kp_nm_s_per_m", 0.0, 1.0e6, "N·m·s/m"),
     B::closed("sim.firmware.servo_ki_nm_per_m", 0.0, 1.0e7, "N·m/m"),
+    B::above("sim.firmware.max_lean_rad", 0.0, FRAC_PI_2, "rad"),
+    B::above("sim.firmware.ramp_lean_rad", 0.0, FRAC_PI_2, "rad"),
     B::above("sim.firmware.position_error_limit_m", 0.0, 100.0, "m"),
     B::above("sim.firmware.position_error_clip_m", 0.0, 100.0, "m"),
     B::above("sim.firmware.heading_error_clip_rad", 0.0, TAU, "rad"),
