@@ -50,7 +50,12 @@ impl Host {
         Self {
             assembler: StatusAssembler::new(platform),
             odometry: Odometry::new(drive, start),
-            filter: SafetyFilter::new(CommandLimits::RMP100).expect("limits"),
+            // The limits the runtime's filter applies in this mode (derived from the robot).
+            filter: SafetyFilter::new(match mode {
+                OperationalMode::Balance => CommandLimits::balance(&sim.config().robot),
+                OperationalMode::Tractor => CommandLimits::tractor(&sim.config().robot),
+            })
+            .expect("limits"),
             pending: None,
             sim,
             k: 0,

@@ -224,8 +224,6 @@ impl Outcome {
 /// |pitch| bound of the balance-mode envelope: the firmware's lean set-point limit (0.2 rad),
 /// well inside the 0.26 rad of the supports.
 const BALANCE_PITCH_RAD: f64 = 0.2;
-/// The simulated supports' pitch: beyond it the body has fallen onto them.
-const SUPPORT_PITCH_RAD: f64 = 0.26;
 /// "Never backwards by more than a few centimetres" (the wheels first roll back so the body
 /// can lean forward: a few cm at the start of every acceleration).
 const BACK_M: f64 = 0.05;
@@ -243,17 +241,25 @@ fn one_metre_per_second_held_does_not_topple_the_balancing_robot() {
     assert!(out.progress(1.0).0 > -BACK_M, "{}", out.summary());
 }
 
-/// The firmware alone (rmp's limits set back to the old 5 m/s² table): a too-aggressive
-/// command is followed more slowly, never tips the body onto its supports. Before the
-/// firmware's lean saturation: 1 m/s held 0.8 s fell (pitch 0.308 rad, position-error stop).
+/// Wider configured limits (the old 5 m/s² table, for the filter and for the external
+/// controller's own `limits`) do not let an outside command exceed what the balancing robot
+/// can follow: the external reference stays within the envelope derived from `[robot]`.
+/// Before: the same 1, 2, 10 m/s held 0.8 s fell like the default did.
 #[test]
-fn the_simulated_firmware_saturates_its_lean_and_acceleration() {
+fn wider_configured_limits_do_not_widen_the_envelope_of_outside_commands() {
+    let old = rmp_control::CommandLimits::RMP100;
     for v in [1.0, 2.0, 10.0, -2.0] {
         let mut cfg = config(DriveMode::Balance, 6.0);
-        cfg.limits = rmp_cli::config::LimitSettings::given(rmp_control::CommandLimits::RMP100);
+        cfg.limits = rmp_cli::config::LimitSettings::given(old);
+        let mut section = toml::Table::new();
+        section.insert(
+            "limits".into(),
+            toml::Value::try_from(old).expect("limits as TOML"),
+        );
+        cfg.controller.insert("external".into(), section);
         let out = run(&cfg, vec![vel(0.5, 1.3, v, 0.0)]);
         eprintln!("{v} m/s, old limits: {}", out.summary());
-        out.assert_followed(&format!("{v} m/s with the old limits"), SUPPORT_PITCH_RAD);
+        out.assert_followed(&format!("{v} m/s with the old limits"), BALANCE_PITCH_RAD);
         assert!(
             out.progress(v.signum()).0 > -BACK_M,
             "{v}: {}",
