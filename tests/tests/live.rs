@@ -214,7 +214,8 @@ fn moves_under_cmd_vel_and_stands_still_within_the_timeout_and_ramp() {
         seen.take(&mut obs);
         std::thread::sleep(Duration::from_millis(50));
     }
-    // Then silence: held for motor_timeout_s (0.5 s), ramped at 1 m/s² (0.5 s), then zero.
+    // Then silence: held for motor_timeout_s (0.5 s), ramped at the balance-mode acceleration
+    // limit (0.51 m/s², the lean it needs: ~1 s), then zero.
     assert!(watch(&mut obs, &mut seen, Duration::from_secs(5), |s| s
         .on("/rmp/command")
         .any(|(t, v)| t > last_publish && v_cmd(&v) == 0.0)));
@@ -241,9 +242,9 @@ fn moves_under_cmd_vel_and_stands_still_within_the_timeout_and_ramp() {
     assert!(moved > 1.0, "moved {moved} m under 0.5 m/s for 3 s");
     // Held through the timeout (less the client's delivery delay) …
     assert!(held > 0.35, "held only {held} s");
-    // … and zero within motor_timeout_s + ramp (0.5 + 0.5 s) plus delivery slack.
+    // … and zero within motor_timeout_s + ramp (0.5 + 0.98 s) plus delivery slack.
     assert!(
-        to_zero <= 1.3,
+        to_zero <= 1.8,
         "zero only {to_zero} s after the last command"
     );
     // … by the configured ramp (external.timeout_decel_m_s2, 1 m/s²), not a step: in robot
@@ -871,4 +872,48 @@ fn phase_locked_with_the_default_config() {
         median < 2.5e-3,
         "status age median {median} s: the free grid's, not the lock's"
     );
+/// Issue 22, part 1, over the live server with Foxglove's own client library: the Teleop
+/// panel's usual 1.0 m/s held 0.8 s (which made the balancing robot fall: pitch 0.275 rad,
+/// wheels −4.2 m/s, position-error safe stop), then 1.0 m/s backwards — both beyond the
+/// limits, so the robot follows them as fast as its lean allows. No safe stop, |pitch| within
+/// the 0.13 rad lean margin and the transient (< 0.2 rad), never more than a few cm the wrong
+/// way.
+#[test]
+fn teleop_one_metre_per_second_is_followed_within_the_lean_limits() {
+    let dir = rmp_tests::python::workspace_root().join("tests/node");
+    assert!(
+        dir.join("node_modules/@foxglove/ws-protocol").exists(),
+        "run scripts/setup.sh (installs @foxglove/ws-protocol from npm into tests/node)"
+    );
+    let rmp = Rmp::start("teleop", &["--duration", "20"]);
+    let _obs = armed_observer(&rmp);
+    let run = |steps: &str| -> Value {
+        let out = Command::new("node")
+            .arg(dir.join("teleop_envelope.mjs"))
+            .arg(format!("ws://{}", rmp.addr))
+            .arg(steps)
+            .current_dir(&dir)
+            .output()
+            .expect("run node");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        println!("{steps}: {stdout}{}", String::from_utf8_lossy(&out.stderr));
+        assert!(out.status.success(), "node client failed");
+        serde_json::from_str(stdout.trim()).expect("JSON summary")
+    };
+    let f = |v: &Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    let fwd = run("[[0.8, 1.0, 0.0]]");
+    assert!(f(&fwd, "truths") > 100.0, "{fwd}");
+    assert_eq!(fwd["safeStops"].as_array().map(Vec::len), Some(0), "{fwd}");
+    assert!(f(&fwd, "maxAbsPitch") < 0.2, "{fwd}");
+    assert!(f(&fwd, "minDx") > -0.05, "{fwd}");
+    assert!(f(&fwd, "finalDx") > 0.3, "{fwd}");
+    let back = run("[[0.8, -1.0, 0.0]]");
+    assert_eq!(
+        back["safeStops"].as_array().map(Vec::len),
+        Some(0),
+        "{back}"
+    );
+    assert!(f(&back, "maxAbsPitch") < 0.2, "{back}");
+    assert!(f(&back, "maxDx") < 0.05, "{back}");
+    assert!(f(&back, "finalDx") < -0.3, "{back}");
 }

@@ -1572,3 +1572,43 @@ ros2_test! {
         metric("cdr_known_answer_bytes", bytes);
     }
 }
+
+ros2_test! {
+    /// Issue 22, part 1, over ROS 2 (Cyclone DDS playing teleop_twist): /cmd_vel linear.x =
+    /// 1.0 m/s held 0.8 s made the balancing robot fall (position-error safe stop, the wheels
+    /// running backwards). Now the robot follows it as fast as its lean allows: no safe stop,
+    /// never more than a few cm backwards, forward by more than 0.3 m; then the same backwards.
+    fn one_metre_per_second_over_ros2_is_followed_within_the_lean_limits() {
+        let _turn = turn();
+        let ns = netns();
+        let mut rmp = Rmp::start(&ns, "envelope", 0, "", &["--duration", "0"]);
+        let subs = consumer_subs("");
+        let mut peer = Peer::start(&ns, 0, &as_strs(&subs));
+        assert!(wait_samples(&mut peer, "rt/odom", 1, Duration::from_secs(20)), "no /odom");
+        peer.collect(Duration::from_secs(2));
+        for v in [1.0, -1.0] {
+            let from = peer.events.len();
+            let x0 = odoms(&peer, "rt/odom", 0).last().map_or(0.0, |o| o.x);
+            drive(&mut peer, "rt/cmd_vel", v, 0.8);
+            // The timeout hold (0.5 s) and the ramp down at 0.51 m/s², then settling.
+            peer.collect(Duration::from_secs(3));
+            let od = odoms(&peer, "rt/odom", from);
+            assert!(od.len() > 50, "{} /odom samples", od.len());
+            let wrong_way = od.iter().map(|o| -v.signum() * (o.x - x0)).fold(0.0, f64::max);
+            let moved = v.signum() * (od.last().expect("odom").x - x0);
+            let v_min = od.iter().map(|o| v.signum() * o.v).fold(f64::MAX, f64::min);
+            metric(&format!("envelope_{v}_moved_m"), format!("{moved:.3}"));
+            metric(&format!("envelope_{v}_wrong_way_m"), format!("{wrong_way:.3}"));
+            metric(&format!("envelope_{v}_min_v_m_s"), format!("{v_min:.3}"));
+            let state = peer
+                .samples("rt/diagnostics", from)
+                .last()
+                .map(|(_, m)| supervisor_state(m));
+            assert_eq!(state.as_deref(), Some("running"), "the supervisor after {v} m/s");
+            assert!(wrong_way < 0.05, "{v} m/s: {wrong_way} m the wrong way");
+            assert!(v_min > -0.1, "{v} m/s: wheels ran the wrong way at {v_min} m/s");
+            assert!(moved > 0.3, "{v} m/s: moved only {moved} m");
+        }
+        assert!(rmp.is_running());
+    }
+}

@@ -107,13 +107,16 @@ impl Outcome {
     }
     fn summary(&self) -> String {
         format!(
-            "end {:?}, first safe stop {:?}, max|pitch| {:.3} rad, v in [{:.2}, {:.2}] m/s, \
-             final pose ({:.2}, {:.2}, {:.2})",
+            "end {:?}, first safe stop {:?}, max|pitch| {:.3} rad ({:.3} until the end), v in \
+             [{:.2}, {:.2}] m/s, x in [{:.3}, {:.3}] m, final pose ({:.2}, {:.2}, {:.2})",
             self.report.end,
             self.report.first_safe_stop,
             self.max_abs_pitch(),
+            self.max_abs_pitch_until(self.duration_s),
             self.min_v(),
             self.max_v(),
+            self.truth.iter().map(|t| t.1.x_m).fold(f64::MAX, f64::min),
+            self.truth.iter().map(|t| t.1.x_m).fold(f64::MIN, f64::max),
             self.truth.last().map_or(0.0, |t| t.1.x_m),
             self.truth.last().map_or(0.0, |t| t.1.y_m),
             self.truth.last().map_or(0.0, |t| t.1.theta_rad),
@@ -297,15 +300,26 @@ fn speed_steps(mode: DriveMode, max_pitch_rad: f64) {
         out.trace();
         out.assert_followed("speed step", max_pitch_rad);
         let (min, fall_back) = out.progress(dir);
-        assert!(min > -BACK_M && fall_back < BACK_M, "{min} {fall_back}: {}", out.summary());
+        assert!(
+            min > -BACK_M && fall_back < BACK_M,
+            "{min} {fall_back}: {}",
+            out.summary()
+        );
         // It reached the commanded speed (the ramp takes max_v / max_accel).
         let peak = if dir > 0.0 { out.max_v() } else { -out.min_v() };
         assert!(peak > 0.9 * max_v, "peak {peak}: {}", out.summary());
-        assert!(peak < overshoot(mode) * max_v, "peak {peak}: {}", out.summary());
+        assert!(
+            peak < overshoot(mode) * max_v,
+            "peak {peak}: {}",
+            out.summary()
+        );
         assert!(out.final_truth().v_m_s.abs() < 0.1, "{}", out.summary());
     }
     let cfg = config(mode, 18.0);
-    let out = run(&cfg, vec![vel(0.5, 7.0, max_v, 0.0), vel(7.0, 14.0, -max_v, 0.0)]);
+    let out = run(
+        &cfg,
+        vec![vel(0.5, 7.0, max_v, 0.0), vel(7.0, 14.0, -max_v, 0.0)],
+    );
     eprintln!("{mode:?} reversal: {}", out.summary());
     out.assert_followed("reversal", max_pitch_rad);
     assert!(out.min_v() < -0.9 * max_v && out.max_v() > 0.9 * max_v);
@@ -317,7 +331,11 @@ fn turn_steps(mode: DriveMode, max_pitch_rad: f64) {
     let lim = reference_limits(&cfg);
     for dir in [1.0, -1.0] {
         let out = run(&cfg, vec![vel(0.5, 3.5, 0.0, dir * lim.max_omega_rad_s)]);
-        eprintln!("{mode:?} turn {}: {}", dir * lim.max_omega_rad_s, out.summary());
+        eprintln!(
+            "{mode:?} turn {}: {}",
+            dir * lim.max_omega_rad_s,
+            out.summary()
+        );
         out.assert_followed("turn step", max_pitch_rad);
         let turned = dir * out.final_truth().theta_rad;
         // ≈ max_ω over 3.5 s of command and timeout hold, less the ramps (wrapped: > 0.5 rad).

@@ -172,10 +172,13 @@ impl Envelope {
         let yaw_torque = m.yaw_torque_share * 2.0 * p.limits.continuous_wheel_torque_nm();
         Self {
             max_v_m_s: max_v,
-            max_omega_rad_s: p.limits.max_yaw_rate_rad_s.min(turn_wheels).min(turn_lateral),
+            max_omega_rad_s: p
+                .limits
+                .max_yaw_rate_rad_s
+                .min(turn_wheels)
+                .min(turn_lateral),
             max_accel_m_s2: steady_acceleration_m_s2(p, m.max_lean_rad),
-            max_yaw_accel_rad_s2: yaw_torque * p.half_track_m
-                / (p.wheel_radius_m * m22_upright(p)),
+            max_yaw_accel_rad_s2: yaw_torque * p.half_track_m / (p.wheel_radius_m * m22_upright(p)),
         }
     }
 
@@ -222,7 +225,9 @@ mod tests {
         assert!((steady_acceleration_m_s2(&p, 0.26) - 1.02).abs() < 0.01);
         assert!((fall_rate_per_s(&p) - 4.6146).abs() < 1e-3);
         // The old 5 m/s² default needs more lean than there is.
-        assert!(lean_for_acceleration_rad(&p, 5.0).is_nan() || lean_for_acceleration_rad(&p, 5.0) > 1.0);
+        assert!(
+            lean_for_acceleration_rad(&p, 5.0).is_nan() || lean_for_acceleration_rad(&p, 5.0) > 1.0
+        );
     }
 
     #[test]

@@ -60,8 +60,8 @@ pub mod pose;
 /// The linear algebra crate of every matrix and vector in this API.
 pub use nalgebra;
 
-pub use envelope::{Envelope, EnvelopeMargins};
 pub use dynamics::{Dynamics, INPUT_NAMES, Input, InputMap, PlanarState, STATE_NAMES, State};
+pub use envelope::{Envelope, EnvelopeMargins};
 pub use kinematics::{ConfigurationRates, DiffDrive, Twist, WheelRates, WheelSpeeds};
 pub use linear::{DiscreteLinearization, Linearization, LinearizeError, ThesisCoefficients};
 pub use odometry::{CounterOdometry, Odometry, OdometryError, WrappingCounter};

@@ -163,7 +163,10 @@ fn too_aggressive(v: f64, mut config: rmp_sim::SimConfig, max_pitch_rad: f64) {
         for k in 0..500 {
             let frame = if k < 80 { go } else { stop };
             let c = h.cycle(&[frame]);
-            assert!(c.cu().balance_mode(), "{v} m/s, cycle {k}: left balance mode");
+            assert!(
+                c.cu().balance_mode(),
+                "{v} m/s, cycle {k}: left balance mode"
+            );
             max_pitch = max_pitch.max(c.pitch_rad(&h.platform).abs());
             back = back.min(v.signum() * h.sim.truth().forward_m);
         }
@@ -173,6 +176,9 @@ fn too_aggressive(v: f64, mut config: rmp_sim::SimConfig, max_pitch_rad: f64) {
         );
         assert!(max_pitch < max_pitch_rad, "{v} m/s: pitch {max_pitch}");
         assert!(back > -0.05, "{v} m/s: went {back} m the wrong way");
-        assert!(v.signum() * h.sim.truth().forward_m > 0.2, "{v} m/s: did not move");
+        assert!(
+            v.signum() * h.sim.truth().forward_m > 0.2,
+            "{v} m/s: did not move"
+        );
     }
 }

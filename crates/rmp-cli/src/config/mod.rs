@@ -20,9 +20,9 @@ pub mod locate;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+pub use limits::LimitSettings;
 use rmp_can::{Platform, PlatformConfig};
 use rmp_control::CommandLimits;
-pub use limits::LimitSettings;
 use rmp_model::{Parameters, Pose};
 use rmp_sim::SimConfig;
 use serde::{Deserialize, Serialize};
