@@ -383,7 +383,11 @@ fn the_simulators_speed_limit_and_position_error_bits_get_their_reactions() {
         "{reason}"
     );
     let t = j["first_safe_stop_s"].as_f64().unwrap_or(0.0);
-    assert!((3.0..3.5).contains(&t), "{t}");
+    // Within 0.8 s of the push (3.51 s since the firmware saturates its lean set-point: it no
+    // longer asks for an unbounded lean back, so the wheels' first forward burst — the
+    // non-minimum-phase start of every braking — and the position error grow more slowly;
+    // before, < 3.5 s).
+    assert!((3.0..3.8).contains(&t), "{t}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
