@@ -44,7 +44,8 @@ fn velocity_is_held_for_the_timeout_then_ramped_to_zero_at_the_deceleration_limi
     let mut c = balance();
     let cfg = *c.config();
     assert_eq!(cfg.motor_timeout_s, 0.5);
-    assert!(c.command(&velocity(1.0, 0.5, 0.0)));
+    // Within the balance envelope's ramps in 0.25 s (0.51 m/s², 7.9 rad/s²).
+    assert!(c.command(&velocity(0.1, 0.5, 0.0)));
     let mut prev = VelocityCommand::ZERO;
     let mut timeout_at = None;
     let mut zero_at = None;
@@ -63,7 +64,7 @@ fn velocity_is_held_for_the_timeout_then_ramped_to_zero_at_the_deceleration_limi
             "t {t}: dw {dw}"
         );
         if (0.25..=0.5).contains(&t) {
-            assert_eq!(cmd, VelocityCommand::new(1.0, 0.5), "held at t {t}");
+            assert_eq!(cmd, VelocityCommand::new(0.1, 0.5), "held at t {t}");
         }
         if let Some(ControllerEvent::CommandTimeout { age_s, .. }) = c.take_event() {
             assert!(age_s > 0.5 && age_s <= 0.5 + DT + 1e-9, "{age_s}");
@@ -81,9 +82,12 @@ fn velocity_is_held_for_the_timeout_then_ramped_to_zero_at_the_deceleration_limi
     }
     let timeout_at = timeout_at.expect("a timeout event");
     assert!((timeout_at - 0.51).abs() < 1e-9, "{timeout_at}");
-    // 1 m/s at 1 m/s² is 1 s of ramp; 0.5 rad/s at 2 rad/s² is 0.25 s.
+    // The timeout ramp at min(1 m/s², the 0.51 m/s² limit) and 2 rad/s²: 0.1 m/s takes
+    // 0.2 s, 0.5 rad/s 0.25 s.
+    assert!(cfg.timeout_decel_m_s2 <= cfg.limits.max_accel_m_s2);
+    let ramp = (0.1 / cfg.timeout_decel_m_s2).max(0.5 / cfg.timeout_turn_decel_rad_s2);
     let zero_at = zero_at.expect("reaches zero");
-    assert!((zero_at - 1.5).abs() <= 0.011, "zero at {zero_at}");
+    assert!((zero_at - (0.5 + ramp)).abs() <= 0.021, "zero at {zero_at}");
 }
 
 #[test]
@@ -93,15 +97,16 @@ fn a_fresh_command_keeps_the_hold_and_a_newer_one_replaces_it() {
         let t = k as f64 * DT;
         // a source at 20 Hz
         if k % 5 == 0 {
-            let v = if t < 1.0 { 0.4 } else { -0.2 };
+            let v = if t < 1.0 { 0.2 } else { -0.1 };
             assert!(c.command(&velocity(v, 0.0, t)));
         }
         let cmd = c.step(&Observation::at_rest(t, Pose::ORIGIN)).unwrap();
         if (0.5..1.0).contains(&t) {
-            assert_eq!(cmd.v_m_s, 0.4, "t {t}");
+            assert_eq!(cmd.v_m_s, 0.2, "t {t}");
         }
-        if t >= 1.2 {
-            assert_eq!(cmd.v_m_s, -0.2, "t {t}");
+        // 0.3 m/s of change at 0.51 m/s².
+        if t >= 1.7 {
+            assert_eq!(cmd.v_m_s, -0.1, "t {t}");
         }
         assert!(c.take_event().is_none(), "no timeout at t {t}");
     }
@@ -110,7 +115,7 @@ fn a_fresh_command_keeps_the_hold_and_a_newer_one_replaces_it() {
 #[test]
 fn non_finite_commands_are_refused_and_change_nothing() {
     let mut c = balance();
-    assert!(c.command(&velocity(0.3, 0.0, 0.0)));
+    assert!(c.command(&velocity(0.1, 0.0, 0.0)));
     assert!(!c.command(&velocity(f64::NAN, 0.0, 0.0)));
     assert!(!c.command(&velocity(0.1, f64::INFINITY, 0.0)));
     assert!(!c.command(&velocity(0.1, 0.0, f64::NAN)));
@@ -121,7 +126,7 @@ fn non_finite_commands_are_refused_and_change_nothing() {
         c.step(&Observation::at_rest(k as f64 * DT, Pose::ORIGIN))
             .unwrap();
     }
-    assert_eq!(c.reference().v_m_s, 0.3);
+    assert_eq!(c.reference().v_m_s, 0.1);
 }
 
 #[test]
@@ -134,18 +139,20 @@ fn magnitudes_are_clipped_to_the_limits() {
             .step(&Observation::at_rest(k as f64 * DT, Pose::ORIGIN))
             .unwrap();
     }
-    // 0.5 s of a 0.5 s hold: rate limited (5 m/s², 10 rad/s²) up to the magnitude limits.
+    // 0.5 s of a 0.5 s hold: rate limited (the balance envelope's 0.51 m/s², 7.9 rad/s²).
+    let lim = c.config().limits;
     assert!(
-        (last.v_m_s - 2.5).abs() < 1e-9 && last.omega_rad_s == -2.5,
+        (last.v_m_s - 0.5 * lim.max_accel_m_s2).abs() < 0.01 && last.omega_rad_s == -lim.max_omega_rad_s,
         "{last:?}"
     );
-    for k in 50..60 {
+    for k in 50..500 {
         assert!(c.command(&velocity(100.0, -100.0, k as f64 * DT)));
         last = c
             .step(&Observation::at_rest(k as f64 * DT, Pose::ORIGIN))
             .unwrap();
     }
-    assert_eq!(last, VelocityCommand::new(2.8, -2.5));
+    // Up to the magnitude limits: the envelope of the robot, not the configured 2.8 m/s.
+    assert_eq!(last, VelocityCommand::new(lim.max_v_m_s, -lim.max_omega_rad_s));
 }
 
 /// A unicycle (4.2) driven by the controller, as the firmware's balance loop makes the robot.
@@ -201,14 +208,15 @@ fn a_velocity_replaces_a_goal() {
         pose: Pose::new(2.0, 0.0, 0.0)
     }));
     let (pose, _) = drive_unicycle(&mut c, Pose::ORIGIN, 2.0);
-    assert!(c.command(&velocity(-0.3, 0.0, 2.0)));
     let mut last = VelocityCommand::ZERO;
-    for k in 0..40 {
-        last = c
-            .step(&Observation::at_rest(2.0 + k as f64 * DT, pose))
-            .unwrap();
+    for k in 0..300 {
+        let t = 2.0 + k as f64 * DT;
+        if k % 10 == 0 {
+            assert!(c.command(&velocity(-0.1, 0.0, t)));
+        }
+        last = c.step(&Observation::at_rest(t, pose)).unwrap();
     }
-    assert_eq!(last.v_m_s, -0.3);
+    assert_eq!(last.v_m_s, -0.1);
     assert!(!c.goal_reached());
 }
 
