@@ -142,7 +142,8 @@ fn magnitudes_are_clipped_to_the_limits() {
     // 0.5 s of a 0.5 s hold: rate limited (the balance envelope's 0.51 m/s², 7.9 rad/s²).
     let lim = c.config().limits;
     assert!(
-        (last.v_m_s - 0.5 * lim.max_accel_m_s2).abs() < 0.01 && last.omega_rad_s == -lim.max_omega_rad_s,
+        (last.v_m_s - 0.5 * lim.max_accel_m_s2).abs() < 0.01
+            && last.omega_rad_s == -lim.max_omega_rad_s,
         "{last:?}"
     );
     for k in 50..500 {
@@ -152,7 +153,10 @@ fn magnitudes_are_clipped_to_the_limits() {
             .unwrap();
     }
     // Up to the magnitude limits: the envelope of the robot, not the configured 2.8 m/s.
-    assert_eq!(last, VelocityCommand::new(lim.max_v_m_s, -lim.max_omega_rad_s));
+    assert_eq!(
+        last,
+        VelocityCommand::new(lim.max_v_m_s, -lim.max_omega_rad_s)
+    );
 }
 
 /// A unicycle (4.2) driven by the controller, as the firmware's balance loop makes the robot.
