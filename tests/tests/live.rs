@@ -872,6 +872,8 @@ fn phase_locked_with_the_default_config() {
         median < 2.5e-3,
         "status age median {median} s: the free grid's, not the lock's"
     );
+}
+
 /// Issue 22, part 1, over the live server with Foxglove's own client library: the Teleop
 /// panel's usual 1.0 m/s held 0.8 s (which made the balancing robot fall: pitch 0.275 rad,
 /// wheels −4.2 m/s, position-error safe stop), then 1.0 m/s backwards — both beyond the
