@@ -78,8 +78,13 @@ const ROBOTS: [Robot; 3] = [
 
 impl Robot {
     fn sim_toml(&self) -> String {
+        self.sim_toml_reporting("period-mean")
+    }
+
+    /// The hidden robot with `[sim] torque_report = report`.
+    fn sim_toml_reporting(&self, report: &str) -> String {
         format!(
-            "[sim]\ntorque_report = \"period-mean\"\n\n[sim.robot.pendulum]\nmass_kg = {}\ncom_distance_m = {}\ninertia_x_kg_m2 = 0.0\ninertia_y_kg_m2 = {}\ninertia_z_kg_m2 = {}\n\n[sim.robot.friction]\nviscous_nm_s_rad = {}\ncoulomb_nm = {}\n",
+            "[sim]\ntorque_report = \"{report}\"\n\n[sim.robot.pendulum]\nmass_kg = {}\ncom_distance_m = {}\ninertia_x_kg_m2 = 0.0\ninertia_y_kg_m2 = {}\ninertia_z_kg_m2 = {}\n\n[sim.robot.friction]\nviscous_nm_s_rad = {}\ncoulomb_nm = {}\n",
             self.mass_kg,
             self.com_distance_m,
             self.inertia_y_kg_m2,
@@ -115,7 +120,12 @@ fn write(dir: &Path, name: &str, text: &str) -> String {
 
 /// `rmp run` in tractor mode with the runtime's LQR tracker on the excitation, noise on.
 fn excitation_run(dir: &Path, robot: &Robot, seed: u64) -> String {
-    let cfg = write(dir, "truth.toml", &robot.sim_toml());
+    excitation_run_for(dir, &robot.sim_toml(), seed, "92")
+}
+
+/// [`excitation_run`] with the simulator config `sim_toml` for `duration_s`.
+fn excitation_run_for(dir: &Path, sim_toml: &str, seed: u64, duration_s: &str) -> String {
+    let cfg = write(dir, "truth.toml", sim_toml);
     let log = dir.join("excitation.mcap");
     let log_s = log.to_str().expect("utf-8");
     let seed = seed.to_string();
@@ -130,7 +140,7 @@ fn excitation_run(dir: &Path, robot: &Robot, seed: u64) -> String {
         "--trajectory",
         "excitation",
         "--duration",
-        "92",
+        duration_s,
         "--noise",
         "1",
         "--seed",
@@ -348,4 +358,74 @@ fn no_excitation_is_not_identifiable() {
         "-q",
     ]);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Never a confident wrong number: on hidden robots (mass, COM, inertias, friction unknown to
+/// the fit) with both `[sim] torque_report`s, every reported value lies within 3 reported
+/// standard errors of the truth, or is flagged not identifiable. Before the fix the default
+/// report (a snapshot of the last millisecond) gave a 63 kg body 43.94 ± 0.78 kg (24 σ off).
+/// Short runs (46 s of virtual time each, four runs, two at a time).
+#[test]
+fn reported_errors_cover_the_truth_with_both_torque_reports() {
+    let cases: Vec<(usize, &str)> = [0, 1]
+        .into_iter()
+        .flat_map(|i| [(i, "instant"), (i, "period-mean")])
+        .collect();
+    let mut misses = Vec::new();
+    for pair in cases.chunks(2) {
+        let results: Vec<(usize, &str, Output)> = std::thread::scope(|s| {
+            let handles: Vec<_> = pair
+                .iter()
+                .map(|&(i, report)| {
+                    s.spawn(move || {
+                        let dir = scratch(&format!("honest{i}-{report}"));
+                        let toml = ROBOTS[i].sim_toml_reporting(report);
+                        let log = excitation_run_for(&dir, &toml, 20 + i as u64, "46");
+                        let out = rmp(&["identify", "--json", &log]);
+                        let _ = std::fs::remove_dir_all(&dir);
+                        (i, report, out)
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("thread"))
+                .collect()
+        });
+        for (i, report, out) in results {
+            let Ok(v) = serde_json::from_slice::<Value>(&out.stdout) else {
+                // Nothing identifiable may end the command without a report: nothing claimed.
+                assert!(!out.status.success(), "robot {i} {report}: no JSON");
+                eprintln!(
+                    "robot {i} {report}: nothing reported ({})",
+                    String::from_utf8_lossy(&out.stderr).trim()
+                );
+                continue;
+            };
+            for (path, truth, _) in ROBOTS[i].checks() {
+                let p = &v["parameters"][path];
+                let verdict = p["verdict"].as_str().expect("verdict");
+                match (p["value"].as_f64(), p["std"].as_f64()) {
+                    (Some(value), Some(std)) => {
+                        let z = (value - truth) / std;
+                        eprintln!(
+                            "robot {i} {report:<11} {path:<34} {value:>9.4} ± {std:.4}  truth {truth:<7} {z:+.2} σ"
+                        );
+                        if z.abs() > 3.0 {
+                            misses.push(format!("robot {i} {report}: {path} = {value} ± {std}, truth {truth} ({z:+.1} σ)"));
+                        }
+                    }
+                    _ => {
+                        assert!(verdict.starts_with("not identifiable ("), "{path}: {p}");
+                        eprintln!("robot {i} {report:<11} {path:<34} flagged: {verdict}");
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        misses.is_empty(),
+        "confident wrong numbers:\n{}",
+        misses.join("\n")
+    );
 }

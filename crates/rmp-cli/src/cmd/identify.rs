@@ -49,10 +49,12 @@ pub struct Args {
     /// Take the prior `[robot]` from this config instead of the log's.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// What the logged motor torque (0x405) is: `instant` or `period-mean` (the mean over
-    /// the 10 ms before the set). Default: the simulator's setting for a simulated log,
-    /// `instant` for a robot's.
-    #[arg(long, value_name = "instant|period-mean")]
+    /// What the logged motor torque (0x405) is: `instant` (smooth, its value at the set's
+    /// time), `period-mean` (the mean over the 10 ms before the set) or `snapshot` (the last
+    /// millisecond of a torque with transients: every parameter is reported not identifiable,
+    /// model error). Default: the simulator's setting for a simulated log (its `instant` is a
+    /// snapshot), `instant` for a robot's.
+    #[arg(long, value_name = "instant|period-mean|snapshot")]
     pub torque: Option<TorqueArg>,
     /// Standard deviation of the Gaussian that smooths and differentiates every signal, s.
     #[arg(long, value_name = "S", default_value_t = Options::default().smoothing_s)]
@@ -66,6 +68,8 @@ pub enum TorqueArg {
     Instant,
     /// The mean over the set's period.
     PeriodMean,
+    /// A snapshot of a torque that varies within the period.
+    Snapshot,
 }
 
 /// Why `rmp identify` failed.
@@ -213,9 +217,12 @@ fn priors(
     let timing = match (args.torque, &embedded) {
         (Some(TorqueArg::Instant), _) => TorqueTiming::Instant,
         (Some(TorqueArg::PeriodMean), _) => TorqueTiming::PeriodMean,
-        (None, Some(c)) if sim && c.sim.torque_report == rmp_sim::TorqueReport::PeriodMean => {
-            TorqueTiming::PeriodMean
-        }
+        (Some(TorqueArg::Snapshot), _) => TorqueTiming::Snapshot,
+        (None, Some(c)) if sim => match c.sim.torque_report {
+            rmp_sim::TorqueReport::PeriodMean => TorqueTiming::PeriodMean,
+            // The last physics step's torque, servo transients and all.
+            rmp_sim::TorqueReport::Instant => TorqueTiming::Snapshot,
+        },
         _ => TorqueTiming::Instant,
     };
     let prior = match &args.config {

@@ -58,7 +58,12 @@
 //!    Huber weights (`k = 1.345`) down-weight outliers (bumps, contacts, a dropped set), for
 //!    `iterations` re-weighted solves (SVD of the column-scaled normal equations, nalgebra).
 //! 3. **Standard errors** `σ² (AᵀWA)⁻¹` times `1 + 2Σρ_k`, the residuals' autocorrelation
-//!    (smoothing correlates neighbouring rows; without it the errors would be ~5× too small).
+//!    (smoothing correlates neighbouring rows; without it the errors would be ~5× too small),
+//!    plus the covariance of a delete-a-block jackknife over 8 contiguous blocks of rows
+//!    (`jackknife`): model error structures the residuals over seconds, and the blocks'
+//!    refits then disagree by more than the analytic errors allow. A torque that is a
+//!    snapshot ([`TorqueTiming::Snapshot`]) biases the fit by many standard errors in a way
+//!    no residual statistic shows: every parameter is then `not identifiable (model error: …)`.
 //! 4. **Verdicts.** A base parameter whose excitation is below a threshold (RMS forward,
 //!    pitch, yaw acceleration, wheel rate relative to the body; wheel reversals for Coulomb) is
 //!    not estimated but held at its prior value, and reported "not identifiable (missing
@@ -79,6 +84,7 @@
 //! and reports the RMS pitch and velocity errors, for the fitted and for any other parameter
 //! set (the tables), see [`predict`].
 
+mod jackknife;
 mod predict;
 mod regress;
 mod signals;
@@ -146,6 +152,12 @@ pub enum TorqueTiming {
     /// period earlier): the fit takes the mean of a sample and the next as the torque at the
     /// sample's time.
     PeriodMean,
+    /// A snapshot of a torque that varies within the sample period (the simulator's default
+    /// `torque_report = "instant"`: the last millisecond, while the tractor servos answer each
+    /// 10 ms command step with a transient). The torque the motion responded to is not in the
+    /// log; a fit on the snapshot is biased by far more than its standard errors (a 63 kg body
+    /// came out 43.9 ± 0.8 kg). Every parameter is reported not identifiable (model error).
+    Snapshot,
 }
 
 /// Minimum excitation of each kind (RMS over the used samples).
@@ -269,6 +281,8 @@ pub enum Verdict {
     Identified,
     /// Not determined by these logs; the text names the missing excitation and its measure.
     NotIdentifiable(String),
+    /// Not determined because the model of the data does not hold (the text says which part).
+    ModelError(String),
 }
 
 impl Verdict {
@@ -279,6 +293,7 @@ impl Verdict {
             Verdict::NotIdentifiable(why) => {
                 format!("not identifiable (missing excitation: {why})")
             }
+            Verdict::ModelError(why) => format!("not identifiable (model error: {why})"),
         }
     }
 }
@@ -618,6 +633,9 @@ pub fn identify(
     let excitation = measure_excitation(&smoothed, options, eps);
     let prior_base = base_of(prior);
     let mut held: [Option<String>; N_BASE] = excitation_gates(&excitation, &options.excitation);
+    if options.torque_timing == TorqueTiming::Snapshot {
+        held = core::array::from_fn(|_| Some(SNAPSHOT.to_string()));
+    }
     let needed = 2 * ((4.0 * options.smoothing_s / smoothed[0].dt_s).ceil() as usize) + 10;
     if rows.len() < 3 * N_BASE {
         return Err(IdentifyError::TooFewSamples {
@@ -633,6 +651,7 @@ pub fn identify(
         } else {
             regress::solve(&rows, &fixed, options.huber_k, options.iterations)
         };
+        let solution = solution.map(|s| with_jackknife(s, &rows, &fixed, options));
         let Some(sol) = solution else {
             // Rank deficient (or nothing left to fit): every free parameter is unidentifiable.
             let mut changed = false;
@@ -691,6 +710,28 @@ pub fn identify(
     }
 }
 
+/// The verdict text of [`TorqueTiming::Snapshot`].
+const SNAPSHOT: &str = "the logged torque is a snapshot of the last millisecond, not the torque \
+     the motion responded to (tractor servo transients); log the period mean (`[sim] \
+     torque_report = \"period-mean\"`) or pass `--torque instant` if the torque is smooth";
+
+/// `sol` with the block jackknife's covariance added to the analytic one (see [`jackknife`]).
+fn with_jackknife(
+    mut sol: regress::Solution,
+    rows: &Rows,
+    fixed: &[Option<f64>; N_BASE],
+    options: &Options,
+) -> regress::Solution {
+    if let Some(jk) = jackknife::covariance(rows, fixed, options.huber_k, options.iterations) {
+        for (row, jk_row) in sol.cov.iter_mut().zip(jk.iter()) {
+            for (c, j) in row.iter_mut().zip(jk_row.iter()) {
+                *c += j;
+            }
+        }
+    }
+    sol
+}
+
 #[allow(clippy::too_many_arguments)]
 fn finish(
     prior: &Parameters,
@@ -712,6 +753,7 @@ fn finish(
         let j = BASE_OF[k];
         let (value, grad) = derived[k];
         let (verdict, value, std) = match &held[j] {
+            Some(why) if why == SNAPSHOT => (Verdict::ModelError(why.clone()), None, None),
             Some(why) => (Verdict::NotIdentifiable(why.clone()), None, None),
             None => (
                 Verdict::Identified,
