@@ -805,7 +805,10 @@ fn stop_is_answered_and_obeyed_under_a_flood_of_service_calls() {
     // A's calls beyond its bucket (10, then 5 a second) refused and logged (its answers, and
     // the calls the server had not read yet, may be cut off by the end of the run that B's stop
     // caused: ~3,990 refusals on a quiet machine)
-    assert!(r["serviceFloodLogged"].as_f64().unwrap_or(0.0) >= 1.0, "{r}");
+    assert!(
+        r["serviceFloodLogged"].as_f64().unwrap_or(0.0) >= 1.0,
+        "{r}"
+    );
     let status = rmp.wait(Duration::from_secs(20));
     assert!(status.success(), "{status}");
 }
