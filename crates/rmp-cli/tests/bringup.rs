@@ -145,8 +145,9 @@ fn every_wrong_sign_is_found_and_the_written_table_balances_and_tracks() {
         "{b}"
     );
     // Balance mode, the Oriolo tracker on the 1 m circle: the pose estimate follows the
-    // simulator's truth with the written table (measured 5e-6 m RMS, final tracking error
-    // 0.0025 m) and is lost with the default one (1.76 m RMS, 1.77 m).
+    // simulator's truth with the written table (measured 6.6e-6 m RMS, final tracking error
+    // 0.0047 m) and is lost with the default one (0.49 m RMS, tracking 1.6 m RMS, under the
+    // balance-mode limits derived from the model; 1.76 m with the old 5 m/s² limit).
     let circle = ["--duration", "15"];
     let g = run_json(&good, &circle);
     assert!(
@@ -159,7 +160,7 @@ fn every_wrong_sign_is_found_and_the_written_table_balances_and_tracks() {
     );
     let b = run_json(&bad, &circle);
     assert!(
-        b["motion"]["estimate_error_rms_m"].as_f64().expect("e") > 0.5,
+        b["motion"]["estimate_error_rms_m"].as_f64().expect("e") > 0.1,
         "{b}"
     );
 }

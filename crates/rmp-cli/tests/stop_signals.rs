@@ -15,8 +15,10 @@ use std::time::{Duration, Instant};
 
 /// The slow loop's period.
 const PERIOD: Duration = Duration::from_millis(500);
-/// Between two signals.
-const SPACING: Duration = Duration::from_millis(20);
+/// Between two signals: long enough for one handler to finish before the next signal (µs),
+/// short against the time the process needs to leave once its loop wakes (the second signal's
+/// EINTR can wake it at once; finishing the log takes longer than this).
+const SPACING: Duration = Duration::from_millis(5);
 
 fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("rmp-signals-{}-{name}", std::process::id()));
@@ -111,8 +113,21 @@ fn the_third_stop_signal_kills_a_loop_that_did_not_stop_on_two() {
     assert_eq!(two.code(), Some(130), "two signals: {two:?}");
 
     // Three: the third finds the first two not acted on and kills the process (terminated by
-    // it: no exit code; a shell shows 128 + its number).
-    let three = attempt("three", &[libc::SIGINT, libc::SIGTERM, libc::SIGHUP]);
+    // it: no exit code; a shell shows 128 + its number). The loop may still have woken and left
+    // between the second signal and the third (exit 130, the second's own effect): such an
+    // attempt says nothing about the third and is made again, three times at most. Without
+    // the third signal's rule every attempt ends with 130.
+    let mut three = attempt("three", &[libc::SIGINT, libc::SIGTERM, libc::SIGHUP]);
+    for n in 2..=3 {
+        if three.signal().is_some() {
+            break;
+        }
+        println!(
+            "three stop signals: attempt {}: {three:?} (the loop left first)",
+            n - 1
+        );
+        three = attempt("three", &[libc::SIGINT, libc::SIGTERM, libc::SIGHUP]);
+    }
     println!(
         "three stop signals to a slow loop: {three:?} (terminated by signal {:?})",
         three.signal()
