@@ -145,6 +145,11 @@ impl Seen {
 }
 
 /// Pumps `c` into `seen` until `done(seen)` or the timeout.
+
+/// The balance-mode acceleration limit the model derives for the default robot
+/// (`rmp_control::CommandLimits::balance`, README "Safety"), m/s².
+const BALANCE_ACCEL_M_S2: f64 = 0.509;
+
 fn watch(c: &mut Client, seen: &mut Seen, timeout: Duration, done: impl Fn(&Seen) -> bool) -> bool {
     let deadline = Instant::now() + timeout;
     while Instant::now() < deadline {
@@ -257,9 +262,12 @@ fn moves_under_cmd_vel_and_stands_still_within_the_timeout_and_ramp() {
         ramp_n >= 10,
         "a step, not a ramp: {ramp_n} intermediate commands"
     );
+    // The configured 1 m/s² is capped by the balance envelope of the default robot
+    // (rmp_control::CommandLimits::balance: 0.509 m/s²), which the external controller's timeout
+    // ramp never exceeds: 0.5 m/s to zero over ~0.98 s.
     assert!(
-        (0.8..=1.25).contains(&decel),
-        "ramp at {decel} m/s², configured 1"
+        (0.8 * BALANCE_ACCEL_M_S2..=1.25 * BALANCE_ACCEL_M_S2).contains(&decel),
+        "ramp at {decel} m/s², configured 1, capped at {BALANCE_ACCEL_M_S2}"
     );
     assert!(
         (0.4..=0.65).contains(&ramp_s),
@@ -631,7 +639,12 @@ fn services_stop_and_rearm_and_read_only_parameters() {
     };
     assert_eq!(value("controller"), Some("external".into()), "{names:?}");
     assert_eq!(value("mode"), Some("balance".into()));
-    assert_eq!(value("limits.max_v_m_s"), Some(2.8.into()));
+    // The balance-mode speed limit derived from the default robot (README "Safety").
+    let max_v = value("limits.max_v_m_s").and_then(|v| v.as_f64());
+    assert!(
+        max_v.is_some_and(|v| (v - 1.934).abs() < 0.001),
+        "limits.max_v_m_s {max_v:?}"
+    );
     // read-only: setting changes nothing
     obs.send_text(
         r#"{"op":"setParameters","parameters":[{"name":"controller","value":"mpc"}],"id":"s"}"#,

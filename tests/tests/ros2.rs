@@ -716,10 +716,12 @@ ros2_test! {
         metric("cmd_vel_moved_m", format!("{moved:.3}"));
         assert!((v_mean - 0.5).abs() < 0.06, "v {v_mean} under 0.5 m/s");
         assert!((w_mean - 0.2).abs() < 0.05, "ω {w_mean} under 0.2 rad/s");
-        assert!((1.1..1.55).contains(&moved), "moved {moved} m in 3 s at 0.5 m/s");
-        // Held for motor_timeout_s (0.5 s) after the last message, then ramped at 1 m/s²
-        // (0.5 s): the command is zero 1.0 s after it, and the balancing robot follows within
-        // 0.6 s more. Its balance loop then rocks the body back (measured: -0.047 m/s at
+        // 3 s at 0.5 m/s less the start: the balance-mode acceleration limit (0.51 m/s²) takes
+        // ~1 s to reach 0.5 m/s (~0.25 m), plus discovery and delivery of the first commands.
+        assert!((0.9..1.55).contains(&moved), "moved {moved} m in 3 s at 0.5 m/s");
+        // Held for motor_timeout_s (0.5 s) after the last message, then ramped at 1 m/s² capped
+        // by the balance envelope (0.51 m/s²: ~1 s): the command is zero ~1.5 s after it, and
+        // the balancing robot follows within 0.6 s more. Its balance loop then rocks the body back (measured: -0.047 m/s at
         // 2.2 s, 4.5 cm back over 2 s), settling by 3.5 s.
         let since = |a: f64, b: f64| od.iter().filter(move |o| o.t > last_cmd + a && o.t <= last_cmd + b);
         let held = since(0.3, 0.4).map(|o| o.v).fold(f64::MAX, f64::min);
@@ -727,7 +729,7 @@ ros2_test! {
             .iter()
             .find(|o| o.t > last_cmd && o.v.abs() < 0.1)
             .map_or(f64::NAN, |o| o.t - last_cmd);
-        let rock = since(1.6, 4.0).map(|o| o.v.abs()).fold(0.0, f64::max);
+        let rock = since(2.1, 4.0).map(|o| o.v.abs()).fold(0.0, f64::max);
         let settled = since(3.5, 4.0).map(|o| o.v.abs()).fold(0.0, f64::max);
         let end: Vec<&Odom> = since(3.5, 4.0).collect();
         let drift = (end[end.len() - 1].x - end[0].x).hypot(end[end.len() - 1].y - end[0].y);
@@ -737,8 +739,8 @@ ros2_test! {
         metric("settled_v_max_m_s", format!("{settled:.4}"));
         metric("settled_drift_m", format!("{drift:.4}"));
         assert!(held > 0.4, "v {held} m/s 0.3-0.4 s after the last /cmd_vel");
-        assert!(stopped_at <= 1.6, "|v| < 0.1 m/s only {stopped_at} s after the last /cmd_vel");
-        assert!(rock < 0.06, "{rock} m/s 1.6 s after the last /cmd_vel");
+        assert!(stopped_at <= 2.1, "|v| < 0.1 m/s only {stopped_at} s after the last /cmd_vel");
+        assert!(rock < 0.06, "{rock} m/s 2.1 s after the last /cmd_vel");
         assert!(settled < 0.015 && drift < 0.01, "not settled 3.5 s after: {settled} m/s, {drift} m");
         // The pose covariance grew as documented with the path driven and the angle turned
         // (the odometry's own path and turn, summed over the samples).
