@@ -269,9 +269,10 @@ fn moves_under_cmd_vel_and_stands_still_within_the_timeout_and_ramp() {
         (0.8 * BALANCE_ACCEL_M_S2..=1.25 * BALANCE_ACCEL_M_S2).contains(&decel),
         "ramp at {decel} m/s², configured 1, capped at {BALANCE_ACCEL_M_S2}"
     );
+    let ramp_want_s = 0.5 / BALANCE_ACCEL_M_S2;
     assert!(
-        (0.4..=0.65).contains(&ramp_s),
-        "ramp over {ramp_s} s, configured 0.5"
+        (0.8 * ramp_want_s..=1.3 * ramp_want_s).contains(&ramp_s),
+        "ramp over {ramp_s} s, expected {ramp_want_s:.2} s"
     );
     // The firmware's balance loop rocks the body back after the stop (~0.04 m/s at 1.5 s).
     assert!(v_end.abs() < 0.05, "still moving at {v_end} m/s");
