@@ -741,7 +741,9 @@ ros2_test! {
         assert!(held > 0.4, "v {held} m/s 0.3-0.4 s after the last /cmd_vel");
         assert!(stopped_at <= 2.1, "|v| < 0.1 m/s only {stopped_at} s after the last /cmd_vel");
         assert!(rock < 0.06, "{rock} m/s 2.1 s after the last /cmd_vel");
-        assert!(settled < 0.015 && drift < 0.01, "not settled 3.5 s after: {settled} m/s, {drift} m");
+        // (the capped ramp ends ~0.5 s later than the 1 m/s² one did, so the rock-back is
+        // still fading at 3.5 s: measured 0.020 m/s, 6 mm)
+        assert!(settled < 0.03 && drift < 0.01, "not settled 3.5 s after: {settled} m/s, {drift} m");
         // The pose covariance grew as documented with the path driven and the angle turned
         // (the odometry's own path and turn, summed over the samples).
         let msgs = peer.samples("rt/odom", from);
