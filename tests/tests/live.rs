@@ -144,12 +144,11 @@ impl Seen {
     }
 }
 
-/// Pumps `c` into `seen` until `done(seen)` or the timeout.
-
 /// The balance-mode acceleration limit the model derives for the default robot
 /// (`rmp_control::CommandLimits::balance`, README "Safety"), m/s².
 const BALANCE_ACCEL_M_S2: f64 = 0.509;
 
+/// Pumps `c` into `seen` until `done(seen)` or the timeout.
 fn watch(c: &mut Client, seen: &mut Seen, timeout: Duration, done: impl Fn(&Seen) -> bool) -> bool {
     let deadline = Instant::now() + timeout;
     while Instant::now() < deadline {
