@@ -632,6 +632,22 @@ impl<B: Bus, C: Clock> Executor<B, C> {
     }
 
     #[inline]
+    /// One failed bus read or write: the `bus-down` event at the first failure of an
+    /// episode only (the rest are counted until `bus-down-end`).
+    fn bus_failed(
+        &mut self,
+        k: u64,
+        t_ns: u64,
+        message: &'static str,
+        err: &dyn std::fmt::Display,
+    ) {
+        if self.bus_down.on_failure(t_ns) {
+            let e = EventRecord::new(k, t_ns, EventLevel::Error, "bus-down", message)
+                .with_detail(format_args!("{err}"));
+            self.event(e);
+        }
+    }
+
     fn event(&mut self, e: EventRecord) {
         self.log(e);
     }
@@ -994,18 +1010,13 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                     Err(err) => {
                         self.counters.bus_failures += 1;
                         out.bus_fault = Some(BusFault::Down);
-                        if self.bus_down.on_failure(t_ns) {
-                            let e = EventRecord::new(
-                                k,
-                                t_ns,
-                                EventLevel::Error,
-                                "bus-down",
-                                "bus read failed (further failures counted, not logged, until \
-                                 bus-down-end)",
-                            )
-                            .with_detail(format_args!("{err}"));
-                            self.event(e);
-                        }
+                        self.bus_failed(
+                            k,
+                            t_ns,
+                            "bus read failed (further failures counted, not logged, until \
+                             bus-down-end)",
+                            &err,
+                        );
                         break;
                     }
                 }
@@ -1308,18 +1319,13 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             Err(SendError::Io(err)) => {
                 self.counters.bus_failures += 1;
                 self.pending_fault = Some(BusFault::Down);
-                if self.bus_down.on_failure(t_ns) {
-                    let e = EventRecord::new(
-                        k,
-                        t_ns,
-                        EventLevel::Error,
-                        "bus-down",
-                        "bus write failed (further failures counted, not logged, until \
-                         bus-down-end)",
-                    )
-                    .with_detail(format_args!("{err}"));
-                    self.event(e);
-                }
+                self.bus_failed(
+                    k,
+                    t_ns,
+                    "bus write failed (further failures counted, not logged, until \
+                     bus-down-end)",
+                    &err,
+                );
             }
         }
         let written_sw = monotonic_now_ns();
