@@ -37,3 +37,19 @@ if ! cmp -s scripts/requirements.txt "$stamp"; then
     cp scripts/requirements.txt "$stamp"
 fi
 echo "setup: python tools ready ($("$venv/bin/python3" --version), $(grep -c '^[a-z]' scripts/requirements.txt) packages)"
+
+# eProsima Fast DDS 2.9 and Fast CDR (Debian's packages; ROS 2's default middleware is built on
+# them): the other end of the ROS 2 interop cases that play a node on rmw_fastrtps_cpp
+# (tests/fastdds/peer.cpp, hand-written TopicDataTypes over Fast CDR — no fastddsgen — built by
+# tests/tests/ros2.rs with g++ into the target directory).
+fastdds_pkgs=(libfastrtps-dev libfastcdr-dev g++)
+missing=()
+for p in "${fastdds_pkgs[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'ok installed' || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+    echo "setup: installing ${missing[*]}" >&2
+    if [ "$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq "${missing[@]}" >/dev/null
+    else sudo apt-get update -qq && sudo apt-get install -y -qq "${missing[@]}" >/dev/null; fi
+fi
+echo "setup: Fast DDS ready (libfastrtps-dev $(dpkg-query -W -f='${Version}' libfastrtps-dev))"

@@ -34,6 +34,8 @@ Commands:
     {"op": "pub", "topic", "type", "msg", "rate_hz", "duration_s", "qos"}
         writes `msg` (a partial dict: missing fields default) every 1/rate_hz s for duration_s
         (once when rate_hz is 0); a new `pub` on the same topic replaces the running one.
+        With "stamp_age_s": A (a message with a header), each write's header.stamp is this
+        machine's wall clock minus A s (a stamped command sent A s ago).
     {"op": "stop_pub", "topic"}
     {"op": "call", "service", "timeout_s"}      a std_srvs/Trigger call
     {"op": "quit"}
@@ -212,6 +214,7 @@ class Node:
         msg = from_dict(cls, cmd.get("msg", {}))
         rate = float(cmd.get("rate_hz", 0))
         dur = float(cmd.get("duration_s", 0))
+        age = cmd.get("stamp_age_s")
         self.stop_pub(topic)
         stop = threading.Event()
 
@@ -219,6 +222,9 @@ class Node:
             n = 0
             start = now()
             while True:
+                if age is not None:
+                    ns = time.time_ns() - int(float(age) * 1e9)
+                    msg.header.stamp = m.Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
                 writer.write(msg)
                 n += 1
                 if rate <= 0:

@@ -98,6 +98,12 @@ class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
 
 
 @dataclass
+class TwistStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TwistStamped_"):
+    header: Header = _f(Header)
+    twist: Twist = _f(Twist)
+
+
+@dataclass
 class TruncatedTwist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
     """Not a ROS type: a geometry_msgs/Twist cut to its first double (8 of its 48 bytes), as a
     sender with a broken serialiser puts it on the wire; rmp must count it as bad CDR."""
@@ -254,6 +260,7 @@ BY_ROS_NAME = {
     "geometry_msgs/PoseStamped": PoseStamped,
     "geometry_msgs/PoseWithCovariance": PoseWithCovariance,
     "geometry_msgs/Twist": Twist,
+    "geometry_msgs/TwistStamped": TwistStamped,
     "test/TruncatedTwist": TruncatedTwist,
     "geometry_msgs/TwistWithCovariance": TwistWithCovariance,
     "geometry_msgs/Transform": Transform,

@@ -1,7 +1,10 @@
-//! ROS 2 interop of `rmp run --ros2`, checked against an independent DDS implementation:
+//! ROS 2 interop of `rmp run --ros2`, checked against two independent DDS implementations:
 //! Eclipse Cyclone DDS through its Python binding (`cyclonedds` from PyPI, in the venv
-//! `scripts/setup.sh` makes), playing a stock ROS 2 node (`tests/ros2/peer.py`, with the ROS type
-//! names and QoS of `tests/ros2/rosmsg.py`).
+//! `scripts/setup.sh` makes), playing a stock ROS 2 node on rmw_cyclonedds_cpp
+//! (`tests/ros2/peer.py`, with the ROS type names and QoS of `tests/ros2/rosmsg.py`), and
+//! eProsima Fast DDS 2.9 (Debian's `libfastrtps-dev`, which `scripts/setup.sh` installs), playing
+//! one on rmw_fastrtps_cpp, ROS 2's default middleware (`tests/fastdds/peer.cpp`, built here with
+//! g++ into the target directory on first use; the same events as peer.py).
 //!
 //! Network rule: every process of a case (`rmp`, the peer) runs inside a private network
 //! namespace the case makes ([`rmp_tests::netns`]), whose only interface is a loopback with
@@ -11,7 +14,7 @@
 //!
 //! Each case prints `@@RMP-ROS2 PASS <case>` when it passed (`.ci/run` counts them against the
 //! `ros2_test!` cases here) and `@@RMP-ROS2 METRIC k=v` for what it measured, on stderr past
-//! libtest's capture. The target takes ~70 s (real-time runs, one case at a time).
+//! libtest's capture. The target takes ~120 s (real-time runs, one case at a time).
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
@@ -192,11 +195,16 @@ impl Rmp {
     /// Starts rmp in `ns`, in DDS domain `domain` (`ROS_DOMAIN_ID`), with the ROS namespace
     /// `namespace` ("" for none) and `extra` arguments.
     fn start(ns: &Netns, name: &str, domain: u32, namespace: &str, extra: &[&str]) -> Self {
+        Self::start_with(ns, name, domain, &ros2_config(namespace), extra)
+    }
+
+    /// [`Rmp::start`] with the configuration file `config_toml`.
+    fn start_with(ns: &Netns, name: &str, domain: u32, config_toml: &str, extra: &[&str]) -> Self {
         let dir = std::env::temp_dir().join(format!("rmp-ros2-{}-{name}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("temp dir");
         let config = dir.join("rmp.toml");
-        std::fs::write(&config, ros2_config(namespace)).expect("write config");
+        std::fs::write(&config, config_toml).expect("write config");
         let mut cmd = ns.command(rmp_bin());
         cmd.args([
             "run",
@@ -256,16 +264,68 @@ impl Drop for Rmp {
     }
 }
 
-/// The Cyclone DDS peer (`tests/ros2/peer.py node`), and everything it reported.
+/// Which DDS implementation a peer is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum PeerKind {
+    /// Cyclone DDS, `tests/ros2/peer.py` (JSON commands).
+    Cyclone,
+    /// Fast DDS 2.9, `tests/fastdds/peer.cpp` (word commands, the same events).
+    FastDds,
+}
+
+/// A DDS peer playing a stock ROS 2 node, and everything it reported.
 struct Peer {
+    kind: PeerKind,
     child: Child,
     stdin: ChildStdin,
     rx: mpsc::Receiver<String>,
     events: Vec<Value>,
 }
 
+/// The Fast DDS peer's executable: `tests/fastdds/peer.cpp` built with g++ against the system's
+/// Fast DDS (`scripts/setup.sh` installs libfastrtps-dev and libfastcdr-dev) into this test
+/// target's temporary directory, once per test process.
+fn fastdds_peer() -> PathBuf {
+    static BUILT: std::sync::OnceLock<Result<PathBuf, String>> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let src = rmp_tests::python::workspace_root().join("tests/fastdds/peer.cpp");
+            let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("fastdds-peer");
+            let fresh = |o: &PathBuf| {
+                let m = |p: &PathBuf| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+                matches!((m(o), m(&src)), (Some(b), Some(s)) if b >= s)
+            };
+            if fresh(&out) {
+                return Ok(out);
+            }
+            let started = Instant::now();
+            let r = Command::new("g++")
+                .args(["-std=c++17", "-O1", "-Wall", "-o"])
+                .arg(&out)
+                .arg(&src)
+                .args(["-lfastrtps", "-lfastcdr", "-lpthread"])
+                .output()
+                .map_err(|e| format!("g++: cannot start: {e} (run scripts/setup.sh)"))?;
+            if !r.status.success() {
+                return Err(format!(
+                    "building {} failed (libfastrtps-dev, libfastcdr-dev installed? run \
+                     scripts/setup.sh): {}",
+                    src.display(),
+                    String::from_utf8_lossy(&r.stderr)
+                ));
+            }
+            eprintln!(
+                "built the Fast DDS peer in {:.1} s",
+                started.elapsed().as_secs_f64()
+            );
+            Ok(out)
+        })
+        .clone()
+        .unwrap_or_else(|e| panic!("{e}"))
+}
+
 impl Peer {
-    /// Starts the peer in `ns`, in DDS domain `domain`, subscribing `subs`
+    /// Starts the Cyclone DDS peer in `ns`, in DDS domain `domain`, subscribing `subs`
     /// (`rt/odom=nav_msgs/Odometry:sensor`, …), and waits until its participant exists.
     fn start(ns: &Netns, domain: u32, subs: &[&str]) -> Self {
         let dir = rmp_tests::python::workspace_root().join("tests/ros2");
@@ -273,6 +333,17 @@ impl Peer {
         cmd.arg(dir.join("peer.py"))
             .args(["node", "--domain", &domain.to_string()])
             .current_dir(&dir);
+        Self::spawn(cmd, PeerKind::Cyclone, subs)
+    }
+
+    /// Starts the Fast DDS peer (as [`Peer::start`]).
+    fn start_fastdds(ns: &Netns, domain: u32, subs: &[&str]) -> Self {
+        let mut cmd = ns.command(fastdds_peer());
+        cmd.args(["--domain", &domain.to_string()]);
+        Self::spawn(cmd, PeerKind::FastDds, subs)
+    }
+
+    fn spawn(mut cmd: Command, kind: PeerKind, subs: &[&str]) -> Self {
         for s in subs {
             cmd.args(["--sub", s]);
         }
@@ -283,11 +354,17 @@ impl Peer {
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
-            .expect("start the Cyclone DDS peer");
+            .unwrap_or_else(|e| panic!("start the {kind:?} peer: {e}"));
         let stdin = child.stdin.take().expect("stdin");
         let rx = lines_of(child.stdout.take().expect("stdout"), "");
-        let _err = lines_of(child.stderr.take().expect("stderr"), "peer");
+        let tag = if kind == PeerKind::Cyclone {
+            "peer"
+        } else {
+            "fastdds"
+        };
+        let _err = lines_of(child.stderr.take().expect("stderr"), tag);
         let mut peer = Self {
+            kind,
             child,
             stdin,
             rx,
@@ -295,7 +372,8 @@ impl Peer {
         };
         assert!(
             peer.wait_for(Duration::from_secs(30), |e| e["ev"] == "ready"),
-            "the peer did not start (is cyclonedds in the venv? run scripts/setup.sh)"
+            "the {kind:?} peer did not start (cyclonedds in the venv, Fast DDS installed? run \
+             scripts/setup.sh)"
         );
         peer
     }
@@ -303,6 +381,35 @@ impl Peer {
     fn send(&mut self, cmd: Value) {
         writeln!(self.stdin, "{cmd}").expect("write to the peer");
         self.stdin.flush().expect("flush the peer's stdin");
+    }
+
+    /// A command line of the Fast DDS peer.
+    fn send_words(&mut self, line: &str) {
+        writeln!(self.stdin, "{line}").expect("write to the peer");
+        self.stdin.flush().expect("flush the peer's stdin");
+    }
+
+    /// Publishes a geometry_msgs/TwistStamped (v, ω) on `topic` every 1/`rate_hz` s for
+    /// `duration_s`, each stamped `age_s` before the wall clock at its write.
+    fn publish_stamped(
+        &mut self,
+        topic: &str,
+        v: f64,
+        w: f64,
+        rate_hz: f64,
+        duration_s: f64,
+        age_s: f64,
+    ) {
+        match self.kind {
+            PeerKind::Cyclone => self.send(json!({
+                "op": "pub", "topic": topic, "type": "geometry_msgs/TwistStamped",
+                "msg": {"header": {"frame_id": "base_link"}, "twist": twist(v, w)},
+                "rate_hz": rate_hz, "duration_s": duration_s, "qos": "reliable",
+                "stamp_age_s": age_s})),
+            PeerKind::FastDds => self.send_words(&format!(
+                "pub {topic} geometry_msgs/TwistStamped {rate_hz} {duration_s} {v} {w} {age_s}"
+            )),
+        }
     }
 
     /// Takes what the peer reported into `events`, until `done` holds for a new event (true)
@@ -365,6 +472,16 @@ impl Peer {
     /// Publishes `msg` on `topic` every 1/`rate_hz` s for `duration_s` (reliable, as teleop
     /// and rviz do).
     fn publish(&mut self, topic: &str, ros_type: &str, msg: Value, rate_hz: f64, duration_s: f64) {
+        if self.kind == PeerKind::FastDds {
+            assert_eq!(
+                ros_type, "geometry_msgs/Twist",
+                "the Fast DDS peer publishes twists"
+            );
+            let (v, w) = (f(&msg, "/linear/x"), f(&msg, "/angular/z"));
+            return self.send_words(&format!(
+                "pub {topic} {ros_type} {rate_hz} {duration_s} {v} {w}"
+            ));
+        }
         self.send(
             json!({"op": "pub", "topic": topic, "type": ros_type, "msg": msg,
                          "rate_hz": rate_hz, "duration_s": duration_s, "qos": "reliable"}),
@@ -374,7 +491,12 @@ impl Peer {
     /// Calls the std_srvs/Trigger service `service` (`rmp/stop`); its reply (`success`,
     /// `message`), and the call's latency.
     fn call(&mut self, service: &str) -> (Value, f64) {
-        self.send(json!({"op": "call", "service": service, "timeout_s": 10}));
+        match self.kind {
+            PeerKind::Cyclone => {
+                self.send(json!({"op": "call", "service": service, "timeout_s": 10}))
+            }
+            PeerKind::FastDds => self.send_words(&format!("call {service} 10")),
+        }
         let done =
             |e: &Value| (e["ev"] == "reply" || e["ev"] == "timeout") && e["service"] == service;
         assert!(
@@ -415,7 +537,10 @@ impl Peer {
 
 impl Drop for Peer {
     fn drop(&mut self) {
-        let _ = writeln!(self.stdin, "{}", json!({"op": "quit"}));
+        let _ = match self.kind {
+            PeerKind::Cyclone => writeln!(self.stdin, "{}", json!({"op": "quit"})),
+            PeerKind::FastDds => writeln!(self.stdin, "quit"),
+        };
         let deadline = Instant::now() + Duration::from_secs(3);
         while Instant::now() < deadline {
             if let Ok(Some(_)) = self.child.try_wait() {
@@ -1614,5 +1739,215 @@ ros2_test! {
             assert!(moved > 0.3, "{v} m/s: moved only {moved} m");
         }
         assert!(rmp.is_running());
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Fast DDS (rmw_fastrtps_cpp, ROS 2's default middleware) and geometry_msgs/TwistStamped.
+
+/// The configuration of an rmp the Fast DDS peer talks to: the `enhanced` service mapping (the
+/// default, rmw_fastrtps's), and `[ros2]` lines `extra`.
+fn fastdds_config(extra: &str) -> String {
+    format!("[ros2]\nservice_mapping = \"enhanced\"\n{extra}")
+}
+
+/// rmp's own `/cmd_vel` → 0x413 latency line (its end-of-run summary) as METRIC lines named
+/// `<prefix>_cmd_vel_to_0x413_{median,p99}_ms`; the run summary's refused and stale counts.
+fn end_of_run(rmp: &Rmp, prefix: &str) -> (Option<u64>, Option<u64>) {
+    std::thread::sleep(Duration::from_millis(100));
+    let mut counts = (None, None);
+    for line in rmp.stderr_lines() {
+        if let Some(rest) = line.split("0x413 median ").nth(1) {
+            let num = |s: &str| s.split_whitespace().next().unwrap_or("?").to_string();
+            metric(&format!("{prefix}_cmd_vel_to_0x413_median_ms"), num(rest));
+            if let Some(p99) = rest.split("p99 ").nth(1) {
+                metric(&format!("{prefix}_cmd_vel_to_0x413_p99_ms"), num(p99));
+            }
+        }
+        // "…, 12 refused (10 stale), …"
+        if let Some((head, tail)) = line.split_once(" refused (") {
+            counts.0 = head.rsplit(' ').next().and_then(|n| n.parse().ok());
+            counts.1 = tail.split(' ').next().and_then(|n| n.parse().ok());
+        }
+    }
+    counts
+}
+
+/// The first event time of `ev` on `topic` (`matched`, `sample`) since the peer started.
+fn first_event(peer: &Peer, ev: &str, topic: &str) -> Option<f64> {
+    peer.events
+        .iter()
+        .find(|e| e["ev"] == ev && e["topic"] == topic)
+        .and_then(|e| e["t"].as_f64())
+        .map(|t| t - peer.started_at())
+}
+
+ros2_test! {
+    /// A stock ROS 2 node on Fast DDS 2.9 (rmw_fastrtps_cpp's wire behaviour) against
+    /// `rmp run --ros2` with the default `enhanced` service mapping: it discovers the node,
+    /// takes /odom at the status rate with SensorDataQoS (best effort), /diagnostics; its
+    /// /cmd_vel drives the robot; /rmp/rearm (refused while armed, with the reason) and
+    /// /rmp/stop are answered to its request's sample identity, and the stop ends the run.
+    fn interop_with_a_fast_dds_node() {
+        let _turn = turn();
+        let ns = netns();
+        let mut rmp = Rmp::start_with(&ns, "fastdds", 0, &fastdds_config(""), &["--duration", "0"]);
+        std::thread::sleep(Duration::from_secs(2));
+        assert!(rmp.is_running(), "rmp ended: {:?}", rmp.stderr_lines());
+        let subs = consumer_subs("");
+        // /tf is not taken by this peer (its types: Odometry, DiagnosticArray).
+        let subs: Vec<&str> = subs.iter().map(String::as_str).filter(|s| !s.contains("/tf=")).collect();
+        let mut peer = Peer::start_fastdds(&ns, 0, &subs);
+        assert!(
+            wait_samples(&mut peer, "rt/odom", 1, Duration::from_secs(20)),
+            "no /odom within 20 s of the Fast DDS peer's start"
+        );
+        let matched = first_event(&peer, "matched", "rt/odom").unwrap_or(f64::NAN);
+        let first = first_event(&peer, "sample", "rt/odom").unwrap_or(f64::NAN);
+        metric("fastdds_discovery_s", format!("{matched:.3}"));
+        metric("fastdds_first_odom_s", format!("{first:.3}"));
+        assert!(first < 10.0, "the first /odom came {first} s after the peer's start");
+
+        // 3 s standing: /odom at the status rate, /diagnostics at 1 Hz.
+        let from = peer.events.len();
+        peer.collect(Duration::from_secs(3));
+        let w = OdomWindow::of(&odoms(&peer, "rt/odom", from));
+        metric("fastdds_odom_hz", format!("{:.2}", w.hz));
+        metric("fastdds_odom_max_gap_ms", format!("{:.1}", w.max_gap * 1e3));
+        metric("fastdds_odom_lost_samples", w.lost);
+        assert!(w.hz > 90.0, "/odom at {} Hz to the Fast DDS peer", w.hz);
+        let diag = peer.samples("rt/diagnostics", from);
+        assert!(diag.len() >= 2, "{} /diagnostics in 3 s", diag.len());
+        check_diagnostics(&diag.last().expect("diagnostics").1, "running");
+
+        // /cmd_vel 0.3 m/s for 3 s (reliable, 20 Hz, teleop's way); the last second is at
+        // speed (the balancing start takes the first).
+        let (_, t1) = drive(&mut peer, "rt/cmd_vel", 0.3, 3.0);
+        peer.collect(Duration::from_millis(200));
+        let od = odoms(&peer, "rt/odom", from);
+        let v_mean = mean_v(&od, t1 - 1.0, t1);
+        metric("fastdds_cmd_vel_v_mean_m_s", format!("{v_mean:.3}"));
+        assert!((v_mean - 0.3).abs() < 0.06, "v {v_mean} m/s commanded 0.3 over Fast DDS");
+
+        // The services, as rmw_fastrtps_cpp calls them.
+        let (r, latency) = peer.call("rmp/rearm");
+        metric("fastdds_rearm_call_latency_ms", format!("{:.1}", latency * 1e3));
+        // Which GUID the reply's related sample identity named: rmw_fastrtps's service (and
+        // RustDDS's) names the client's reply reader, which the request carried.
+        let guid = peer.events.last().map(|e| e["guid"].clone()).unwrap_or_default();
+        metric("fastdds_reply_related_guid", &guid);
+        assert_eq!(guid, "reader", "the reply names the client's reply reader");
+        assert_eq!(r["success"], false, "{r}");
+        assert!(r["message"].as_str().unwrap_or("").contains("armed"), "{r}");
+        let (r, latency) = peer.call("rmp/stop");
+        metric("fastdds_stop_call_latency_ms", format!("{:.1}", latency * 1e3));
+        assert_eq!(r["success"], true, "{r}");
+        let status = rmp.wait(Duration::from_secs(10));
+        assert!(status.success(), "{status}");
+        end_of_run(&rmp, "fastdds");
+        let errors: Vec<&Value> = peer.events.iter().filter(|e| e["ev"] == "error").collect();
+        assert!(errors.is_empty(), "the Fast DDS peer: {errors:?}");
+    }
+}
+
+/// The robot's |v| at most, and the distance it moved, over /odom since event `from`.
+fn still(peer: &Peer, from: usize) -> (f64, f64) {
+    let od = odoms(peer, "rt/odom", from);
+    assert!(od.len() > 50, "{} /odom samples", od.len());
+    let v_max = od.iter().map(|o| o.v.abs()).fold(0.0, f64::max);
+    let (a, b) = (od[0], *od.last().expect("odom"));
+    (v_max, (b.x - a.x).hypot(b.y - a.y))
+}
+
+/// Publishes TwistStamped 0.3 m/s from `peer` at 20 Hz for `secs`, each stamped `age_s` before
+/// its write; returns the samples written.
+fn drive_stamped(peer: &mut Peer, age_s: f64, secs: f64) -> u64 {
+    peer.publish_stamped("rt/cmd_vel", 0.3, 0.0, 20.0, secs, age_s);
+    assert!(
+        peer.wait_for(Duration::from_secs_f64(secs + 10.0), |e| e["ev"]
+            == "published"
+            && e["topic"] == "rt/cmd_vel"),
+        "publishing rt/cmd_vel ended"
+    );
+    peer.events
+        .last()
+        .and_then(|e| e["n"].as_u64())
+        .unwrap_or(0)
+}
+
+ros2_test! {
+    /// `[ros2] cmd_vel_stamped = true`: /cmd_vel is geometry_msgs/TwistStamped (ros2_control's
+    /// diff_drive_controller, nav2). From a Fast DDS and from a Cyclone DDS peer: a fresh
+    /// stamped command drives the robot; one stamped 2 s ago (motor_timeout_s 0.5) is refused
+    /// as `stale`, counted in /diagnostics and the run summary, and the robot stays; a plain
+    /// geometry_msgs/Twist writer does not match the TwistStamped reader and moves nothing.
+    fn cmd_vel_stamped_takes_fresh_and_refuses_stale_commands() {
+        let _turn = turn();
+        let ns = netns();
+        let cfg = fastdds_config("cmd_vel_stamped = true\n");
+        let mut rmp = Rmp::start_with(&ns, "stamped", 0, &cfg, &["--duration", "0"]);
+        std::thread::sleep(Duration::from_secs(1));
+        let subs = [
+            "rt/odom=nav_msgs/Odometry:sensor",
+            "rt/diagnostics=diagnostic_msgs/DiagnosticArray:reliable",
+        ];
+        let mut fast = Peer::start_fastdds(&ns, 0, &subs);
+        let mut cyc = Peer::start(&ns, 0, &subs);
+        for p in [&mut fast, &mut cyc] {
+            assert!(wait_samples(p, "rt/odom", 1, Duration::from_secs(20)), "{:?}: no /odom", p.kind);
+        }
+        let mut stale_sent = 0;
+        for kind in [PeerKind::FastDds, PeerKind::Cyclone] {
+            let name = format!("{kind:?}").to_lowercase();
+            let peer = if kind == PeerKind::FastDds { &mut fast } else { &mut cyc };
+            // fresh: drives
+            let from = peer.events.len();
+            let n = drive_stamped(peer, 0.0, 3.0);
+            let t1 = peer.now();
+            peer.collect(Duration::from_millis(200));
+            let v = mean_v(&odoms(peer, "rt/odom", from), t1 - 1.0, t1);
+            metric(&format!("{name}_stamped_fresh_sent"), n);
+            metric(&format!("{name}_stamped_fresh_v_mean_m_s"), format!("{v:.3}"));
+            assert!((v - 0.3).abs() < 0.06, "{kind:?}: v {v} m/s on fresh TwistStamped 0.3");
+            // the hold and the ramp to zero
+            peer.collect(Duration::from_secs(3));
+            // stale: refused, the robot stays
+            let from = peer.events.len();
+            let n = drive_stamped(peer, 2.0, 1.5);
+            stale_sent += n;
+            peer.collect(Duration::from_millis(1500));
+            let (v_max, moved) = still(peer, from);
+            metric(&format!("{name}_stamped_stale_sent"), n);
+            metric(&format!("{name}_stamped_stale_v_max_m_s"), format!("{v_max:.4}"));
+            metric(&format!("{name}_stamped_stale_moved_m"), format!("{moved:.4}"));
+            assert!(v_max < 0.05 && moved < 0.05, "{kind:?}: stale commands moved the robot: {v_max} m/s, {moved} m");
+            let deadline = Instant::now() + Duration::from_secs(5);
+            let mut kinds = rejected_kinds(peer, 0);
+            while kinds.get("stale").copied().unwrap_or(0) < stale_sent && Instant::now() < deadline {
+                peer.collect(Duration::from_millis(200));
+                kinds = rejected_kinds(peer, 0);
+            }
+            metric(&format!("{name}_stamped_rejected_kinds"), format!("{kinds:?}"));
+            assert_eq!(kinds.get("stale").copied(), Some(stale_sent), "{kinds:?}");
+        }
+        // A plain Twist on the TwistStamped topic: another type, no match, nothing moves.
+        let from = cyc.events.len();
+        cyc.publish("rt/cmd_vel", "geometry_msgs/Twist", twist(0.3, 0.0), 20.0, 1.5);
+        assert!(cyc.wait_for(Duration::from_secs(12), |e| e["ev"] == "published"), "publishing ended");
+        cyc.collect(Duration::from_millis(1000));
+        let (v_max, moved) = still(&cyc, from);
+        metric("twist_on_stamped_v_max_m_s", format!("{v_max:.4}"));
+        assert!(v_max < 0.05 && moved < 0.05, "a Twist writer moved a TwistStamped node: {v_max} m/s, {moved} m");
+        let kinds = rejected_kinds(&cyc, from);
+        assert!(!kinds.contains_key("bad-cdr"), "a Twist sample reached the TwistStamped reader: {kinds:?}");
+
+        let (r, _) = fast.call("rmp/stop");
+        assert_eq!(r["success"], true, "{r}");
+        let status = rmp.wait(Duration::from_secs(10));
+        assert!(status.success(), "{status}");
+        let (refused, stale) = end_of_run(&rmp, "stamped");
+        metric("stamped_run_summary_refused", format!("{refused:?}"));
+        metric("stamped_run_summary_stale", format!("{stale:?}"));
+        assert_eq!(stale, Some(stale_sent), "the run summary's stale count");
     }
 }

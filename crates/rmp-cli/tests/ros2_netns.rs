@@ -156,6 +156,7 @@ fn info() -> BridgeInfo {
         resolution: rmp_ros2::convert::Resolution::of(&rmp_can::Platform::rmp100()),
         wheel_radius_m: 0.2,
         hardware_id: "segway-rmp100 (test)".into(),
+        command_timeout_s: 0.5,
     }
 }
 

@@ -43,7 +43,7 @@ use super::msg::builtin_interfaces::Time;
 use super::msg::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use super::msg::geometry_msgs::{
     Point, Pose, PoseStamped, PoseWithCovariance, Quaternion, Transform, TransformStamped, Twist,
-    TwistWithCovariance, Vector3,
+    TwistStamped, TwistWithCovariance, Vector3,
 };
 use super::msg::nav_msgs::Odometry;
 use super::msg::sensor_msgs::{BatteryState, Imu, JointState};
@@ -372,6 +372,32 @@ pub fn velocity_command(t: &Twist, o: &CommandOptions) -> Result<Command, Reject
         v_m_s: if o.invert_linear { -v } else { v },
         omega_rad_s: if o.invert_angular { -w } else { w },
     })
+}
+
+/// The velocity command of a stamped `/cmd_vel` (`[ros2] cmd_vel_stamped`) received at
+/// `now_ns` (wall clock, ns since the Unix epoch: the clock ROS stamps are on), or why it is
+/// refused: [`Rejection::Stale`] when the header stamp is more than `max_age_s` (the command
+/// timeout) before `now_ns` — a command that old would already have timed out had it arrived
+/// when it was sent. A zero stamp is "now" (diff_drive_controller does the same for senders
+/// that leave it unset); a stamp ahead of `now_ns` (clock skew) is taken, the loop's own
+/// timeout counts from the receive time anyway. The ranges as [`velocity_command`].
+pub fn stamped_velocity_command(
+    t: &TwistStamped,
+    now_ns: u64,
+    max_age_s: f64,
+    o: &CommandOptions,
+) -> Result<Command, Rejection> {
+    let cmd = velocity_command(&t.twist, o)?;
+    let st = t.header.stamp;
+    if st.sec == 0 && st.nanosec == 0 {
+        return Ok(cmd);
+    }
+    let stamp_ns = i128::from(st.sec) * 1_000_000_000 + i128::from(st.nanosec);
+    let age_s = (i128::from(now_ns) - stamp_ns) as f64 / 1e9;
+    if age_s > max_age_s {
+        return Err(Rejection::Stale);
+    }
+    Ok(cmd)
 }
 
 /// The goal of a `/goal_pose` (frame `odom_frame` or empty; a leading `/` is ignored), or why
@@ -810,6 +836,55 @@ mod tests {
         t.angular.z = w;
         t.linear.y = 9.0; // ignored, as segway_rmp does
         t
+    }
+
+    fn stamped(v: f64, sec: i32, nanosec: u32) -> TwistStamped {
+        TwistStamped {
+            header: Header {
+                stamp: Time { sec, nanosec },
+                frame_id: "base_link".into(),
+            },
+            twist: twist(v, 0.0),
+        }
+    }
+
+    #[test]
+    fn a_stamped_cmd_vel_older_than_the_timeout_is_stale() {
+        let o = options(false, false);
+        let now = 1_700_000_010_000_000_000u64;
+        let go = Ok(Command::Velocity {
+            v_m_s: 0.3,
+            omega_rad_s: 0.0,
+        });
+        // 0.4 s old against a 0.5 s timeout: taken; 0.6 s: stale.
+        let fresh = stamped(0.3, 1_700_000_009, 600_000_000);
+        assert_eq!(stamped_velocity_command(&fresh, now, 0.5, &o), go);
+        let old = stamped(0.3, 1_700_000_009, 400_000_000);
+        assert_eq!(
+            stamped_velocity_command(&old, now, 0.5, &o),
+            Err(Rejection::Stale)
+        );
+        // exactly the timeout: taken (the loop holds a command for the timeout inclusive)
+        let edge = stamped(0.3, 1_700_000_009, 500_000_000);
+        assert_eq!(stamped_velocity_command(&edge, now, 0.5, &o), go);
+        // unset stamp: now; a stamp ahead (skew): taken; a negative stamp: stale
+        assert_eq!(
+            stamped_velocity_command(&stamped(0.3, 0, 0), now, 0.5, &o),
+            go
+        );
+        let ahead = stamped(0.3, 1_700_000_012, 0);
+        assert_eq!(stamped_velocity_command(&ahead, now, 0.5, &o), go);
+        let negative = stamped(0.3, -5, 0);
+        assert_eq!(
+            stamped_velocity_command(&negative, now, 0.5, &o),
+            Err(Rejection::Stale)
+        );
+        // the range check first: a wild value is out of range whatever its age
+        let wild = stamped(f64::NAN, 1_700_000_000, 0);
+        assert_eq!(
+            stamped_velocity_command(&wild, now, 0.5, &o),
+            Err(Rejection::OutOfRange)
+        );
     }
 
     #[test]

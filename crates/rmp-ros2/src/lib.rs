@@ -35,7 +35,10 @@
 //!   second. `/diagnostics` every `diagnostics_period_s` (1 s) and at once on a change of the
 //!   supervisor state or the status words: statuses `<node>: supervisor`, `<node>: status
 //!   bits`, `<node>: timing`, `<node>: bus` ([`convert::diagnostics`]).
-//! - `/cmd_vel` (linear.x m/s, angular.z rad/s, negated by the invert flags) and
+//! - `/cmd_vel` (linear.x m/s, angular.z rad/s, negated by the invert flags; a
+//!   `geometry_msgs/TwistStamped` with `[ros2] cmd_vel_stamped`, refused as `stale` when its
+//!   header stamp is older than the command timeout by the node's wall clock, a zero stamp
+//!   taken as "now" as diff_drive_controller does) and
 //!   `/goal_pose` (frame `odom_frame` or empty) go into the command inbox as origin `ros2`
 //!   ([`rmp_runtime::inbox::Origin::Ros2`]); only `--controller external` follows them, through the
 //!   SafetyFilter and the supervisor, held `motor_timeout_s` then ramped to zero.
@@ -129,6 +132,15 @@ pub const CMD_VEL: TopicSpec = topic(
     Direction::Subscribe,
     Qos::Command,
 );
+/// `cmd_vel` as geometry_msgs/TwistStamped in (`[ros2] cmd_vel_stamped = true`; the bridge
+/// subscribes one of the two, never both: one topic has one type in ROS 2).
+pub const CMD_VEL_STAMPED: TopicSpec = topic(
+    "cmd_vel",
+    "geometry_msgs",
+    "TwistStamped",
+    Direction::Subscribe,
+    Qos::Command,
+);
 /// `goal_pose`: geometry_msgs/PoseStamped in.
 pub const GOAL_POSE: TopicSpec = topic(
     "goal_pose",
@@ -188,7 +200,8 @@ pub const DIAGNOSTICS: TopicSpec = topic(
     Qos::Reliable,
 );
 
-/// Every topic of the bridge.
+/// Every topic of the bridge (with `cmd_vel` as Twist: [`CMD_VEL_STAMPED`] replaces it when
+/// `cmd_vel_stamped` is set).
 pub const TOPICS: [TopicSpec; 9] = [
     CMD_VEL,
     GOAL_POSE,

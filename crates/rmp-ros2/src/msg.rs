@@ -197,6 +197,16 @@ pub mod geometry_msgs {
         }
     }
 
+    /// `geometry_msgs/msg/TwistStamped` (`[ros2] cmd_vel_stamped`: ros2_control's
+    /// diff_drive_controller takes only this since Jazzy).
+    #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+    pub struct TwistStamped {
+        /// `std_msgs/Header header`.
+        pub header: std_msgs::Header,
+        /// `Twist twist`.
+        pub twist: Twist,
+    }
+
     /// `geometry_msgs/msg/PoseStamped`.
     #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
     pub struct PoseStamped {
@@ -436,6 +446,7 @@ ros_message!(
     geometry_msgs::PoseWithCovariance,
     geometry_msgs::Twist,
     geometry_msgs::TwistWithCovariance,
+    geometry_msgs::TwistStamped,
     geometry_msgs::PoseStamped,
     geometry_msgs::Transform,
     geometry_msgs::TransformStamped,

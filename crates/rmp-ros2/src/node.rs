@@ -30,7 +30,7 @@ use super::convert::{
 };
 use super::msg::builtin_interfaces::Time;
 use super::msg::diagnostic_msgs::DiagnosticArray;
-use super::msg::geometry_msgs::{PoseStamped, Twist};
+use super::msg::geometry_msgs::{PoseStamped, Twist, TwistStamped};
 use super::msg::nav_msgs::Odometry;
 use super::msg::sensor_msgs::{BatteryState, Imu, JointState};
 use super::msg::std_srvs::{TriggerRequest, TriggerResponse};
@@ -81,6 +81,9 @@ pub struct BridgeInfo {
     pub wheel_radius_m: f64,
     /// `hardware_id` of the diagnostics (e.g. `segway-rmp100 sim`).
     pub hardware_id: String,
+    /// How long the loop holds a velocity command, s (the `external` controller's
+    /// `motor_timeout_s`): a stamped `/cmd_vel` older than this is refused as stale.
+    pub command_timeout_s: f64,
 }
 
 /// The run's start on both clocks, set by [`Ros2Bridge::mark_run_start`] just before the loop
@@ -104,8 +107,10 @@ pub struct BridgeStats {
     pub published: u64,
     /// Commands queued.
     pub commands: u64,
-    /// Input refused (malformed, out of range, inbox full).
+    /// Input refused (malformed, out of range, stale, inbox full).
     pub rejected: u64,
+    /// Of those, stamped `/cmd_vel` refused as older than the command timeout.
+    pub stale: u64,
     /// DDS writes or reads that failed.
     pub dds_errors: u64,
     /// Loop records lost on the way: dropped because the bridge's record ring was full.
@@ -142,8 +147,14 @@ impl BridgeStats {
                 format!("first /odom subscriber after {ms:.0} ms")
             });
         format!(
-            "{lat}; {disc}; {} published, {} commands, {} refused, {} DDS errors, {} records lost",
-            self.published, self.commands, self.rejected, self.dds_errors, self.records_dropped
+            "{lat}; {disc}; {} published, {} commands, {} refused ({} stale), {} DDS errors, {} \
+             records lost",
+            self.published,
+            self.commands,
+            self.rejected,
+            self.stale,
+            self.dds_errors,
+            self.records_dropped
         )
     }
 }
@@ -190,10 +201,16 @@ fn absolute_name(namespace: &str, relative: &str) -> Result<Name, String> {
     Name::new(prefix, base).map_err(|e| format!("'{abs}' is not a ROS name: {e}"))
 }
 
+/// The `/cmd_vel` subscription, of the type `[ros2] cmd_vel_stamped` chose.
+enum CmdVel {
+    Plain(Subscription<Twist>),
+    Stamped(Subscription<TwistStamped>),
+}
+
 struct Endpoints {
     /// Kept alive: dropping the node removes it from the ROS graph.
     _node: Node,
-    cmd_vel: Subscription<Twist>,
+    cmd_vel: CmdVel,
     goal_pose: Subscription<PoseStamped>,
     odom: Publisher<Odometry>,
     tf: Option<Publisher<TFMessage>>,
@@ -299,7 +316,11 @@ fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> 
     };
     let stop = server(&mut node, &super::STOP)?;
     let rearm = server(&mut node, &super::REARM)?;
-    let cmd_vel = subscription!(super::CMD_VEL);
+    let cmd_vel = if settings.cmd_vel_stamped {
+        CmdVel::Stamped(subscription!(super::CMD_VEL_STAMPED))
+    } else {
+        CmdVel::Plain(subscription!(super::CMD_VEL))
+    };
     let goal_pose = subscription!(super::GOAL_POSE);
     let odom = publisher!(super::ODOM);
     let tf = if settings.broadcast_tf {
@@ -388,7 +409,10 @@ impl Ros2Bridge {
                 message: e.to_string(),
             })
         };
-        register(reg.register(&mut endpoints.cmd_vel, Token(0), Interest::READABLE))?;
+        register(match &mut endpoints.cmd_vel {
+            CmdVel::Plain(s) => reg.register(s, Token(0), Interest::READABLE),
+            CmdVel::Stamped(s) => reg.register(s, Token(0), Interest::READABLE),
+        })?;
         register(reg.register(&mut endpoints.goal_pose, Token(1), Interest::READABLE))?;
         register(reg.register(&mut endpoints.stop, Token(2), Interest::READABLE))?;
         register(reg.register(&mut endpoints.rearm, Token(3), Interest::READABLE))?;
@@ -412,6 +436,7 @@ impl Ros2Bridge {
                     max_w: settings.max_abs_turn_rate_rad_s,
                     max_goal: settings.max_goal_distance_m,
                 },
+                cmd_timeout_s: info.command_timeout_s,
                 info,
                 node_name: settings.node_name.clone(),
                 diagnostics_period: Duration::from_secs_f64(settings.diagnostics_period_s),
@@ -514,6 +539,8 @@ struct Relay {
     commands: CommandSender,
     frames: Frames,
     options: CommandOptions,
+    /// A stamped `/cmd_vel` older than this (s) is stale ([`BridgeInfo::command_timeout_s`]).
+    cmd_timeout_s: f64,
     info: BridgeInfo,
     node_name: String,
     diagnostics_period: Duration,
@@ -581,6 +608,9 @@ impl Relay {
     fn refuse(&mut self, what: Rejection) {
         self.rejected[what.index()] += 1;
         self.stats.rejected += 1;
+        if what == Rejection::Stale {
+            self.stats.stale += 1;
+        }
         self.diag.rejected += 1;
     }
 
@@ -600,19 +630,14 @@ impl Relay {
     /// Takes every sample and request that has arrived.
     fn take_input(&mut self) {
         let mut velocity = None;
-        loop {
-            match self.ep.cmd_vel.take() {
-                Ok(Some(_)) if !self.cmd_vel_rate.admit(Instant::now()) => {
-                    self.refuse(Rejection::Flood)
-                }
-                Ok(Some((t, _))) => match convert::velocity_command(&t, &self.options) {
-                    Ok(c) => velocity = Some(c),
-                    Err(w) => self.refuse(w),
-                },
-                Ok(None) => break,
+        while let Some(taken) = self.take_cmd_vel() {
+            match taken {
                 // A sample whose CDR does not decode (truncated, another layout): counted, the
                 // reader goes on.
-                Err(_) => self.refuse(Rejection::BadCdr),
+                Err(Rejection::BadCdr) => self.refuse(Rejection::BadCdr),
+                _ if !self.cmd_vel_rate.admit(Instant::now()) => self.refuse(Rejection::Flood),
+                Ok(c) => velocity = Some(c),
+                Err(w) => self.refuse(w),
             }
         }
         let mut goal = None;
@@ -665,6 +690,28 @@ impl Relay {
                     self.dds_error();
                 }
             }
+        }
+    }
+
+    /// The next `/cmd_vel` sample's command or why it is refused (`BadCdr`: it did not
+    /// decode); None when none is waiting. A stamped one is aged against the wall clock now.
+    fn take_cmd_vel(&self) -> Option<Result<Command, Rejection>> {
+        match &self.ep.cmd_vel {
+            CmdVel::Plain(s) => match s.take() {
+                Ok(Some((t, _))) => Some(convert::velocity_command(&t, &self.options)),
+                Ok(None) => None,
+                Err(_) => Some(Err(Rejection::BadCdr)),
+            },
+            CmdVel::Stamped(s) => match s.take() {
+                Ok(Some((t, _))) => Some(convert::stamped_velocity_command(
+                    &t,
+                    wall_now_ns(),
+                    self.cmd_timeout_s,
+                    &self.options,
+                )),
+                Ok(None) => None,
+                Err(_) => Some(Err(Rejection::BadCdr)),
+            },
         }
     }
 
@@ -911,6 +958,13 @@ fn rejected_kinds(counts: &[u64; Rejection::ALL.len()]) -> String {
         }
     }
     s
+}
+
+/// The wall clock, ns since the Unix epoch (the clock of ROS stamps).
+fn wall_now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Publishes `m` on `p`, counting it; false when DDS refused it.

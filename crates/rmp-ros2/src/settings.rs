@@ -60,6 +60,12 @@ pub struct Ros2Settings {
     /// 0 keeps `[controller.external] motor_timeout_s` (0.5 s); a value > 0 replaces it for
     /// the run — the controller's is the one timeout there is.
     pub motor_timeout_s: f64,
+    /// Subscribe `cmd_vel` as `geometry_msgs/TwistStamped` (ros2_control's diff_drive_controller
+    /// since Jazzy, nav2's `enable_stamped_cmd_vel`) instead of `geometry_msgs/Twist` (false,
+    /// the default: teleop_twist_keyboard's). A stamped command whose header stamp is older
+    /// than the command timeout (`motor_timeout_s`) by this machine's clock is refused and
+    /// counted as `stale`; a zero stamp is taken as "now" (as diff_drive_controller does).
+    pub cmd_vel_stamped: bool,
     /// Negate `/cmd_vel` linear.x (segway_rmp `invert_linear_vel_cmds`).
     pub invert_linear_vel_cmds: bool,
     /// Negate `/cmd_vel` angular.z (segway_rmp `invert_angular_vel_cmds`).
@@ -107,6 +113,7 @@ impl Default for Ros2Settings {
             base_frame: "base_link".into(),
             broadcast_tf: true,
             motor_timeout_s: 0.0,
+            cmd_vel_stamped: false,
             invert_linear_vel_cmds: false,
             invert_angular_vel_cmds: false,
             distro: Distro::Jazzy,

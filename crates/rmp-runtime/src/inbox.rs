@@ -92,6 +92,9 @@ pub enum Rejection {
     SlowClient,
     /// The guard: a failed accept (e.g. no file descriptor left); the listener goes on.
     AcceptError,
+    /// A stamped command (ROS 2 `geometry_msgs/TwistStamped`) whose header stamp is older than
+    /// the command timeout by the receiver's clock: it would drive on a stale intent.
+    Stale,
 }
 
 impl Rejection {
@@ -116,11 +119,12 @@ impl Rejection {
             Rejection::FrameTooLarge => "frame-too-large",
             Rejection::SlowClient => "slow-client",
             Rejection::AcceptError => "accept-error",
+            Rejection::Stale => "stale",
         }
     }
 
     /// Every kind, in a fixed order (for counters indexed by kind).
-    pub const ALL: [Rejection; 18] = [
+    pub const ALL: [Rejection; 19] = [
         Rejection::BadJson,
         Rejection::WrongSchema,
         Rejection::UnknownChannel,
@@ -139,6 +143,7 @@ impl Rejection {
         Rejection::FrameTooLarge,
         Rejection::SlowClient,
         Rejection::AcceptError,
+        Rejection::Stale,
     ];
 
     /// Index into [`Rejection::ALL`].

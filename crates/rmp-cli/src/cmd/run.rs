@@ -717,6 +717,13 @@ fn start_ros2(
     });
     let commands = inbox.sender(rmp_runtime::inbox::Origin::Ros2);
     let platform = cfg.platform()?;
+    // The loop's own hold time of a velocity command (the one timeout there is): a stamped
+    // /cmd_vel older than it is refused; the external controller's default when another
+    // controller runs (it ignores /cmd_vel then anyway).
+    let command_timeout_s = cfg
+        .build_controller()?
+        .command_timeout_s()
+        .unwrap_or(rmp_control::external::ExternalConfig::default().motor_timeout_s);
     let info = rmp_ros2::BridgeInfo {
         resolution: rmp_ros2::convert::Resolution::of(&platform),
         wheel_radius_m: cfg.robot.wheel_radius_m,
@@ -729,6 +736,7 @@ fn start_ros2(
                 ""
             }
         ),
+        command_timeout_s,
     };
     let (bridge, tap) = rmp_ros2::Ros2Bridge::start(s, domain, info, commands)?;
     let sender = match sender {
