@@ -203,11 +203,16 @@ fn python_decodes_every_message_of_every_channel_as_rmp_reads_it() {
         assert_eq!(t_ns, r.t_ns);
     }
 
-    // CAN frames, one message per cycle and direction.
+    // CAN frames, one message per cycle and direction; a frame's time is the message's log
+    // time plus its `dt_ns`.
     let frames: Vec<(u64, u64, u64, Vec<u8>)> = by_topic["/can/rx"]
         .iter()
-        .flat_map(|m| m["m"]["frames"].as_array().expect("frames").clone())
-        .map(|f| {
+        .flat_map(|m| {
+            let t = m["t"].as_u64().expect("log time");
+            let frames = m["m"]["frames"].as_array().expect("frames").clone();
+            frames.into_iter().map(move |f| (t, f))
+        })
+        .map(|(t, f)| {
             let data = f["data"]
                 .as_array()
                 .expect("data")
@@ -215,7 +220,7 @@ fn python_decodes_every_message_of_every_channel_as_rmp_reads_it() {
                 .map(|b| b.as_u64().unwrap_or(999) as u8)
                 .collect();
             (
-                f["t_ns"].as_u64().unwrap_or(0),
+                t.wrapping_add(f["dt_ns"].as_i64().unwrap_or(i64::MIN) as u64),
                 f["id"].as_u64().unwrap_or(0),
                 f["dlc"].as_u64().unwrap_or(0),
                 data,

@@ -54,6 +54,7 @@ mod error;
 pub mod export;
 pub mod files;
 pub mod json;
+mod mcap_file;
 mod meta;
 pub mod output;
 pub mod proto;

@@ -537,7 +537,7 @@ impl<R: Read> LogReader<R> {
             schema::TOPIC_CAN_RX | schema::TOPIC_CAN_TX => {
                 let rx = topic == schema::TOPIC_CAN_RX;
                 let pending = &mut self.pending;
-                d::can_frames(data, |f| {
+                d::can_frames(t_ns, data, |f| {
                     pending.push_back(if rx {
                         LogEntry::CanRx(f)
                     } else {

@@ -17,10 +17,10 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use mcap::records::{MessageHeader, Metadata};
 use serde::Serialize;
 
 use super::error::LogError;
+use super::mcap_file::{ChunkCompression, McapFile, McapFileOptions};
 use super::meta::{LOG_STATS_METADATA_NAME, RUN_METADATA_NAME, RunMetadata};
 use super::proto::{encode as pb, schema as proto_schema};
 use super::publish::{Publisher, PublisherOptions};
@@ -486,7 +486,7 @@ impl Drop for LogHandle {
     }
 }
 
-type McapWriter = mcap::Writer<BufWriter<File>>;
+type McapWriter = McapFile<BufWriter<File>>;
 
 /// Lazily registered channel ids.
 #[derive(Default)]
@@ -519,7 +519,15 @@ struct Robot3d {
     json: Vec<u8>,
     /// Log time of the last `/scene` (written once a second of log time).
     last_scene_ns: Option<u64>,
+    /// Log time of the last `/tf` with the wheels (see [`WHEEL_TF_INTERVAL_NS`]).
+    last_wheels_ns: Option<u64>,
 }
+
+/// The wheels' transforms are logged at 20 Hz, the body's (`odom` → `base_link`) with every
+/// pose: the wheels' angles are in every `/rmp/status` at 100 Hz, and on `/tf` they only turn
+/// the wheels in Foxglove's 3D view (robot_state_publisher's default rate in ROS is 20 Hz too).
+/// Two of the three transforms at 100 Hz were 136 bytes a cycle, 0.8 MB a minute.
+const WHEEL_TF_INTERVAL_NS: u64 = 50_000_000;
 
 /// One `/scene` a second of log time: a reader that seeks still finds one close by.
 const SCENE_INTERVAL_NS: u64 = 1_000_000_000;
@@ -572,31 +580,31 @@ impl Encoder {
         done: mpsc::Sender<Result<LogStats, LogError>>,
     ) -> Result<Self, LogError> {
         let compression = match options.compression {
-            LogCompression::None => None,
-            LogCompression::Lz4 => Some(mcap::Compression::Lz4),
-            LogCompression::Zstd => Some(mcap::Compression::Zstd),
+            LogCompression::None => ChunkCompression::None,
+            LogCompression::Lz4 => ChunkCompression::Lz4,
+            // zstd level 1: about twice the speed of the default level 3, and on the JSON logs
+            // even smaller (3.2 MB against 3.5 MB for a default 60 s run). By default the
+            // writer thread compresses itself: on 2 cores a zstd worker thread competes with
+            // the loop and measured slower (virtual time ~460× vs ~550×).
+            LogCompression::Zstd => ChunkCompression::Zstd {
+                level: 1,
+                threads: options.compression_threads,
+            },
         };
-        let writer = mcap::WriteOptions::new()
-            .compression(compression)
-            .chunk_size(Some(options.chunk_size))
-            // By default the writer thread compresses itself: on 2 cores a zstd worker thread
-            // competes with the loop and measured slower (virtual time ~460× vs ~550×).
-            .compression_threads(options.compression_threads)
-            // zstd level 1: about twice the speed of the default level 3, and on the JSON logs even
-            // smaller (3.2 MB against 3.5 MB for a default 60 s run).
-            .compression_level(1)
-            // The chunk CRC covers the uncompressed bytes, and mcap feeds it every field of
-            // every message separately (seven small updates a message): 1–2 µs of the writer's
-            // per-cycle CPU, on its own core.
-            .calculate_chunk_crcs(options.chunk_crcs)
-            // The data-section CRC in DataEnd: mcap 0.26 leaves the chunks out of it when chunk
-            // CRCs are off (it combines their compressed-bytes CRC only when it computes one),
-            // and every CRC-checking reader then rejects the file. Without chunk CRCs it is
-            // written as 0, "not computed" (MCAP spec), which every reader accepts.
-            .calculate_data_section_crc(options.chunk_crcs)
-            .library(format!("rmp {}", super::meta::RMP_VERSION))
-            .create(out)
-            .map_err(|source| LogError::from_mcap(&path, source))?;
+        let writer = McapFile::new(
+            out,
+            McapFileOptions {
+                profile: String::new(),
+                library: format!("rmp {}", super::meta::RMP_VERSION),
+                chunk_size: usize::try_from(options.chunk_size).unwrap_or(usize::MAX),
+                compression,
+                crcs: options.chunk_crcs,
+            },
+        )
+        .map_err(|source| LogError::Io {
+            path: path.clone(),
+            source,
+        })?;
         Ok(Self {
             path,
             counters,
@@ -624,12 +632,16 @@ impl Encoder {
                 state: TfState::default(),
                 json: Vec::with_capacity(2048),
                 last_scene_ns: None,
+                last_wheels_ns: None,
             }),
         })
     }
 
-    fn mcap_err(&self, source: mcap::McapError) -> LogError {
-        LogError::from_mcap(&self.path, source)
+    fn io_err(&self, source: std::io::Error) -> LogError {
+        LogError::Io {
+            path: self.path.clone(),
+            source,
+        }
     }
 
     fn writer(&mut self) -> Result<&mut McapWriter, LogError> {
@@ -643,12 +655,10 @@ impl Encoder {
     }
 
     fn write_run_metadata(&mut self, meta: &RunMetadata) -> Result<(), LogError> {
-        let record = Metadata {
-            name: RUN_METADATA_NAME.to_string(),
-            metadata: meta.to_map(),
-        };
-        let r = self.writer()?.write_metadata(&record);
-        r.map_err(|e| self.mcap_err(e))
+        let r = self
+            .writer()?
+            .write_metadata(RUN_METADATA_NAME, &meta.to_map());
+        r.map_err(|e| self.io_err(e))
     }
 
     /// Registers a protobuf channel: its schema (a serialized `FileDescriptorSet`) and the
@@ -665,7 +675,7 @@ impl Encoder {
             .and_then(|sid| {
                 w.add_channel(sid, topic, proto_schema::MESSAGE_ENCODING, &BTreeMap::new())
             });
-        r.map_err(|e| self.mcap_err(e))
+        r.map_err(|e| self.io_err(e))
     }
 
     /// Writes `data` as one message on `channel`.
@@ -676,17 +686,12 @@ impl Encoder {
         }
         let seq = &mut self.sequences[i];
         *seq = seq.wrapping_add(1);
-        let header = MessageHeader {
-            channel_id: channel,
-            sequence: *seq,
-            log_time: t_ns,
-            publish_time: t_ns,
-        };
+        let sequence = *seq;
         let r = match self.writer.as_mut() {
-            Some(w) => w.write_to_known_channel(&header, data),
+            Some(w) => w.write_message(channel, sequence, t_ns, t_ns, data),
             None => return Ok(()),
         };
-        r.map_err(|e| self.mcap_err(e))?;
+        r.map_err(|e| self.io_err(e))?;
         self.stats.messages += 1;
         self.last_t_ns = self.last_t_ns.max(t_ns);
         Ok(())
@@ -746,9 +751,9 @@ impl Encoder {
             b.tx = tx;
             b.cycle = f.cycle;
             b.t_ns = f.t_ns;
-            pb::can_batch_open(&mut b.json, f.t_ns, f.cycle);
+            pb::can_batch_open(&mut b.json, f.cycle);
         }
-        pb::can_frame(&mut b.json, f);
+        pb::can_frame(&mut b.json, f, b.t_ns);
         b.frames += 1;
         self.stats.written += 1;
         Ok(())
@@ -829,7 +834,17 @@ impl Encoder {
         let mut result = Ok(());
         if robot.state.observe_record(r) {
             robot.json.clear();
-            pb::frame_transforms(&mut robot.json, t_ns, &robot.state.frames(&robot.geometry));
+            let frames = robot.state.frames(&robot.geometry);
+            let wheels_due = robot
+                .last_wheels_ns
+                .is_none_or(|t| t_ns >= t.saturating_add(WHEEL_TF_INTERVAL_NS));
+            let n = if wheels_due {
+                robot.last_wheels_ns = Some(t_ns);
+                frames.len()
+            } else {
+                1
+            };
+            pb::frame_transforms(&mut robot.json, t_ns, &frames[..n]);
             result = self
                 .channel(|c| &mut c.tf, tf::TOPIC_TF, proto_schema::frame_transforms)
                 .and_then(|ch| self.emit(ch, t_ns, &robot.json));
@@ -859,12 +874,12 @@ impl Encoder {
         let mut at = self.control_channel(s, false)?;
         msg.clear();
         let names = &self.channels.control[at].names;
-        if !pb::signals(&mut msg, s.t_ns, s.cycle, names, s.signals.iter()) {
+        if !pb::signals(&mut msg, s.cycle, names, s.signals.iter()) {
             // A signal the schema does not name: a new schema with every name so far.
             at = self.control_channel(s, true)?;
             msg.clear();
             let names = &self.channels.control[at].names;
-            pb::signals(&mut msg, s.t_ns, s.cycle, names, s.signals.iter());
+            pb::signals(&mut msg, s.cycle, names, s.signals.iter());
         }
         let id = self.channels.control[at].id;
         let result = self.emit(id, s.t_ns, &msg);
@@ -924,12 +939,7 @@ impl Encoder {
         )?;
         let mut buf = std::mem::take(&mut self.buf);
         buf.clear();
-        pb::log_stats(
-            &mut buf,
-            self.last_t_ns,
-            &self.stats,
-            self.stats.flushes + 1,
-        );
+        pb::log_stats(&mut buf, &self.stats, self.stats.flushes + 1);
         let t = self.last_t_ns;
         let r = self.emit(ch, t, &buf);
         self.buf = buf;
@@ -938,7 +948,7 @@ impl Encoder {
 
     fn flush(&mut self) -> Result<(), LogError> {
         let r = self.writer()?.flush();
-        r.map_err(|e| self.mcap_err(e))?;
+        r.map_err(|e| self.io_err(e))?;
         if let Some(f) = &self.sync_file {
             f.sync_data().map_err(|source| LogError::Io {
                 path: self.path.clone(),
@@ -982,19 +992,14 @@ impl Encoder {
         ] {
             meta.insert(k.to_string(), v.to_string());
         }
-        let record = Metadata {
-            name: LOG_STATS_METADATA_NAME.to_string(),
-            metadata: meta,
-        };
         let mut writer = match self.writer.take() {
             Some(w) => w,
             None => return Ok(self.stats),
         };
-        writer
-            .write_metadata(&record)
-            .and_then(|()| writer.finish().map(|_| ()))
-            .map_err(|e| self.mcap_err(e))?;
-        let mut out = writer.into_inner();
+        let mut out = writer
+            .write_metadata(LOG_STATS_METADATA_NAME, &meta)
+            .and_then(|()| writer.finish())
+            .map_err(|e| self.io_err(e))?;
         let io = |source| LogError::Io {
             path: self.path.clone(),
             source,

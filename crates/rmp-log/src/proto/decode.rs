@@ -234,8 +234,13 @@ pub fn sim_truth(t_ns: u64, data: &[u8]) -> Result<SimTruthRecord, Malformed> {
     Ok(s)
 }
 
-/// `/can/rx` or `/can/tx`: the frames, each with the message's cycle.
-pub fn can_frames(data: &[u8], mut frame: impl FnMut(CanFrameRecord)) -> Result<(), Malformed> {
+/// `/can/rx` or `/can/tx` logged at `t_ns`: the frames, each with the message's cycle and its
+/// own time (the message's plus the frame's offset).
+pub fn can_frames(
+    t_ns: u64,
+    data: &[u8],
+    mut frame: impl FnMut(CanFrameRecord),
+) -> Result<(), Malformed> {
     let mut cycle = 0;
     let mut frames: Vec<&[u8]> = Vec::new();
     each(data, |k, v| {
@@ -250,10 +255,10 @@ pub fn can_frames(data: &[u8], mut frame: impl FnMut(CanFrameRecord)) -> Result<
         Ok(())
     })?;
     for b in frames {
-        let (mut t_ns, mut id, mut dlc, mut payload) = (0u64, 0u16, 0u8, &[][..]);
+        let (mut dt_ns, mut id, mut dlc, mut payload) = (0i64, 0u16, 0u8, &[][..]);
         each(b, |k, v| {
             match k {
-                1 => t_ns = int(v)?,
+                1 => dt_ns = pb::unzigzag(int(v)?),
                 2 => id = small(v)?,
                 3 => dlc = small(v)?,
                 4 => {
@@ -266,7 +271,8 @@ pub fn can_frames(data: &[u8], mut frame: impl FnMut(CanFrameRecord)) -> Result<
             }
             Ok(())
         })?;
-        frame(CanFrameRecord::new(cycle, t_ns, id, dlc, payload));
+        let at = t_ns.wrapping_add(dt_ns as u64);
+        frame(CanFrameRecord::new(cycle, at, id, dlc, payload));
     }
     Ok(())
 }

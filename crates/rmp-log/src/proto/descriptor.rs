@@ -24,6 +24,8 @@ pub enum Ty {
     Int64,
     /// `int32`.
     Int32,
+    /// `sint64` (zigzag varint).
+    Sint64,
     /// `fixed32`.
     Fixed32,
     /// `bool`.
@@ -53,6 +55,7 @@ impl Ty {
             Ty::Bytes => 12,
             Ty::Uint32 => 13,
             Ty::Enum(_) => 14,
+            Ty::Sint64 => 18,
         }
     }
 }
@@ -133,7 +136,9 @@ const POINT3: Ty = Ty::Message("foxglove.Point3");
 /// Every message type with a fixed layout the log uses.
 pub fn messages() -> Vec<Message> {
     use Ty::*;
-    let stamp = || vec![f("t_s", 1, Double), f("cycle", 2, Uint64)];
+    // A message's time is its MCAP log time (and its `timestamp`, where Foxglove's schema has
+    // one): field 1, `t_s` until 0.2.0, is no longer written.
+    let stamp = || vec![f("cycle", 2, Uint64)];
     let with = |mut a: Vec<Field>, b: Vec<Field>| {
         a.extend(b);
         a
@@ -157,7 +162,6 @@ pub fn messages() -> Vec<Message> {
             f("name", 4, String),
             f("file", 5, String),
             f("line", 6, Fixed32),
-            f("t_s", x, Double),
             f("cycle", x + 1, Uint64),
             f("kind", x + 2, String),
             f("detail", x + 3, String),
@@ -256,7 +260,6 @@ pub fn messages() -> Vec<Message> {
                     f("timestamp", 1, TIME),
                     f("frame_id", 2, String),
                     f("pose", 3, POSE),
-                    f("t_s", x, Double),
                     f("cycle", x + 1, Uint64),
                 ],
                 doubles(x + 2, &planar),
@@ -433,7 +436,8 @@ pub fn messages() -> Vec<Message> {
         msg(
             "rmp.CanFrame",
             vec![
-                f("t_ns", 1, Uint64),
+                // Receive (or send) time minus the message's log time, ns.
+                f("dt_ns", 1, Sint64),
                 f("id", 2, Uint32),
                 f("dlc", 3, Uint32),
                 f("data", 4, Bytes),
@@ -446,7 +450,6 @@ pub fn messages() -> Vec<Message> {
         msg(
             "rmp.LogStats",
             vec![
-                f("t_s", 1, Double),
                 f("sent", 2, Uint64),
                 f("dropped", 3, Uint64),
                 f("written", 4, Uint64),
@@ -478,22 +481,22 @@ pub fn identifier(name: &str) -> String {
     s
 }
 
-/// First field number of the signals of a `/control/<name>` message (1 and 2 are `t_s` and
-/// `cycle`).
+/// First field number of the signals of a `/control/<name>` message (2 is `cycle`; 1 was
+/// `t_s` until 0.2.0).
 pub const FIRST_SIGNAL_FIELD: u32 = 3;
 
-/// The `/control/<controller>` message: `t_s`, `cycle`, then one `double` per signal, numbered
+/// The `/control/<controller>` message: `cycle`, then one `double` per signal, numbered
 /// from [`FIRST_SIGNAL_FIELD`] in the order given. A name that is not a protobuf identifier
 /// (or that repeats one already taken) is made into one, with the name itself as its
-/// `json_name`; `t_s` and `cycle` themselves are taken.
+/// `json_name`; `t_s` and `cycle` themselves are taken (`t_s` stays reserved).
 pub fn control_message<'a>(
     controller: &str,
     signals: impl IntoIterator<Item = &'a str>,
 ) -> Message {
-    let mut fields = vec![f("t_s", 1, Ty::Double), f("cycle", 2, Ty::Uint64)];
+    let mut fields = vec![f("cycle", 2, Ty::Uint64)];
     for (name, number) in signals.into_iter().zip(FIRST_SIGNAL_FIELD..) {
         let mut id = identifier(name);
-        while fields.iter().any(|x| x.name == id) {
+        while id == "t_s" || fields.iter().any(|x| x.name == id) {
             id.push('_');
         }
         let json_name = (id != name).then(|| name.to_string());

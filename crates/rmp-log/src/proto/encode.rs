@@ -8,21 +8,21 @@ use super::pb;
 use crate::json::body_quaternion;
 use crate::record::{
     CanFrameRecord, CommandRecord, CommandSource, PoseRecord, SimTruthRecord, StatusRecord,
-    TimingRecord, ns_to_s,
+    TimingRecord,
 };
 use crate::schema::ODOM_FRAME_ID;
 use crate::tf::{Entity, NO_ROTATION, Transform};
 
-/// `t_s` (field 1) and `cycle` (field 2) of rmp's own messages.
+/// `cycle` (field 2) of rmp's own messages. Their time is the MCAP log time alone (field 1,
+/// `t_s`, repeated it until 0.2.0: 9 bytes a message).
 #[inline]
-fn stamp(out: &mut Vec<u8>, t_ns: u64, cycle: u64) {
-    pb::double(out, 1, ns_to_s(t_ns));
+fn stamp(out: &mut Vec<u8>, cycle: u64) {
     pb::uint(out, 2, cycle);
 }
 
 /// `/rmp/status` (`rmp.Status`).
 pub fn status(out: &mut Vec<u8>, s: &StatusRecord) {
-    stamp(out, s.t_ns, s.cycle);
+    stamp(out, s.cycle);
     pb::double(out, 3, s.pitch_rad);
     pb::double(out, 4, s.pitch_rate_rad_s);
     pb::double(out, 5, s.roll_rad);
@@ -85,7 +85,6 @@ pub fn pose(out: &mut Vec<u8>, p: &PoseRecord) {
         [p.x_m, p.y_m, 0.0],
         body_quaternion(p.theta_rad, p.pitch_rad),
     );
-    pb::double(out, X, ns_to_s(p.t_ns));
     pb::uint(out, X + 1, p.cycle);
     pb::double(out, X + 2, p.x_m);
     pb::double(out, X + 3, p.y_m);
@@ -108,7 +107,7 @@ pub fn source_number(s: CommandSource) -> u64 {
 
 /// `/rmp/command` (`rmp.Command`).
 pub fn command(out: &mut Vec<u8>, c: &CommandRecord) {
-    stamp(out, c.t_ns, c.cycle);
+    stamp(out, c.cycle);
     pb::double(out, 3, c.v_cmd_m_s);
     pb::double(out, 4, c.omega_cmd_rad_s);
     pb::double(out, 5, c.v_ctrl_m_s);
@@ -122,7 +121,7 @@ pub fn command(out: &mut Vec<u8>, c: &CommandRecord) {
 
 /// `/executor/timing` (`rmp.ExecutorTiming`).
 pub fn timing(out: &mut Vec<u8>, t: &TimingRecord) {
-    stamp(out, t.t_ns, t.cycle);
+    stamp(out, t.cycle);
     pb::double(out, 3, t.period_s);
     pb::double(out, 4, t.wake_jitter_s);
     pb::double(out, 5, t.compute_s);
@@ -134,7 +133,7 @@ pub fn timing(out: &mut Vec<u8>, t: &TimingRecord) {
 
 /// `/sim/truth` (`rmp.SimTruth`).
 pub fn sim_truth(out: &mut Vec<u8>, s: &SimTruthRecord) {
-    stamp(out, s.t_ns, s.cycle);
+    stamp(out, s.cycle);
     pb::double(out, 3, s.x_m);
     pb::double(out, 4, s.y_m);
     pb::double(out, 5, s.theta_rad);
@@ -144,35 +143,36 @@ pub fn sim_truth(out: &mut Vec<u8>, s: &SimTruthRecord) {
     pb::double(out, 9, s.omega_rad_s);
 }
 
-/// The start of a `/can/*` message (`rmp.CanFrames`): its `t_s` and `cycle`. Frames follow with
+/// The start of a `/can/*` message (`rmp.CanFrames`): its `cycle`. Frames follow with
 /// [`can_frame`], each appended as it comes (a protobuf message is the concatenation of its
 /// fields, so there is nothing to close).
-pub fn can_batch_open(out: &mut Vec<u8>, t_ns: u64, cycle: u64) {
-    stamp(out, t_ns, cycle);
+pub fn can_batch_open(out: &mut Vec<u8>, cycle: u64) {
+    stamp(out, cycle);
 }
 
-/// One frame of a `/can/*` message (its `frames` field, an `rmp.CanFrame`).
-pub fn can_frame(out: &mut Vec<u8>, f: &CanFrameRecord) {
+/// One frame of a `/can/*` message logged at `message_t_ns` (its `frames` field, an
+/// `rmp.CanFrame`): the frame's time as its offset from the message's (0, not written, for a
+/// frame of the message's own time; a full stamp took 6 bytes a frame).
+pub fn can_frame(out: &mut Vec<u8>, f: &CanFrameRecord, message_t_ns: u64) {
     pb::message(out, 3, |o| {
-        pb::uint(o, 1, f.t_ns);
+        pb::sint64(o, 1, f.t_ns.wrapping_sub(message_t_ns) as i64);
         pb::uint(o, 2, f.id.into());
         pb::uint(o, 3, f.dlc.into());
         pb::bytes(o, 4, f.payload());
     });
 }
 
-/// `/control/<controller>`: `t_s`, `cycle`, then each signal as the field its name has in
+/// `/control/<controller>`: `cycle`, then each signal as the field its name has in
 /// `names` (the channel's message, [`super::descriptor::control_message`]). Returns false
 /// (with `out` holding a partial message) when a signal's name is not in `names`: the channel
 /// needs a new schema.
 pub fn signals<'a>(
     out: &mut Vec<u8>,
-    t_ns: u64,
     cycle: u64,
     names: &[&str],
     signals: impl Iterator<Item = (&'a str, f64)>,
 ) -> bool {
-    stamp(out, t_ns, cycle);
+    stamp(out, cycle);
     for (k, (name, value)) in signals.enumerate() {
         // Signals come in the same order every cycle: try the same position first.
         let at = match names.get(k) {
@@ -193,7 +193,7 @@ pub fn signals<'a>(
 pub use crate::json::EventFields;
 
 /// `/events`: a `foxglove.Log` (message = "message[: detail]", name = `rmp.<kind>`) with
-/// `t_s`, `cycle`, `kind`, `detail` and `values` alongside (fields from
+/// `cycle`, `kind`, `detail` and `values` alongside (fields from
 /// [`X`](super::descriptor::RMP_EXTENSION_FIELDS)). Texts are cut to
 /// [`crate::json::MAX_TEXT_BYTES`] at a character boundary, as in the JSON.
 pub fn event(out: &mut Vec<u8>, e: &EventFields<'_>) {
@@ -217,7 +217,6 @@ pub fn event(out: &mut Vec<u8>, e: &EventFields<'_>) {
         pb::string_parts(out, 3, &[message, ": ", detail]);
     }
     pb::string_parts(out, 4, &["rmp.", kind]);
-    pb::double(out, X, ns_to_s(e.t_ns));
     pb::uint(out, X + 1, e.cycle);
     pb::string(out, X + 2, kind);
     pb::string(out, X + 3, detail);
@@ -225,8 +224,7 @@ pub fn event(out: &mut Vec<u8>, e: &EventFields<'_>) {
 }
 
 /// `/log/stats` (`rmp.LogStats`).
-pub fn log_stats(out: &mut Vec<u8>, t_ns: u64, s: &crate::writer::LogStats, flushes: u64) {
-    pb::double(out, 1, ns_to_s(t_ns));
+pub fn log_stats(out: &mut Vec<u8>, s: &crate::writer::LogStats, flushes: u64) {
     pb::uint(out, 2, s.sent);
     pb::uint(out, 3, s.dropped);
     pb::uint(out, 4, s.written);

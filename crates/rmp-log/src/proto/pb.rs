@@ -64,6 +64,18 @@ pub fn int32(out: &mut Vec<u8>, field: u32, v: i32) {
     uint(out, field, i64::from(v) as u64);
 }
 
+/// A `sint64` field, zigzag-encoded (skipped when 0).
+#[inline]
+pub fn sint64(out: &mut Vec<u8>, field: u32, v: i64) {
+    uint(out, field, ((v << 1) ^ (v >> 63)) as u64);
+}
+
+/// The value of a zigzag-encoded varint (`sint64`).
+#[inline]
+pub fn unzigzag(v: u64) -> i64 {
+    ((v >> 1) as i64) ^ -((v & 1) as i64)
+}
+
 /// A `bool` field (skipped when false).
 #[inline]
 pub fn boolean(out: &mut Vec<u8>, field: u32, v: bool) {

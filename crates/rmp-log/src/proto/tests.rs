@@ -153,12 +153,12 @@ fn can_batches_events_and_signals_read_back() {
             })
             .collect();
         out.clear();
-        encode::can_batch_open(&mut out, frames[0].t_ns, cycle);
+        encode::can_batch_open(&mut out, cycle);
         for f in &frames {
-            encode::can_frame(&mut out, f);
+            encode::can_frame(&mut out, f, frames[0].t_ns);
         }
         let mut got = Vec::new();
-        decode::can_frames(&out, |f| got.push(f)).expect("frames decode");
+        decode::can_frames(frames[0].t_ns, &out, |f| got.push(f)).expect("frames decode");
         assert_eq!(got, frames);
 
         let values: Vec<f64> = (0..r.next() % 4).map(|_| r.f64()).collect();
@@ -196,7 +196,6 @@ fn can_batches_events_and_signals_read_back() {
         out.clear();
         assert!(encode::signals(
             &mut out,
-            5,
             i,
             &names,
             names.into_iter().zip(vals)
@@ -214,7 +213,6 @@ fn can_batches_events_and_signals_read_back() {
         out.clear();
         assert!(!encode::signals(
             &mut out,
-            5,
             i,
             &names,
             [("other", 1.0)].into_iter()
@@ -233,7 +231,6 @@ fn control_messages_name_their_signals_as_identifiers() {
     assert_eq!(
         names,
         [
-            ("t_s", None),
             ("cycle", None),
             ("x_ref_m", None),
             ("_2nd", Some("2nd")),
@@ -267,7 +264,9 @@ fn every_schema_has_its_root_message_and_every_import() {
 
 /// The field names of each protobuf message are the JSON log's, recursively (nested messages
 /// and the items of arrays included): Foxglove message paths and layouts made on a JSON log
-/// keep working on a protobuf one.
+/// keep working on a protobuf one. The exceptions, and only they: `t_s` (the message's log
+/// time, not repeated in the protobuf log) and a CAN frame's `t_ns`, which the protobuf log
+/// writes as `dt_ns`, its offset from the message's log time.
 #[test]
 fn field_names_are_the_json_schemas_property_names() {
     use crate::schema as json;
@@ -280,7 +279,14 @@ fn field_names_are_the_json_schemas_property_names() {
         let props = json["properties"]
             .as_object()
             .unwrap_or_else(|| panic!("{path}: no properties in {json}"));
-        let mut want: Vec<&str> = props.keys().map(String::as_str).collect();
+        fn renamed<'a>(msg: &str, n: &'a str) -> Option<&'a str> {
+            match (msg, n) {
+                (_, "t_s") => None,
+                ("rmp.CanFrame", "t_ns") => Some("dt_ns"),
+                _ => Some(n),
+            }
+        }
+        let mut want: Vec<&str> = props.keys().filter_map(|k| renamed(msg, k)).collect();
         let mut got: Vec<&str> = m.fields.iter().map(|f| f.name.as_str()).collect();
         want.sort_unstable();
         got.sort_unstable();
@@ -325,6 +331,7 @@ fn field_names_are_the_json_schemas_property_names() {
         .expect("properties")
         .keys()
         .map(String::as_str)
+        .filter(|k| *k != "t_s")
         .collect();
     let mut got: Vec<&str> = m.fields.iter().map(|f| f.name.as_str()).collect();
     want.sort_unstable();
