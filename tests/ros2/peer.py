@@ -14,8 +14,10 @@ rmw_cyclonedds's request header — without any ROS installed (types: rosmsg.py)
         commands on stdin, one JSON object a line, answering on stdout, one JSON object a line.
         QOS: `sensor` (best effort, volatile, keep last 5: rclcpp's SensorDataQoS; readers keep
         200 samples, see `qos`), `reliable`
-        (reliable, volatile, keep last 10: rclcpp's default) or `tf` (reliable, volatile, keep
-        last 100: tf2's listener). Times (`t`) are seconds of this process's monotonic clock.
+        (reliable, volatile, keep last 10: rclcpp's default), `tf` (reliable, volatile, keep
+        last 100: tf2's listener) or `latched` (reliable, transient local, keep last 1: what
+        rviz2's RobotModel and robot_state_publisher use for /robot_description). Times
+        (`t`) are seconds of this process's monotonic clock.
 
 Output lines:
     {"ev": "start", "t"}                       first thing, before the participant exists
@@ -98,7 +100,7 @@ def from_dict(cls, d):
 
 
 # The reader history depth of each QoS kind (a `take` of this many may have lost samples).
-HISTORY = {"sensor": 5, "sensor-reader": 200, "tf": 100, "reliable": 10}
+HISTORY = {"sensor": 5, "sensor-reader": 200, "tf": 100, "reliable": 10, "latched": 1}
 
 
 def qos(kind):
@@ -129,7 +131,13 @@ def qos(kind):
             Policy.Durability.Volatile,
             Policy.History.KeepLast(10),
         )
-    raise ValueError(f"unknown QoS {kind!r} (sensor, reliable, tf)")
+    if kind == "latched":
+        return Qos(
+            Policy.Reliability.Reliable(duration(seconds=1)),
+            Policy.Durability.TransientLocal,
+            Policy.History.KeepLast(1),
+        )
+    raise ValueError(f"unknown QoS {kind!r} (sensor, reliable, tf, latched)")
 
 
 class Node:
@@ -169,7 +177,7 @@ class Node:
         def on_data(reader):
             t = now()
             taken = reader.take(N=1000)
-            if len(taken) >= depth:
+            if depth > 1 and len(taken) >= depth:
                 # The history was full: older samples may have been overwritten before this
                 # (stalled) listener took them. The peer's loss, not the writer's.
                 emit(ev="overflow", topic=short, t=t, n=len(taken))
@@ -362,6 +370,8 @@ FIXTURES = {
         ]
     ),
     "tf_message_empty": m.TFMessage([]),
+    "string": m.String('<robot name="a&amp;b">\n  <link name="r\u00e4d"/>\n</robot>\n'),
+    "string_empty": m.String(""),
     "joint_state": m.JointState(
         stamp(7, 1, "base_link"),
         ["left_wheel_joint", "right_wheel_joint"],

@@ -48,6 +48,11 @@ class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
     frame_id: str = ""
 
 
+@dataclass
+class String(IdlStruct, typename="std_msgs::msg::dds_::String_"):
+    data: str = ""
+
+
 # geometry_msgs
 
 
@@ -253,6 +258,7 @@ class CddsTrigger_Response(IdlStruct, typename="std_srvs::srv::dds_::Trigger_Res
 BY_ROS_NAME = {
     "builtin_interfaces/Time": Time,
     "std_msgs/Header": Header,
+    "std_msgs/String": String,
     "geometry_msgs/Vector3": Vector3,
     "geometry_msgs/Point": Point,
     "geometry_msgs/Quaternion": Quaternion,

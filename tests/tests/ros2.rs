@@ -32,7 +32,7 @@ use rmp_ros2::msg::geometry_msgs::{
 };
 use rmp_ros2::msg::nav_msgs::Odometry;
 use rmp_ros2::msg::sensor_msgs::{BatteryState, Imu, JointState};
-use rmp_ros2::msg::std_msgs::Header;
+use rmp_ros2::msg::std_msgs::{Header, StringMsg};
 use rmp_ros2::msg::std_srvs::{TriggerRequest, TriggerResponse};
 use rmp_ros2::msg::tf2_msgs::TFMessage;
 use rmp_ros2::{self as ros2, cdr};
@@ -1567,6 +1567,10 @@ ros2_test! {
             Time { sec: -2, nanosec: 999_999_999 });
         bytes += known_answer!(fx, "header", "std_msgs", "Header", Header,
             hdr(1_700_000_000, 123_456_789, "odom"));
+        bytes += known_answer!(fx, "string", "std_msgs", "String", StringMsg,
+            StringMsg { data: "<robot name=\"a&amp;b\">\n  <link name=\"r\u{e4}d\"/>\n</robot>\n".into() });
+        bytes += known_answer!(fx, "string_empty", "std_msgs", "String", StringMsg,
+            StringMsg { data: String::new() });
         bytes += known_answer!(fx, "twist", "geometry_msgs", "Twist", Twist,
             Twist { linear: v3(0.5, -0.0, 1e-300), angular: v3(0.0, 0.1, -0.7) });
         bytes += known_answer!(fx, "pose_stamped", "geometry_msgs", "PoseStamped", PoseStamped,
@@ -1949,5 +1953,66 @@ ros2_test! {
         metric("stamped_run_summary_refused", format!("{refused:?}"));
         metric("stamped_run_summary_stale", format!("{stale:?}"));
         assert_eq!(stale, Some(stale_sent), "the run summary's stale count");
+    }
+}
+
+ros2_test! {
+    /// `/robot_description` is latched as robot_state_publisher's is: a subscriber that joins
+    /// after rmp published it (reliable, transient local, as rviz2's RobotModel subscribes)
+    /// still gets it, once, and it is what `rmp urdf` prints for the same config. The first
+    /// peer seeing `/odom` proves the one publication (made before the loop starts) is past.
+    /// `/tf` carries the URDF's wheel frames.
+    fn robot_description_reaches_a_late_subscriber() {
+        let _turn = turn();
+        let ns = netns();
+        let mut rmp = Rmp::start(&ns, "urdf", 0, "", &["--duration", "0"]);
+        let mut early = Peer::start(
+            &ns,
+            0,
+            &["rt/odom=nav_msgs/Odometry:sensor", "rt/tf=tf2_msgs/TFMessage:tf"],
+        );
+        assert!(
+            wait_samples(&mut early, "rt/odom", 10, Duration::from_secs(20)),
+            "no /odom within 20 s: {:?}",
+            rmp.stderr_lines()
+        );
+        let tf = early.samples("rt/tf", 0);
+        let (_, last) = tf.last().expect("a /tf sample");
+        let children: Vec<&str> = last["transforms"]
+            .as_array()
+            .expect("transforms")
+            .iter()
+            .filter_map(|t| t["child_frame_id"].as_str())
+            .collect();
+        assert_eq!(children, ["base_link", "left_wheel", "right_wheel"], "{last}");
+        let wheel = &last["transforms"][1];
+        assert_eq!(wheel["header"]["frame_id"], "base_link", "{wheel}");
+        assert_eq!(f(wheel, "/transform/translation/y"), 0.234, "{wheel}");
+        assert_eq!(f(wheel, "/transform/translation/z"), 0.2, "{wheel}");
+        // Joined ≥ 1 s after the publication, from a participant of its own.
+        std::thread::sleep(Duration::from_secs(1));
+        let late_at = Instant::now();
+        let mut late = Peer::start(&ns, 0, &["rt/robot_description=std_msgs/String:latched"]);
+        assert!(
+            late.wait_for(Duration::from_secs(20), |e| e["ev"] == "sample"
+                && e["topic"] == "rt/robot_description"),
+            "the late subscriber got no /robot_description in 20 s; its events: {:?}",
+            late.events
+        );
+        metric(
+            "robot_description_late_join_s",
+            format!("{:.3}", late_at.elapsed().as_secs_f64()),
+        );
+        late.collect(Duration::from_secs(2));
+        let got = late.samples("rt/robot_description", 0);
+        assert_eq!(got.len(), 1, "published once");
+        let data = got[0].1["data"].as_str().expect("data");
+        let mut urdf = Command::new(rmp_bin());
+        urdf.args(["urdf", "--config"]).arg(rmp.dir.join("rmp.toml"));
+        let printed = run_ok(urdf, "rmp urdf");
+        assert_eq!(data, String::from_utf8_lossy(&printed.stdout), "as rmp urdf prints it");
+        assert!(data.contains("<joint name=\"left_wheel_joint\" type=\"continuous\">"));
+        metric("robot_description_bytes", data.len());
+        assert!(rmp.is_running(), "rmp ended: {:?}", rmp.stderr_lines());
     }
 }

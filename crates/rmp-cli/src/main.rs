@@ -44,6 +44,9 @@ enum Command {
     /// First time on a robot: listen and check, then measure every sign from the operator's
     /// hand steps and write the matching platform table (`-o FILE`).
     Bringup(cmd::bringup::Args),
+    /// Print the robot's URDF (from `[robot]`), as `rmp run --ros2` publishes it on
+    /// /robot_description.
+    Urdf(cmd::urdf::Args),
 }
 
 fn main() -> ExitCode {
@@ -62,6 +65,7 @@ fn main() -> ExitCode {
         Command::Replay(args) => cmd::replay::run(args).map_err(Into::into),
         Command::Monitor(args) => cmd::monitor::run(args).map_err(Into::into),
         Command::Bringup(args) => cmd::bringup::run(args).map_err(Into::into),
+        Command::Urdf(args) => cmd::urdf::run(args).map_err(Into::into),
     };
     result.unwrap_or_else(|e| {
         eprintln!("rmp: error: {e}");

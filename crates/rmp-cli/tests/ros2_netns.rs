@@ -157,6 +157,8 @@ fn info() -> BridgeInfo {
         wheel_radius_m: 0.2,
         hardware_id: "segway-rmp100 (test)".into(),
         command_timeout_s: 0.5,
+        half_track_m: 0.234,
+        robot_description: "<robot name=\"test\"/>".into(),
     }
 }
 

@@ -12,6 +12,8 @@
 //!   from (4.4) and a lean margin.
 //! - [`linear`]: linearisation about upright rest (analytic and by numerical Jacobian), ZOH
 //!   discretisation, and the thesis' printed closed forms for cross-checks.
+//! - [`urdf`] (with `std`): a URDF of the robot from its parameters (rviz2's RobotModel,
+//!   `/robot_description`).
 //!
 //! ## Conventions
 //! State `[x, θ, α, ẋ, θ̇, α̇]`, input `[τ_l, τ_r]` (N·m at the wheel axle, positive driving the
@@ -56,6 +58,8 @@ mod math;
 pub mod odometry;
 pub mod params;
 pub mod pose;
+#[cfg(feature = "std")]
+pub mod urdf;
 
 /// The linear algebra crate of every matrix and vector in this API.
 pub use nalgebra;

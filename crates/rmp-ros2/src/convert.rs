@@ -50,11 +50,15 @@ use super::msg::sensor_msgs::{BatteryState, Imu, JointState};
 use super::msg::std_msgs::Header;
 use super::msg::tf2_msgs::TFMessage;
 use rmp_log::{PoseRecord, StatusRecord};
+use rmp_model::urdf;
 use rmp_runtime::inbox::{Command, Rejection, unit_quaternion_yaw};
 use rmp_runtime::supervisor::hazard::{HAZARDS, Reaction, Word};
 
-/// The wheel joints of `/joint_states`, left first.
-pub const JOINT_NAMES: [&str; 2] = ["left_wheel_joint", "right_wheel_joint"];
+/// The wheel joints of `/joint_states`, left first (the URDF's, [`rmp_model::urdf`]).
+pub const JOINT_NAMES: [&str; 2] = [urdf::LEFT_WHEEL_JOINT, urdf::RIGHT_WHEEL_JOINT];
+
+/// The wheel frames of `/tf` (the URDF's wheel links), left first.
+pub const WHEEL_FRAMES: [&str; 2] = [urdf::LEFT_WHEEL_LINK, urdf::RIGHT_WHEEL_LINK];
 
 /// Variance of a quantity the bridge does not estimate (REP 145's "large" convention).
 pub const UNKNOWN_VARIANCE: f64 = 1.0e6;
@@ -244,6 +248,36 @@ pub fn tf(p: &PoseRecord, stamp: Time, frames: &Frames) -> TFMessage {
                 rotation: quaternion_from_rpy(0.0, 0.0, p.theta_rad),
             },
         }],
+    }
+}
+
+/// `/tf`: base → each wheel, the transform of its URDF joint at the `/joint_states` angle
+/// (origin `(0, ±L, r)`, turned about y), as robot_state_publisher computes it: with it
+/// rviz2's RobotModel draws the wheels without a robot_state_publisher.
+pub fn wheel_tf(
+    s: &StatusRecord,
+    stamp: Time,
+    frames: &Frames,
+    wheel_radius_m: f64,
+    half_track_m: f64,
+) -> TFMessage {
+    let wheel = |frame: &str, y: f64, d: f64| TransformStamped {
+        header: header(stamp, &frames.base),
+        child_frame_id: frame.to_string(),
+        transform: Transform {
+            translation: Vector3 {
+                x: 0.0,
+                y,
+                z: wheel_radius_m,
+            },
+            rotation: quaternion_from_rpy(0.0, d / wheel_radius_m, 0.0),
+        },
+    };
+    TFMessage {
+        transforms: vec![
+            wheel(WHEEL_FRAMES[0], half_track_m, s.left_wheel_m),
+            wheel(WHEEL_FRAMES[1], -half_track_m, s.right_wheel_m),
+        ],
     }
 }
 
@@ -769,6 +803,37 @@ mod tests {
         s.base_battery_v = 72.25;
         s.ui_battery_v = 7.4;
         s
+    }
+
+    /// The wheel transforms are the URDF's joints (origin, axis) at the `/joint_states`
+    /// angles: what robot_state_publisher would broadcast from `rmp urdf`.
+    #[test]
+    fn wheel_tf_is_the_urdf_joint_at_the_joint_state_angle() {
+        let p = rmp_model::Parameters::rmp100();
+        let stamp = Time::from_ns(7);
+        let s = status();
+        let j = joint_states(&s, stamp, &frames(), p.wheel_radius_m);
+        let m = wheel_tf(&s, stamp, &frames(), p.wheel_radius_m, p.half_track_m);
+        let sides = [urdf::Side::Left, urdf::Side::Right];
+        assert_eq!(m.transforms.len(), 2);
+        for ((t, side), angle) in m.transforms.iter().zip(sides).zip(&j.position) {
+            assert_eq!(t.header.frame_id, "base_link");
+            let origin = urdf::wheel_origin_m(&p, side);
+            let tr = &t.transform.translation;
+            assert_eq!([tr.x, tr.y, tr.z], origin, "{}", t.child_frame_id);
+            // A rotation about the joint's axis +y by the joint angle.
+            let q = &t.transform.rotation;
+            let half = 0.5 * angle;
+            assert!((q.y - half.sin()).abs() < 1e-15 && (q.w - half.cos()).abs() < 1e-15);
+            assert!(q.x == 0.0 && q.z == 0.0, "{q:?}");
+        }
+        assert_eq!(m.transforms[0].child_frame_id, "left_wheel");
+        assert_eq!(m.transforms[1].child_frame_id, "right_wheel");
+        let doc = urdf::urdf(&p, &urdf::UrdfOptions::default());
+        for (joint, link) in JOINT_NAMES.iter().zip(WHEEL_FRAMES) {
+            assert!(doc.contains(&format!("<joint name=\"{joint}\" type=\"continuous\">")));
+            assert!(doc.contains(&format!("<child link=\"{link}\"/>")));
+        }
     }
 
     #[test]

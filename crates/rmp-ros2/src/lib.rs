@@ -24,10 +24,13 @@
 //!   `joint_states`, `imu`, `battery/powerbase`, `battery/ui`) best effort, volatile, keep last
 //!   5 (rclcpp's `SensorDataQoS`: a reliable reader does not match it — subscribe with
 //!   best effort); `tf` reliable, volatile, keep last 100 (tf2's broadcaster QoS);
-//!   `diagnostics` reliable, volatile, keep last 10; services reliable, volatile, keep last 10.
+//!   `diagnostics` reliable, volatile, keep last 10; services reliable, volatile, keep last 10;
+//!   `robot_description` reliable, **transient local**, keep last 1 (robot_state_publisher's).
 //! - `/odom` at every status set (100 Hz): frame `odom_frame` ("odom"), child `base_frame`
 //!   ("base_link"), planar; covariances: the table in [`convert`]. `/tf`: odom → base_link at
-//!   the same rate. `/joint_states` (100 Hz): names `left_wheel_joint`, `right_wheel_joint`
+//!   the same rate, in the same message as base_link → `left_wheel` | `right_wheel` (the wheel
+//!   joints at their latest `/joint_states` angles, as robot_state_publisher computes them
+//!   from the URDF). `/joint_states` (100 Hz): names `left_wheel_joint`, `right_wheel_joint`
 //!   ([`convert::JOINT_NAMES`]), position rad, velocity rad/s, effort N·m. `/imu` (100 Hz,
 //!   frame `base_frame`): orientation from roll and pitch (yaw 0, variance 1e6), angular
 //!   velocity from the roll, pitch and yaw rates, no linear acceleration
@@ -35,6 +38,8 @@
 //!   second. `/diagnostics` every `diagnostics_period_s` (1 s) and at once on a change of the
 //!   supervisor state or the status words: statuses `<node>: supervisor`, `<node>: status
 //!   bits`, `<node>: timing`, `<node>: bus` ([`convert::diagnostics`]).
+//! - `/robot_description` (std_msgs/String): the URDF of [`BridgeInfo::robot_description`]
+//!   (`rmp urdf`), published once at start; its links and joints are the frames above.
 //! - `/cmd_vel` (linear.x m/s, angular.z rad/s, negated by the invert flags; a
 //!   `geometry_msgs/TwistStamped` with `[ros2] cmd_vel_stamped`, refused as `stale` when its
 //!   header stamp is older than the command timeout by the node's wall clock, a zero stamp
@@ -71,16 +76,26 @@ pub enum Qos {
     Tf,
     /// `/diagnostics` and services: reliable, volatile, keep last 10.
     Reliable,
+    /// `/robot_description`: reliable, transient local, keep last 1 (robot_state_publisher's
+    /// QoS: a subscriber that joins later still gets the one sample).
+    Latched,
 }
 
 impl Qos {
-    /// (reliable, keep-last depth); durability is always volatile.
+    /// (reliable, keep-last depth).
     pub fn reliable_depth(self) -> (bool, u32) {
         match self {
             Qos::Command | Qos::Reliable => (true, 10),
             Qos::SensorData => (false, 5),
             Qos::Tf => (true, 100),
+            Qos::Latched => (true, 1),
         }
+    }
+
+    /// Transient local durability (the writer keeps its last sample for late joiners);
+    /// every other topic is volatile.
+    pub fn transient_local(self) -> bool {
+        self == Qos::Latched
     }
 }
 
@@ -199,10 +214,18 @@ pub const DIAGNOSTICS: TopicSpec = topic(
     Direction::Publish,
     Qos::Reliable,
 );
+/// `robot_description`: std_msgs/String out, the URDF (published once at start, latched).
+pub const ROBOT_DESCRIPTION: TopicSpec = topic(
+    "robot_description",
+    "std_msgs",
+    "String",
+    Direction::Publish,
+    Qos::Latched,
+);
 
 /// Every topic of the bridge (with `cmd_vel` as Twist: [`CMD_VEL_STAMPED`] replaces it when
 /// `cmd_vel_stamped` is set).
-pub const TOPICS: [TopicSpec; 9] = [
+pub const TOPICS: [TopicSpec; 10] = [
     CMD_VEL,
     GOAL_POSE,
     ODOM,
@@ -212,6 +235,7 @@ pub const TOPICS: [TopicSpec; 9] = [
     BATTERY_POWERBASE,
     BATTERY_UI,
     DIAGNOSTICS,
+    ROBOT_DESCRIPTION,
 ];
 
 /// A service: its private name (under `<ns>/<node>/`), package and type (QoS

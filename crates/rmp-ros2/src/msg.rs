@@ -89,6 +89,13 @@ pub mod std_msgs {
         /// `string frame_id`.
         pub frame_id: String,
     }
+
+    /// `std_msgs/msg/String` (named `StringMsg` here so as not to shadow Rust's `String`).
+    #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+    pub struct StringMsg {
+        /// `string data`.
+        pub data: String,
+    }
 }
 
 /// `geometry_msgs`.

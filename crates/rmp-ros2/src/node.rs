@@ -8,7 +8,8 @@
 //! - takes `/cmd_vel`, `/goal_pose` (the newest of each batch; every sample is checked) and
 //!   the service requests, and queues them in the inbox (origin `ros2`, stamped when taken);
 //! - reads the loop's typed records from its ring ([`Ros2Sink`]) and publishes
-//!   `/odom` + `/tf` per pose, `/joint_states` + `/imu` per status set, the batteries and
+//!   `/odom` + `/tf` (odom → base and base → each wheel) per pose, `/joint_states` + `/imu`
+//!   per status set (`/robot_description` once, at start), the batteries and
 //!   `/diagnostics` every `diagnostics_period_s` and on a change;
 //! - reports refused input and DDS write failures to the loop (inbox notices → `/events`
 //!   `ros2-rejected`), never anything that stops the robot.
@@ -33,6 +34,7 @@ use super::msg::diagnostic_msgs::DiagnosticArray;
 use super::msg::geometry_msgs::{PoseStamped, Twist, TwistStamped};
 use super::msg::nav_msgs::Odometry;
 use super::msg::sensor_msgs::{BatteryState, Imu, JointState};
+use super::msg::std_msgs::StringMsg;
 use super::msg::std_srvs::{TriggerRequest, TriggerResponse};
 use super::msg::tf2_msgs::TFMessage;
 use super::sink::{RecordReader, Ros2Sink, record_ring};
@@ -84,6 +86,10 @@ pub struct BridgeInfo {
     /// How long the loop holds a velocity command, s (the `external` controller's
     /// `motor_timeout_s`): a stamped `/cmd_vel` older than this is refused as stale.
     pub command_timeout_s: f64,
+    /// Half the track `L`, m (the wheel transforms of `/tf`).
+    pub half_track_m: f64,
+    /// The URDF published once on `/robot_description` (`rmp urdf`).
+    pub robot_description: String,
 }
 
 /// The run's start on both clocks, set by [`Ros2Bridge::mark_run_start`] just before the loop
@@ -181,8 +187,13 @@ impl std::fmt::Debug for Ros2Bridge {
 
 fn qos_profile(q: Qos) -> QosProfile {
     let (reliable, depth) = q.reliable_depth();
+    let durability = if q.transient_local() {
+        Durability::TransientLocal
+    } else {
+        Durability::Volatile
+    };
     let p = QosProfile::subscription_default()
-        .durability(Durability::Volatile)
+        .durability(durability)
         .history(History::KeepLast {
             depth: depth as usize,
         });
@@ -219,6 +230,8 @@ struct Endpoints {
     battery_base: Publisher<BatteryState>,
     battery_ui: Publisher<BatteryState>,
     diagnostics: Publisher<DiagnosticArray>,
+    /// Kept alive: it holds the latched URDF for subscribers that join later.
+    robot_description: Publisher<StringMsg>,
     stop: Server<TriggerRequest, TriggerResponse>,
     rearm: Server<TriggerRequest, TriggerResponse>,
     context: Context,
@@ -333,6 +346,7 @@ fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> 
     let battery_base = publisher!(super::BATTERY_POWERBASE);
     let battery_ui = publisher!(super::BATTERY_UI);
     let diagnostics = publisher!(super::DIAGNOSTICS);
+    let robot_description = publisher!(super::ROBOT_DESCRIPTION);
     Ok(Endpoints {
         _node: node,
         cmd_vel,
@@ -344,6 +358,7 @@ fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> 
         battery_base,
         battery_ui,
         diagnostics,
+        robot_description,
         stop,
         rearm,
         context,
@@ -400,6 +415,17 @@ impl Ros2Bridge {
     ) -> Result<(Self, Ros2Sink), Ros2Error> {
         let created = Instant::now();
         let mut endpoints = create(settings, domain)?;
+        let description = StringMsg {
+            data: info.robot_description.clone(),
+        };
+        endpoints
+            .robot_description
+            .publish(description)
+            .map_err(|e| Ros2Error::Dds {
+                what: "sample of /robot_description".into(),
+                domain,
+                message: format!("{e:?}"),
+            })?;
         let poll = Poll::new().map_err(Ros2Error::Thread)?;
         let reg = poll.registry();
         let register = |r: std::io::Result<()>| {
@@ -775,7 +801,14 @@ impl Relay {
         );
         let mut ok = send(&self.ep.odom, odom, &mut self.stats);
         if let Some(tf) = &self.ep.tf {
-            ok &= send(tf, convert::tf(p, stamp, &self.frames), &mut self.stats);
+            let mut m = convert::tf(p, stamp, &self.frames);
+            // The wheels at their latest angles, in the same message (one /tf per pose).
+            if let Some(st) = &self.last_status {
+                let (r, l) = (self.info.wheel_radius_m, self.info.half_track_m);
+                let wheels = convert::wheel_tf(st, stamp, &self.frames, r, l);
+                m.transforms.extend(wheels.transforms);
+            }
+            ok &= send(tf, m, &mut self.stats);
         }
         if !ok {
             self.dds_error();

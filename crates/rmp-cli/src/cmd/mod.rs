@@ -17,6 +17,7 @@ pub mod replay;
 pub mod run;
 pub mod sim;
 pub mod sim_usb;
+pub mod urdf;
 
 use rmp_can::{Platform, PlatformBase, PlatformConfig};
 use std::path::PathBuf;

@@ -727,6 +727,8 @@ fn start_ros2(
     let info = rmp_ros2::BridgeInfo {
         resolution: rmp_ros2::convert::Resolution::of(&platform),
         wheel_radius_m: cfg.robot.wheel_radius_m,
+        half_track_m: cfg.robot.half_track_m,
+        robot_description: super::urdf::robot_description(cfg),
         hardware_id: format!(
             "segway-{}{}",
             format!("{:?}", cfg.platform.base).to_lowercase(),
