@@ -44,7 +44,6 @@
 //! printed with Rust's shortest round-trip formatting, so a parser reads back the same `f64`.
 
 use std::fmt::Write;
-use std::string::String;
 
 use crate::Parameters;
 use crate::params::WheelParameters;
@@ -329,10 +328,13 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// Sylvester's criterion on a diagonal tensor and the three triangle inequalities.
+    /// A diagonal tensor positive semi-definite (Sylvester) with the three triangle
+    /// inequalities, up to rounding (a clamp to `|b − c|` can leave `a + b` one ulp short of
+    /// `c`; URDF consumers test with a tolerance too).
     fn physical(i: &Inertial) -> bool {
         let [a, b, c] = i.inertia_kg_m2;
-        a >= 0.0 && b >= 0.0 && c >= 0.0 && a + b >= c && b + c >= a && a + c >= b
+        let tol = 1e-12 * (a + b + c);
+        a >= 0.0 && b >= 0.0 && c >= 0.0 && a + b + tol >= c && b + c + tol >= a && a + c + tol >= b
     }
 
     #[test]
