@@ -1701,7 +1701,7 @@ ros2_test! {
             TriggerResponse,
             TriggerResponse { success: false, message: String::new() });
         // Every fixture peer.py made was compared.
-        assert_eq!(names.len(), 15, "fixtures: {names:?}");
+        assert_eq!(names.len(), 17, "fixtures: {names:?}");
         metric("cdr_known_answer_bytes", bytes);
     }
 }
@@ -1993,9 +1993,12 @@ ros2_test! {
         std::thread::sleep(Duration::from_secs(1));
         let late_at = Instant::now();
         let mut late = Peer::start(&ns, 0, &["rt/robot_description=std_msgs/String:latched"]);
+        // The sample may come before the peer's `ready` (its reader exists first).
+        let topic = "rt/robot_description";
         assert!(
-            late.wait_for(Duration::from_secs(20), |e| e["ev"] == "sample"
-                && e["topic"] == "rt/robot_description"),
+            !late.samples(topic, 0).is_empty()
+                || late.wait_for(Duration::from_secs(20), |e| e["ev"] == "sample"
+                    && e["topic"] == topic),
             "the late subscriber got no /robot_description in 20 s; its events: {:?}",
             late.events
         );
@@ -2004,7 +2007,7 @@ ros2_test! {
             format!("{:.3}", late_at.elapsed().as_secs_f64()),
         );
         late.collect(Duration::from_secs(2));
-        let got = late.samples("rt/robot_description", 0);
+        let got = late.samples(topic, 0);
         assert_eq!(got.len(), 1, "published once");
         let data = got[0].1["data"].as_str().expect("data");
         let mut urdf = Command::new(rmp_bin());
