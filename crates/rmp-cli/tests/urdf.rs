@@ -116,8 +116,15 @@ fn check(u: &Value, p: &Parameters, base: &str) {
     ] {
         let j = &u["joints"][joint];
         assert_eq!(j["type"], "continuous", "{joint}: {j}");
-        assert_eq!((j["parent"].as_str(), j["child"].as_str()), (Some(base), Some(child)));
-        assert_eq!(xyz(&j["origin"]["xyz"]), [0.0, y, p.wheel_radius_m], "{joint}");
+        assert_eq!(
+            (j["parent"].as_str(), j["child"].as_str()),
+            (Some(base), Some(child))
+        );
+        assert_eq!(
+            xyz(&j["origin"]["xyz"]),
+            [0.0, y, p.wheel_radius_m],
+            "{joint}"
+        );
         assert_eq!(xyz(&j["axis"]), [0.0, 1.0, 0.0], "{joint}");
     }
     assert_eq!(u["joints"].as_object().map(|o| o.len()), Some(2));
@@ -130,9 +137,10 @@ fn check(u: &Value, p: &Parameters, base: &str) {
         [0.0, 0.0, p.wheel_radius_m + pe.com_distance_m]
     );
     let i = &b["inertia"];
-    let roll = pe
-        .inertia_x_kg_m2
-        .clamp((pe.inertia_y_kg_m2 - pe.inertia_z_kg_m2).abs(), pe.inertia_y_kg_m2 + pe.inertia_z_kg_m2);
+    let roll = pe.inertia_x_kg_m2.clamp(
+        (pe.inertia_y_kg_m2 - pe.inertia_z_kg_m2).abs(),
+        pe.inertia_y_kg_m2 + pe.inertia_z_kg_m2,
+    );
     assert_eq!(num(&i["ixx"]), roll);
     assert_eq!(num(&i["iyy"]), pe.inertia_y_kg_m2);
     assert_eq!(num(&i["izz"]), pe.inertia_z_kg_m2);
@@ -142,21 +150,35 @@ fn check(u: &Value, p: &Parameters, base: &str) {
     let visuals = b["visuals"].as_array().expect("visuals");
     for v in ["powerbase", "pendulum", "front_support", "rear_support"] {
         assert!(visuals.iter().any(|n| n == v), "no visual {v}: {visuals:?}");
-        assert!(b["collisions"].as_array().is_some_and(|c| c.iter().any(|n| n == v)));
+        assert!(
+            b["collisions"]
+                .as_array()
+                .is_some_and(|c| c.iter().any(|n| n == v))
+        );
     }
     let mut total = num(&b["mass"]);
-    for (link, w) in [("left_wheel", &p.left_wheel), ("right_wheel", &p.right_wheel)] {
+    for (link, w) in [
+        ("left_wheel", &p.left_wheel),
+        ("right_wheel", &p.right_wheel),
+    ] {
         let l = &u["links"][link];
         assert_eq!(num(&l["mass"]), w.mass_kg, "{link}");
         assert_eq!(xyz(&l["origin"]["xyz"]), [0.0; 3], "{link}");
         let i = &l["inertia"];
-        assert_eq!(num(&i["iyy"]), w.inertia_spin_kg_m2, "{link}: spin about the axle");
+        assert_eq!(
+            num(&i["iyy"]),
+            w.inertia_spin_kg_m2,
+            "{link}: spin about the axle"
+        );
         assert_eq!(num(&i["ixx"]), w.inertia_diametral_kg_m2, "{link}");
         assert_eq!(num(&i["izz"]), w.inertia_diametral_kg_m2, "{link}");
         total += num(&l["mass"]);
     }
     let robot = pe.mass_kg + p.left_wheel.mass_kg + p.right_wheel.mass_kg;
-    assert!((total - robot).abs() < 1e-12, "{total} kg against {robot} kg");
+    assert!(
+        (total - robot).abs() < 1e-12,
+        "{total} kg against {robot} kg"
+    );
 }
 
 #[test]
@@ -221,6 +243,9 @@ fn errors_name_the_file_and_the_field() {
     let out = rmp(&["urdf", "--config", file.to_str().expect("utf-8 path")]);
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{e}");
-    assert!(e.contains("bad.toml:2") && e.contains("robot.wheel_radius_m"), "{e}");
+    assert!(
+        e.contains("bad.toml:2") && e.contains("robot.wheel_radius_m"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

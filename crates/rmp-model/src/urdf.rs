@@ -345,9 +345,15 @@ mod tests {
         assert_eq!(b.com_m, [0.0, 0.0, 0.2 + 0.1513]);
         assert!((b.inertia_kg_m2[0] - 1.7526).abs() < 1e-12, "{:?}", b);
         assert_eq!(&b.inertia_kg_m2[1..], &[3.5920, 1.8394]);
-        assert!(b.inertia_kg_m2.iter().all(|&m| m > 0.0), "positive definite");
+        assert!(
+            b.inertia_kg_m2.iter().all(|&m| m > 0.0),
+            "positive definite"
+        );
         let w = wheel_inertial(&p, Side::Left);
-        assert_eq!((w.mass_kg, w.inertia_kg_m2), (2.35, [0.0282, 0.055, 0.0282]));
+        assert_eq!(
+            (w.mass_kg, w.inertia_kg_m2),
+            (2.35, [0.0282, 0.055, 0.0282])
+        );
         assert_eq!(wheel_origin_m(&p, Side::Right), [0.0, -0.234, 0.2]);
     }
 
@@ -358,7 +364,10 @@ mod tests {
             ..UrdfOptions::default()
         };
         let x = urdf(&Parameters::rmp100(), &o);
-        assert!(x.contains("<robot name=\"a&lt;b&gt;&amp;&quot;c&apos;\">"), "{x}");
+        assert!(
+            x.contains("<robot name=\"a&lt;b&gt;&amp;&quot;c&apos;\">"),
+            "{x}"
+        );
         for j in [LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT] {
             assert!(x.contains(&std::format!("<joint name=\"{j}\" type=\"continuous\">")));
         }
@@ -375,7 +384,10 @@ mod tests {
             // Height of the caster's centre above the floor at pitch a, less its radius.
             let lowest = r + zc * a.cos() - x * a.sin() - SUPPORT_RADIUS_M;
             assert!(lowest.abs() < 1e-12, "pitch {a}: {lowest}");
-            assert!(z - SUPPORT_RADIUS_M > 0.0, "clear of the floor upright: {z}");
+            assert!(
+                z - SUPPORT_RADIUS_M > 0.0,
+                "clear of the floor upright: {z}"
+            );
         }
     }
 
