@@ -53,3 +53,12 @@ if [ ${#missing[@]} -gt 0 ]; then
     else sudo apt-get update -qq && sudo apt-get install -y -qq "${missing[@]}" >/dev/null; fi
 fi
 echo "setup: Fast DDS ready (libfastrtps-dev $(dpkg-query -W -f='${Version}' libfastrtps-dev))"
+
+# urdfdom's check_urdf (Debian's liburdfdom-tools): the C++ URDF parser robot_state_publisher
+# and rviz2 load robot descriptions with; `rmp urdf` must pass it (crates/rmp-cli/tests/urdf.rs).
+if ! dpkg-query -W -f='${Status}' liburdfdom-tools 2>/dev/null | grep -q 'ok installed'; then
+    echo "setup: installing liburdfdom-tools" >&2
+    if [ "$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq liburdfdom-tools >/dev/null
+    else sudo apt-get update -qq && sudo apt-get install -y -qq liburdfdom-tools >/dev/null; fi
+fi
+echo "setup: check_urdf ready (liburdfdom-tools $(dpkg-query -W -f='${Version}' liburdfdom-tools))"

@@ -1,7 +1,9 @@
-//! `rmp urdf` read back by an independent URDF parser: ROS's `urdf_parser_py` (PyPI
-//! `urdf-parser-py`, in the venv `scripts/setup.sh` makes). The links, the joints (names and
+//! `rmp urdf` read back by independent URDF parsers: ROS's `urdf_parser_py` (PyPI
+//! `urdf-parser-py`, in the venv `scripts/setup.sh` makes) for the links, the joints (names and
 //! types as `/joint_states` and `/tf` use them) and every inertial against the `[robot]`
-//! parameters, for the built-in robot and for a config that changes them.
+//! parameters, for the built-in robot and for a config that changes them; and urdfdom's
+//! `check_urdf` (Debian's liburdfdom-tools, installed by the setup), the C++ parser that
+//! robot_state_publisher and rviz2 load a description with.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -51,7 +53,29 @@ fn rmp(args: &[&str]) -> Output {
         .expect("run rmp")
 }
 
-/// `rmp urdf ARGS` read back by urdf_parser_py.
+/// `check_urdf` (urdfdom) on `text`: its report; a failure or a missing tool fails the test.
+fn check_urdf(text: &[u8]) -> String {
+    let file = std::env::temp_dir().join(format!(
+        "rmp-urdf-check-{}-{:?}.urdf",
+        std::process::id(),
+        std::thread::current().id()
+    ));
+    std::fs::write(&file, text).expect("write the URDF");
+    let out = Command::new("check_urdf")
+        .arg(&file)
+        .output()
+        .expect("run check_urdf (liburdfdom-tools: run scripts/setup.sh)");
+    let _ = std::fs::remove_file(&file);
+    let report = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "check_urdf: {report}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    report
+}
+
+/// `rmp urdf ARGS` read back by urdf_parser_py (after urdfdom's `check_urdf` accepted it).
 fn parsed(args: &[&str]) -> Value {
     let out = rmp(&[&["urdf"], args].concat());
     assert!(
@@ -59,6 +83,8 @@ fn parsed(args: &[&str]) -> Value {
         "rmp urdf: {}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let report = check_urdf(&out.stdout);
+    assert!(report.contains("has 2 child(ren)"), "check_urdf: {report}");
     let py = python();
     assert!(
         py.exists(),
