@@ -1,7 +1,8 @@
 //! The feed thread ("rmp-live"): the entries the live sink encoded ([`rmp_log::LiveTap`]) from
 //! its ring to the Foxglove channels, as the log writer writes them to the file — the same topics, schemas, message
-//! bytes and log times — plus `/tf` at every pose, `/scene` and the server's health on
-//! `/diagnostics` ([`super::health`], live only) once a second; and every 100 ms the count of
+//! bytes and log times, `/tf` at every pose and `/scene` once a second (which the tap makes from
+//! the typed records: the feed reads no record's JSON back for them) — plus the server's health
+//! on `/diagnostics` ([`super::health`], live only) once a second; and every 100 ms the count of
 //! refused client traffic into the inbox, for the loop's `/events`.
 
 use std::sync::Arc;
@@ -14,7 +15,7 @@ use super::client::RejectionCounters;
 use super::health::{self, Health};
 use rmp_log::json;
 use rmp_log::schema;
-use rmp_log::tf::{self, RobotGeometry, TfState};
+use rmp_log::tf;
 use rmp_log::wire::{Entry, Kind};
 use rmp_log::{TAP_CHUNK_BYTES, TapReader};
 use rmp_runtime::inbox::{Command, CommandSender, Origin, Rejection};
@@ -22,7 +23,6 @@ use rmp_runtime::inbox::{Command, CommandSender, Origin, Rejection};
 /// How often refusals are reported to the loop.
 const REPORT_INTERVAL: Duration = Duration::from_millis(100);
 /// How often `/scene` is sent (a client that connects later gets it within this).
-const SCENE_INTERVAL: Duration = Duration::from_secs(1);
 /// How often `/diagnostics` is sent.
 const DIAGNOSTICS_INTERVAL: Duration = Duration::from_secs(1);
 /// Sleep of an idle feed: a fifth of a 100 Hz cycle.
@@ -124,11 +124,7 @@ pub(super) struct Feed {
 struct Outputs {
     context: Arc<Context>,
     channels: Channels,
-    geometry: RobotGeometry,
     batch: FrameBatch,
-    tf: TfState,
-    json: Vec<u8>,
-    last_scene: Option<Instant>,
     /// The log time of the last entry forwarded, ns (the time `/diagnostics` carries).
     last_t_ns: u64,
 }
@@ -138,7 +134,6 @@ impl Feed {
         context: Arc<Context>,
         channels: Channels,
         tap: TapReader,
-        geometry: RobotGeometry,
         commands: CommandSender,
         traffic: Arc<RejectionCounters>,
         health: Arc<Health>,
@@ -148,14 +143,10 @@ impl Feed {
             out: Outputs {
                 context,
                 channels,
-                geometry,
                 batch: FrameBatch {
                     json: Vec::with_capacity(64 * 96),
                     ..FrameBatch::default()
                 },
-                tf: TfState::default(),
-                json: Vec::with_capacity(4096),
-                last_scene: None,
                 last_t_ns: 0,
             },
             commands: commands.with_origin(Origin::Live { client: 0 }),
@@ -291,26 +282,11 @@ impl Outputs {
             Kind::Timing => publish(&c.timing, e.t_ns, e.json),
             Kind::Event => publish(&c.events, e.t_ns, e.json),
             Kind::SimTruth => publish(&c.sim_truth, e.t_ns, e.json),
+            Kind::Tf => publish(&c.tf, e.t_ns, e.json),
+            Kind::Scene => publish(&c.scene, e.t_ns, e.json),
             Kind::Signals => {
                 let ch = self.control_channel(e.controller, e.json);
                 publish(&ch, e.t_ns, e.json);
-            }
-        }
-        let topic = match e.kind {
-            Kind::Pose => schema::TOPIC_POSE,
-            Kind::Status => schema::TOPIC_STATUS,
-            _ => return,
-        };
-        if self.tf.observe(topic, e.json) {
-            self.tf.transforms(&self.geometry, e.t_ns, &mut self.json);
-            publish(&self.channels.tf, e.t_ns, &self.json);
-            if self
-                .last_scene
-                .is_none_or(|t| t.elapsed() >= SCENE_INTERVAL)
-            {
-                self.last_scene = Some(Instant::now());
-                tf::scene(&self.geometry, e.t_ns, &mut self.json);
-                publish(&self.channels.scene, e.t_ns, &self.json);
             }
         }
     }

@@ -212,12 +212,12 @@ impl LiveServer {
         }
         let url = format!("ws://{bound}");
         let (tap, reader) = LiveTap::new(settings.tap_bytes);
+        let tap = tap.with_geometry(geometry);
         let stop = Arc::new(AtomicBool::new(false));
         let feed = feed::Feed::new(
             context,
             channels,
             reader,
-            geometry,
             commands,
             Arc::clone(&traffic),
             Arc::clone(&health),

@@ -10,6 +10,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use super::record::LogRecord;
 use super::sink::Sink;
+use super::tf::{self, RobotGeometry, TfState};
 
 use super::wire::{self, Decoded, Entry, MAX_WIRE_BYTES};
 
@@ -25,7 +26,22 @@ pub struct LiveTap {
     producer: rtrb::Producer<u8>,
     scratch: Vec<u8>,
     counters: TapCounters,
+    robot: Option<TapRobot>,
 }
+
+/// `/tf` and `/scene` made from the typed pose and status records (the feed only forwards
+/// them: it reads no record's JSON back).
+struct TapRobot {
+    geometry: RobotGeometry,
+    state: TfState,
+    /// Log time of the last `/scene`.
+    last_scene_ns: Option<u64>,
+    json: Vec<u8>,
+}
+
+/// One `/scene` a second of log time: a client that joins late sees the robot within a
+/// second.
+const SCENE_INTERVAL_NS: u64 = 1_000_000_000;
 
 /// The entries a [`LiveTap`] was offered and dropped, readable from any thread.
 #[derive(Clone, Debug, Default)]
@@ -59,12 +75,13 @@ impl std::fmt::Debug for LiveTap {
 impl Sink for LiveTap {
     fn record(&mut self, record: &LogRecord) {
         if wire::encode(record, &mut self.scratch) {
-            let entry = std::mem::take(&mut self.scratch);
-            self.offer(&entry);
-            self.scratch = entry;
+            self.offer_scratch();
         } else {
             self.counters.add(0);
             self.counters.add(1);
+        }
+        if matches!(record, LogRecord::Pose(_) | LogRecord::Status(_)) {
+            self.robot_3d(record);
         }
     }
 }
@@ -95,12 +112,63 @@ impl LiveTap {
                 producer,
                 scratch: Vec::with_capacity(MAX_WIRE_BYTES),
                 counters: TapCounters::default(),
+                robot: None,
             },
             TapReader {
                 consumer,
                 pending: Vec::with_capacity(TAP_CHUNK_BYTES + MAX_WIRE_BYTES),
             },
         )
+    }
+
+    /// Also sends `/tf` after every pose and `/scene` once a second, drawn with `geometry`.
+    pub fn with_geometry(mut self, geometry: RobotGeometry) -> Self {
+        self.robot = Some(TapRobot {
+            geometry,
+            state: TfState::default(),
+            last_scene_ns: None,
+            json: Vec::with_capacity(4096),
+        });
+        self
+    }
+
+    /// Offers the entry in `scratch`.
+    fn offer_scratch(&mut self) {
+        let entry = std::mem::take(&mut self.scratch);
+        self.offer(&entry);
+        self.scratch = entry;
+    }
+
+    /// The `/tf` a pose makes (and `/scene` when one is due), from the typed record.
+    fn robot_3d(&mut self, record: &LogRecord) {
+        let Some(mut robot) = self.robot.take() else {
+            return;
+        };
+        if robot.state.observe_record(record) {
+            let (t_ns, cycle) = (record.t_ns(), record.cycle());
+            let r = &mut robot;
+            r.state.transforms(&r.geometry, t_ns, &mut r.json);
+            let json = &r.json;
+            if wire::encode_json(wire::Kind::Tf, t_ns, cycle, &mut self.scratch, |b| {
+                b.extend_from_slice(json)
+            }) {
+                self.offer_scratch();
+            }
+            let due = r
+                .last_scene_ns
+                .is_none_or(|t| t_ns >= t.saturating_add(SCENE_INTERVAL_NS));
+            if due {
+                r.last_scene_ns = Some(t_ns);
+                tf::scene(&r.geometry, t_ns, &mut r.json);
+                let json = &r.json;
+                if wire::encode_json(wire::Kind::Scene, t_ns, cycle, &mut self.scratch, |b| {
+                    b.extend_from_slice(json)
+                }) {
+                    self.offer_scratch();
+                }
+            }
+        }
+        self.robot = Some(robot);
     }
 
     /// Copies one encoded entry into the ring, or counts it dropped when it does not fit.
@@ -243,6 +311,55 @@ mod tests {
         assert_eq!(cycles(&mut reader, usize::MAX).0, vec![1]);
         assert!(reader.is_finished());
         assert_eq!(cycles(&mut reader, usize::MAX), (vec![], 0));
+    }
+
+    /// The pose of cycle `k` at 10 ms a cycle, driving +x at 1 m/s.
+    fn pose(k: u64) -> LogRecord {
+        LogRecord::Pose(crate::record::PoseRecord {
+            cycle: k,
+            t_ns: k * 10_000_000,
+            x_m: 0.01 * k as f64,
+            y_m: 0.0,
+            theta_rad: 0.0,
+            pitch_rad: 0.0,
+            pitch_rate_rad_s: 0.0,
+            v_m_s: 1.0,
+            omega_rad_s: 0.0,
+        })
+    }
+
+    #[test]
+    fn a_tap_with_geometry_sends_tf_after_each_pose_and_a_scene_a_second() {
+        let (tap, mut reader) = LiveTap::new(1 << 20);
+        let mut tap = tap.with_geometry(RobotGeometry::default());
+        for k in 0..250u64 {
+            tap.record(&pose(k));
+        }
+        let mut kinds = Vec::new();
+        let mut last_tf = Vec::new();
+        reader.read(usize::MAX, |e| {
+            kinds.push((e.kind, e.cycle));
+            if e.kind == wire::Kind::Tf {
+                last_tf = e.json.to_vec();
+            }
+        });
+        let count = |k| kinds.iter().filter(|(x, _)| *x == k).count();
+        assert_eq!(count(wire::Kind::Pose), 250);
+        assert_eq!(count(wire::Kind::Tf), 250);
+        let scenes: Vec<u64> = kinds
+            .iter()
+            .filter(|(k, _)| *k == wire::Kind::Scene)
+            .map(|(_, c)| *c)
+            .collect();
+        assert_eq!(scenes, [0, 100, 200]);
+        let v: serde_json::Value = serde_json::from_slice(&last_tf).expect("tf json");
+        assert_eq!(v["transforms"][0]["translation"]["x"], 2.49);
+        // Without geometry: the records only.
+        let (mut plain, mut reader) = LiveTap::new(1 << 16);
+        plain.record(&pose(0));
+        let mut n = 0;
+        reader.read(usize::MAX, |_| n += 1);
+        assert_eq!(n, 1);
     }
 
     #[test]

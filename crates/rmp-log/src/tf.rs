@@ -66,26 +66,9 @@ pub struct TfState {
     have_pose: bool,
 }
 
-/// The number after `"key":` in a JSON object written by this crate's encoder (flat fields,
-/// no whitespace), or None.
-fn json_number(json: &[u8], key: &str) -> Option<f64> {
-    let mut pat = Vec::with_capacity(key.len() + 3);
-    pat.push(b'"');
-    pat.extend_from_slice(key.as_bytes());
-    pat.extend_from_slice(b"\":");
-    let at = json.windows(pat.len()).position(|w| w == pat.as_slice())? + pat.len();
-    let rest = &json[at..];
-    let end = rest
-        .iter()
-        .position(|&b| b == b',' || b == b'}')
-        .unwrap_or(rest.len());
-    std::str::from_utf8(&rest[..end]).ok()?.parse().ok()
-}
-
 impl TfState {
-    /// Takes the fields it needs from a pose or status record, as [`TfState::observe`] does
-    /// from their JSON (a non-finite value, written as `null`, is not taken). Returns true
-    /// for a pose whose four fields are finite (a transform is due).
+    /// Takes the fields it needs from a pose or status record (a non-finite value is not
+    /// taken). Returns true for a pose whose four fields are finite (a transform is due).
     pub fn observe_record(&mut self, record: &crate::LogRecord) -> bool {
         match record {
             crate::LogRecord::Pose(p) => {
@@ -103,37 +86,6 @@ impl TfState {
                 }
                 if s.right_wheel_m.is_finite() {
                     self.right_wheel_m = s.right_wheel_m;
-                }
-                false
-            }
-            _ => false,
-        }
-    }
-
-    /// Takes the fields it needs from a `/rmp/pose` or `/rmp/status` message. Returns true
-    /// for a pose (a transform is due).
-    pub fn observe(&mut self, topic: &str, json: &[u8]) -> bool {
-        match topic {
-            super::schema::TOPIC_POSE => {
-                let f = |k| json_number(json, k);
-                if let (Some(x), Some(y), Some(th), Some(p)) =
-                    (f("x_m"), f("y_m"), f("theta_rad"), f("pitch_rad"))
-                {
-                    self.x_m = x;
-                    self.y_m = y;
-                    self.theta_rad = th;
-                    self.pitch_rad = p;
-                    self.have_pose = true;
-                    return true;
-                }
-                false
-            }
-            super::schema::TOPIC_STATUS => {
-                if let Some(l) = json_number(json, "left_wheel_m") {
-                    self.left_wheel_m = l;
-                }
-                if let Some(r) = json_number(json, "right_wheel_m") {
-                    self.right_wheel_m = r;
                 }
                 false
             }
@@ -395,14 +347,30 @@ mod tests {
     use super::*;
 
     #[test]
-    fn takes_pose_and_wheels_from_the_record_json() {
+    fn takes_pose_and_wheels_from_the_records() {
+        use crate::record::{PoseRecord, StatusRecord};
         let mut s = TfState::default();
-        let pose = br#"{"t_s":1,"cycle":100,"timestamp":{"sec":1,"nsec":0},"frame_id":"odom","pose":{"position":{"x":1.5,"y":-2,"z":0}},"x_m":1.5,"y_m":-2,"theta_rad":0.25,"pitch_rad":-0.01,"pitch_rate_rad_s":0,"v_m_s":0,"omega_rad_s":0}"#;
-        assert!(s.observe("/rmp/pose", pose));
-        assert!(!s.observe(
-            "/rmp/status",
-            br#"{"left_wheel_m":0.2,"right_wheel_m":-0.2}"#
-        ));
+        let pose = PoseRecord {
+            cycle: 100,
+            t_ns: 1_000_000_000,
+            x_m: 1.5,
+            y_m: -2.0,
+            theta_rad: 0.25,
+            pitch_rad: -0.01,
+            pitch_rate_rad_s: 0.0,
+            v_m_s: 0.0,
+            omega_rad_s: 0.0,
+        };
+        assert!(s.observe_record(&crate::LogRecord::Pose(pose)));
+        let mut status = StatusRecord::zeroed(100, 1_000_000_000);
+        (status.left_wheel_m, status.right_wheel_m) = (0.2, -0.2);
+        assert!(!s.observe_record(&crate::LogRecord::Status(status)));
+        // A pose without a finite position makes no transform and keeps the last one.
+        let lost = PoseRecord {
+            x_m: f64::NAN,
+            ..pose
+        };
+        assert!(!s.observe_record(&crate::LogRecord::Pose(lost)));
         let g = RobotGeometry::default();
         let mut out = Vec::new();
         s.transforms(&g, 1_500_000_000, &mut out);

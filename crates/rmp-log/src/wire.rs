@@ -1,5 +1,6 @@
-//! The live tap's entries: a record's channel, time and message JSON in a byte ring from the
-//! publisher thread to the live server's feed thread (see [`LiveTap`](super::LiveTap)).
+//! The live tap's entries: a record's channel, time and message JSON (or a message the tap
+//! makes from the typed records: `/tf`, `/scene`) in a byte ring from the publisher thread to
+//! the live server's feed thread (see [`LiveTap`](super::LiveTap)).
 //!
 //! An entry: kind (`u8`), entry length (`u32`, header included), log time `t_ns` (`u64`),
 //! `cycle` (`u64`), for `/control/*` the controller name (length byte, UTF-8), then the JSON
@@ -39,6 +40,10 @@ pub enum Kind {
     Event = 8,
     /// `/sim/truth`: the simulator's true state.
     SimTruth = 9,
+    /// `/tf`: the robot's frames, made by the tap from the pose and status records.
+    Tf = 10,
+    /// `/scene`: the robot's body and wheels (once a second of log time).
+    Scene = 11,
 }
 
 impl Kind {
@@ -53,6 +58,8 @@ impl Kind {
             7 => Kind::Timing,
             8 => Kind::Event,
             9 => Kind::SimTruth,
+            10 => Kind::Tf,
+            11 => Kind::Scene,
             _ => return None,
         })
     }
@@ -96,6 +103,29 @@ pub fn encode(record: &LogRecord, buf: &mut Vec<u8>) -> bool {
         }
         _ => json::message(buf, record),
     }
+    let len = buf.len();
+    if len > MAX_WIRE_BYTES {
+        return false;
+    }
+    buf[1..5].copy_from_slice(&(len as u32).to_le_bytes());
+    true
+}
+
+/// Encodes an entry of `kind` whose JSON `write` appends (a message no record has: `/tf`,
+/// `/scene`) into `buf` (cleared first). False as for [`encode`].
+pub fn encode_json(
+    kind: Kind,
+    t_ns: u64,
+    cycle: u64,
+    buf: &mut Vec<u8>,
+    write: impl FnOnce(&mut Vec<u8>),
+) -> bool {
+    buf.clear();
+    buf.push(kind as u8);
+    buf.extend_from_slice(&[0; 4]);
+    buf.extend_from_slice(&t_ns.to_le_bytes());
+    buf.extend_from_slice(&cycle.to_le_bytes());
+    write(buf);
     let len = buf.len();
     if len > MAX_WIRE_BYTES {
         return false;

@@ -46,7 +46,8 @@ fn json_of(out: &Output) -> serde_json::Value {
 
 /// Reads a log with the Python `mcap` reader (CRCs checked, messages decoded by
 /// `mcap-protobuf-support` from the log's own descriptors) and prints per log, as JSON: the
-/// events (kind, detail, t_s), and per cycle (t_s, truth pitch, command sent, source).
+/// events (kind, detail, time), and per cycle (time, truth pitch, command sent, source); a
+/// message's time is its MCAP log time, in s.
 const READ_LOGS: &str = r#"
 import json, sys
 from google.protobuf.json_format import MessageToDict
@@ -61,10 +62,11 @@ for path in sys.argv[1:]:
             # Every field, defaults included, by its .proto name; enums by value name.
             d = MessageToDict(p, preserving_proto_field_name=True, always_print_fields_with_no_presence=True)
             d["cycle"] = int(d["cycle"])
+            t_s = m.log_time * 1e-9
             if ch.topic == "/events":
-                events.append([d["kind"], d.get("detail", ""), d["t_s"]])
+                events.append([d["kind"], d.get("detail", ""), t_s])
             elif ch.topic == "/sim/truth":
-                pitch[d["cycle"]] = (d["t_s"], d["pitch_rad"])
+                pitch[d["cycle"]] = (t_s, d["pitch_rad"])
             else:
                 cmd[d["cycle"]] = (d["v_cmd_m_s"], d["source"])
         cycles = [[pitch[k][0], pitch[k][1], cmd[k][0], cmd[k][1]] for k in sorted(pitch) if k in cmd]

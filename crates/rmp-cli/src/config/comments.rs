@@ -1,8 +1,8 @@
 //! `rmp config print-default`: the default [`Config`] as TOML, every table and field with a
 //! comment saying what it is, in which unit, and where the default comes from.
 //!
-//! Every comment is the first paragraph of a Rust doc comment, which build.rs extracts from the
-//! workspace's sources: a field's, else its type's (a table's comment is the doc of the field
+//! Every comment is the first paragraph of a Rust doc comment, extracted from the workspace's
+//! sources into `field_docs.rs` (generated and held fresh by `tests/field_docs.rs`): a field's, else its type's (a table's comment is the doc of the field
 //! that holds it, else of its struct; a controller's, of its config struct). The path is
 //! resolved to a field by walking the types from [`Config`] down. There is no second text to
 //! drift from the code: a test refuses any printed comment that is not a doc comment.
@@ -11,9 +11,8 @@ use toml_edit::{DocumentMut, Item, Table};
 
 use super::Config;
 
-mod generated {
-    include!(concat!(env!("OUT_DIR"), "/field_docs.rs"));
-}
+#[path = "field_docs.rs"]
+mod generated;
 
 /// The doc and type of `field` of the struct or enum `owner` (fields of `#[serde(flatten)]`
 /// members count as the owner's).

@@ -770,6 +770,23 @@ mod tests {
     }
 
     #[test]
+    fn column_of_word_counts_characters_from_one_and_searches_from_a_column() {
+        let text = "[run]\nduration_s = 1\n  bogus = 2 # bogus\nmañana = \"bogus\"";
+        assert_eq!(column_of_word(text, 3, 1, "bogus"), Some(3));
+        // From column 4 on, the first is passed: the comment's is found.
+        assert_eq!(column_of_word(text, 3, 4, "bogus"), Some(15));
+        // Characters, not bytes: "ñ" is one column.
+        assert_eq!(column_of_word(text, 4, 1, "bogus"), Some(11));
+        // A line or word that is not there, line 0, a start past the line's end.
+        assert_eq!(column_of_word(text, 9, 1, "bogus"), None);
+        assert_eq!(column_of_word(text, 2, 1, "bogus"), None);
+        assert_eq!(column_of_word(text, 0, 1, "run"), None);
+        assert_eq!(column_of_word(text, 1, 99, "run"), None);
+        // Column 0 searches from the line's start, as column 1 does.
+        assert_eq!(column_of_word(text, 1, 0, "run"), Some(2));
+    }
+
+    #[test]
     fn type_errors_name_file_line_column_and_field() {
         let e = err("[run]\nseed = 1\n\n[executor]\nperiod_s = \"x\"\n");
         assert_eq!((e.line, e.column), (Some(5), Some(12)));
