@@ -62,3 +62,17 @@ if ! dpkg-query -W -f='${Status}' liburdfdom-tools 2>/dev/null | grep -q 'ok ins
     else sudo apt-get update -qq && sudo apt-get install -y -qq liburdfdom-tools >/dev/null; fi
 fi
 echo "setup: check_urdf ready (liburdfdom-tools $(dpkg-query -W -f='${Version}' liburdfdom-tools))"
+
+# The service and package tests (crates/rmp-cli/tests/service_notify.rs, package_deb.rs):
+# systemd-analyze (Debian's `systemd` package) checks the units, dpkg-deb and dpkg build and
+# install the package into a scratch root, strip (binutils) drops the binary's debug info.
+svc_missing=()
+command -v systemd-analyze >/dev/null || svc_missing+=(systemd)
+command -v strip >/dev/null || svc_missing+=(binutils)
+command -v dpkg-deb >/dev/null || svc_missing+=(dpkg)
+if [ ${#svc_missing[@]} -gt 0 ]; then
+    echo "setup: installing ${svc_missing[*]}" >&2
+    if [ "$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq "${svc_missing[@]}" >/dev/null
+    else sudo apt-get update -qq && sudo apt-get install -y -qq "${svc_missing[@]}" >/dev/null; fi
+fi
+echo "setup: packaging tools ready ($(systemd-analyze --version | head -1), dpkg $(dpkg-query -W -f='${Version}' dpkg))"

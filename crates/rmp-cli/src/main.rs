@@ -1,7 +1,7 @@
 //! `rmp`: the command-line entry point. This file holds only the clap definition and the
 //! dispatch; each subcommand lives in `rmp_cli::cmd::<name>`.
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use rmp_cli::cmd;
 use std::process::ExitCode;
 
@@ -47,6 +47,46 @@ enum Command {
     /// Print the robot's URDF (from `[robot]`), as `rmp run --ros2` publishes it on
     /// /robot_description.
     Urdf(cmd::urdf::Args),
+    /// Check this host before a run: CAN interface, USB device, real-time limits, CPU governor,
+    /// kernel, disk, clock, config file, ROS 2 domain. Each line PASS/WARN/FAIL with its fix.
+    Doctor(cmd::doctor::Args),
+    /// Write the man pages or a shell's completion script (the Debian package's build step).
+    #[command(hide = true)]
+    Generate {
+        #[command(subcommand)]
+        what: Generate,
+    },
+}
+
+/// What `rmp generate` writes.
+#[derive(Debug, Subcommand)]
+enum Generate {
+    /// The man pages (`rmp.1` and one per subcommand) into DIR.
+    Man {
+        /// The output directory.
+        dir: std::path::PathBuf,
+    },
+    /// The completion script of SHELL on stdout.
+    Completions {
+        /// The shell.
+        shell: clap_complete::Shell,
+    },
+}
+
+/// Runs `rmp generate`.
+fn generate(what: Generate) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    match what {
+        Generate::Man { dir } => {
+            std::fs::create_dir_all(&dir)
+                .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+            clap_mangen::generate_to(Cli::command(), &dir)
+                .map_err(|e| format!("cannot write the man pages into {}: {e}", dir.display()))?;
+        }
+        Generate::Completions { shell } => {
+            clap_complete::generate(shell, &mut Cli::command(), "rmp", &mut std::io::stdout());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn main() -> ExitCode {
@@ -66,6 +106,8 @@ fn main() -> ExitCode {
         Command::Monitor(args) => cmd::monitor::run(args).map_err(Into::into),
         Command::Bringup(args) => cmd::bringup::run(args).map_err(Into::into),
         Command::Urdf(args) => cmd::urdf::run(args).map_err(Into::into),
+        Command::Doctor(args) => cmd::doctor::run(args).map_err(Into::into),
+        Command::Generate { what } => generate(what),
     };
     result.unwrap_or_else(|e| {
         eprintln!("rmp: error: {e}");

@@ -16,6 +16,7 @@ pub mod clock;
 pub mod estimator;
 pub mod executor;
 pub mod inbox;
+pub mod notify;
 pub mod plan;
 pub mod rate;
 pub mod rt;

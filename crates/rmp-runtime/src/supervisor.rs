@@ -613,6 +613,39 @@ impl State {
             State::Finished => "finished",
         }
     }
+
+    /// The state's kind as a small code, for an atomic another thread reads (the service
+    /// notifier, [`crate::notify`]): the index of its name in [`State::NAMES`].
+    pub fn code(&self) -> u8 {
+        match self {
+            State::Starting(_) => 0,
+            State::Running => 1,
+            State::Degraded => 2,
+            State::SafeStop(_) => 3,
+            State::Stopping => 4,
+            State::Failed(_) => 5,
+            State::Finished => 6,
+        }
+    }
+
+    /// The names of the state kinds, in [`State::code`] order.
+    pub const NAMES: [&'static str; 7] = [
+        "starting",
+        "running",
+        "degraded",
+        "safe-stop",
+        "stopping",
+        "failed",
+        "finished",
+    ];
+
+    /// The name of a [`State::code`] (`"unknown"` for a code no state has).
+    pub fn name_of_code(code: u8) -> &'static str {
+        Self::NAMES
+            .get(usize::from(code))
+            .copied()
+            .unwrap_or("unknown")
+    }
 }
 
 /// A transition worth logging.

@@ -6,6 +6,7 @@ pub mod bringup;
 pub mod config;
 pub mod decode;
 pub mod decode_usb;
+pub mod doctor;
 pub mod encode;
 pub mod identify;
 pub mod log;

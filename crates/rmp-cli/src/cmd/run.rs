@@ -622,9 +622,20 @@ pub(crate) fn drive<B: Bus, C: Clock>(
         .duration_s
         .map(|d| (d / cfg.executor.period_s).round() as u64);
     let progress = Progress::start(&signals, total, opts.progress);
+    // Under systemd (Type=notify): READY=1, STATUS= and the watchdog, from a thread of its own
+    // that reads the loop's heartbeat (README: "On the robot, unattended").
+    let notifier = rmp_runtime::notify::ServiceNotifier::from_env(&signals).unwrap_or_else(|e| {
+        eprintln!(
+            "rmp run: warning: NOTIFY_SOCKET set but unusable ({e}); systemd gets no notifications"
+        );
+        None
+    });
     // Real-time setup last: only the control thread (this one) gets SCHED_FIFO.
     let rt = rmp_runtime::rt::apply(&cfg.executor.rt);
     if let Err(e) = rt {
+        if let Some(n) = notifier {
+            n.stop();
+        }
         progress.finish();
         return Err(e.into());
     }
@@ -634,6 +645,9 @@ pub(crate) fn drive<B: Bus, C: Clock>(
     }
     let report = exec.run(opts.duration_s);
     let loop_wall_s = t0.elapsed().as_secs_f64();
+    if let Some(n) = notifier {
+        n.stop();
+    }
     progress.finish();
     // Dropping the sender ends the publisher: every sink gets what the loop queued.
     drop(exec.take_log());

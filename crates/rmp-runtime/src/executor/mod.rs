@@ -29,7 +29,7 @@ pub mod signals;
 pub mod timing;
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU8, AtomicU64, AtomicUsize, Ordering};
 
 use rmp_can::{
     Command, ConfigCommand, CuStatus, OperationalMode, Platform, RawFrame, RmpStatus,
@@ -121,8 +121,11 @@ pub struct RunSignals {
     pub first_signal: AtomicI32,
     /// Re-arm request after a safe stop (SIGUSR1).
     pub rearm: AtomicBool,
-    /// Cycles run so far (for a progress display).
+    /// Cycles run so far (for a progress display), stored after every cycle: the loop's
+    /// heartbeat, which the service notifier's watchdog reads ([`crate::notify`]).
     pub cycles: AtomicU64,
+    /// The supervisor's state after the last cycle ([`crate::supervisor::State::code`]).
+    pub state: AtomicU8,
 }
 
 impl RunSignals {
@@ -725,6 +728,9 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             }
             let t_s = k as f64 * self.period_s;
             let keep_going = self.cycle(k, t_s, deadline, woke, duration_s);
+            self.signals
+                .state
+                .store(self.supervisor.state().code(), Ordering::Relaxed);
             self.signals
                 .cycles
                 .store(self.stats.cycles, Ordering::Relaxed);
