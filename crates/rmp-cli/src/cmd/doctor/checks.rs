@@ -281,7 +281,10 @@ pub fn memlock(soft: Option<u64>, cap_ipc_lock: bool, wanted: bool) -> Check {
     if cap_ipc_lock || soft.is_none_or(|b| b >= ENOUGH) {
         Check::pass(
             "rt.memlock",
-            format!("mlockall allowed (RLIMIT_MEMLOCK {shown})"),
+            format!(
+                "mlockall allowed (RLIMIT_MEMLOCK {shown}{})",
+                if cap_ipc_lock { ", CAP_IPC_LOCK" } else { "" }
+            ),
         )
     } else if wanted {
         Check::fail(
