@@ -149,16 +149,38 @@ fn the_deb_installs_runs_verifies_and_removes_cleanly() {
             .output()
             .unwrap(),
     );
-    assert!(run.contains("1.00 s of robot time"), "{run}");
+    assert!(run.contains("stopped at 1.00 s: duration end"), "{run}");
 
-    // systemd's own checker on the installed units (ExecStart= and the man pages resolved
-    // inside the root).
+    // systemd's own checker on the packaged units, in a root of their own: the package's files
+    // (ExecStart= and the man pages resolve there) beside a copy of this host's units
+    // (multi-user.target, sysinit.target, … that the units' dependencies name). It reports a bad
+    // line on stderr and still exits 0, so stderr must be empty.
+    let vroot = base.join("verify-root");
+    ok(
+        "dpkg-deb -x",
+        Command::new("dpkg-deb")
+            .arg("-x")
+            .arg(&deb)
+            .arg(&vroot)
+            .output()
+            .unwrap(),
+    );
+    let units = vroot.join("lib/systemd/system");
+    for e in std::fs::read_dir("/lib/systemd/system")
+        .expect("this host's systemd units")
+        .flatten()
+    {
+        let to = units.join(e.file_name());
+        if !to.exists() && e.file_type().unwrap().is_file() {
+            std::fs::copy(e.path(), to).unwrap();
+        }
+    }
     for unit in ["rmp.service", "rmp@left.service"] {
         let out = Command::new("systemd-analyze")
             .arg("verify")
-            .arg(format!("--root={}", root.display()))
+            .arg(format!("--root={}", vroot.display()))
             .arg(unit)
-            .env("MANPATH", root.join("usr/share/man"))
+            .env("MANPATH", vroot.join("usr/share/man"))
             .output()
             .expect("run systemd-analyze (scripts/setup.sh installs systemd)");
         let err = String::from_utf8_lossy(&out.stderr);
