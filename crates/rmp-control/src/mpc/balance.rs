@@ -1201,6 +1201,35 @@ mod tests {
         }
     }
 
+    /// The plan is the move before the projection onto the input box, and it can leave the
+    /// box where the applied torque cannot: with the solver stopped after one iteration the
+    /// step falls back to the LQR, whose −K z from 18° of pitch at 2.6 m/s is far outside the
+    /// box. A plan read after the projection (the applied torque) fails this test.
+    #[test]
+    fn the_plan_can_leave_the_input_box_and_the_applied_torque_is_its_projection() {
+        let cfg = MpcBalanceConfig {
+            max_iterations: 1,
+            unconstrained_shortcut: false,
+            ..Default::default()
+        };
+        let mut mpc = MpcBalance::new(cfg, &Parameters::rmp100()).unwrap();
+        let mut obs = Observation::at_rest(0.0, rmp_model::Pose::new(0.0, 0.0, 0.0));
+        obs.pitch_rad = 18f64.to_radians();
+        obs.forward_velocity_m_s = 2.6;
+        obs.pitch_rate_rad_s = 1.5;
+        mpc.step(&obs).unwrap();
+        assert!(
+            matches!(mpc.take_event(), Some(ControllerEvent::MpcFallback { .. })),
+            "one iteration cannot solve the QP: the LQR fallback"
+        );
+        let (plan, applied) = (mpc.planned_torque_nm(), mpc.torque_nm());
+        let bx = mpc.input_box;
+        assert!(!bx.contains(plan, 1e-9), "the plan {plan:?} leaves the box {bx:?}");
+        assert!(bx.contains(applied, 1e-9), "applied {applied:?}");
+        assert_eq!(applied, bx.project(plan));
+        assert_ne!(plan, applied);
+    }
+
     /// Known answer: with no constraint active the MPC is the DARE LQR (its terminal cost is the
     /// DARE solution), τ_0 = −K_dare z.
     #[test]
