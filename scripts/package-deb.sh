@@ -28,6 +28,8 @@ while [ $# -gt 0 ]; do
     esac
 done
 target=${CARGO_TARGET_DIR:-target}
+# Depends: the binary links libc.so.6 (symbols up to GLIBC_2.35, `objdump -T`), libm and
+# libgcc_s; `rmp doctor` runs `ip`.
 if [ -z "$binary" ]; then
     cargo build --release --locked -p rmp-cli >&2
     binary=$target/release/rmp
@@ -81,7 +83,7 @@ Version: $version
 Architecture: $arch
 Maintainer: rmp developers <rmp@example.invalid>
 Installed-Size: $size_kib
-Depends: libc6 (>= 2.34), libgcc-s1, iproute2
+Depends: libc6 (>= 2.35), libgcc-s1, iproute2
 Recommends: can-utils, systemd
 Section: misc
 Priority: optional
