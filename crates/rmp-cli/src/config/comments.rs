@@ -11,6 +11,8 @@ use toml_edit::{DocumentMut, Item, Table};
 
 use super::Config;
 
+// Generated text, compared byte for byte with what the generator writes: not reformatted.
+#[rustfmt::skip]
 #[path = "field_docs.rs"]
 mod generated;
 

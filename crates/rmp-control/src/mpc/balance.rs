@@ -1224,7 +1224,10 @@ mod tests {
         );
         let (plan, applied) = (mpc.planned_torque_nm(), mpc.torque_nm());
         let bx = mpc.input_box;
-        assert!(!bx.contains(plan, 1e-9), "the plan {plan:?} leaves the box {bx:?}");
+        assert!(
+            !bx.contains(plan, 1e-9),
+            "the plan {plan:?} leaves the box {bx:?}"
+        );
         assert!(bx.contains(applied, 1e-9), "applied {applied:?}");
         assert_eq!(applied, bx.project(plan));
         assert_ne!(plan, applied);
