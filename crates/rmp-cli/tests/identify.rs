@@ -199,11 +199,15 @@ fn recovers_hidden_robots_and_closes_the_loop() {
             );
             assert_eq!(p["verdict"], "identified");
         }
-        // The fitted model re-simulates the log better than the tables do.
+        // The fitted model re-simulates the log at least ten times better than the tables do,
+        // in every quantity (measured: 30-60 times; a fit that barely improves fails).
         let val = &v["fit"]["validation"];
         let (fit, prior) = (&val["fitted"], &val["prior"]);
         eprintln!("robot {i}: re-simulation RMS fitted {fit}, tables {prior}");
-        assert!(fit["pitch_rms_rad"].as_f64().unwrap() < prior["pitch_rms_rad"].as_f64().unwrap());
+        for q in ["pitch_rms_rad", "velocity_rms_m_s", "yaw_rate_rms_rad_s"] {
+            let (f, t) = (fit[q].as_f64().expect(q), prior[q].as_f64().expect(q));
+            assert!(f <= 0.1 * t, "robot {i}: {q} fitted {f} against tables {t}");
+        }
     }
 
     // Closing the loop on robot 0: an LQR regulator designed on the identified [robot] against
@@ -256,8 +260,9 @@ fn recovers_hidden_robots_and_closes_the_loop() {
         fitted.to_degrees(),
         tables.to_degrees()
     );
+    // At least 5 % better (measured 8 %, deterministic: same seed, same pushes).
     assert!(
-        fitted < tables,
+        fitted <= 0.95 * tables,
         "identified {fitted} rad vs tables {tables} rad"
     );
     for (_, _, dir) in &results {
