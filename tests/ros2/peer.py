@@ -40,6 +40,8 @@ Commands:
         machine's wall clock minus A s (a stamped command sent A s ago).
     {"op": "stop_pub", "topic"}
     {"op": "call", "service", "timeout_s"}      a std_srvs/Trigger call
+    {"op": "pcall", "kind", "service", "timeout_s", ...}  an rcl_interfaces parameter service
+                                               call (Node.pcall); its reply as `reply`
     {"op": "quit"}
 """
 
@@ -158,7 +160,11 @@ class Node:
         # the server's reader may not have matched the new writer yet when the client's side
         # already has).
         for service in clients:
-            self.client(service)
+            kind = service.rsplit("/", 1)[-1]
+            if kind in m.PARAMETER_SERVICES:
+                self.pclient(service, kind)
+            else:
+                self.client(service)
 
     def _topic(self, name, cls):
         key = (name, cls)
@@ -262,9 +268,49 @@ class Node:
 
     def call(self, cmd):
         """A std_srvs/Trigger call as rmw_cyclonedds_cpp makes it (rosmsg's documentation)."""
+        self._call(cmd, self.client(cmd["service"]), lambda guid, seq: m.CddsTrigger_Request(
+            client_guid=guid, sequence_number=seq))
+
+    def pclient(self, service, kind):
+        """The request writer and reply reader of an rcl_interfaces `kind` client."""
+        req_cls, rep_cls = m.PARAMETER_SERVICES[kind]
+        req_w = self._writer(f"rq/{service}Request", req_cls, "reliable")
+        key = (f"rr/{service}Reply", rep_cls)
+        if key not in self.replies:
+            self.replies[key] = DataReader(self.dp, self._topic(*key), qos=qos("reliable"))
+        return req_w, self.replies[key]
+
+    def pcall(self, cmd):
+        """An rcl_interfaces parameter service call (`kind`: `get_parameters`, …, the service
+        `rmp/<kind>`), as ros2cli's `ros2 param` makes it on rmw_cyclonedds_cpp. The request's
+        fields come from the command: `names`, `prefixes` and `depth`, or `parameters` as
+        [{"name", "type": "bool"|"integer"|"double"|"string", "value"}]."""
+        kind = cmd["kind"]
+        req_cls = m.PARAMETER_SERVICES[kind][0]
+        endpoints = self.pclient(cmd["service"], kind)
+        codes = {"bool": (1, "bool_value"), "integer": (2, "integer_value"),
+                 "double": (3, "double_value"), "string": (4, "string_value")}
+        fields = {}
+        if "names" in cmd:
+            fields["names"] = list(cmd["names"])
+        if "prefixes" in cmd:
+            fields["prefixes"] = list(cmd["prefixes"])
+            fields["depth"] = int(cmd.get("depth", 0))
+        if "parameters" in cmd:
+            params = []
+            for p in cmd["parameters"]:
+                code, attr = codes[p["type"]]
+                v = m.ParameterValue(type=code)
+                setattr(v, attr, p["value"])
+                params.append(m.Parameter(name=p["name"], value=v))
+            fields["parameters"] = params
+        self._call(cmd, endpoints,
+                   lambda guid, seq: req_cls(client_guid=guid, sequence_number=seq, **fields))
+
+    def _call(self, cmd, endpoints, make_request):
         service = cmd["service"]
         timeout = float(cmd.get("timeout_s", 5))
-        req_w, rep_r = self.client(service)
+        req_w, rep_r = endpoints
         # rmw_cyclonedds's client id is its request writer's 64-bit instance handle.
         guid = req_w.get_instance_handle() & 0xFFFF_FFFF_FFFF_FFFF
         # A stock client waits for the service to be available: both endpoints matched.
@@ -279,7 +325,7 @@ class Node:
         self.seq += 1
         seq = self.seq
         sent = now()
-        req_w.write(m.CddsTrigger_Request(client_guid=guid, sequence_number=seq))
+        req_w.write(make_request(guid, seq))
         while now() < deadline:
             for r in rep_r.take(N=100):
                 if r.client_guid == guid and r.sequence_number == seq:
@@ -289,7 +335,7 @@ class Node:
                         t=now(),
                         latency_s=now() - sent,
                         header_ok=True,
-                        msg={"success": r.success, "message": r.message},
+                        msg=reply_fields(r),
                     )
                     return
                 emit(
@@ -299,6 +345,22 @@ class Node:
                 )
             time.sleep(0.005)
         emit(ev="timeout", service=service, t=now())
+
+
+def reply_fields(r):
+    """A reply's fields without rmw_cyclonedds's request header."""
+    d = dataclasses.asdict(r)
+    d.pop("client_guid", None)
+    d.pop("sequence_number", None)
+    return d
+
+
+def guarded(fn, cmd):
+    """`fn(cmd)` on a thread: an exception is reported as an error event, not lost."""
+    try:
+        fn(cmd)
+    except Exception as e:  # noqa: BLE001 (reported to the test)
+        emit(ev="error", what=f"{type(e).__name__}: {e} in {cmd!r}")
 
 
 def node_main(args):
@@ -318,6 +380,8 @@ def node_main(args):
                 node.stop_pub(cmd["topic"])
             elif op == "call":
                 threading.Thread(target=node.call, args=(cmd,), daemon=True).start()
+            elif op == "pcall":
+                threading.Thread(target=guarded, args=(node.pcall, cmd), daemon=True).start()
             elif op == "quit":
                 break
             else:

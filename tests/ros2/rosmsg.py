@@ -15,6 +15,7 @@ server copies into its reply; the DDS type name stays the ROS one (`std_srvs::sr
 Trigger_Request_`). `CddsTrigger_Request` and `CddsTrigger_Response` are those framed samples.
 """
 
+import types
 from dataclasses import dataclass, field
 
 from cyclonedds.idl import IdlStruct
@@ -254,6 +255,138 @@ class CddsTrigger_Response(IdlStruct, typename="std_srvs::srv::dds_::Trigger_Res
     message: str = ""
 
 
+# rcl_interfaces (the parameter services and /parameter_events)
+
+
+@dataclass
+class ParameterValue(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterValue_"):
+    type: t.uint8 = 0
+    bool_value: bool = False
+    integer_value: t.int64 = 0
+    double_value: t.float64 = 0.0
+    string_value: str = ""
+    byte_array_value: t.sequence[t.uint8] = field(default_factory=list)
+    bool_array_value: t.sequence[bool] = field(default_factory=list)
+    integer_array_value: t.sequence[t.int64] = field(default_factory=list)
+    double_array_value: t.sequence[t.float64] = field(default_factory=list)
+    string_array_value: t.sequence[str] = field(default_factory=list)
+
+
+@dataclass
+class Parameter(IdlStruct, typename="rcl_interfaces::msg::dds_::Parameter_"):
+    name: str = ""
+    value: ParameterValue = _f(ParameterValue)
+
+
+@dataclass
+class ParameterEvent(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterEvent_"):
+    stamp: Time = _f(Time)
+    node: str = ""
+    new_parameters: t.sequence[Parameter] = field(default_factory=list)
+    changed_parameters: t.sequence[Parameter] = field(default_factory=list)
+    deleted_parameters: t.sequence[Parameter] = field(default_factory=list)
+
+
+@dataclass
+class SetParametersResult(IdlStruct, typename="rcl_interfaces::msg::dds_::SetParametersResult_"):
+    successful: bool = False
+    reason: str = ""
+
+
+@dataclass
+class FloatingPointRange(IdlStruct, typename="rcl_interfaces::msg::dds_::FloatingPointRange_"):
+    from_value: t.float64 = 0.0
+    to_value: t.float64 = 0.0
+    step: t.float64 = 0.0
+
+
+@dataclass
+class IntegerRange(IdlStruct, typename="rcl_interfaces::msg::dds_::IntegerRange_"):
+    from_value: t.int64 = 0
+    to_value: t.int64 = 0
+    step: t.uint64 = 0
+
+
+@dataclass
+class ParameterDescriptor(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterDescriptor_"):
+    name: str = ""
+    type: t.uint8 = 0
+    description: str = ""
+    additional_constraints: str = ""
+    read_only: bool = False
+    dynamic_typing: bool = False
+    floating_point_range: t.sequence[FloatingPointRange, 1] = field(default_factory=list)
+    integer_range: t.sequence[IntegerRange, 1] = field(default_factory=list)
+
+
+@dataclass
+class ListParametersResult(IdlStruct, typename="rcl_interfaces::msg::dds_::ListParametersResult_"):
+    names: t.sequence[str] = field(default_factory=list)
+    prefixes: t.sequence[str] = field(default_factory=list)
+
+
+def _cdds_service(ros_type, request_fields, response_fields):
+    """The request and reply classes of rcl_interfaces/srv/`ros_type` as rmw_cyclonedds_cpp
+    frames them (the 16-byte request header first, then the fields)."""
+    def make(kind, fields):
+        ns = {"__annotations__": {"client_guid": t.uint64, "sequence_number": t.int64}}
+        ns["client_guid"] = 0
+        ns["sequence_number"] = 0
+        for name, ty, default in fields:
+            ns["__annotations__"][name] = ty
+            ns[name] = default
+        name = f"Cdds{ros_type}_{kind}"
+        cls = types.new_class(
+            name, (IdlStruct,),
+            {"typename": f"rcl_interfaces::srv::dds_::{ros_type}_{kind}_"},
+            lambda body: body.update(ns),
+        )
+        return dataclass(cls)
+    return make("Request", request_fields), make("Response", response_fields)
+
+
+_seq = lambda: field(default_factory=list)  # noqa: E731
+CddsListParameters = _cdds_service(
+    "ListParameters",
+    [("prefixes", t.sequence[str], _seq()), ("depth", t.uint64, 0)],
+    [("result", ListParametersResult, _f(ListParametersResult))],
+)
+CddsGetParameters = _cdds_service(
+    "GetParameters",
+    [("names", t.sequence[str], _seq())],
+    [("values", t.sequence[ParameterValue], _seq())],
+)
+CddsGetParameterTypes = _cdds_service(
+    "GetParameterTypes",
+    [("names", t.sequence[str], _seq())],
+    [("types", t.sequence[t.uint8], _seq())],
+)
+CddsDescribeParameters = _cdds_service(
+    "DescribeParameters",
+    [("names", t.sequence[str], _seq())],
+    [("descriptors", t.sequence[ParameterDescriptor], _seq())],
+)
+CddsSetParameters = _cdds_service(
+    "SetParameters",
+    [("parameters", t.sequence[Parameter], _seq())],
+    [("results", t.sequence[SetParametersResult], _seq())],
+)
+CddsSetParametersAtomically = _cdds_service(
+    "SetParametersAtomically",
+    [("parameters", t.sequence[Parameter], _seq())],
+    [("result", SetParametersResult, _f(SetParametersResult))],
+)
+# The parameter services by their name under the node (`rmp/<name>`).
+PARAMETER_SERVICES = {
+    "list_parameters": CddsListParameters,
+    "get_parameters": CddsGetParameters,
+    "get_parameter_types": CddsGetParameterTypes,
+    "describe_parameters": CddsDescribeParameters,
+    "set_parameters": CddsSetParameters,
+    "set_parameters_atomically": CddsSetParametersAtomically,
+}
+
+
 # The types by ROS name (`package/Type`), as the peer's command line and commands name them.
 BY_ROS_NAME = {
     "builtin_interfaces/Time": Time,
@@ -281,4 +414,5 @@ BY_ROS_NAME = {
     "diagnostic_msgs/DiagnosticArray": DiagnosticArray,
     "std_srvs/Trigger_Request": Trigger_Request,
     "std_srvs/Trigger_Response": Trigger_Response,
+    "rcl_interfaces/ParameterEvent": ParameterEvent,
 }

@@ -214,7 +214,12 @@ impl Rmp {
             "--controller",
             "external",
         ])
-        .args(["--quiet", "--no-log"])
+        .args(["--quiet"])
+        .args(if extra.contains(&"--log") {
+            &[][..]
+        } else {
+            &["--no-log"][..]
+        })
         .arg("--config")
         .arg(&config)
         .args(extra)
@@ -333,6 +338,10 @@ impl Peer {
         cmd.arg(dir.join("peer.py"))
             .args(["node", "--domain", &domain.to_string()])
             .current_dir(&dir);
+        // The parameter clients too (`ros2 param` makes them before its call).
+        for (svc, _) in ros2::params::SERVICE_NAMES {
+            cmd.args(["--client", &format!("rmp/{svc}")]);
+        }
         Self::spawn(cmd, PeerKind::Cyclone, subs)
     }
 
@@ -486,6 +495,36 @@ impl Peer {
             json!({"op": "pub", "topic": topic, "type": ros_type, "msg": msg,
                          "rate_hz": rate_hz, "duration_s": duration_s, "qos": "reliable"}),
         );
+    }
+
+    /// Calls the rcl_interfaces parameter service `rmp/<kind>` with the request fields of
+    /// `fields` (peer.py's `pcall`); its reply's fields.
+    fn param_call(&mut self, kind: &str, fields: Value) -> Value {
+        let service = format!("rmp/{kind}");
+        let mut cmd = json!({"op": "pcall", "kind": kind, "service": service, "timeout_s": 10});
+        for (k, v) in fields.as_object().expect("fields").iter() {
+            cmd[k] = v.clone();
+        }
+        self.send(cmd);
+        let done = |e: &Value| {
+            (e["ev"] == "reply" || e["ev"] == "timeout") && e["service"] == service.as_str()
+        };
+        assert!(
+            self.wait_for(Duration::from_secs(15), done),
+            "{service}: no answer"
+        );
+        let e = self.events.last().expect("event").clone();
+        assert_eq!(
+            e["ev"],
+            "reply",
+            "{service}: no reply within 10 s; the peer's events: {:?}",
+            self.events
+                .iter()
+                .filter(|e| e["ev"] != "sample")
+                .map(Value::to_string)
+                .collect::<Vec<_>>()
+        );
+        e["msg"].clone()
     }
 
     /// Calls the std_srvs/Trigger service `service` (`rmp/stop`); its reply (`success`,
@@ -2017,5 +2056,156 @@ ros2_test! {
         assert!(data.contains("<joint name=\"left_wheel_joint\" type=\"continuous\">"));
         metric("robot_description_bytes", data.len());
         assert!(rmp.is_running(), "rmp ended: {:?}", rmp.stderr_lines());
+    }
+}
+
+/// The `/events` records of an MCAP log whose text contains `needle`, read by the `mcap`
+/// package's reader (the venv's), as text.
+fn log_events_with(log: &std::path::Path, needle: &str) -> Vec<String> {
+    const READ: &str = r#"
+import sys
+from mcap.reader import make_reader
+with open(sys.argv[1], "rb") as f:
+    for _s, ch, msg in make_reader(f).iter_messages(topics=["/events"]):
+        text = msg.data.decode("utf-8", "replace")
+        if sys.argv[2] in text:
+            print(text.replace("\n", " "))
+"#;
+    let out = rmp_tests::python::run_script(READ, &[log.as_os_str(), needle.as_ref()]);
+    assert!(
+        out.status.success(),
+        "reading {}: {}",
+        log.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
+ros2_test! {
+    /// ROS 2 parameters over rcl_interfaces, as `ros2 param` calls them (a Cyclone DDS peer on
+    /// rmw_cyclonedds_cpp's service mapping): list, describe, get; a lowered
+    /// `limits.max_v_m_s` is answered successful, published on /parameter_events and caps the
+    /// robot under a faster /cmd_vel; a read-only one, one above the configured limit and a
+    /// wrong type are refused with the reason and change nothing; the accepted set is on
+    /// `/events` (`parameter-set`).
+    fn parameters_list_get_set_and_refuse() {
+        let _turn = turn();
+        let ns = netns();
+        let dir = std::env::temp_dir().join(format!("rmp-ros2-params-log-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("log dir");
+        let log = dir.join("run.mcap");
+        let log_arg = log.to_string_lossy().to_string();
+        let mut rmp = Rmp::start(&ns, "params", 0, "", &["--duration", "0", "--log", &log_arg]);
+        std::thread::sleep(Duration::from_secs(1));
+        let subs = [
+            "rt/odom=nav_msgs/Odometry:sensor",
+            "rt/parameter_events=rcl_interfaces/ParameterEvent:reliable",
+        ];
+        let mut peer = Peer::start(&ns, 0, &subs);
+        assert!(wait_samples(&mut peer, "rt/odom", 1, Duration::from_secs(20)), "no /odom");
+
+        let listed = peer.param_call("list_parameters", json!({"prefixes": [], "depth": 0}));
+        let names: Vec<&str> = listed["result"]["names"]
+            .as_array()
+            .expect("names")
+            .iter()
+            .filter_map(Value::as_str)
+            .collect();
+        metric("parameters_listed", names.len());
+        for want in [
+            "limits.max_v_m_s",
+            "limits.max_omega_rad_s",
+            "ros2.motor_timeout_s",
+            "ros2.invert_linear_vel_cmds",
+            "controller.external.motor_timeout_s",
+        ] {
+            assert!(names.contains(&want), "{want} not listed: {names:?}");
+        }
+        let described = peer.param_call(
+            "describe_parameters",
+            json!({"names": ["limits.max_v_m_s", "limits.max_accel_m_s2"]}),
+        );
+        let d = &described["descriptors"];
+        assert_eq!(d[0]["read_only"], false, "{d}");
+        assert_eq!(d[1]["read_only"], true, "{d}");
+        let configured = f(&d[0], "/floating_point_range/0/to_value");
+        metric("configured_max_v_m_s", configured);
+        let got = peer.param_call("get_parameters", json!({"names": ["limits.max_v_m_s", "ros2.node_name"]}));
+        assert_eq!(got["values"][0]["type"], 3, "{got}");
+        assert_eq!(f(&got["values"][0], "/double_value"), configured, "{got}");
+        assert_eq!(got["values"][1]["string_value"], "rmp", "{got}");
+        let types = peer.param_call("get_parameter_types", json!({"names": ["ros2.invert_linear_vel_cmds", "nope"]}));
+        assert_eq!(types["types"], json!([1, 0]), "{types}");
+
+        // Refused: read-only, above the configured limit, wrong type. Nothing changes.
+        let param = |name: &str, ty: &str, v: Value| json!({"parameters": [{"name": name, "type": ty, "value": v}]});
+        for (name, ty, v, why) in [
+            ("limits.max_accel_m_s2", "double", json!(0.1), "read-only"),
+            ("limits.max_v_m_s", "double", json!(configured + 0.5), "only be lowered"),
+            ("limits.max_v_m_s", "string", json!("fast"), "type double"),
+        ] {
+            let r = peer.param_call("set_parameters", param(name, ty, v));
+            metric(&format!("refused {name} {ty}"), &r["results"][0]["reason"]);
+            assert_eq!(r["results"][0]["successful"], false, "{r}");
+            let reason = r["results"][0]["reason"].as_str().unwrap_or("");
+            assert!(reason.contains(why), "{name}: {reason}");
+        }
+        let got = peer.param_call("get_parameters", json!({"names": ["limits.max_v_m_s"]}));
+        assert_eq!(f(&got["values"][0], "/double_value"), configured, "unchanged: {got}");
+
+        // A /cmd_vel of 0.8 m/s first drives at 0.8.
+        let from = peer.events.len();
+        let (_, t1) = drive(&mut peer, "rt/cmd_vel", 0.8, 3.0);
+        let v_before = mean_v(&odoms(&peer, "rt/odom", from), t1 - 0.7, t1);
+        metric("v_before_m_s", format!("{v_before:.3}"));
+        assert!((v_before - 0.8).abs() < 0.1, "v {v_before} before the set");
+        peer.collect(Duration::from_secs(3));
+
+        // Accepted: limits.max_v_m_s = 0.3 (an integer would be taken as a double too).
+        let from = peer.events.len();
+        let r = peer.param_call("set_parameters", param("limits.max_v_m_s", "double", json!(0.3)));
+        assert_eq!(r["results"][0]["successful"], true, "{r}");
+        // The event may come before the reply or after it.
+        let changed = |peer: &Peer| {
+            peer.samples("rt/parameter_events", from)
+                .into_iter()
+                .map(|(_, m)| m)
+                .find(|m| m["changed_parameters"].as_array().is_some_and(|c| !c.is_empty()))
+        };
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while changed(&peer).is_none() && Instant::now() < deadline {
+            peer.collect(Duration::from_millis(100));
+        }
+        let ev = changed(&peer).expect("no /parameter_events with the change");
+        assert_eq!(ev["node"], "/rmp", "{ev}");
+        assert_eq!(ev["changed_parameters"][0]["name"], "limits.max_v_m_s", "{ev}");
+        assert_eq!(f(&ev["changed_parameters"][0], "/value/double_value"), 0.3, "{ev}");
+        let got = peer.param_call("get_parameters", json!({"names": ["limits.max_v_m_s"]}));
+        assert_eq!(f(&got["values"][0], "/double_value"), 0.3, "{got}");
+
+        // The same /cmd_vel now drives at 0.3 at most.
+        let from = peer.events.len();
+        let (t0, t1) = drive(&mut peer, "rt/cmd_vel", 0.8, 3.0);
+        let od = odoms(&peer, "rt/odom", from);
+        cover_drive(&od, t0, t1, "capped drive");
+        let v_after = mean_v(&od, t1 - 0.7, t1);
+        let v_max = od.iter().filter(|o| o.t >= t0 && o.t <= t1).map(|o| o.v).fold(0.0, f64::max);
+        metric("v_after_m_s", format!("{v_after:.3}"));
+        metric("v_after_max_m_s", format!("{v_max:.3}"));
+        assert!((v_after - 0.3).abs() < 0.05, "v {v_after} with limits.max_v_m_s 0.3");
+        assert!(v_max < 0.36, "v reached {v_max} with limits.max_v_m_s 0.3");
+
+        let (r, _) = peer.call("rmp/stop");
+        assert_eq!(r["success"], true, "{r}");
+        let status = rmp.wait(Duration::from_secs(10));
+        assert!(status.success(), "{status}");
+        let events = log_events_with(&log, "parameter-set");
+        metric("parameter_set_events", events.len());
+        assert_eq!(events.len(), 1, "{events:?}");
+        assert!(events[0].contains("limits.max_v_m_s = 0.3"), "{events:?}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

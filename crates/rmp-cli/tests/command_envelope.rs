@@ -429,3 +429,59 @@ fn tractor_mode_turn_steps_and_combined() {
 fn tractor_mode_goals_near_and_far() {
     goals(DriveMode::Tractor, BALANCE_PITCH_RAD);
 }
+
+/// A run-time setting (a ROS 2 parameter set, issue 23): a lowered `limits.max_v_m_s` caps an
+/// outside command above it, through the safety filter, brought down at the acceleration
+/// limit; a setting above the configured limit is refused by the filter and changes nothing.
+#[test]
+fn a_lowered_speed_limit_caps_outside_commands_and_a_raised_one_is_refused() {
+    use rmp_runtime::inbox::Setting;
+    let cfg = config(DriveMode::Balance, 8.0);
+    let l = cfg.command_limits();
+    let set = |from_s, max_v_m_s| Segment {
+        from_s,
+        until_s: from_s,
+        command: Command::Setting(Setting::SpeedLimits {
+            max_v_m_s,
+            max_omega_rad_s: l.max_omega_rad_s,
+        }),
+    };
+    let out = run(&cfg, vec![vel(0.5, 7.0, 0.8, 0.0), set(4.0, 0.3)]);
+    eprintln!("{}", out.summary());
+    out.assert_followed("0.8 m/s, then max_v 0.3", BALANCE_PITCH_RAD);
+    let v_at = |t0: f64, t1: f64| {
+        let s: Vec<f64> = out
+            .truth
+            .iter()
+            .filter(|(t, _)| (t0..t1).contains(t))
+            .map(|(_, tr)| tr.v_m_s)
+            .collect();
+        s.iter().sum::<f64>() / s.len() as f64
+    };
+    let (before, after) = (v_at(3.0, 4.0), v_at(6.0, 7.0));
+    let max_after = out
+        .truth
+        .iter()
+        .filter(|(t, _)| (5.5..7.0).contains(t))
+        .map(|(_, tr)| tr.v_m_s)
+        .fold(0.0, f64::max);
+    eprintln!(
+        "v before the set {before:.3} m/s, after {after:.3} m/s (max {max_after:.3} m/s from 5.5 s)"
+    );
+    assert!((before - 0.8).abs() < 0.08, "{before}");
+    assert!(after > 0.2 && max_after < 0.35, "{after} {max_after}");
+
+    let out = run(
+        &cfg,
+        vec![vel(0.5, 7.0, 0.8, 0.0), set(0.2, l.max_v_m_s + 1.0)],
+    );
+    let baseline = run(&cfg, vec![vel(0.5, 7.0, 0.8, 0.0)]);
+    eprintln!("with a refused raise: max v {:.3} m/s", out.max_v());
+    let same = out.truth.len() == baseline.truth.len()
+        && out
+            .truth
+            .iter()
+            .zip(&baseline.truth)
+            .all(|(a, b)| a.0 == b.0 && a.1.x_m == b.1.x_m && a.1.v_m_s == b.1.v_m_s);
+    assert!(same, "a refused setting changed the run: {}", out.summary());
+}

@@ -159,6 +159,7 @@ fn info() -> BridgeInfo {
         command_timeout_s: 0.5,
         half_track_m: 0.234,
         robot_description: "<robot name=\"test\"/>".into(),
+        parameters: rmp_ros2::ParamInfo::default(),
     }
 }
 

@@ -128,6 +128,12 @@ pub trait Controller: Send {
     fn command_timeout_s(&self) -> Option<f64> {
         None
     }
+
+    /// Sets that hold time at run time (a ROS 2 parameter); false (nothing changed) for a
+    /// controller that takes no outside commands or a time that is not finite and > 0.
+    fn set_command_timeout_s(&mut self, _timeout_s: f64) -> bool {
+        false
+    }
 }
 
 /// Checks an observation and the time step since the previous one; shared by all controllers.

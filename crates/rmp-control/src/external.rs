@@ -541,6 +541,14 @@ impl Controller for External {
         Some(self.cfg.motor_timeout_s)
     }
 
+    fn set_command_timeout_s(&mut self, timeout_s: f64) -> bool {
+        if !(timeout_s.is_finite() && timeout_s > 0.0) {
+            return false;
+        }
+        self.cfg.motor_timeout_s = timeout_s;
+        true
+    }
+
     /// Takes a velocity or a goal (replacing whatever was followed). A command with a
     /// non-finite field is refused (false) and changes nothing.
     fn command(&mut self, cmd: &ExternalCommand) -> bool {

@@ -131,6 +131,9 @@ pub struct Filtered {
 #[derive(Debug, Clone)]
 pub struct SafetyFilter {
     limits: CommandLimits,
+    /// The limits it was built with: a run-time change may lower the speed limits, never
+    /// raise them above these.
+    configured: CommandLimits,
     last: VelocityCommand,
     last_time_s: Option<f64>,
 }
@@ -141,6 +144,7 @@ impl SafetyFilter {
         limits.validate()?;
         Ok(Self {
             limits,
+            configured: limits,
             last: VelocityCommand::ZERO,
             last_time_s: None,
         })
@@ -149,6 +153,38 @@ impl SafetyFilter {
     /// The limits in force.
     pub fn limits(&self) -> &CommandLimits {
         &self.limits
+    }
+
+    /// The limits it was built with (the configuration's).
+    pub fn configured_limits(&self) -> &CommandLimits {
+        &self.configured
+    }
+
+    /// Sets the speed limits at run time (a ROS 2 parameter): each finite, > 0 and at most the
+    /// configured one, else nothing changes and the error says why. A command above a lowered
+    /// limit is brought down at the acceleration limits (the rate limit follows the
+    /// saturation), never stepped.
+    pub fn set_speed_limits(&mut self, max_v_m_s: f64, max_omega_rad_s: f64) -> Result<(), String> {
+        for (name, v, most) in [
+            ("max_v_m_s", max_v_m_s, self.configured.max_v_m_s),
+            (
+                "max_omega_rad_s",
+                max_omega_rad_s,
+                self.configured.max_omega_rad_s,
+            ),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be finite and > 0, got {v}"));
+            }
+            if v > most {
+                return Err(format!(
+                    "{name} {v} is above the configured limit {most} (it may only be lowered)"
+                ));
+            }
+        }
+        self.limits.max_v_m_s = max_v_m_s;
+        self.limits.max_omega_rad_s = max_omega_rad_s;
+        Ok(())
     }
 
     /// The last output.
@@ -209,6 +245,33 @@ impl SafetyFilter {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn speed_limits_lower_but_never_rise_and_a_lowered_one_ramps_down() {
+        let mut f = SafetyFilter::new(CommandLimits::RMP100).unwrap();
+        let cfg = CommandLimits::RMP100;
+        assert!(f.set_speed_limits(cfg.max_v_m_s + 0.1, 1.0).is_err());
+        assert!(f.set_speed_limits(0.0, 1.0).is_err());
+        assert!(f.set_speed_limits(1.0, f64::NAN).is_err());
+        assert_eq!(f.limits(), &cfg);
+        let mut t = 0.0;
+        let mut out = f.apply(t, VelocityCommand::new(1.0, 0.0));
+        while out.command.v_m_s < 1.0 {
+            t += 0.01;
+            out = f.apply(t, VelocityCommand::new(1.0, 0.0));
+        }
+        f.set_speed_limits(0.3, 1.0).unwrap();
+        assert_eq!(f.configured_limits(), &cfg);
+        let step = cfg.max_accel_m_s2 * 0.01;
+        let out = f.apply(t + 0.01, VelocityCommand::new(1.0, 0.0));
+        assert!((out.command.v_m_s - (1.0 - step)).abs() < 1e-12, "{out:?}");
+        for i in 2..1000 {
+            f.apply(t + 0.01 * f64::from(i), VelocityCommand::new(1.0, 0.0));
+        }
+        assert_eq!(f.last_output().v_m_s, 0.3);
+        f.set_speed_limits(cfg.max_v_m_s, cfg.max_omega_rad_s)
+            .unwrap();
+    }
 
     #[test]
     fn nan_becomes_zero_with_fault() {

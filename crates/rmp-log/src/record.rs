@@ -447,6 +447,9 @@ pub enum EventKind {
     LiveRejected,
     /// ROS 2 input refused or DDS degraded. (`ros2-rejected`)
     Ros2Rejected,
+    /// A run-time setting changed (a ROS 2 parameter set), or refused by the loop.
+    /// (`parameter-set`)
+    ParameterSet,
     /// Command authority taken by a source. (`authority`)
     Authority,
     /// An outside command ignored: the controller takes none. (`command-ignored`)
@@ -526,13 +529,14 @@ pub enum EventKind {
 
 impl EventKind {
     /// Every kind of the runtime's own set (not [`EventKind::Custom`]).
-    pub const ALL: [EventKind; 42] = [
+    pub const ALL: [EventKind; 43] = [
         EventKind::CommandRefused,
         EventKind::CommandRefusedTotal,
         EventKind::StopRequested,
         EventKind::RearmRequested,
         EventKind::LiveRejected,
         EventKind::Ros2Rejected,
+        EventKind::ParameterSet,
         EventKind::Authority,
         EventKind::CommandIgnored,
         EventKind::Goal,
@@ -580,6 +584,7 @@ impl EventKind {
             EventKind::RearmRequested => "rearm-requested",
             EventKind::LiveRejected => "live-rejected",
             EventKind::Ros2Rejected => "ros2-rejected",
+            EventKind::ParameterSet => "parameter-set",
             EventKind::Authority => "authority",
             EventKind::CommandIgnored => "command-ignored",
             EventKind::Goal => "goal",

@@ -49,6 +49,11 @@
 //!   SafetyFilter and the supervisor, held `motor_timeout_s` then ramped to zero.
 //!   `~/stop`: the controlled stop (as the first Ctrl-C); `~/rearm`: re-arm after a safe stop
 //!   (SIGUSR1's rules). Both answer `success = true` once the request is queued.
+//! - Parameters ([`params`]): `ros2 param list|get|set|describe /rmp` over the six
+//!   rcl_interfaces services (`~/list_parameters`, …, same QoS and mapping as `~/stop`);
+//!   `/parameter_events` on each accepted set. Settable: `limits.max_v_m_s` and
+//!   `limits.max_omega_rad_s` (lowered, up to the configured value), `ros2.motor_timeout_s`,
+//!   the invert flags; the rest read-only.
 //! - Service request ids: `[ros2] service_mapping = "enhanced"` (Fast DDS, the default) or
 //!   `"cyclone"` (rmw_cyclonedds_cpp: the 16-byte header before the request).
 
@@ -58,10 +63,12 @@ pub mod cdr;
 pub mod convert;
 pub mod msg;
 mod node;
+pub mod params;
 mod settings;
 mod sink;
 
 pub use node::{BridgeInfo, BridgeStats, Ros2Bridge, Ros2Error};
+pub use params::ParamInfo;
 pub use settings::{Distro, Ros2Settings, ServiceMapping};
 pub use sink::Ros2Sink;
 

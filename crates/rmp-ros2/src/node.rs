@@ -37,11 +37,12 @@ use super::msg::sensor_msgs::{BatteryState, Imu, JointState};
 use super::msg::std_msgs::StringMsg;
 use super::msg::std_srvs::{TriggerRequest, TriggerResponse};
 use super::msg::tf2_msgs::TFMessage;
+use super::params::{Effect, ParamServices, Params};
 use super::sink::{RecordReader, Ros2Sink, record_ring};
 use super::{Qos, Ros2Settings, ServiceMapping, ServiceSpec, TopicSpec};
 use rmp_log::{CommandRecord, EventKind, EventRecord, LogRecord, PoseRecord, StatusRecord};
 use rmp_runtime::clock::monotonic_now_ns;
-use rmp_runtime::inbox::{Command, CommandSender, Origin, Rejection, SendError};
+use rmp_runtime::inbox::{Command, CommandSender, Origin, Rejection, SendError, Setting};
 use rmp_runtime::rate::TokenBucket;
 
 /// Longest wait for DDS input or loop records.
@@ -90,6 +91,9 @@ pub struct BridgeInfo {
     pub half_track_m: f64,
     /// The URDF published once on `/robot_description` (`rmp urdf`).
     pub robot_description: String,
+    /// What the ROS 2 parameters show besides `[ros2]` (the limits in force,
+    /// `[controller.external]`).
+    pub parameters: super::params::ParamInfo,
 }
 
 /// The run's start on both clocks, set by [`Ros2Bridge::mark_run_start`] just before the loop
@@ -234,6 +238,7 @@ struct Endpoints {
     robot_description: Publisher<StringMsg>,
     stop: Server<TriggerRequest, TriggerResponse>,
     rearm: Server<TriggerRequest, TriggerResponse>,
+    params: ParamServices,
     context: Context,
 }
 
@@ -329,6 +334,17 @@ fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> 
     };
     let stop = server(&mut node, &super::STOP)?;
     let rearm = server(&mut node, &super::REARM)?;
+    let fq_node = super::service_name(ns, &settings.node_name, "")
+        .trim_end_matches('/')
+        .to_string();
+    let params = ParamServices::create(
+        &mut node,
+        mapping,
+        &|svc| absolute_name(ns, &format!("{}/{svc}", settings.node_name)),
+        qos_profile(Qos::Reliable),
+        fq_node,
+    )
+    .map_err(|e| dds("parameter services", e))?;
     let cmd_vel = if settings.cmd_vel_stamped {
         CmdVel::Stamped(subscription!(super::CMD_VEL_STAMPED))
     } else {
@@ -361,6 +377,7 @@ fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> 
         robot_description,
         stop,
         rearm,
+        params,
         context,
     })
 }
@@ -442,6 +459,11 @@ impl Ros2Bridge {
         register(reg.register(&mut endpoints.goal_pose, Token(1), Interest::READABLE))?;
         register(reg.register(&mut endpoints.stop, Token(2), Interest::READABLE))?;
         register(reg.register(&mut endpoints.rearm, Token(3), Interest::READABLE))?;
+        register(endpoints.params.register(reg, 4))?;
+        let params = Params::new(settings, &info.parameters);
+        if !endpoints.params.announce(&params, wall_now_ns()) {
+            eprintln!("rmp run: ros2: WARNING: the first /parameter_events could not be written");
+        }
         let (tap, reader) = record_ring(settings.tap_bytes);
         let stop = Arc::new(AtomicBool::new(false));
         let start = Arc::new(RunStart::default());
@@ -463,6 +485,7 @@ impl Ros2Bridge {
                     max_goal: settings.max_goal_distance_m,
                 },
                 cmd_timeout_s: info.command_timeout_s,
+                params,
                 info,
                 node_name: settings.node_name.clone(),
                 diagnostics_period: Duration::from_secs_f64(settings.diagnostics_period_s),
@@ -567,6 +590,8 @@ struct Relay {
     options: CommandOptions,
     /// A stamped `/cmd_vel` older than this (s) is stale ([`BridgeInfo::command_timeout_s`]).
     cmd_timeout_s: f64,
+    /// The ROS 2 parameters' values and rules.
+    params: Params,
     info: BridgeInfo,
     node_name: String,
     diagnostics_period: Duration,
@@ -690,6 +715,7 @@ impl Relay {
                 self.pending_cmd_ns = Some(now);
             }
         }
+        self.serve_parameters();
         for which in [Command::Stop, Command::Rearm] {
             loop {
                 let server = if which == Command::Stop {
@@ -716,6 +742,55 @@ impl Relay {
                     self.dds_error();
                 }
             }
+        }
+    }
+
+    /// Answers the parameter services; an accepted set goes to the loop as a setting (the
+    /// safety filter and the controller apply it, the loop logs it on `/events`) and, for the
+    /// invert flags, into this bridge's command conversion.
+    fn serve_parameters(&mut self) {
+        let commands = &self.commands;
+        let options = &mut self.options;
+        let cmd_timeout_s = &mut self.cmd_timeout_s;
+        let mut apply = |name: &str, effect: Effect| -> Result<(), String> {
+            let static_name = match effect {
+                Effect::InvertLinear(_) => "ros2.invert_linear_vel_cmds",
+                _ => "ros2.invert_angular_vel_cmds",
+            };
+            let setting = match effect {
+                Effect::SpeedLimits {
+                    max_v_m_s,
+                    max_omega_rad_s,
+                } => Setting::SpeedLimits {
+                    max_v_m_s,
+                    max_omega_rad_s,
+                },
+                Effect::MotorTimeout(s) => Setting::MotorTimeout(s),
+                Effect::InvertLinear(b) | Effect::InvertAngular(b) => Setting::Applied {
+                    name: static_name,
+                    value: f64::from(u8::from(b)),
+                },
+            };
+            commands
+                .send(Command::Setting(setting))
+                .map_err(|e| format!("{name} not applied: {e}"))?;
+            match effect {
+                Effect::InvertLinear(b) => options.invert_linear = b,
+                Effect::InvertAngular(b) => options.invert_angular = b,
+                Effect::MotorTimeout(s) => *cmd_timeout_s = s,
+                Effect::SpeedLimits { .. } => {}
+            }
+            Ok(())
+        };
+        let (dds, bad) = self
+            .ep
+            .params
+            .serve(&mut self.params, &mut apply, &wall_now_ns);
+        for _ in 0..dds {
+            self.dds_error();
+        }
+        for _ in 0..bad {
+            self.refuse(Rejection::BadCdr);
         }
     }
 

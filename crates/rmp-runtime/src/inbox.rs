@@ -152,6 +152,30 @@ impl Rejection {
     }
 }
 
+/// A run-time setting change (a ROS 2 parameter set): only what makes the robot no less
+/// safe. The sender checked it against the configuration's bounds; the loop applies it through
+/// the safety filter and the controller, which check again and stay the authority.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Setting {
+    /// The safety filter's speed limits (each at most the configured one), m/s and rad/s.
+    SpeedLimits {
+        /// Largest |v|, m/s.
+        max_v_m_s: f64,
+        /// Largest |ω|, rad/s.
+        max_omega_rad_s: f64,
+    },
+    /// The `external` controller's hold time of a velocity command, s.
+    MotorTimeout(f64),
+    /// A setting the sender applies itself (e.g. the ROS 2 bridge's invert flags), only
+    /// logged by the loop: its name (static) and new value.
+    Applied {
+        /// The parameter's name.
+        name: &'static str,
+        /// The new value (a flag as 0 or 1).
+        value: f64,
+    },
+}
+
 /// One command from outside (SI units, odometry frame).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Command {
@@ -181,6 +205,8 @@ pub enum Command {
         /// Why.
         why: Refusal,
     },
+    /// A run-time setting change (logged on `/events` as `parameter-set`).
+    Setting(Setting),
     /// A source refused `count` messages of this kind since its last notice (the loop logs it
     /// on `/events`).
     Rejected {
@@ -490,6 +516,17 @@ fn check_finite(c: &Command) -> Result<(), SendError> {
             y_m,
             theta_rad,
         } => [("x_m", x_m), ("y_m", y_m), ("theta_rad", theta_rad)],
+        Command::Setting(Setting::SpeedLimits {
+            max_v_m_s,
+            max_omega_rad_s,
+        }) => [
+            ("max_v_m_s", max_v_m_s),
+            ("max_omega_rad_s", max_omega_rad_s),
+            ("", 0.0),
+        ],
+        Command::Setting(Setting::MotorTimeout(s)) => {
+            [("motor_timeout_s", s), ("", 0.0), ("", 0.0)]
+        }
         _ => return Ok(()),
     };
     match fields.iter().find(|(_, v)| !v.is_finite()) {
@@ -515,7 +552,13 @@ pub struct Drained {
     pub rejected: [(u32, u32); Rejection::ALL.len()],
     /// Rejection notices of the ROS 2 bridge, by [`Rejection::index`]: count.
     pub rejected_ros2: [u32; Rejection::ALL.len()],
+    /// Setting changes, in the order sent (at most [`MAX_SETTINGS`] a drain; more are left
+    /// for the next).
+    pub settings: [Option<(Setting, Origin)>; MAX_SETTINGS],
 }
+
+/// Most setting changes taken in one drain.
+pub const MAX_SETTINGS: usize = 8;
 
 /// The control thread's end. Drain it once a cycle.
 #[derive(Debug)]
@@ -576,7 +619,11 @@ impl Inbox {
         let mut d = Drained::default();
         let stop = self.counters.stop.swap(0, Ordering::AcqRel);
         d.stop = Origin::from_code(stop);
+        let mut n_settings = 0;
         for _ in 0..self.queue.capacity() {
+            if n_settings == MAX_SETTINGS {
+                break;
+            }
             let Some(e) = self.queue.pop() else { break };
             d.received += 1;
             match e.command {
@@ -591,6 +638,10 @@ impl Inbox {
                     d.stop.get_or_insert(e.origin);
                 }
                 Command::Rearm | Command::RearmRefused { .. } => each(&e),
+                Command::Setting(set) => {
+                    d.settings[n_settings] = Some((set, e.origin));
+                    n_settings += 1;
+                }
                 Command::Rejected { what, count } if e.origin == Origin::Ros2 => {
                     let slot = &mut d.rejected_ros2[what.index()];
                     *slot = slot.saturating_add(count);

@@ -753,6 +753,7 @@ fn start_ros2(
             }
         ),
         command_timeout_s,
+        parameters: ros2_parameters(cfg, command_timeout_s),
     };
     let (bridge, tap) = rmp_ros2::Ros2Bridge::start(s, domain, info, commands)?;
     let sender = match sender {
@@ -1273,4 +1274,51 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
             ExitCode::from(2)
         }
     })
+}
+
+/// What the ROS 2 parameters show besides `[ros2]`: the safety filter's limits in force and,
+/// with `--controller external`, `[controller.external]`'s numbers (dotted, as in the file).
+fn ros2_parameters(cfg: &Config, command_timeout_s: f64) -> rmp_ros2::ParamInfo {
+    let l = cfg.command_limits();
+    let external = (cfg.run.controller == "external").then(|| {
+        let body = cfg.controller_toml("external").unwrap_or_default();
+        let ext: rmp_control::external::ExternalConfig = toml::from_str(&body).unwrap_or_default();
+        let mut out = Vec::new();
+        if let Ok(v) = serde_json::to_value(ext) {
+            flatten_numbers("", &v, &mut out);
+        }
+        out
+    });
+    rmp_ros2::ParamInfo {
+        limits: [
+            l.max_v_m_s,
+            l.max_omega_rad_s,
+            l.max_accel_m_s2,
+            l.max_yaw_accel_rad_s2,
+        ],
+        external,
+        command_timeout_s,
+    }
+}
+
+/// The numbers of a JSON tree by dotted path (arrays and strings left out).
+fn flatten_numbers(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, f64)>) {
+    match v {
+        serde_json::Value::Number(n) => {
+            if let Some(x) = n.as_f64() {
+                out.push((prefix.to_string(), x));
+            }
+        }
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                let p = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                flatten_numbers(&p, x, out);
+            }
+        }
+        _ => {}
+    }
 }

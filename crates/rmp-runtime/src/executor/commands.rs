@@ -27,7 +27,7 @@ use super::{Executor, t_s_ns};
 use crate::authority::{Arbiter, EpisodeKey, Granted, RefusalEpisodes, Report, RobotPhase};
 use crate::bus::Bus;
 use crate::clock::Clock;
-use crate::inbox::{Command, Entry, Inbox, Rejection};
+use crate::inbox::{Command, Entry, Inbox, Origin, Rejection, Setting};
 use crate::supervisor::State;
 use rmp_log::{EventKind, EventLevel, EventRecord};
 
@@ -305,10 +305,63 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 self.event(e);
             }
         }
+        for (set, origin) in d.settings.iter().flatten() {
+            self.apply_setting(k, t_ns, *set, *origin);
+        }
         Requests {
             stop: self.commands.stop_latched,
             rearm: d.rearm.is_some(),
         }
+    }
+
+    /// Applies a run-time setting through the safety filter or the controller (which check it
+    /// again), logged as `parameter-set` (a warning when refused, with the reason).
+    fn apply_setting(&mut self, k: u64, t_ns: u64, set: Setting, origin: Origin) {
+        let (name, value, second, verdict): (&str, f64, Option<f64>, Result<(), &str>) = match set {
+            Setting::SpeedLimits {
+                max_v_m_s,
+                max_omega_rad_s,
+            } => {
+                let r = self
+                    .control
+                    .filter_mut()
+                    .set_speed_limits(max_v_m_s, max_omega_rad_s)
+                    .map_err(|_| "not finite, not > 0 or above the configured limit");
+                ("limits.max_v_m_s", max_v_m_s, Some(max_omega_rad_s), r)
+            }
+            Setting::MotorTimeout(s) => {
+                let ok = self.control.controller_mut().set_command_timeout_s(s);
+                let r = if ok {
+                    Ok(())
+                } else {
+                    Err("the controller takes no outside commands, or not finite and > 0")
+                };
+                ("motor_timeout_s", s, None, r)
+            }
+            Setting::Applied { name, value } => (name, value, None, Ok(())),
+        };
+        let (level, msg) = match verdict {
+            Ok(()) => (EventLevel::Info, "run-time setting changed"),
+            Err(_) => (EventLevel::Warning, "run-time setting refused by the loop"),
+        };
+        let e = EventRecord::new(k, t_ns, level, EventKind::ParameterSet, msg)
+            .with_detail(format_args!(
+                "{name} = {value}{}{} from {origin}{}{}",
+                if second.is_some() {
+                    ", limits.max_omega_rad_s = "
+                } else {
+                    ""
+                },
+                OptValue(second),
+                if verdict.is_err() { ": " } else { "" },
+                verdict.err().unwrap_or("")
+            ))
+            .with_value(value);
+        let e = match second {
+            Some(w) => e.with_value(w),
+            None => e,
+        };
+        self.event(e);
     }
 
     /// Logs that command authority changed hands with `m` (from `from`: None, nobody).
@@ -380,6 +433,18 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             .with_value(pose.y_m)
             .with_value(pose.theta_rad);
             self.event(e);
+        }
+    }
+}
+
+/// A number, or nothing.
+struct OptValue(Option<f64>);
+
+impl std::fmt::Display for OptValue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            Some(v) => write!(f, "{v}"),
+            None => Ok(()),
         }
     }
 }

@@ -114,6 +114,11 @@ impl ControlPath {
         self.controller.as_mut()
     }
 
+    /// The safety filter, mutably (run-time speed limits: it checks them itself).
+    pub fn filter_mut(&mut self) -> &mut SafetyFilter {
+        &mut self.filter
+    }
+
     /// The current pose estimate.
     pub fn pose(&self) -> Pose {
         self.estimator.pose()
