@@ -2089,7 +2089,8 @@ ros2_test! {
     /// rmw_cyclonedds_cpp's service mapping): list, describe, get; a lowered
     /// `limits.max_v_m_s` is answered successful, published on /parameter_events and caps the
     /// robot under a faster /cmd_vel; a read-only one, one above the configured limit and a
-    /// wrong type are refused with the reason and change nothing; the accepted set is on
+    /// wrong type are refused with the reason and change nothing; an atomic set of the linear
+    /// inversion and the hold time makes /cmd_vel drive backwards; the accepted sets are on
     /// `/events` (`parameter-set`).
     fn parameters_list_get_set_and_refuse() {
         let _turn = turn();
@@ -2198,14 +2199,37 @@ ros2_test! {
         assert!((v_after - 0.3).abs() < 0.05, "v {v_after} with limits.max_v_m_s 0.3");
         assert!(v_max < 0.36, "v reached {v_max} with limits.max_v_m_s 0.3");
 
+        // Atomically: the linear inversion and a 1 s hold; /cmd_vel +0.2 then drives backwards.
+        peer.collect(Duration::from_secs(3));
+        let r = peer.param_call(
+            "set_parameters_atomically",
+            json!({"parameters": [
+                {"name": "ros2.invert_linear_vel_cmds", "type": "bool", "value": true},
+                {"name": "ros2.motor_timeout_s", "type": "double", "value": 1.0}]}),
+        );
+        assert_eq!(r["result"]["successful"], true, "{r}");
+        let got = peer.param_call(
+            "get_parameters",
+            json!({"names": ["ros2.invert_linear_vel_cmds", "ros2.motor_timeout_s"]}),
+        );
+        assert_eq!(got["values"][0]["bool_value"], true, "{got}");
+        assert_eq!(f(&got["values"][1], "/double_value"), 1.0, "{got}");
+        let from = peer.events.len();
+        let (_, t1) = drive(&mut peer, "rt/cmd_vel", 0.2, 3.0);
+        let v_inverted = mean_v(&odoms(&peer, "rt/odom", from), t1 - 0.7, t1);
+        metric("v_inverted_m_s", format!("{v_inverted:.3}"));
+        assert!((v_inverted + 0.2).abs() < 0.05, "v {v_inverted} on +0.2 inverted");
+
         let (r, _) = peer.call("rmp/stop");
         assert_eq!(r["success"], true, "{r}");
         let status = rmp.wait(Duration::from_secs(10));
         assert!(status.success(), "{status}");
         let events = log_events_with(&log, "parameter-set");
         metric("parameter_set_events", events.len());
-        assert_eq!(events.len(), 1, "{events:?}");
+        assert_eq!(events.len(), 3, "{events:?}");
         assert!(events[0].contains("limits.max_v_m_s = 0.3"), "{events:?}");
+        assert!(events[1].contains("ros2.invert_linear_vel_cmds = 1"), "{events:?}");
+        assert!(events[2].contains("motor_timeout_s = 1"), "{events:?}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
