@@ -192,6 +192,14 @@ impl Arbiter {
         self.hold_s
     }
 
+    /// Sets the hold time (the controller's command timeout changed at run time, a ROS 2
+    /// parameter); a value not finite and > 0 is ignored.
+    pub fn set_hold_s(&mut self, hold_s: f64) {
+        if hold_s.is_finite() && hold_s > 0.0 {
+            self.hold_s = hold_s;
+        }
+    }
+
     /// The owner at `t_s`, if one holds authority (not quiet).
     pub fn owner(&self, t_s: f64) -> Option<Owner> {
         self.owner.filter(|o| !self.is_quiet(o, t_s))
@@ -405,6 +413,18 @@ mod tests {
         let mut a = Arbiter::new(AuthoritySettings::default(), 0.5);
         a.armed(0.0);
         a
+    }
+
+    #[test]
+    fn a_changed_hold_time_is_the_one_an_owner_keeps_authority_for() {
+        let mut a = armed_arbiter();
+        a.set_hold_s(2.0);
+        a.set_hold_s(f64::NAN);
+        a.set_hold_s(0.0);
+        assert_eq!(a.hold_s(), 2.0);
+        assert!(a.motion(A, false, 1.0, 1.0, ARMED).is_ok());
+        assert!(a.motion(B, false, 2.9, 2.9, ARMED).is_err());
+        assert!(a.motion(B, false, 3.1, 3.1, ARMED).is_ok());
     }
 
     #[test]

@@ -331,6 +331,10 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             }
             Setting::MotorTimeout(s) => {
                 let ok = self.control.controller_mut().set_command_timeout_s(s);
+                if ok && let Some(a) = self.commands.arbiter.as_mut() {
+                    // The arbiter's hold is the controller's command timeout.
+                    a.set_hold_s(s);
+                }
                 let r = if ok {
                     Ok(())
                 } else {
