@@ -8,8 +8,8 @@
 //! each wheel as a disc with a spoke, each entity locked to its frame, so one scene message
 //! serves every later transform.
 //!
-//! Both the log writer and the live server build these on their own threads from the `/rmp/pose`
-//! and `/rmp/status` JSON they forward ([`TfState::observe`]): the loop does no extra work.
+//! The log writer and the live tap build these on the publisher thread from the typed pose and
+//! status records ([`TfState::observe_record`]): the loop does no extra work.
 
 use std::io::Write;
 
