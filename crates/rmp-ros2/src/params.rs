@@ -11,7 +11,7 @@
 //! - `ros2.invert_linear_vel_cmds`, `ros2.invert_angular_vel_cmds`: the bridge's own flags.
 //!
 //! [`Params::decide`] says whether a set is taken (and what it does: an [`Effect`]) or why not;
-//! the caller ([`ParamServices`]) answers `SetParametersResult`, queues the effect into the
+//! the caller (`ParamServices` in `node.rs`) answers `SetParametersResult`, queues the effect into the
 //! loop's inbox and publishes `/parameter_events`. The services (`~/list_parameters`,
 //! `~/get_parameters`, `~/get_parameter_types`, `~/describe_parameters`, `~/set_parameters`,
 //! `~/set_parameters_atomically`) are served on the bridge thread with the configured service
