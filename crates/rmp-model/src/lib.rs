@@ -12,7 +12,7 @@
 //!   from (4.4) and a lean margin.
 //! - [`linear`]: linearisation about upright rest (analytic and by numerical Jacobian), ZOH
 //!   discretisation, and the thesis' printed closed forms for cross-checks.
-//! - [`urdf`] (with `std`): a URDF of the robot from its parameters (rviz2's RobotModel,
+//! - `urdf` (with `std`): a URDF of the robot from its parameters (rviz2's RobotModel,
 //!   `/robot_description`).
 //!
 //! ## Conventions
