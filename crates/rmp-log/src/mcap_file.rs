@@ -303,20 +303,21 @@ impl<W: Write> McapFile<W> {
         Ok(id)
     }
 
-    /// Appends one message to the open chunk (closing it first when it is full).
+    /// Appends one message to the open chunk (closing it first when it is full); returns its
+    /// sequence number, its channel's count of messages (from 1).
     pub fn write_message(
         &mut self,
         channel: u16,
-        sequence: u32,
         log_time_ns: u64,
         publish_time_ns: u64,
         data: &[u8],
-    ) -> io::Result<()> {
+    ) -> io::Result<u32> {
         let ch = self
             .channels
             .get_mut(usize::from(channel))
             .ok_or_else(|| io::Error::other(format!("message on unknown channel {channel}")))?;
         ch.messages += 1;
+        let sequence = ch.messages as u32;
         if self.chunk.records.len() > self.options.chunk_size {
             self.close_chunk()?;
         }
@@ -344,7 +345,7 @@ impl<W: Write> McapFile<W> {
             None => (log_time_ns, log_time_ns),
             Some((a, b)) => (a.min(log_time_ns), b.max(log_time_ns)),
         });
-        Ok(())
+        Ok(sequence)
     }
 
     /// Writes a metadata record (outside chunks: the open chunk closes first).
@@ -648,8 +649,8 @@ mod tests {
             };
             let t = 1_000_000 * u64::from(i) + u64::from(i % 7);
             let data: Vec<u8> = (0..(i % 97)).map(|k| (k as u8) ^ (i as u8)).collect();
-            f.write_message(ch, i, t, t, &data).expect("message");
-            written.push((ch, i, t, data));
+            let seq = f.write_message(ch, t, t, &data).expect("message");
+            written.push((ch, seq, t, data));
             if i == 2500 {
                 f.flush().expect("flush");
             }
@@ -726,7 +727,7 @@ mod tests {
                     }
                 }
             }
-            indexed.sort_by_key(|m| m.1);
+            indexed.sort_by_key(|m| m.2);
             assert_eq!(indexed, written, "{compression:?}");
 
             let names: Vec<String> = summary
@@ -787,9 +788,7 @@ mod tests {
             crcs: true,
         };
         let mut f = McapFile::new(Vec::new(), options).expect("start");
-        let e = f
-            .write_message(3, 1, 0, 0, b"x")
-            .expect_err("unknown channel");
+        let e = f.write_message(3, 0, 0, b"x").expect_err("unknown channel");
         assert!(e.to_string().contains("unknown channel 3"), "{e}");
     }
 }

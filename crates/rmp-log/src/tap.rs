@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use super::record::LogRecord;
 use super::sink::Sink;
-use super::tf::{self, RobotGeometry, TfState};
+use super::tf::{self, Robot3d, RobotGeometry};
 
 use super::wire::{self, Decoded, Entry, MAX_WIRE_BYTES};
 
@@ -32,16 +32,9 @@ pub struct LiveTap {
 /// `/tf` and `/scene` made from the typed pose and status records (the feed only forwards
 /// them: it reads no record's JSON back).
 struct TapRobot {
-    geometry: RobotGeometry,
-    state: TfState,
-    /// Log time of the last `/scene`.
-    last_scene_ns: Option<u64>,
+    robot: Robot3d,
     json: Vec<u8>,
 }
-
-/// One `/scene` a second of log time: a client that joins late sees the robot within a
-/// second.
-const SCENE_INTERVAL_NS: u64 = 1_000_000_000;
 
 /// The entries a [`LiveTap`] was offered and dropped, readable from any thread.
 #[derive(Clone, Debug, Default)]
@@ -124,9 +117,7 @@ impl LiveTap {
     /// Also sends `/tf` after every pose and `/scene` once a second, drawn with `geometry`.
     pub fn with_geometry(mut self, geometry: RobotGeometry) -> Self {
         self.robot = Some(TapRobot {
-            geometry,
-            state: TfState::default(),
-            last_scene_ns: None,
+            robot: Robot3d::new(geometry),
             json: Vec::with_capacity(4096),
         });
         self
@@ -144,22 +135,19 @@ impl LiveTap {
         let Some(mut robot) = self.robot.take() else {
             return;
         };
-        if robot.state.observe_record(record) {
+        if let Some(scene_due) = robot.robot.observe(record) {
             let (t_ns, cycle) = (record.t_ns(), record.cycle());
             let r = &mut robot;
-            r.state.transforms(&r.geometry, t_ns, &mut r.json);
+            let g = &r.robot.geometry;
+            r.robot.state.transforms(g, t_ns, &mut r.json);
             let json = &r.json;
             if wire::encode_json(wire::Kind::Tf, t_ns, cycle, &mut self.scratch, |b| {
                 b.extend_from_slice(json)
             }) {
                 self.offer_scratch();
             }
-            let due = r
-                .last_scene_ns
-                .is_none_or(|t| t_ns >= t.saturating_add(SCENE_INTERVAL_NS));
-            if due {
-                r.last_scene_ns = Some(t_ns);
-                tf::scene(&r.geometry, t_ns, &mut r.json);
+            if scene_due {
+                tf::scene(&r.robot.geometry, t_ns, &mut r.json);
                 let json = &r.json;
                 if wire::encode_json(wire::Kind::Scene, t_ns, cycle, &mut self.scratch, |b| {
                     b.extend_from_slice(json)

@@ -54,6 +54,48 @@ impl Default for RobotGeometry {
     }
 }
 
+/// One `/scene` a second of log time: a reader that seeks, or a live client that joins late,
+/// finds one within a second.
+pub const SCENE_INTERVAL_NS: u64 = 1_000_000_000;
+
+/// When a sink's `/tf` and `/scene` are due: the latest pose and wheels ([`TfState`]) and the
+/// last `/scene`'s time. The one decision the log writer and the live tap share.
+#[derive(Debug, Clone)]
+pub struct Robot3d {
+    /// The robot drawn.
+    pub geometry: RobotGeometry,
+    /// The latest pose and wheel displacements.
+    pub state: TfState,
+    last_scene_ns: Option<u64>,
+}
+
+impl Robot3d {
+    /// Nothing seen yet: the first pose makes a `/tf` and a `/scene`.
+    pub fn new(geometry: RobotGeometry) -> Self {
+        Self {
+            geometry,
+            state: TfState::default(),
+            last_scene_ns: None,
+        }
+    }
+
+    /// Takes a pose or status record. For a pose that makes a transform: `Some(scene_due)`,
+    /// whether a `/scene` is due as well (one a [`SCENE_INTERVAL_NS`] of log time); else None.
+    pub fn observe(&mut self, record: &crate::LogRecord) -> Option<bool> {
+        if !self.state.observe_record(record) {
+            return None;
+        }
+        let t_ns = record.t_ns();
+        let due = self
+            .last_scene_ns
+            .is_none_or(|t| t_ns >= t.saturating_add(SCENE_INTERVAL_NS));
+        if due {
+            self.last_scene_ns = Some(t_ns);
+        }
+        Some(due)
+    }
+}
+
 /// The latest pose and wheel displacements seen.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct TfState {

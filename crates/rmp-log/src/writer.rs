@@ -28,7 +28,7 @@ use super::queue::{DEFAULT_QUEUE_CAPACITY, LogSender, QueueCounters, log_queue};
 use super::record::{CanFrameRecord, LogRecord, SignalsRecord};
 use super::schema;
 use super::sink::Sink;
-use super::tf::{self, RobotGeometry, TfState};
+use super::tf::{self, RobotGeometry};
 
 /// The message bytes (protobuf, appended to `out`) of a `record` with a fixed layout on its
 /// channel in the log file: the one place the file's encoding of a record is chosen (a CAN
@@ -512,13 +512,10 @@ struct ControlChannel {
     names: Vec<&'static str>,
 }
 
-/// `/tf` and `/scene` made from the pose and status messages (see [`super::tf`]).
-struct Robot3d {
-    geometry: RobotGeometry,
-    state: TfState,
+/// `/tf` and `/scene` made from the pose and status records (see [`super::tf`]).
+struct LogRobot {
+    robot: tf::Robot3d,
     json: Vec<u8>,
-    /// Log time of the last `/scene` (written once a second of log time).
-    last_scene_ns: Option<u64>,
     /// Log time of the last `/tf` with the wheels (see [`WHEEL_TF_INTERVAL_NS`]).
     last_wheels_ns: Option<u64>,
 }
@@ -528,9 +525,6 @@ struct Robot3d {
 /// the wheels in Foxglove's 3D view (robot_state_publisher's default rate in ROS is 20 Hz too).
 /// Two of the three transforms at 100 Hz were 136 bytes a cycle, 0.8 MB a minute.
 const WHEEL_TF_INTERVAL_NS: u64 = 50_000_000;
-
-/// One `/scene` a second of log time: a reader that seeks still finds one close by.
-const SCENE_INTERVAL_NS: u64 = 1_000_000_000;
 
 /// Turns records into MCAP messages: the log file's [`Sink`], on the publisher thread.
 struct Encoder {
@@ -547,13 +541,12 @@ struct Encoder {
     writer: Option<McapWriter>,
     sync_file: Option<File>,
     channels: Channels,
-    sequences: Vec<u32>,
     /// The writer's own `/log/stats` messages.
     buf: Vec<u8>,
     stats: LogStats,
     last_t_ns: u64,
     batch: FrameBatch,
-    robot: Option<Robot3d>,
+    robot: Option<LogRobot>,
 }
 
 /// Most frames batched into one `/can/*` message.
@@ -616,7 +609,6 @@ impl Encoder {
             writer: Some(writer),
             sync_file,
             channels: Channels::default(),
-            sequences: Vec::new(),
             buf: Vec::with_capacity(4096),
             stats: LogStats {
                 compression: options.compression,
@@ -627,11 +619,9 @@ impl Encoder {
                 json: Vec::with_capacity(MAX_FRAMES_PER_MESSAGE * 96),
                 ..FrameBatch::default()
             },
-            robot: options.geometry.map(|geometry| Robot3d {
-                geometry,
-                state: TfState::default(),
+            robot: options.geometry.map(|geometry| LogRobot {
+                robot: tf::Robot3d::new(geometry),
                 json: Vec::with_capacity(2048),
-                last_scene_ns: None,
                 last_wheels_ns: None,
             }),
         })
@@ -680,15 +670,8 @@ impl Encoder {
 
     /// Writes `data` as one message on `channel`.
     fn emit(&mut self, channel: u16, t_ns: u64, data: &[u8]) -> Result<(), LogError> {
-        let i = usize::from(channel);
-        if self.sequences.len() <= i {
-            self.sequences.resize(i + 1, 0);
-        }
-        let seq = &mut self.sequences[i];
-        *seq = seq.wrapping_add(1);
-        let sequence = *seq;
         let r = match self.writer.as_mut() {
-            Some(w) => w.write_message(channel, sequence, t_ns, t_ns, data),
+            Some(w) => w.write_message(channel, t_ns, t_ns, data),
             None => return Ok(()),
         };
         r.map_err(|e| self.io_err(e))?;
@@ -832,9 +815,9 @@ impl Encoder {
         };
         let t_ns = r.t_ns();
         let mut result = Ok(());
-        if robot.state.observe_record(r) {
+        if let Some(scene_due) = robot.robot.observe(r) {
             robot.json.clear();
-            let frames = robot.state.frames(&robot.geometry);
+            let frames = robot.robot.state.frames(&robot.robot.geometry);
             let wheels_due = robot
                 .last_wheels_ns
                 .is_none_or(|t| t_ns >= t.saturating_add(WHEEL_TF_INTERVAL_NS));
@@ -848,13 +831,10 @@ impl Encoder {
             result = self
                 .channel(|c| &mut c.tf, tf::TOPIC_TF, proto_schema::frame_transforms)
                 .and_then(|ch| self.emit(ch, t_ns, &robot.json));
-            let due = robot
-                .last_scene_ns
-                .is_none_or(|t| t_ns >= t.saturating_add(SCENE_INTERVAL_NS));
-            if result.is_ok() && due {
-                robot.last_scene_ns = Some(t_ns);
+            if result.is_ok() && scene_due {
                 robot.json.clear();
-                pb::scene_update(&mut robot.json, t_ns, &tf::scene_entities(&robot.geometry));
+                let entities = tf::scene_entities(&robot.robot.geometry);
+                pb::scene_update(&mut robot.json, t_ns, &entities);
                 result = self
                     .channel(
                         |c| &mut c.scene,
