@@ -2199,13 +2199,14 @@ ros2_test! {
         assert!((v_after - 0.3).abs() < 0.05, "v {v_after} with limits.max_v_m_s 0.3");
         assert!(v_max < 0.36, "v reached {v_max} with limits.max_v_m_s 0.3");
 
-        // Atomically: the linear inversion and a 1 s hold; /cmd_vel +0.2 then drives backwards.
+        // Atomically: the linear inversion and a 0.25 s hold (lowered: a hold above the
+        // configured 0.5 s is refused); /cmd_vel +0.2 then drives backwards.
         peer.collect(Duration::from_secs(3));
         let r = peer.param_call(
             "set_parameters_atomically",
             json!({"parameters": [
                 {"name": "ros2.invert_linear_vel_cmds", "type": "bool", "value": true},
-                {"name": "ros2.motor_timeout_s", "type": "double", "value": 1.0}]}),
+                {"name": "ros2.motor_timeout_s", "type": "double", "value": 0.25}]}),
         );
         assert_eq!(r["result"]["successful"], true, "{r}");
         let got = peer.param_call(
@@ -2213,7 +2214,7 @@ ros2_test! {
             json!({"names": ["ros2.invert_linear_vel_cmds", "ros2.motor_timeout_s"]}),
         );
         assert_eq!(got["values"][0]["bool_value"], true, "{got}");
-        assert_eq!(f(&got["values"][1], "/double_value"), 1.0, "{got}");
+        assert_eq!(f(&got["values"][1], "/double_value"), 0.25, "{got}");
         let from = peer.events.len();
         let (_, t1) = drive(&mut peer, "rt/cmd_vel", 0.2, 3.0);
         let v_inverted = mean_v(&odoms(&peer, "rt/odom", from), t1 - 0.7, t1);
@@ -2229,7 +2230,7 @@ ros2_test! {
         assert_eq!(events.len(), 3, "{events:?}");
         assert!(events[0].contains("limits.max_v_m_s = 0.3"), "{events:?}");
         assert!(events[1].contains("ros2.invert_linear_vel_cmds = 1"), "{events:?}");
-        assert!(events[2].contains("motor_timeout_s = 1"), "{events:?}");
+        assert!(events[2].contains("motor_timeout_s = 0.25"), "{events:?}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

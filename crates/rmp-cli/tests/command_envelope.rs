@@ -471,12 +471,24 @@ fn a_lowered_speed_limit_caps_outside_commands_and_a_raised_one_is_refused() {
     assert!((before - 0.8).abs() < 0.08, "{before}");
     assert!(after > 0.2 && max_after < 0.35, "{after} {max_after}");
 
-    let out = run(
-        &cfg,
-        vec![vel(0.5, 7.0, 0.8, 0.0), set(0.2, l.max_v_m_s + 1.0)],
+    // A raise above the configured limit after a lowering: refused, the lowered limit stays
+    // (accepted, v would climb back to 0.8 m/s); and the run is the one without the raise.
+    let lowered = vec![vel(0.5, 7.0, 0.8, 0.0), set(2.0, 0.3)];
+    let mut raised = lowered.clone();
+    raised.push(set(4.0, l.max_v_m_s + 1.0));
+    let out = run(&cfg, raised);
+    let baseline = run(&cfg, lowered);
+    let max_late = out
+        .truth
+        .iter()
+        .filter(|(t, _)| (6.0..7.0).contains(t))
+        .map(|(_, tr)| tr.v_m_s)
+        .fold(0.0, f64::max);
+    eprintln!("with a refused raise: max v {max_late:.3} m/s at 6-7 s");
+    assert!(
+        max_late < 0.35,
+        "a refused raise lifted the lowered limit: {max_late}"
     );
-    let baseline = run(&cfg, vec![vel(0.5, 7.0, 0.8, 0.0)]);
-    eprintln!("with a refused raise: max v {:.3} m/s", out.max_v());
     let same = out.truth.len() == baseline.truth.len()
         && out
             .truth

@@ -130,7 +130,8 @@ pub trait Controller: Send {
     }
 
     /// Sets that hold time at run time (a ROS 2 parameter); false (nothing changed) for a
-    /// controller that takes no outside commands or a time that is not finite and > 0.
+    /// controller that takes no outside commands or a time that is not finite, > 0 and at most
+    /// the configured one.
     fn set_command_timeout_s(&mut self, _timeout_s: f64) -> bool {
         false
     }

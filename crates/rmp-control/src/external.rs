@@ -295,6 +295,8 @@ impl VelocityTracker {
 #[derive(Debug, Clone)]
 pub struct External {
     cfg: ExternalConfig,
+    /// The configured hold time: a run-time one may only be shorter.
+    configured_timeout_s: f64,
     mode: ExternalMode,
     source: Source,
     regulator: OrioloRegulator,
@@ -333,6 +335,7 @@ impl External {
             }
         };
         Ok(Self {
+            configured_timeout_s: cfg.motor_timeout_s,
             cfg,
             mode,
             source: Source::Idle,
@@ -541,8 +544,10 @@ impl Controller for External {
         Some(self.cfg.motor_timeout_s)
     }
 
+    /// Only down from the configured hold: a longer one would hold a quiet source's last
+    /// command, and keep the others out, longer than the operator chose.
     fn set_command_timeout_s(&mut self, timeout_s: f64) -> bool {
-        if !(timeout_s.is_finite() && timeout_s > 0.0) {
+        if !(timeout_s.is_finite() && timeout_s > 0.0 && timeout_s <= self.configured_timeout_s) {
             return false;
         }
         self.cfg.motor_timeout_s = timeout_s;

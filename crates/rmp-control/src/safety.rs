@@ -161,25 +161,33 @@ impl SafetyFilter {
     }
 
     /// Sets the speed limits at run time (a ROS 2 parameter): each finite, > 0 and at most the
-    /// configured one, else nothing changes and the error says why. A command above a lowered
-    /// limit is brought down at the acceleration limits (the rate limit follows the
-    /// saturation), never stepped.
-    pub fn set_speed_limits(&mut self, max_v_m_s: f64, max_omega_rad_s: f64) -> Result<(), String> {
-        for (name, v, most) in [
-            ("max_v_m_s", max_v_m_s, self.configured.max_v_m_s),
+    /// configured one, else nothing changes and the error says why (a static text: the control
+    /// loop calls this and allocates nothing). A command above a lowered limit is brought down
+    /// at the acceleration limits (the rate limit follows the saturation), never stepped.
+    pub fn set_speed_limits(
+        &mut self,
+        max_v_m_s: f64,
+        max_omega_rad_s: f64,
+    ) -> Result<(), &'static str> {
+        for (v, most, bad, above) in [
             (
-                "max_omega_rad_s",
+                max_v_m_s,
+                self.configured.max_v_m_s,
+                "max_v_m_s must be finite and > 0",
+                "max_v_m_s is above the configured limit (it may only be lowered)",
+            ),
+            (
                 max_omega_rad_s,
                 self.configured.max_omega_rad_s,
+                "max_omega_rad_s must be finite and > 0",
+                "max_omega_rad_s is above the configured limit (it may only be lowered)",
             ),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{name} must be finite and > 0, got {v}"));
+                return Err(bad);
             }
             if v > most {
-                return Err(format!(
-                    "{name} {v} is above the configured limit {most} (it may only be lowered)"
-                ));
+                return Err(above);
             }
         }
         self.limits.max_v_m_s = max_v_m_s;

@@ -317,3 +317,20 @@ fn config_errors_name_the_field() {
         .expect("must fail");
     assert!(err.to_string().contains("external.regulator.kp1"), "{err}");
 }
+
+/// The hold time may be shortened at run time, never lengthened past the configured one (a
+/// longer hold keeps a quiet source's last command and the arbiter's lock-out longer).
+#[test]
+fn the_hold_time_is_set_only_down_from_the_configured_one() {
+    let mut c = balance();
+    let configured = c.command_timeout_s().unwrap();
+    assert!(!c.set_command_timeout_s(configured + 0.1));
+    assert!(!c.set_command_timeout_s(60.0));
+    assert!(!c.set_command_timeout_s(0.0) && !c.set_command_timeout_s(f64::NAN));
+    assert_eq!(c.command_timeout_s(), Some(configured));
+    assert!(c.set_command_timeout_s(0.5 * configured));
+    assert_eq!(c.command_timeout_s(), Some(0.5 * configured));
+    // Back up to the configured one, not past it.
+    assert!(c.set_command_timeout_s(configured));
+    assert!(!c.set_command_timeout_s(configured * 1.01));
+}

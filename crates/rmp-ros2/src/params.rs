@@ -259,6 +259,9 @@ impl Params {
             info.command_timeout_s
         };
         let (lo, hi) = b("ros2.motor_timeout_s").unwrap_or((0.0, 60.0));
+        // Settable only down from the configured hold: a longer one would hold a quiet
+        // client's last command, and lock the others out, for longer than the operator chose.
+        let hi = hi.min(timeout);
         push(
             "ros2.motor_timeout_s",
             Value::Double(timeout),
@@ -887,9 +890,11 @@ mod tests {
             Value::Double(0.5)
         );
         assert_eq!(
-            t.decide("ros2.motor_timeout_s", &double(2.0)).unwrap().1,
-            Effect::MotorTimeout(2.0)
+            t.decide("ros2.motor_timeout_s", &double(0.3)).unwrap().1,
+            Effect::MotorTimeout(0.3)
         );
+        // Lowered only: never above the configured 0.5 s.
+        assert!(t.decide("ros2.motor_timeout_s", &double(0.6)).is_err());
         assert!(t.decide("ros2.motor_timeout_s", &double(0.0)).is_err());
         assert!(t.decide("ros2.motor_timeout_s", &double(60.5)).is_err());
         let none = ParamInfo {

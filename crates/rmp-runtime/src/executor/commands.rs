@@ -325,8 +325,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 let r = self
                     .control
                     .filter_mut()
-                    .set_speed_limits(max_v_m_s, max_omega_rad_s)
-                    .map_err(|_| "not finite, not > 0 or above the configured limit");
+                    .set_speed_limits(max_v_m_s, max_omega_rad_s);
                 ("limits.max_v_m_s", max_v_m_s, Some(max_omega_rad_s), r)
             }
             Setting::MotorTimeout(s) => {
@@ -338,7 +337,9 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 let r = if ok {
                     Ok(())
                 } else {
-                    Err("the controller takes no outside commands, or not finite and > 0")
+                    Err(
+                        "the controller takes no outside commands, or not finite, > 0 and at most the configured hold",
+                    )
                 };
                 ("motor_timeout_s", s, None, r)
             }
