@@ -1981,6 +1981,9 @@ ros2_test! {
         let (v_max, moved) = still(&cyc, from);
         metric("twist_on_stamped_v_max_m_s", format!("{v_max:.4}"));
         assert!(v_max < 0.05 && moved < 0.05, "a Twist writer moved a TwistStamped node: {v_max} m/s, {moved} m");
+        // Only a /diagnostics sample read after the writer says anything (none read: an empty
+        // map, which would pass).
+        assert!(!cyc.samples("rt/diagnostics", from).is_empty(), "no /diagnostics after the Twist writer");
         let kinds = rejected_kinds(&cyc, from);
         assert!(!kinds.contains_key("bad-cdr"), "a Twist sample reached the TwistStamped reader: {kinds:?}");
 
