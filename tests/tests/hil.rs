@@ -290,17 +290,35 @@ fn with_retries(ctx: &Ctx, mut attempt: impl FnMut(u32) -> Result<(), Disturbed>
 }
 
 /// Whether the runtime was moving the robot just before `t` (its last command before `t` is
-/// non-zero): the precondition of every injected fault.
-fn moving_before(trace: &Trace, t: Duration) -> Result<(), Disturbed> {
-    match trace.commands().iter().rfind(|c| c.t < t) {
-        Some(c) if !trace::is_zero(&c.v) => Ok(()),
-        Some(c) => Err(Disturbed(format!(
-            "runtime already stopped at {:.3}s (command {:?})",
-            c.t.as_secs_f64(),
-            c.v
-        ))),
-        None => Err(Disturbed("no command before the fault".into())),
+/// non-zero): the precondition of every injected fault. A runtime that had already stopped is
+/// a disturbed attempt only when the bus explains the stop (the simulator fell silent: the
+/// shared host starved the VM, see [`unexplained_stops`]); a stop the runtime made on its own,
+/// or one no log can explain, fails the case instead of being retried away.
+fn moving_before(trace: &Trace, log: Option<&LogData>, t: Duration) -> Result<(), Disturbed> {
+    let last = trace.commands().iter().rfind(|c| c.t < t).copied();
+    if last.is_some_and(|c| !trace::is_zero(&c.v)) {
+        return Ok(());
     }
+    let at = last.map_or_else(
+        || "no command before the fault".to_string(),
+        |c| {
+            format!(
+                "runtime already stopped at {:.3}s (command {:?})",
+                c.t.as_secs_f64(),
+                c.v
+            )
+        },
+    );
+    let Some(log) = log else {
+        panic!("{at}, and no readable log says why: the runtime's cause cannot be excluded");
+    };
+    let stops = unexplained_stops(trace, log, Duration::ZERO)
+        .map_err(|Disturbed(why)| Disturbed(format!("{at}: {why}")))?;
+    panic!(
+        "{at}: the runtime stopped on its own before the fault (cause=runtime, not retried); \
+         safe stops: {stops:?}\n{}",
+        timeline(trace, log, t.saturating_sub(Duration::from_secs(1)), t)
+    );
 }
 
 /// A readable timeline for failure messages: bus frames (status-set ends, commands, errors) and
@@ -747,7 +765,7 @@ hil_test! {
                 .rfind(|e| e.t <= t_stop)
                 .map(|e| e.t)
                 .expect("no status set before the freeze");
-            moving_before(&trace, t_last_set)?;
+            moving_before(&trace, Some(&log), t_last_set)?;
             let diag = || timeline(&trace, &log, t_last_set - Duration::from_millis(60), t_last_set + Duration::from_millis(250));
             let t_zero = assert_latched_zero(&trace, t_last_set, LATCH_SEEN, "sim silence");
             let stops = events(&log, "safe-stop");
@@ -816,7 +834,8 @@ hil_test! {
             let trace = rig.trace();
             let cmds = trace.commands();
             let last = *cmds.last().expect("no commands");
-            moving_before(&trace, last.t + Duration::from_millis(1))?;
+            let log = read_log(rig.run_log()).ok();
+            moving_before(&trace, log.as_ref(), last.t + Duration::from_millis(1))?;
             let echoes = trace.echoes();
             let held: Vec<_> = echoes.iter().filter(|e| e.t > last.t).collect();
             let expiry = held
@@ -886,7 +905,7 @@ hil_test! {
             let trace = rig.trace();
             let log = log_of(&rig);
             let t_err = trace.error_frames().first().map(|s| s.t).expect("monitor missed the error frame");
-            moving_before(&trace, t_err)?;
+            moving_before(&trace, Some(&log), t_err)?;
             let diag = || timeline(&trace, &log, t_err - Duration::from_millis(30), t_err + Duration::from_millis(60));
             let t_zero = assert_latched_zero(&trace, t_err, LATCH_SEEN, "bus-off");
             let stops = events(&log, "safe-stop");
@@ -973,9 +992,9 @@ hil_test! {
             sim.signal(libc::SIGINT);
             let _ = sim.wait_for(Duration::from_secs(5));
             let trace = rig.trace();
-            moving_before(&trace, t_start)?;
             let s = summary(&run);
             let log = log_of(&rig);
+            moving_before(&trace, Some(&log), t_start)?;
             let stops = match unexplained_stops(&trace, &log, Duration::ZERO) {
                 Ok(s) => s,
                 Err(d) => {
@@ -1032,8 +1051,8 @@ const FLOOD_RATE_MIN_SHARE: f64 = 0.8;
 hil_test! {
     /// A third process floods the bus at 80 % of a 500 kbit/s CAN bus (≈3500 8-byte frames/s,
     /// ids above the RMP's priority) while the robot moves: the flood reaches the bus at ≥ 80 %
-    /// of that rate, deadlines are met or every overrun and stop is logged, and after a stop only
-    /// zero commands cross the bus.
+    /// of that rate, no cycle hits the read limit, no safe stop happens that the bus does not
+    /// explain, every overrun is logged, and after SIGINT's ramp only zero commands cross the bus.
     fn bus_flood_80_percent(ctx) {
         with_retries(ctx, |_| {
             let mut rig = Rig::new(ctx);
@@ -1056,9 +1075,9 @@ hil_test! {
             sim.signal(libc::SIGINT);
             let _ = sim.wait_for(Duration::from_secs(5));
             let trace = rig.trace();
-            moving_before(&trace, t_flood)?;
             let s = summary(&run);
             let log = log_of(&rig);
+            moving_before(&trace, Some(&log), t_flood)?;
             let t = &s["timing"];
             let seconds = (t_flood_end - t_flood).as_secs_f64();
             let on_bus = trace
@@ -1089,13 +1108,18 @@ hil_test! {
             assert_eq!(overrun_events, overruns, "every overrun is logged");
             let stops = events(&log, "safe-stop");
             ctx.metric("safe_stops", stops.len());
-            // Whether the flood stopped the robot (a logged safe stop) or SIGINT's ramp did: after
-            // the first zero command since the flood began, every command on the bus is zero.
+            let read_limit_hits = s["counters"]["read_limit_hits"].as_u64();
+            ctx.metric("read_limit_hits", read_limit_hits.map_or("missing".into(), |n| n.to_string()));
+            // The flood is 80 % of the bus, the RMP's frames the rest: a cycle reads ≈ 44 frames,
+            // far below `max_frames_per_cycle` (256), so the reader keeps up and the robot keeps
+            // going. A read limit that is hit, or a safe stop the bus does not explain (the
+            // simulator silent while the VM was starved), fails the case.
+            assert_eq!(read_limit_hits, Some(0), "cycles that hit the read limit under the flood\n{}", timeline(&trace, &log, t_flood, t_flood_end));
+            let unexplained = unexplained_stops(&trace, &log, t_flood)?;
+            assert!(unexplained.is_empty(), "the flood forced a safe stop: {unexplained:?}\n{}", timeline(&trace, &log, t_flood, t_flood_end));
+            // SIGINT's ramp: after the first zero command since the flood began, every command
+            // on the bus is zero.
             assert_latched_zero(&trace, t_flood, CONTROLLED_STOP_ZEROS, "flood");
-            if let Some(stop) = stops.first() {
-                let after: Vec<_> = log.command.iter().filter(|c| c.cycle > stop.cycle).collect();
-                assert!(after.iter().all(|c| c.v_cmd_m_s == 0.0 && c.omega_cmd_rad_s == 0.0), "non-zero command logged after the safe stop");
-            }
             Ok(())
         });
     }
@@ -1130,8 +1154,8 @@ hil_test! {
             sim.signal(libc::SIGINT);
             let _ = sim.wait_for(Duration::from_secs(5));
             let trace = rig.trace();
-            moving_before(&trace, t_sig)?;
             let log = log_of(&rig);
+            moving_before(&trace, Some(&log), t_sig)?;
             let stops = unexplained_stops(&trace, &log, Duration::ZERO)?;
             assert!(stops.is_empty(), "safe stop during the SIGINT run: {stops:?}");
             let logged_tx = log.can_tx.iter().filter(|f| f.id == 0x413).count();
@@ -1216,7 +1240,8 @@ hil_test! {
         run.expect_success(Duration::from_secs(120));
         sim.signal(libc::SIGINT);
         let _ = sim.wait_for(Duration::from_secs(5));
-        let starved_ms = probe.join().unwrap_or(f64::NAN);
+        let probe = probe.join().unwrap_or(ProbeReport { worst_ms: f64::NAN, realtime: false, stalls: Vec::new() });
+        let starved_ms = probe.worst_ms;
         let s = summary(&run);
         let log = log_of(&rig);
         let t = &s["timing"];
@@ -1246,6 +1271,34 @@ hil_test! {
         assert!(p99_s <= TIMING_LATENCY_P99_MAX_S, "status-to-command latency p99 {:.0} µs (bound {:.0} µs)", p99_s * 1e6, TIMING_LATENCY_P99_MAX_S * 1e6);
         assert!(share <= TIMING_OVERRUN_SHARE_MAX, "{overruns} overruns in {cycles} cycles ({:.2} %, bound {:.1} %)", share * 100.0, TIMING_OVERRUN_SHARE_MAX * 100.0);
         assert!(gap.as_secs_f64() <= TIMING_COMMAND_GAP_MAX_S, "{:.1} ms between two commands on the bus (bound {:.0} ms)", ms(gap), TIMING_COMMAND_GAP_MAX_S * 1e3);
+        // Relative to the machine: every late command on the bus needs a stall the probe saw
+        // (on the same time base: the monitor's); one without is the runtime's own lateness.
+        let t0 = rig.t0();
+        let stalls: Vec<(Duration, Duration)> = probe
+            .stalls
+            .iter()
+            .map(|(a, b)| (a.saturating_duration_since(t0), b.saturating_duration_since(t0)))
+            .collect();
+        let (late, unexplained) = late_commands(&trace, &stalls);
+        ctx.metric("probe_realtime", probe.realtime);
+        ctx.metric("probe_stalls", stalls.len());
+        ctx.metric("late_commands", late);
+        ctx.metric("unexplained_late_commands", unexplained.len());
+        ctx.metric("unexplained_worst_ms", format!("{:.1}", unexplained.iter().map(|u| u.1).fold(0.0, f64::max) * 1e3));
+        // SAFETY: geteuid has no preconditions.
+        let root = unsafe { libc::geteuid() } == 0;
+        assert!(probe.realtime || !root, "the starvation probe could not run at SCHED_FIFO 99 as root: it cannot tell the machine's stalls from the runtime's");
+        if !probe.realtime {
+            // Not root (a developer's host vcan): neither the runtime nor the probe is real-time,
+            // so the probe's stalls do not separate the two. Said, not passed silently.
+            hil::visible("@@RMP-HIL NOTE timing_60s: not root, the probe-relative lateness check was not made");
+        }
+        assert!(
+            !probe.realtime || unexplained.len() <= TIMING_UNEXPLAINED_LATE_MAX,
+            "{} of {late} late commands on the bus with no stall of the machine to explain them (bound {TIMING_UNEXPLAINED_LATE_MAX}): {:?}",
+            unexplained.len(),
+            unexplained.iter().take(20).map(|(t, l)| format!("{t:.3}s +{:.1}ms", l * 1e3)).collect::<Vec<_>>()
+        );
         let forced = std::env::var("RMP_HIL_STRICT_TIMING").is_ok_and(|v| v == "1");
         let strict = forced || starved_ms < 8.0;
         ctx.metric("timing_strict", format!("{strict}{}", if forced { "(forced)" } else { "" }));
@@ -1262,31 +1315,49 @@ hil_test! {
 /// starved at a load of 11–18 the VM measured 14.5, 34.4 and 49.5 ms, with the probe seeing
 /// the guest stopped for 1.0–2.3 s: there this bound, like the command-gap bound, fails.
 const TIMING_LATENCY_P99_MAX_S: f64 = 0.010;
+/// Late commands in 60 s that no stall of the machine explains (see [`late_commands`]).
+const TIMING_UNEXPLAINED_LATE_MAX: usize = 2;
 /// Share of the 6000 cycles that may overrun.
 const TIMING_OVERRUN_SHARE_MAX: f64 = 0.25;
 /// Longest silence between two 0x413 commands on the bus: the firmware's 0.4 s command
 /// watchdog, past which the robot stops on its own.
 const TIMING_COMMAND_GAP_MAX_S: f64 = 0.4;
 
-/// One probe thread per CPU, each pinned to its CPU and sleeping to 1 ms absolute deadlines for
-/// `length`; returns the worst lateness any of them saw (ms). A stall of the CPU (the host not
-/// running this VM's virtual CPU, or another task hogging it) of S ms makes a probe at least
-/// S − 1 ms late, so "every probe under 8 ms late" proves no CPU was taken away for a period's
-/// worth of time: then an overrun is the runtime's own.
-fn starvation_probe(length: Duration) -> std::thread::JoinHandle<f64> {
+/// What the starvation probe saw: its worst lateness, whether it ran above the runtime's
+/// priority, and every stall (a wake-up ≥ [`STALL_MIN_MS`] late) as the interval it covered.
+struct ProbeReport {
+    worst_ms: f64,
+    realtime: bool,
+    stalls: Vec<(Instant, Instant)>,
+}
+
+/// A probe wake-up this late is a stall of its CPU, ms.
+const STALL_MIN_MS: f64 = 1.0;
+
+/// One probe thread per CPU, each pinned to its CPU, at SCHED_FIFO 99 (above the runtime's 80
+/// and the simulator's: the runtime's own work can never delay it), sleeping to 1 ms absolute
+/// deadlines for `length`. A stall of the CPU (the host not running this VM's virtual CPU, the
+/// kernel not preempting) of S ms makes a probe at least S − 1 ms late; the runtime's own
+/// lateness does not. Each stall is kept with its interval, so a late command on the bus can be
+/// matched with the stall that explains it (see [`late_commands`]).
+fn starvation_probe(length: Duration) -> std::thread::JoinHandle<ProbeReport> {
     std::thread::spawn(move || {
         let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
         let probes: Vec<_> = (0..cpus)
             .map(|cpu| {
                 std::thread::spawn(move || {
-                    // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes inside it.
-                    unsafe {
+                    // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes inside it; the
+                    // scheduler calls take valid pointers to locals.
+                    let realtime = unsafe {
                         let mut set: libc::cpu_set_t = std::mem::zeroed();
                         libc::CPU_SET(cpu, &mut set);
                         libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-                    }
+                        let param = libc::sched_param { sched_priority: 99 };
+                        libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0
+                    };
                     let start = Instant::now();
                     let mut worst: f64 = 0.0;
+                    let mut stalls = Vec::new();
                     let mut k = 1u32;
                     while start.elapsed() < length {
                         let due = start + Duration::from_millis(1) * k;
@@ -1294,16 +1365,71 @@ fn starvation_probe(length: Duration) -> std::thread::JoinHandle<f64> {
                         if due > now {
                             std::thread::sleep(due - now);
                         }
-                        worst = worst.max(ms(Instant::now().saturating_duration_since(due)));
+                        let woke = Instant::now();
+                        let late = ms(woke.saturating_duration_since(due));
+                        worst = worst.max(late);
+                        if late >= STALL_MIN_MS {
+                            stalls.push((due, woke));
+                        }
                         k += 1;
                     }
-                    worst
+                    ProbeReport {
+                        worst_ms: worst,
+                        realtime,
+                        stalls,
+                    }
                 })
             })
             .collect();
-        probes
-            .into_iter()
-            .map(|p| p.join().unwrap_or(f64::INFINITY))
-            .fold(0.0, f64::max)
+        let mut all = ProbeReport {
+            worst_ms: 0.0,
+            realtime: true,
+            stalls: Vec::new(),
+        };
+        for p in probes {
+            match p.join() {
+                Ok(r) => {
+                    all.worst_ms = all.worst_ms.max(r.worst_ms);
+                    all.realtime &= r.realtime;
+                    all.stalls.extend(r.stalls);
+                }
+                Err(_) => all.worst_ms = f64::INFINITY,
+            }
+        }
+        all
     })
+}
+
+/// A command on the bus more than this late (after the one before it, less one period) is a
+/// late command, s: beyond the status wait (2 ms) and the phase lock's corrections.
+const LATE_COMMAND_S: f64 = 0.005;
+/// A late command is explained by a probe stall overlapping its gap that is at least this much
+/// shorter than its lateness, s (the status wait, and the stall's own 1 ms resolution).
+const STALL_TOLERANCE_S: f64 = 0.003;
+
+/// Late commands on the bus (a gap to the previous command beyond one period +
+/// [`LATE_COMMAND_S`]): how many, and those no probe stall explains (none overlapping the gap
+/// as long as its lateness less [`STALL_TOLERANCE_S`]) with their time and lateness, s. The
+/// probe runs above the runtime's priority, so only the machine's stalls show in it: a late
+/// command without one is the runtime's own.
+fn late_commands(trace: &Trace, stalls: &[(Duration, Duration)]) -> (usize, Vec<(f64, f64)>) {
+    let cmds = trace.commands();
+    let mut late = 0;
+    let mut unexplained = Vec::new();
+    for w in cmds.windows(2) {
+        let lateness = (w[1].t - w[0].t).as_secs_f64() - PERIOD_S;
+        if lateness <= LATE_COMMAND_S {
+            continue;
+        }
+        late += 1;
+        let stall = stalls
+            .iter()
+            .filter(|(from, to)| *to >= w[0].t && *from <= w[1].t)
+            .map(|(from, to)| (*to - *from).as_secs_f64())
+            .fold(0.0, f64::max);
+        if stall < lateness - STALL_TOLERANCE_S {
+            unexplained.push((w[1].t.as_secs_f64(), lateness));
+        }
+    }
+    (late, unexplained)
 }
