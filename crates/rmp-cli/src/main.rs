@@ -23,6 +23,9 @@ enum Command {
     Encode(cmd::encode::Args),
     /// Run the control runtime (default: simulator, Oriolo tracker, 1 m circle, 60 s).
     Run(Box<cmd::run::Args>),
+    /// Grid and Monte-Carlo sweeps of closed-loop simulations: how often each controller holds
+    /// over the robots and pushes of a spec, and where it fails (`merge`: combine shards).
+    Sweep(cmd::sweep::Args),
     /// Benchmarks of the executor as reports: virtual-time speed, real-time jitter and latency.
     Bench(cmd::bench::Args),
     /// Run the virtual RMP (rmp-sim) on a CAN interface, paced in real time.
@@ -97,6 +100,7 @@ fn main() -> ExitCode {
         Command::Encode(args) => cmd::encode::run(args).map_err(Into::into),
         Command::Run(args) => cmd::run::run(*args).map_err(Into::into),
         Command::Bench(args) => cmd::bench::run(args).map_err(Into::into),
+        Command::Sweep(args) => cmd::sweep::run(args).map_err(Into::into),
         Command::Sim(args) => cmd::sim::run(args).map_err(Into::into),
         Command::Model(args) => cmd::model::run(args).map_err(Into::into),
         Command::Log(args) => cmd::log::run(args).map_err(Into::into),

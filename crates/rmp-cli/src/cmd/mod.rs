@@ -18,6 +18,7 @@ pub mod replay;
 pub mod run;
 pub mod sim;
 pub mod sim_usb;
+pub mod sweep;
 pub mod urdf;
 
 use rmp_can::{Platform, PlatformBase, PlatformConfig};

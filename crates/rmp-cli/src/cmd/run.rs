@@ -66,6 +66,11 @@ pub struct Args {
     /// Configuration file (see `rmp config print-default`).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// Set one setting of the configuration (repeatable), a dotted key and a TOML value:
+    /// `--set sim.robot.pendulum.mass_kg=62.5`, `--set sim.sensor_delay_cycles=2`. Applied to
+    /// the `--config` file (or the defaults) before it is read; `rmp sweep` prints its cases so.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
     /// Log file (default `runs/<timestamp>.mcap`).
     #[arg(long, value_name = "PATH")]
     pub log: Option<PathBuf>,
@@ -350,8 +355,14 @@ pub fn prepare_config(args: &Args) -> Result<Config, RunError> {
                         source,
                     }
                 })?;
+            let text = apply_settings(text, &args.set)?;
             let cfg = Config::from_toml_str(&text, Some(path)).map_err(LoadError::from)?;
             (cfg, Some(text), Some(path.clone()))
+        }
+        None if !args.set.is_empty() => {
+            let text = apply_settings(String::new(), &args.set)?;
+            let cfg = Config::from_toml_str(&text, None).map_err(LoadError::from)?;
+            (cfg, Some(text), None)
         }
         None => (Config::default(), None, None),
     };
@@ -413,6 +424,19 @@ pub fn prepare_config(args: &Args) -> Result<Config, RunError> {
     }
     cfg.validate(file.as_deref(), text.as_deref())?;
     Ok(cfg)
+}
+
+/// `text` with the `--set KEY=VALUE` settings applied (unchanged without any).
+fn apply_settings(text: String, set: &[String]) -> Result<String, RunError> {
+    if set.is_empty() {
+        return Ok(text);
+    }
+    let settings = set
+        .iter()
+        .map(|s| crate::config::overrides::parse_setting(s))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|m| arg_err("--set", m))?;
+    crate::config::overrides::apply(&text, &settings).map_err(|m| arg_err("--set", m))
 }
 
 /// `runs/<UTC timestamp>.mcap`, e.g. `runs/20261213T081532Z.mcap`.

@@ -16,6 +16,7 @@ pub mod comments;
 pub mod controllers;
 pub mod limits;
 pub mod locate;
+pub mod overrides;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
