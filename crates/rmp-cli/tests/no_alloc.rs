@@ -8,6 +8,8 @@
 //! per step. The `external` controller runs with the live server attached: a WebSocket client
 //! subscribed to every channel, commands pushed into the inbox from another thread, the loop's
 //! records going to the server's tap.
+//! A run that waits for its robot through a bus-off (waiting, the link's safe stop, the
+//! handshake again, the held rejoin) allocates nothing either.
 
 mod alloc_counter;
 mod executor_common;
@@ -300,4 +302,56 @@ fn armed_cycles_allocate_nothing() {
             "external ({mode:?}) with a live client and an outside source: {n} allocations"
         );
     }
+    let n = allocations_waiting_and_rejoining();
+    println!("wait for the robot, bus-off and rejoin in 1–5 s: {n} allocations");
+    assert_eq!(
+        n, 0,
+        "waiting, a safe stop for the link and a rejoin: {n} allocations"
+    );
+}
+
+/// A run that waits for its robot (`--wait-for-robot`) through a bus-off inside the counted
+/// window (1–5 s): the error frame's safe stop, idle waiting cycles, the handshake again and
+/// the held rejoin; the allocations on the control thread in the window.
+fn allocations_waiting_and_rejoining() -> u64 {
+    let mut cfg = config(6.0);
+    cfg.run.controller = "oriolo-tracker".into();
+    cfg.sim.faults.push("bus-off@2+0.3".into());
+    let rig = sim_rig(&cfg);
+    let bus = alloc_counter::Uncounted {
+        inner: rig,
+        from_s: 1.0,
+        to_s: 5.0,
+        pace: std::time::Duration::from_millis(0),
+    };
+    let (control, supervisor) = rmp_cli::cmd::run::build_control(&cfg).expect("control");
+    let dir = std::env::temp_dir().join(format!("rmp-noalloc-{}-wait", std::process::id()));
+    let path = dir.join("run.mcap");
+    std::fs::create_dir_all(&dir).expect("scratch dir");
+    let _ = std::fs::remove_file(&path);
+    let (sender, handle) =
+        rmp_log::LogWriter::create(&path, rmp_log::LogOptions::new()).expect("log");
+    let mut exec = rmp_runtime::executor::Executor::new(
+        bus,
+        rmp_runtime::clock::VirtualClock::new(),
+        cfg.platform().unwrap(),
+        control,
+        supervisor.with_wait_for_robot(true),
+        Some(sender),
+        cfg.executor.clone(),
+        rmp_runtime::executor::RunSignals::new(),
+    );
+    alloc_counter::reset();
+    let report = exec.run(Some(cfg.run.duration_s));
+    alloc_counter::set_counting(false);
+    let n = alloc_counter::allocations();
+    drop(exec.take_log());
+    handle.finish().expect("log finished");
+    let log = rmp_log::read_log(&path).expect("read the log back");
+    let kinds = |k: &str| log.events.iter().filter(|e| e.kind == k).count();
+    assert!(report.first_safe_stop.is_some(), "no bus-off stop");
+    assert_eq!(kinds("armed"), 2, "armed, then rejoined");
+    assert!(kinds("waiting") >= 1);
+    let _ = std::fs::remove_dir_all(&dir);
+    n
 }

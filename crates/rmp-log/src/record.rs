@@ -522,6 +522,10 @@ pub enum EventKind {
     CommandTimeout,
     /// The simulator's scripted bus condition changed. (`bus-condition`)
     BusCondition,
+    /// Waiting for the robot (silent, absent or its link lost): nothing sent. (`waiting`)
+    Waiting,
+    /// Odometry restarted at the initial pose (`~/reset_odometry`). (`odometry-reset`)
+    OdometryReset,
     /// An event outside the runtime's own set (a user's program, a test), by its kebab-case
     /// name.
     Custom(&'static str),
@@ -529,7 +533,7 @@ pub enum EventKind {
 
 impl EventKind {
     /// Every kind of the runtime's own set (not [`EventKind::Custom`]).
-    pub const ALL: [EventKind; 43] = [
+    pub const ALL: [EventKind; 45] = [
         EventKind::CommandRefused,
         EventKind::CommandRefusedTotal,
         EventKind::StopRequested,
@@ -573,6 +577,8 @@ impl EventKind {
         EventKind::GoalReached,
         EventKind::CommandTimeout,
         EventKind::BusCondition,
+        EventKind::Waiting,
+        EventKind::OdometryReset,
     ];
 
     /// The kebab-case name `/events` carries (`kind`, and `name` as `rmp.<kind>`).
@@ -621,6 +627,8 @@ impl EventKind {
             EventKind::GoalReached => "goal-reached",
             EventKind::CommandTimeout => "command-timeout",
             EventKind::BusCondition => "bus-condition",
+            EventKind::Waiting => "waiting",
+            EventKind::OdometryReset => "odometry-reset",
             EventKind::Custom(name) => name,
         }
     }
@@ -662,6 +670,8 @@ impl fmt::Display for EventKind {
 /// the state itself instead of rebuilding it from events.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub enum SupervisorState {
+    /// Waiting for the robot: nothing sent until its status sets arrive.
+    Waiting,
     /// Start-up handshake (also after a re-arm).
     #[default]
     Starting,
@@ -683,6 +693,7 @@ impl SupervisorState {
     /// Short kebab-case name (`running`, `safe-stop`, …).
     pub fn as_str(self) -> &'static str {
         match self {
+            SupervisorState::Waiting => "waiting",
             SupervisorState::Starting => "starting",
             SupervisorState::Running => "running",
             SupervisorState::Degraded => "degraded",

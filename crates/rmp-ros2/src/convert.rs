@@ -467,9 +467,10 @@ pub use rmp_log::SupervisorState;
 pub fn state_level(state: SupervisorState) -> u8 {
     match state {
         SupervisorState::Running | SupervisorState::Finished => DiagnosticStatus::OK,
-        SupervisorState::Starting | SupervisorState::Degraded | SupervisorState::Stopping => {
-            DiagnosticStatus::WARN
-        }
+        SupervisorState::Waiting
+        | SupervisorState::Starting
+        | SupervisorState::Degraded
+        | SupervisorState::Stopping => DiagnosticStatus::WARN,
         SupervisorState::SafeStop | SupervisorState::Failed => DiagnosticStatus::ERROR,
     }
 }
@@ -481,6 +482,9 @@ pub struct DiagnosticsInput {
     pub state: SupervisorState,
     /// The last fault or stop event (`kind: message detail`), empty if none.
     pub last_fault: String,
+    /// While waiting: the bus waited on (`can0`, `usb:/dev/ttyUSB0`: the `waiting` event's
+    /// detail); the supervisor status then says `waiting for the RMP on <bus>`.
+    pub waiting_on: String,
     /// Safe stops so far.
     pub safe_stops: u64,
     /// Status word 1 of the last status set.
@@ -571,7 +575,11 @@ pub fn diagnostics(
             status(
                 state_level(d.state),
                 "supervisor",
-                d.state.as_str().to_string(),
+                if d.state == SupervisorState::Waiting && !d.waiting_on.is_empty() {
+                    format!("waiting for the RMP on {}", d.waiting_on)
+                } else {
+                    d.state.as_str().to_string()
+                },
                 vec![
                     kv("state", d.state.as_str()),
                     kv("last_fault", &d.last_fault),
@@ -1047,6 +1055,7 @@ mod tests {
     fn diagnostics_follow_the_state_and_the_status_bits() {
         assert_eq!(SupervisorState::default(), SupervisorState::Starting);
         for (state, want) in [
+            (SupervisorState::Waiting, DiagnosticStatus::WARN),
             (SupervisorState::Starting, DiagnosticStatus::WARN),
             (SupervisorState::Running, DiagnosticStatus::OK),
             (SupervisorState::Degraded, DiagnosticStatus::WARN),
@@ -1087,5 +1096,15 @@ mod tests {
         assert_eq!(a.status[2].level, DiagnosticStatus::WARN);
         assert_eq!(a.status[3].level, DiagnosticStatus::OK);
         assert!(a.status.iter().all(|s| s.hardware_id == "segway-rmp100"));
+        // Waiting: the bus in the message, the state as the key says it.
+        let input = DiagnosticsInput {
+            state: SupervisorState::Waiting,
+            waiting_on: "usb:/dev/rmp".into(),
+            ..DiagnosticsInput::default()
+        };
+        let a = diagnostics(&input, Time::default(), "rmp", "segway-rmp100");
+        assert_eq!(a.status[0].level, DiagnosticStatus::WARN);
+        assert_eq!(a.status[0].message, "waiting for the RMP on usb:/dev/rmp");
+        assert_eq!(a.status[0].values[0].value, "waiting");
     }
 }

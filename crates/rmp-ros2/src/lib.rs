@@ -48,7 +48,9 @@
 //!   ([`rmp_runtime::inbox::Origin::Ros2`]); only `--controller external` follows them, through the
 //!   SafetyFilter and the supervisor, held `motor_timeout_s` then ramped to zero.
 //!   `~/stop`: the controlled stop (as the first Ctrl-C); `~/rearm`: re-arm after a safe stop
-//!   (SIGUSR1's rules). Both answer `success = true` once the request is queued.
+//!   (SIGUSR1's rules); `~/reset_odometry`: the pose restarts at the initial pose (inbox
+//!   `Command::ResetOdometry`, logged `odometry-reset`). All answer `success = true` once the
+//!   request is queued.
 //! - Parameters ([`params`]): `ros2 param list|get|set|describe /rmp` over the six
 //!   rcl_interfaces services (`~/list_parameters`, …, same QoS and mapping as `~/stop`);
 //!   `/parameter_events` on each accepted set. Settable: `limits.max_v_m_s` and
@@ -269,8 +271,15 @@ pub const REARM: ServiceSpec = ServiceSpec {
     package: "std_srvs",
     type_name: "Trigger",
 };
+/// `~/reset_odometry`: std_srvs/Trigger, odometry restarts at the initial pose (`[run]`'s,
+/// usually the origin): the pose jumps there once, velocities and the wheel increments do not.
+pub const RESET_ODOMETRY: ServiceSpec = ServiceSpec {
+    name: "reset_odometry",
+    package: "std_srvs",
+    type_name: "Trigger",
+};
 /// Every service of the bridge.
-pub const SERVICES: [ServiceSpec; 2] = [STOP, REARM];
+pub const SERVICES: [ServiceSpec; 3] = [STOP, REARM, RESET_ODOMETRY];
 
 /// The DDS type name of a ROS message type: `nav_msgs`, `Odometry` →
 /// `nav_msgs::msg::dds_::Odometry_`.

@@ -238,6 +238,7 @@ struct Endpoints {
     robot_description: Publisher<StringMsg>,
     stop: Server<TriggerRequest, TriggerResponse>,
     rearm: Server<TriggerRequest, TriggerResponse>,
+    reset_odometry: Server<TriggerRequest, TriggerResponse>,
     params: ParamServices,
     context: Context,
 }
@@ -334,6 +335,7 @@ fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> 
     };
     let stop = server(&mut node, &super::STOP)?;
     let rearm = server(&mut node, &super::REARM)?;
+    let reset_odometry = server(&mut node, &super::RESET_ODOMETRY)?;
     let fq_node = super::service_name(ns, &settings.node_name, "")
         .trim_end_matches('/')
         .to_string();
@@ -377,6 +379,7 @@ fn create(settings: &Ros2Settings, domain: u16) -> Result<Endpoints, Ros2Error> 
         robot_description,
         stop,
         rearm,
+        reset_odometry,
         params,
         context,
     })
@@ -459,6 +462,7 @@ impl Ros2Bridge {
         register(reg.register(&mut endpoints.goal_pose, Token(1), Interest::READABLE))?;
         register(reg.register(&mut endpoints.stop, Token(2), Interest::READABLE))?;
         register(reg.register(&mut endpoints.rearm, Token(3), Interest::READABLE))?;
+        register(reg.register(&mut endpoints.reset_odometry, Token(10), Interest::READABLE))?;
         register(endpoints.params.register(reg, 4))?;
         let params = Params::new(settings, &info.parameters);
         if !endpoints.params.announce(&params, wall_now_ns()) {
@@ -716,13 +720,9 @@ impl Relay {
             }
         }
         self.serve_parameters();
-        for which in [Command::Stop, Command::Rearm] {
+        for which in [Command::Stop, Command::Rearm, Command::ResetOdometry] {
             loop {
-                let server = if which == Command::Stop {
-                    &self.ep.stop
-                } else {
-                    &self.ep.rearm
-                };
+                let server = self.trigger_server(which);
                 let req = match server.receive_request() {
                     Ok(Some((id, _))) => id,
                     Ok(None) => break,
@@ -732,11 +732,7 @@ impl Relay {
                     }
                 };
                 let (success, message) = self.service_call(which);
-                let server = if which == Command::Stop {
-                    &self.ep.stop
-                } else {
-                    &self.ep.rearm
-                };
+                let server = self.trigger_server(which);
                 let reply = TriggerResponse { success, message };
                 if server.send_response(req, reply).is_err() {
                     self.dds_error();
@@ -818,6 +814,15 @@ impl Relay {
 
     /// Does a `~/stop` (never refused: the shared stop request) or a `~/rearm` (rate limited;
     /// refused with the loop's reason); the service's answer.
+    /// The Trigger server of a service command (stop, re-arm, odometry reset).
+    fn trigger_server(&self, which: Command) -> &Server<TriggerRequest, TriggerResponse> {
+        match which {
+            Command::Stop => &self.ep.stop,
+            Command::ResetOdometry => &self.ep.reset_odometry,
+            _ => &self.ep.rearm,
+        }
+    }
+
     fn service_call(&mut self, which: Command) -> (bool, String) {
         if which == Command::Stop {
             self.commands.stop();
@@ -831,13 +836,22 @@ impl Relay {
                 format!("refused: more than {rate} service calls a second (rate limit)"),
             );
         }
+        let what = if which == Command::ResetOdometry {
+            "odometry reset"
+        } else {
+            "re-arm"
+        };
         match self.commands.send(which) {
+            Ok(()) if which == Command::ResetOdometry => (
+                true,
+                "odometry reset requested: the pose restarts at the initial pose".into(),
+            ),
             Ok(()) => (true, "re-arm of the safe stop requested".into()),
             Err(e) => {
                 if let SendError::Full { .. } = e {
                     self.refuse(Rejection::InboxFull);
                 }
-                (false, format!("re-arm {e}"))
+                (false, format!("{what} {e}"))
             }
         }
     }
@@ -969,8 +983,7 @@ impl Relay {
 
     /// A command record: the supervisor's state of that cycle.
     fn command(&mut self, c: &CommandRecord) {
-        if self.diag.state == SupervisorState::Starting && c.supervisor == SupervisorState::Running
-        {
+        if self.diag.state != SupervisorState::Running && c.supervisor == SupervisorState::Running {
             // Armed (the estimator restarts): odometry error counts from here.
             self.odom_error.reset();
         }
@@ -983,6 +996,11 @@ impl Relay {
             EventKind::SafeStop => self.diag.safe_stops += 1,
             // The run's last cycle writes no command: its state comes with the event.
             EventKind::Finished => self.diag.state = SupervisorState::Finished,
+            // Waiting writes no command: its state, and the bus, come with the event.
+            EventKind::Waiting => {
+                self.diag.state = SupervisorState::Waiting;
+                self.diag.waiting_on = ev.detail.to_string();
+            }
             k if k.is_bus_trouble() => self.diag.bus_events += 1,
             _ => {}
         }
@@ -1007,7 +1025,8 @@ impl Relay {
                     || w2 != d.status_word2
             }
         };
-        if due && (self.last_status.is_some() || self.last_diag.is_none()) {
+        let waiting = d.state == SupervisorState::Waiting;
+        if due && (self.last_status.is_some() || self.last_diag.is_none() || waiting) {
             self.last_diag = Some((Instant::now(), d.state, d.status_word1, d.status_word2));
             let wall = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)

@@ -205,6 +205,9 @@ pub enum Command {
         /// Why.
         why: Refusal,
     },
+    /// Odometry restarts at the initial pose (`~/reset_odometry`; logged on `/events` as
+    /// `odometry-reset`). Not a motion command: taken from any source, armed or not.
+    ResetOdometry,
     /// A run-time setting change (logged on `/events` as `parameter-set`).
     Setting(Setting),
     /// A source refused `count` messages of this kind since its last notice (the loop logs it
@@ -548,6 +551,8 @@ pub struct Drained {
     pub stop: Option<Origin>,
     /// A re-arm was asked for (and by whom, first).
     pub rearm: Option<Origin>,
+    /// An odometry reset was asked for (and by whom, first).
+    pub reset_odometry: Option<Origin>,
     /// Rejection notices of the live server, by [`Rejection::index`]: (count, last client).
     pub rejected: [(u32, u32); Rejection::ALL.len()],
     /// Rejection notices of the ROS 2 bridge, by [`Rejection::index`]: count.
@@ -638,6 +643,9 @@ impl Inbox {
                     d.stop.get_or_insert(e.origin);
                 }
                 Command::Rearm | Command::RearmRefused { .. } => each(&e),
+                Command::ResetOdometry => {
+                    d.reset_odometry.get_or_insert(e.origin);
+                }
                 Command::Setting(set) => {
                     d.settings[n_settings] = Some((set, e.origin));
                     n_settings += 1;

@@ -10,6 +10,22 @@
 //!   Failed (clear error)     Stopping (signal: ramp to zero, hold 0.5 s) → Finished
 //! ```
 //!
+//! **Waiting for the robot** ([`Supervisor::with_wait_for_robot`], `rmp run --wait-for-robot`,
+//! implied by `--ros2`): the run starts in [`State::Waiting`] and sends nothing (no 0x413 at
+//! all: on CAN an unacknowledged frame only raises the error counters towards bus-off) until a
+//! complete status set arrives; then the normal handshake (zero commands while the sets
+//! settle, integrators, scales, mode) and arming. No start-up timeout: a silent or absent
+//! robot is waited for. During the handshake a bus fault or a status silence longer than
+//! `safe_stop_after_cycles` goes back to waiting instead of failing. An armed robot whose link
+//! is lost (bus down, a CAN error frame, status lost) is safe-stopped as always (the zero goes
+//! out, the stop is reported), and the next cycle is waiting again: a reconnection is that
+//! path, the handshake done again when the sets come back. After such a rejoin, a controller
+//! with a plan of its own (`hold_plan`) is held at zero (balance mode: the firmware balances in
+//! place; tractor mode: the wheels held still, the fall monitor off as in the controlled stop)
+//! until the operator re-arms (handshake again, the plan restarts); a controller driven from
+//! outside (`external`) is not held: it only follows commands received after the rejoin's arm
+//! (the command arbiter's rule). Other safe stops stay latched until an explicit re-arm.
+//!
 //! Monitors feed it one [`Inputs`] per cycle (status freshness, bus errors, transmit queue,
 //! pitch and pitch rate, controller faults, the robot's 0x680 status words, missed deadlines,
 //! stop and re-arm requests); it answers with one [`Decision`]: what to send, the transition
@@ -373,6 +389,8 @@ pub enum Action {
     Configure(HandshakeCommand),
     /// Run the controller on the fresh status and send its filtered command.
     Control,
+    /// Send nothing: waiting for the robot ([`State::Waiting`]).
+    Idle,
     /// Send the last command again (degraded: no new control action).
     RepeatLast,
     /// Send this command (the stop ramp).
@@ -584,6 +602,9 @@ pub enum StartupError {
 /// Supervisor state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum State {
+    /// Waiting for the robot (silent or absent): nothing is sent until a complete status set
+    /// arrives, then the handshake ([`Supervisor::with_wait_for_robot`]).
+    Waiting,
     /// Start-up handshake.
     Starting(StartStep),
     /// Armed and controlling.
@@ -604,6 +625,7 @@ impl State {
     /// Short name for logs.
     pub fn name(&self) -> &'static str {
         match self {
+            State::Waiting => "waiting",
             State::Starting(_) => "starting",
             State::Running => "running",
             State::Degraded => "degraded",
@@ -625,11 +647,12 @@ impl State {
             State::Stopping => 4,
             State::Failed(_) => 5,
             State::Finished => 6,
+            State::Waiting => 7,
         }
     }
 
     /// The names of the state kinds, in [`State::code`] order.
-    pub const NAMES: [&'static str; 7] = [
+    pub const NAMES: [&'static str; 8] = [
         "starting",
         "running",
         "degraded",
@@ -637,6 +660,7 @@ impl State {
         "stopping",
         "failed",
         "finished",
+        "waiting",
     ];
 
     /// The name of a [`State::code`] (`"unknown"` for a code no state has).
@@ -665,12 +689,40 @@ pub enum Transition {
     TxQueueFull(u32),
     /// Re-armed by the operator: handshake again.
     Rearmed,
+    /// Waiting for the robot: at the start, or after its link was lost (the safe stop of the
+    /// cycle before, when `Some`) or during the handshake.
+    Waiting(WaitCause),
     /// Controlled stop begun, and why.
     Stopping(StopRequest),
     /// Start-up failed.
     Failed(StartupError),
     /// The run is over.
     Finished,
+}
+
+/// Why the supervisor waits for the robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WaitCause {
+    /// The run starts waiting.
+    Start,
+    /// The link was lost while armed (the safe stop's reason).
+    LinkLost(SafeStopReason),
+    /// The link was lost during the handshake: a bus fault, or no status set for
+    /// `safe_stop_after_cycles`.
+    HandshakeLost,
+}
+
+impl SafeStopReason {
+    /// `true` for the reasons that are a lost link (a reconnection waits for the robot):
+    /// the bus down, a CAN error frame, status lost. A second writer is not one.
+    pub fn is_link_loss(&self) -> bool {
+        matches!(
+            self,
+            SafeStopReason::StatusLost { .. }
+                | SafeStopReason::Bus(BusFault::Down)
+                | SafeStopReason::Bus(BusFault::ErrorFrame(_))
+        )
+    }
 }
 
 /// What changed in the robot's hazard bits this cycle (reactions "warn" and "degrade").
@@ -779,6 +831,13 @@ pub struct Supervisor {
     overruns: [(f64, u32); OVERRUN_EVENTS],
     overrun_next: usize,
     timing_degraded: bool,
+    /// Wait for the robot instead of failing at the start-up timeout; reconnect after a link
+    /// loss.
+    wait_for_robot: bool,
+    /// After a rejoin, hold a controller's own plan at zero until an operator re-arm.
+    hold_plan: bool,
+    /// The present arming is a rejoin (after a link loss), not the first or an operator's.
+    rejoined: bool,
 }
 
 const SCALE_STEPS: u8 = 6;
@@ -808,7 +867,48 @@ impl Supervisor {
             overruns: [(f64::NEG_INFINITY, 0); OVERRUN_EVENTS],
             overrun_next: 0,
             timing_degraded: false,
+            wait_for_robot: false,
+            hold_plan: false,
+            rejoined: false,
         }
+    }
+
+    /// Waits for the robot (module doc): starts in [`State::Waiting`], never fails for a
+    /// silent robot, and waits again after a link loss. `hold_plan`: after such a rejoin,
+    /// send zero instead of the controller's commands until an operator re-arm (for
+    /// controllers with a plan of their own; `false` for one driven from outside).
+    pub fn with_wait_for_robot(mut self, hold_plan: bool) -> Self {
+        self.wait_for_robot = true;
+        self.hold_plan = hold_plan;
+        self.state = State::Waiting;
+        self
+    }
+
+    /// `true` when the run waits for its robot ([`Supervisor::with_wait_for_robot`]).
+    pub fn waits_for_robot(&self) -> bool {
+        self.wait_for_robot
+    }
+
+    /// `true` while the present arming is a rejoin after a link loss (until an operator
+    /// re-arm).
+    pub fn rejoined(&self) -> bool {
+        self.rejoined
+    }
+
+    /// Armed after a rejoin with a plan to hold: zero instead of the controller.
+    fn holding(&self) -> bool {
+        self.rejoined && self.hold_plan
+    }
+
+    fn wait(&mut self, cause: WaitCause, t_s: f64) -> Decision {
+        self.state = State::Waiting;
+        self.step_started_s = t_s;
+        self.consecutive_sets = 0;
+        self.tx_full_cycles = 0;
+        if matches!(cause, WaitCause::LinkLost(_)) {
+            self.rejoined = true;
+        }
+        Decision::new(Action::Idle, Some(Transition::Waiting(cause)))
     }
 
     /// The reduced command limits while a "degrade" hazard bit is set or the timing is
@@ -990,7 +1090,8 @@ impl Supervisor {
     }
 
     fn step_state(&mut self, i: &Inputs) -> Decision {
-        if self.start_s.is_none() {
+        let first = self.start_s.is_none();
+        if first {
             self.start_s = Some(i.t_s);
             self.step_started_s = i.t_s;
         }
@@ -1012,6 +1113,7 @@ impl Supervisor {
 
         match self.state {
             State::Finished => Decision::new(Action::Exit, None),
+            State::Waiting => self.step_waiting(i, first),
             State::Failed(_) => {
                 if i.t_s >= self.failed_exit_s || i.stop_requested.is_some() {
                     self.state = State::Finished;
@@ -1021,12 +1123,17 @@ impl Supervisor {
                 }
             }
             State::Stopping => self.step_stopping(i),
-            State::SafeStop(_) => {
+            State::SafeStop(reason) => {
                 if let Some(why) = i.stop_requested {
                     // the fault was reported when it latched: hold zero, then finish
                     return self.begin_stop(i, why, false);
                 }
+                if self.wait_for_robot && reason.is_link_loss() {
+                    // the zero went out with the stop: wait for the robot to come back
+                    return self.wait(WaitCause::LinkLost(reason), i.t_s);
+                }
                 if i.rearm_requested {
+                    self.rejoined = false;
                     self.consecutive_sets = u32::from(i.status.is_some());
                     self.tx_full_cycles = 0;
                     self.enter_step(StartStep::WaitStatus, i.t_s);
@@ -1036,10 +1143,20 @@ impl Supervisor {
             }
             State::Starting(step) => {
                 if let Some(why) = i.stop_requested {
+                    if self.wait_for_robot {
+                        // a waiting driver's handshake is no start-up to refuse: a plain stop
+                        return self.begin_stop(i, why, false);
+                    }
                     return self.fail(StartupError::Interrupted(why), i.t_s);
                 }
                 if let Some(f) = i.bus_fault {
+                    if self.wait_for_robot && f != BusFault::SecondWriter {
+                        return self.wait(WaitCause::HandshakeLost, i.t_s);
+                    }
                     return self.fail(StartupError::Bus(f), i.t_s);
+                }
+                if self.wait_for_robot && i.status.is_none() && self.handshake_silent(i) {
+                    return self.wait(WaitCause::HandshakeLost, i.t_s);
                 }
                 self.step_starting(step, i)
             }
@@ -1050,12 +1167,24 @@ impl Supervisor {
                 if let Some(reason) = self.running_fault(i, false) {
                     return Decision::new(Action::Zero, Some(self.safe_stop(reason)));
                 }
+                if self.holding() && i.rearm_requested {
+                    // the operator releases the hold: handshake again, the plan restarts
+                    self.rejoined = false;
+                    self.consecutive_sets = u32::from(i.status.is_some());
+                    self.enter_step(StartStep::WaitStatus, i.t_s);
+                    return Decision::new(Action::Zero, Some(Transition::Rearmed));
+                }
                 match i.status {
                     Some(_) => {
                         let was_degraded = self.state == State::Degraded;
                         self.state = State::Running;
+                        let action = if self.holding() {
+                            Action::Zero
+                        } else {
+                            Action::Control
+                        };
                         Decision::new(
-                            Action::Control,
+                            action,
                             if was_degraded {
                                 Some(Transition::Recovered)
                             } else {
@@ -1078,6 +1207,30 @@ impl Supervisor {
                 }
             }
         }
+    }
+
+    /// Waiting: nothing is sent until a complete status set arrives; then the handshake.
+    /// A stop request ends the run (the controlled stop: zero held, then finished).
+    fn step_waiting(&mut self, i: &Inputs, first: bool) -> Decision {
+        if let Some(why) = i.stop_requested {
+            return self.begin_stop(i, why, false);
+        }
+        if i.status.is_some() {
+            let tr = self.enter_step(StartStep::WaitStatus, i.t_s);
+            return Decision::new(Action::Zero, Some(tr));
+        }
+        let transition = first.then_some(Transition::Waiting(WaitCause::Start));
+        Decision::new(Action::Idle, transition)
+    }
+
+    /// During the handshake: no complete status set for longer than the armed robot's
+    /// safe-stop budget (`safe_stop_after_cycles`).
+    fn handshake_silent(&self, i: &Inputs) -> bool {
+        let age = match i.last_status_rx_s {
+            Some(rx) => i.t_s - rx,
+            None => i.t_s - self.step_started_s,
+        };
+        age > f64::from(self.cfg.safe_stop_after_cycles) * self.period_s + 1e-9
     }
 
     fn status_age(&self, i: &Inputs) -> f64 {
@@ -1132,7 +1285,10 @@ impl Supervisor {
                     pitch_rad: s.pitch_rad,
                 });
             }
-            if !stopping && let Some(fall) = self.fall(&s, i.t_s) {
+            if !stopping
+                && !self.holding()
+                && let Some(fall) = self.fall(&s, i.t_s)
+            {
                 return Some(fall);
             }
         } else {
@@ -1224,6 +1380,9 @@ impl Supervisor {
                     );
                 }
                 if in_step >= self.cfg.startup_timeout_s {
+                    if self.wait_for_robot {
+                        return self.wait(WaitCause::HandshakeLost, t);
+                    }
                     return self.fail(
                         StartupError::NoStatus {
                             timeout_s: self.cfg.startup_timeout_s,
@@ -2094,6 +2253,164 @@ mod tests {
             }))
         );
         assert_eq!(d.action, Action::Zero);
+    }
+
+    fn waiting_rig(hold_plan: bool) -> Rig {
+        let mut r = Rig::new(DriveMode::Balance);
+        r.sup = r.sup.clone().with_wait_for_robot(hold_plan);
+        r
+    }
+
+    #[test]
+    fn a_waiting_run_sends_nothing_until_the_robot_talks_then_arms() {
+        let mut r = waiting_rig(false);
+        assert_eq!(r.sup.state(), State::Waiting);
+        let d = r.cycle_with(false, |_| {});
+        assert_eq!(d.action, Action::Idle);
+        assert_eq!(d.transition, Some(Transition::Waiting(WaitCause::Start)));
+        // far past the start-up timeout: still waiting, nothing sent, no failure
+        for _ in 0..1000 {
+            let d = r.cycle_with(false, |i| i.bus_fault = Some(BusFault::Down));
+            assert_eq!(d, Decision::new(Action::Idle, None));
+        }
+        let d = r.cycle();
+        assert_eq!(
+            d.action,
+            Action::Zero,
+            "the first frame once it talks is zero"
+        );
+        assert_eq!(d.transition, Some(Transition::Step(StartStep::WaitStatus)));
+        r.arm();
+        assert_eq!(r.cycle().action, Action::Control);
+        assert!(!r.sup.rejoined());
+    }
+
+    #[test]
+    fn a_stop_while_waiting_ends_the_run() {
+        let mut r = waiting_rig(false);
+        r.cycle_with(false, |_| {});
+        let d = r.cycle_with(false, |i| i.stop_requested = Some(StopRequest::Signal(15)));
+        assert_eq!(
+            d.transition,
+            Some(Transition::Stopping(StopRequest::Signal(15)))
+        );
+        let exited = (0..100).any(|_| {
+            r.cycle_with(false, |i| i.stop_requested = Some(StopRequest::Signal(15)))
+                .action
+                == Action::Exit
+        });
+        assert!(exited);
+    }
+
+    #[test]
+    fn a_stop_during_a_waiting_runs_handshake_is_a_plain_stop() {
+        let mut r = waiting_rig(false);
+        r.cycle();
+        let d = r.cycle_with(true, |i| i.stop_requested = Some(StopRequest::Signal(2)));
+        assert_eq!(
+            d.transition,
+            Some(Transition::Stopping(StopRequest::Signal(2)))
+        );
+        assert!((0..100).any(|_| r.cycle().action == Action::Exit));
+    }
+
+    #[test]
+    fn a_handshake_that_goes_silent_waits_again() {
+        let mut r = waiting_rig(false);
+        r.cycle();
+        r.cycle();
+        let waited = (0..10).find_map(|_| match r.cycle_with(false, |_| {}).transition {
+            Some(Transition::Waiting(c)) => Some(c),
+            Some(Transition::Failed(e)) => panic!("failed: {e}"),
+            _ => None,
+        });
+        assert_eq!(waited, Some(WaitCause::HandshakeLost));
+        assert_eq!(r.sup.state(), State::Waiting);
+        r.arm();
+    }
+
+    #[test]
+    fn a_lost_link_safe_stops_then_waits_and_a_rejoin_holds_the_plan_until_a_rearm() {
+        let mut r = waiting_rig(true);
+        r.arm();
+        assert_eq!(r.cycle().action, Action::Control);
+        let d = r.cycle_with(false, |i| i.bus_fault = Some(BusFault::Down));
+        assert_eq!(d.action, Action::Zero, "the stop's zero goes out");
+        assert_eq!(
+            d.transition,
+            Some(Transition::SafeStop(SafeStopReason::Bus(BusFault::Down)))
+        );
+        let d = r.cycle_with(false, |i| i.bus_fault = Some(BusFault::Down));
+        assert_eq!(d.action, Action::Idle);
+        assert_eq!(
+            d.transition,
+            Some(Transition::Waiting(WaitCause::LinkLost(
+                SafeStopReason::Bus(BusFault::Down)
+            )))
+        );
+        for _ in 0..300 {
+            assert_eq!(r.cycle_with(false, |_| {}).action, Action::Idle);
+        }
+        // back: the handshake again (integrators reset), armed, and held at zero
+        let start = r.log.len();
+        r.arm();
+        assert!(
+            r.log[start..]
+                .iter()
+                .any(|d| d.action == Action::Configure(HandshakeCommand::ResetIntegrators(0x0F)))
+        );
+        assert!(r.sup.rejoined());
+        for _ in 0..200 {
+            assert_eq!(r.cycle().action, Action::Zero, "held after the rejoin");
+        }
+        let d = r.cycle_with(true, |i| i.rearm_requested = true);
+        assert_eq!(d.transition, Some(Transition::Rearmed));
+        r.arm();
+        assert_eq!(r.cycle().action, Action::Control, "released by the re-arm");
+        assert!(!r.sup.rejoined());
+    }
+
+    #[test]
+    fn a_rejoin_without_a_plan_to_hold_controls_and_status_loss_is_a_link_loss() {
+        let mut r = waiting_rig(false);
+        r.arm();
+        let lost = (0..10).find_map(|_| match r.cycle_with(false, |_| {}).transition {
+            Some(Transition::SafeStop(reason)) => Some(reason),
+            _ => None,
+        });
+        assert!(
+            matches!(lost, Some(SafeStopReason::StatusLost { .. })),
+            "{lost:?}"
+        );
+        assert!(matches!(
+            r.cycle_with(false, |_| {}).transition,
+            Some(Transition::Waiting(WaitCause::LinkLost(_)))
+        ));
+        r.arm();
+        assert!(r.sup.rejoined());
+        assert_eq!(r.cycle().action, Action::Control);
+    }
+
+    #[test]
+    fn other_safe_stops_stay_latched_while_waiting_for_the_robot() {
+        let mut r = waiting_rig(false);
+        r.arm();
+        r.robot.status_word2 |= 0x0200;
+        assert!(matches!(
+            r.cycle().transition,
+            Some(Transition::SafeStop(SafeStopReason::RobotFault { .. }))
+        ));
+        r.robot.status_word2 = 0;
+        for _ in 0..200 {
+            assert_eq!(r.cycle(), Decision::new(Action::Zero, None));
+        }
+    }
+
+    #[test]
+    fn the_state_codes_name_their_states() {
+        for s in [State::Waiting, State::Running, State::Finished] {
+            assert_eq!(State::name_of_code(s.code()), s.name());
+        }
     }
 
     #[test]

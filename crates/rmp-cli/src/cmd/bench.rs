@@ -318,6 +318,7 @@ fn virtual_bench(
                 signals: false,
                 duration_s: Some(duration),
                 live: None,
+                wait_for_robot: false,
             };
             let cpu0 = rmp_log::thread_cpu_ns();
             let out = execute(&cfg, &opts)?;
@@ -438,6 +439,7 @@ fn realtime_bench(
         signals: true,
         duration_s: Some(duration),
         live: None,
+        wait_for_robot: false,
     };
     let out = execute(&cfg, &opts)?;
     if tmp {

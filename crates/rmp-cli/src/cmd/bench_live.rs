@@ -649,6 +649,7 @@ fn run_phase(
         signals: false,
         duration_s: Some(duration),
         live: Some(settings),
+        wait_for_robot: false,
     };
     let stop = Arc::new(AtomicBool::new(false));
     // The publisher stops half a second before the duration ends (the controlled stop's ramp

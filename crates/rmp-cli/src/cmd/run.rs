@@ -113,6 +113,12 @@ pub struct Args {
     /// /rmp/stop, /rmp/rearm). Paces a simulated run in real time.
     #[arg(long)]
     pub ros2: bool,
+    /// Wait for the robot instead of refusing to start when it is silent or absent (implied
+    /// by --ros2 on a CAN or USB bus): nothing is sent until its status sets arrive, then the
+    /// handshake and arming; a lost link (cable pulled, bus-off, the robot switched off) is
+    /// safe-stopped and waited for again, the USB device reopened at the same path.
+    #[arg(long)]
+    pub wait_for_robot: bool,
 }
 
 /// Why `rmp run` could not run.
@@ -241,6 +247,9 @@ pub struct RunOptions {
     pub duration_s: Option<f64>,
     /// Serve the live view with these settings (implies real-time pacing).
     pub live: Option<rmp_live::LiveSettings>,
+    /// Wait for the robot (silent, absent, its link lost) instead of failing at the start-up
+    /// timeout; reopen a USB device that went away ([`rmp_runtime::supervisor`]'s module doc).
+    pub wait_for_robot: bool,
 }
 
 /// What a run produced.
@@ -599,7 +608,13 @@ pub(crate) fn drive<B: Bus, C: Clock>(
     clock_name: &'static str,
 ) -> Result<RunOutcome, RunError> {
     let platform = cfg.platform()?;
-    let (control, supervisor) = build_control(cfg)?;
+    let (control, mut supervisor) = build_control(cfg)?;
+    if opts.wait_for_robot {
+        // A controller with a plan of its own is held at zero after a rejoin; one driven from
+        // outside follows only commands sent after it.
+        let hold_plan = control.controller().command_timeout_s().is_none();
+        supervisor = supervisor.with_wait_for_robot(hold_plan);
+    }
     let bus_name = bus.describe().to_string();
     let (sender, handle) = match &opts.log_path {
         Some(p) => {
@@ -866,7 +881,18 @@ pub fn execute(cfg: &Config, opts: &RunOptions) -> Result<RunOutcome, RunError> 
             drive(bus, MonotonicClock::with_spin(spin), cfg, opts, "realtime")
         }
         BusChoice::Usb(path) => {
-            let mut bus = rmp_runtime::bus::usb::UsbBus::open(path)?;
+            let mut bus = if opts.wait_for_robot {
+                let bus = rmp_runtime::bus::usb::UsbBus::open_reconnecting(path)?;
+                if !bus.is_open() {
+                    eprintln!(
+                        "rmp run: {}: no device yet: waiting for it (and for the robot)",
+                        path.display()
+                    );
+                }
+                bus
+            } else {
+                rmp_runtime::bus::usb::UsbBus::open(path)?
+            };
             if let Some(m) = bus.latency_timer().message(&path.display().to_string()) {
                 eprintln!("{m}");
             }
@@ -1268,6 +1294,7 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
     if cfg.ros2.enabled && !args.realtime && matches!(bus, BusChoice::Sim) {
         eprintln!("rmp run: --ros2 paces the simulation in real time (as --realtime)");
     }
+    let wait_for_robot = args.wait_for_robot || (cfg.ros2.enabled && bus.is_real());
     let opts = RunOptions {
         realtime: args.realtime || bus.is_real() || live.is_some() || cfg.ros2.enabled,
         bus,
@@ -1277,6 +1304,7 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
         signals: true,
         duration_s,
         live,
+        wait_for_robot,
     };
     let outcome = execute(&cfg, &opts)?;
     if args.json {

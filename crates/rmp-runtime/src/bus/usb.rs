@@ -31,11 +31,27 @@
 //! as incomplete status sets, which the supervisor already judges) — and a device that vanishes
 //! (unplugged cable, the other side of a pty closed: `EIO`, `POLLHUP`, end of file) is a read
 //! error, a bus fault with a latched safe stop in the same cycle, as bus-off is on CAN.
+//!
+//! **Reopening** ([`UsbBus::open_reconnecting`], `rmp run --wait-for-robot` and `--ros2`): a
+//! device that hangs up is closed and opened again at the same path when it comes back (a
+//! udev symlink such as `/dev/rmp` or `/dev/serial/by-id/…` follows the new `ttyUSBn`). The
+//! control thread never opens or closes the tty, since both can block (`open(2)` of a serial
+//! port waits on the driver; `close(2)` may wait for output to drain, up to the port's
+//! `closing_wait`). A reopen thread of its own does both: on a hang-up the loop hands it the dead
+//! descriptor and asks for a new one; the thread closes the old, tries the path every
+//! [`REOPEN_INTERVAL`] (exclusive claim, raw 8N1, FTDI latency timer, input flushed) and
+//! leaves the new descriptor in a slot the loop takes with a `try_lock` at its next read
+//! (never waiting: if the thread holds the lock the loop looks again next cycle). While no
+//! device is open, every read and write fails with `ENODEV` (a bus-down episode, one event and
+//! a count), so the supervisor sees the link down until the robot's sets arrive again.
 
 use std::ffi::CString;
 use std::io;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
 use std::time::{Duration, SystemTime};
 
 use rmp_can::usb::FRAME_LEN;
@@ -467,10 +483,130 @@ pub struct UsbLinkStats {
 /// Bytes read per `read(2)`: about 28 frames, three status sets.
 const READ_CHUNK: usize = 512;
 
+/// How often the reopen thread tries the path of a device that went away.
+pub const REOPEN_INTERVAL: Duration = Duration::from_millis(20);
+
+/// What the loop and the reopen thread hand each other (behind a mutex the loop only
+/// `try_lock`s).
+#[derive(Debug, Default)]
+struct Slot {
+    /// A descriptor the loop gave up (hung up): the thread closes it.
+    dead: Option<ExclusiveTty>,
+    /// A fresh descriptor the thread opened: the loop takes it.
+    fresh: Option<ExclusiveTty>,
+    /// The loop wants a new descriptor.
+    want: bool,
+    /// Descriptors opened so far.
+    reopened: u64,
+}
+
+/// The reopen thread of a [`UsbBus`] that reconnects.
+#[derive(Debug)]
+struct Reopener {
+    slot: Arc<Mutex<Slot>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+    /// A dead descriptor not yet handed over (the lock was busy).
+    dead: Option<ExclusiveTty>,
+}
+
+impl Reopener {
+    fn start(path: &Path, want: bool) -> io::Result<Self> {
+        let slot = Arc::new(Mutex::new(Slot {
+            want,
+            ..Slot::default()
+        }));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (s, st, p) = (Arc::clone(&slot), Arc::clone(&stop), path.to_path_buf());
+        let thread = std::thread::Builder::new()
+            .name("rmp-usb-reopen".into())
+            .spawn(move || reopen_loop(&p, &s, &st))?;
+        Ok(Self {
+            slot,
+            stop,
+            thread: Some(thread),
+            dead: None,
+        })
+    }
+
+    /// The loop gives up `fd` (or only asks, with `None`): never waits for the lock.
+    fn hand_over(&mut self, fd: Option<ExclusiveTty>) {
+        if fd.is_some() {
+            self.dead = fd;
+        }
+        if let Ok(mut s) = self.slot.try_lock() {
+            if s.dead.is_none() {
+                s.dead = self.dead.take();
+            }
+            s.want = true;
+        }
+    }
+
+    /// A fresh descriptor, if the thread left one (never waits for the lock).
+    fn take_fresh(&mut self) -> Option<ExclusiveTty> {
+        let mut s = self.slot.try_lock().ok()?;
+        if s.dead.is_none() {
+            s.dead = self.dead.take();
+        }
+        if s.fresh.is_none() {
+            s.want = true;
+        }
+        s.fresh.take()
+    }
+}
+
+impl Drop for Reopener {
+    /// Tells the thread to end and does not wait for it: it may be inside an `open(2)` that
+    /// blocks, and the run's end must not.
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        drop(self.thread.take());
+    }
+}
+
+/// The reopen thread: closes what the loop gave up, opens `path` while a descriptor is
+/// wanted, every [`REOPEN_INTERVAL`].
+fn reopen_loop(path: &Path, slot: &Mutex<Slot>, stop: &AtomicBool) {
+    while !stop.load(Ordering::Relaxed) {
+        let (dead, want) = match slot.lock() {
+            Ok(mut s) => (s.dead.take(), s.want && s.fresh.is_none()),
+            Err(_) => return,
+        };
+        drop(dead); // close(2) here, off the control thread
+        if want && let Ok(fd) = open_exclusive_tty(path) {
+            let _ = set_ftdi_latency(path);
+            match slot.lock() {
+                Ok(mut s) => {
+                    s.fresh = Some(fd);
+                    s.want = false;
+                    s.reopened += 1;
+                }
+                Err(_) => return,
+            }
+            continue;
+        }
+        std::thread::sleep(REOPEN_INTERVAL);
+    }
+}
+
+/// `true` for an open error that means "not there (yet)": the device is waited for.
+fn is_absent(e: &UsbOpenError) -> bool {
+    matches!(e, UsbOpenError::Open { source, .. }
+        if matches!(source.raw_os_error(), Some(libc::ENOENT | libc::ENXIO | libc::ENODEV | libc::EIO)))
+}
+
+/// The error of a read or write while no device is open.
+fn no_device() -> io::Error {
+    io::Error::from_raw_os_error(libc::ENODEV)
+}
+
 /// A USB serial link to the RMP, as a [`Bus`].
 #[derive(Debug)]
 pub struct UsbBus {
-    fd: ExclusiveTty,
+    /// The open tty; `None` while a reconnecting link waits for its device.
+    fd: Option<ExclusiveTty>,
+    /// The reopen thread, when the link reconnects.
+    reopen: Option<Reopener>,
     name: String,
     deframer: Deframer,
     buf: [u8; READ_CHUNK],
@@ -493,8 +629,34 @@ impl UsbBus {
     pub fn open(path: &Path) -> Result<Self, UsbOpenError> {
         let fd = open_exclusive_tty(path)?;
         let latency = set_ftdi_latency(path);
-        Ok(Self {
+        Ok(Self::with_fd(Some(fd), path, latency))
+    }
+
+    /// Opens `path` as [`UsbBus::open`] does, and reopens it whenever the device hangs up and
+    /// comes back (module doc, "Reopening"). A device not there yet (`ENOENT`, `ENXIO`,
+    /// `ENODEV`, `EIO`) is waited for; any other error (not a tty, busy, permission) is
+    /// returned.
+    pub fn open_reconnecting(path: &Path) -> Result<Self, UsbOpenError> {
+        let (fd, latency) = match open_exclusive_tty(path) {
+            Ok(fd) => (Some(fd), set_ftdi_latency(path)),
+            Err(e) if is_absent(&e) => (None, LatencyTimer::NotFtdi),
+            Err(e) => return Err(e),
+        };
+        let reopen =
+            Reopener::start(path, fd.is_none()).map_err(|source| UsbOpenError::Configure {
+                path: path.to_path_buf(),
+                what: "reopen thread",
+                source,
+            })?;
+        let mut bus = Self::with_fd(fd, path, latency);
+        bus.reopen = Some(reopen);
+        Ok(bus)
+    }
+
+    fn with_fd(fd: Option<ExclusiveTty>, path: &Path, latency: LatencyTimer) -> Self {
+        Self {
             fd,
+            reopen: None,
             name: format!("usb:{}", path.display()),
             deframer: Deframer::new(),
             buf: [0; READ_CHUNK],
@@ -506,7 +668,41 @@ impl UsbBus {
             tx_tail_len: 0,
             stats: UsbLinkStats::default(),
             latency,
-        })
+        }
+    }
+
+    /// `true` while a device is open (a reconnecting link may be waiting for one).
+    pub fn is_open(&self) -> bool {
+        self.fd.is_some()
+    }
+
+    /// Devices opened again after a hang-up so far (0 without reconnecting).
+    pub fn reopened(&self) -> u64 {
+        self.reopen
+            .as_ref()
+            .and_then(|r| r.slot.try_lock().ok().map(|s| s.reopened))
+            .unwrap_or(0)
+    }
+
+    /// A reconnecting link: takes the descriptor the reopen thread left, if any, and starts
+    /// afresh on it (partial frames and an unwritten tail of the old device forgotten).
+    fn adopt(&mut self) -> bool {
+        let Some(fd) = self.reopen.as_mut().and_then(Reopener::take_fresh) else {
+            return false;
+        };
+        self.fd = Some(fd);
+        self.deframer.reset();
+        self.start = 0;
+        self.end = 0;
+        self.tx_tail_len = 0;
+        true
+    }
+
+    /// A reconnecting link whose device failed: the descriptor goes to the reopen thread.
+    fn hung_up(&mut self) {
+        if let Some(r) = self.reopen.as_mut() {
+            r.hand_over(self.fd.take());
+        }
     }
 
     /// What was done with the FTDI latency timer at open.
@@ -526,9 +722,9 @@ impl UsbBus {
         }
     }
 
-    /// The tty's file descriptor.
+    /// The tty's file descriptor (-1 while none is open).
     pub fn raw_fd(&self) -> RawFd {
-        self.fd.as_raw_fd()
+        self.fd.as_ref().map_or(-1, AsRawFd::as_raw_fd)
     }
 
     /// Discards every byte already waiting (stale frames from before start-up).
@@ -542,7 +738,16 @@ impl UsbBus {
 
     /// Reads more bytes into the (empty) buffer; `Ok(false)` when none are waiting.
     fn refill(&mut self) -> Result<bool, RecvError> {
-        let n = read_some(self.raw_fd(), &mut self.buf).map_err(RecvError::Io)?;
+        if self.fd.is_none() && !self.adopt() {
+            return Err(RecvError::Io(no_device()));
+        }
+        let n = match read_some(self.raw_fd(), &mut self.buf) {
+            Ok(n) => n,
+            Err(e) => {
+                self.hung_up();
+                return Err(RecvError::Io(e));
+            }
+        };
         self.start = 0;
         self.end = n;
         if n > 0 {
@@ -571,6 +776,9 @@ impl UsbBus {
     }
 
     fn flush_tail(&mut self) -> Result<bool, SendError> {
+        if self.fd.is_none() {
+            return Err(SendError::Io(no_device()));
+        }
         if self.tx_tail_len == 0 {
             return Ok(true);
         }
@@ -627,7 +835,7 @@ impl Bus for UsbBus {
     }
 
     fn wait_readable(&mut self, timeout: Duration) -> bool {
-        self.start < self.end || poll_fd(self.raw_fd(), timeout)
+        self.start < self.end || (self.fd.is_some() && poll_fd(self.raw_fd(), timeout))
     }
 
     fn try_send(&mut self, frame: &RawFrame) -> Result<(), SendError> {
@@ -639,10 +847,14 @@ impl Bus for UsbBus {
             return Err(SendError::QueueFull("tty output full"));
         }
         let bytes = usb.bytes();
-        let n = write_some(self.raw_fd(), bytes).map_err(|e| match classify_send_error(e) {
-            SendError::QueueFull(_) => SendError::QueueFull("tty output full"),
-            other => other,
-        })?;
+        let n = match write_some(self.raw_fd(), bytes).map_err(classify_send_error) {
+            Ok(n) => n,
+            Err(SendError::QueueFull(_)) => return Err(SendError::QueueFull("tty output full")),
+            Err(e) => {
+                self.hung_up();
+                return Err(e);
+            }
+        };
         if n < FRAME_LEN {
             self.stats.short_writes += 1;
             self.tx_tail[..FRAME_LEN - n].copy_from_slice(&bytes[n..]);

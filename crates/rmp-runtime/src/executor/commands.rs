@@ -79,7 +79,7 @@ impl CommandPath {
 /// The supervisor's state as the arbiter sees it.
 fn phase_of(s: State) -> RobotPhase {
     match s {
-        State::Starting(_) => RobotPhase::Starting,
+        State::Waiting | State::Starting(_) => RobotPhase::Starting,
         State::Running | State::Degraded => RobotPhase::Armed,
         State::SafeStop(_) => RobotPhase::SafeStop,
         State::Stopping | State::Failed(_) | State::Finished => RobotPhase::Ending,
@@ -308,10 +308,37 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         for (set, origin) in d.settings.iter().flatten() {
             self.apply_setting(k, t_ns, *set, *origin);
         }
+        if let Some(origin) = d.reset_odometry {
+            self.reset_odometry(k, t_ns, origin);
+        }
         Requests {
             stop: self.commands.stop_latched,
             rearm: d.rearm.is_some(),
         }
+    }
+
+    /// `~/reset_odometry`: the pose estimate restarts at the initial pose (the next status set
+    /// is the new baseline, so the pose moves once and the velocities do not jump), logged as
+    /// `odometry-reset` with the pose it left.
+    fn reset_odometry(&mut self, k: u64, t_ns: u64, origin: Origin) {
+        let was = self.control.pose();
+        self.control.reset_odometry();
+        let to = self.control.initial_pose();
+        let e = EventRecord::new(
+            k,
+            t_ns,
+            EventLevel::Info,
+            EventKind::OdometryReset,
+            "odometry restarted at the initial pose",
+        )
+        .with_detail(format_args!(
+            "{origin}: ({:.3}, {:.3}, {:.3}) -> ({:.2}, {:.2}, {:.2})",
+            was.x_m, was.y_m, was.theta_rad, to.x_m, to.y_m, to.theta_rad
+        ))
+        .with_value(was.x_m)
+        .with_value(was.y_m)
+        .with_value(was.theta_rad);
+        self.event(e);
     }
 
     /// Applies a run-time setting through the safety filter or the controller (which check it

@@ -74,6 +74,36 @@ impl ControlPath {
         self.filter.reset();
     }
 
+    /// The run is re-armed without a jump in the pose: the estimate continues from where it
+    /// was (the integrator reset of the handshake is rebased away), controller and filter
+    /// reset. Used after a reconnection, and at every re-arm of a controller driven from
+    /// outside (its commands and goals are in the odometry frame a ROS user sees).
+    pub fn arm_keeping_pose(&mut self) {
+        self.rebase_pose();
+        self.controller.reset();
+        self.filter.reset();
+    }
+
+    /// The pose estimate stays where it is and the next status set is the new baseline of the
+    /// wheel displacements (a robot that comes back after a lost link reports counters of its
+    /// own: without this their difference to the last ones would be one huge step).
+    pub fn rebase_pose(&mut self) {
+        let pose = self.estimator.pose();
+        self.estimator.restart(pose);
+    }
+
+    /// Odometry restarts at the initial pose (`~/reset_odometry`): the next status set is the
+    /// new baseline of the wheel displacements, so the pose moves to the initial pose once
+    /// and continues from there without a jump in velocity.
+    pub fn reset_odometry(&mut self) {
+        self.estimator.restart(self.initial_pose);
+    }
+
+    /// The pose the estimate starts at when armed (and returns to at an odometry reset).
+    pub fn initial_pose(&self) -> Pose {
+        self.initial_pose
+    }
+
     /// Folds in a complete status set (every set, whatever the supervisor decides).
     #[inline]
     pub fn observe(

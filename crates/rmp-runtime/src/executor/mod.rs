@@ -42,7 +42,7 @@ use crate::bus::{Bus, BusEvent, SendError};
 use crate::clock::{Clock, Nanos, Schedule, monotonic_now_ns};
 use crate::supervisor::{
     Action, BusFault, Decision, DriveMode, HandshakeCommand, Inputs, SafeStopReason, StartupError,
-    State, StatusView, StopRequest, Supervisor, TimingChange, Transition,
+    State, StatusView, StopRequest, Supervisor, TimingChange, Transition, WaitCause,
 };
 use rmp_log::{
     CanFrameRecord, CommandRecord, CommandSource, EventKind, EventLevel, EventRecord, LogRecord,
@@ -447,6 +447,8 @@ pub struct Executor<B: Bus, C: Clock> {
     commands: commands::CommandPath,
     /// Real time: the phase lock to the status cadence.
     phase: phase::PhaseLock,
+    /// Times the run was armed (the first arm starts the pose at the initial pose).
+    arms: u32,
 }
 
 fn drive_mode_of(m: Option<OperationalMode>) -> Option<DriveMode> {
@@ -591,6 +593,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             late_after_s: f64::INFINITY,
             commands: commands::CommandPath::default(),
             phase,
+            arms: 0,
         }
     }
 
@@ -846,7 +849,13 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             .with_detail(format_args!("{step:?}")),
             Transition::Armed => {
                 self.armed_at_s = Some(t_s);
-                self.control.arm();
+                let outside = self.control.controller().command_timeout_s().is_some();
+                if self.supervisor.rejoined() || (outside && self.arms > 0) {
+                    self.control.arm_keeping_pose();
+                } else {
+                    self.control.arm();
+                }
+                self.arms += 1;
                 self.commands.armed(t_s);
                 EventRecord::new(
                     k,
@@ -907,6 +916,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                     "re-armed by the operator: start-up handshake again",
                 )
             }
+            Transition::Waiting(cause) => self.waiting_event(k, t_ns, cause),
             Transition::Stopping(why) => {
                 self.drop_held_commands();
                 self.stop_cause
@@ -954,6 +964,24 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         self.event(e);
     }
 
+    /// The `waiting` event: the run waits for the robot on its bus (at the start, or after a
+    /// lost link, whose safe stop a reconnection moves to the earlier stops).
+    fn waiting_event(&mut self, k: u64, t_ns: u64, cause: WaitCause) -> EventRecord {
+        self.control.rebase_pose();
+        let msg = match cause {
+            WaitCause::Start => "waiting for the RMP: nothing is sent until its status sets arrive",
+            WaitCause::LinkLost(_) => {
+                if let Some(c) = self.stop_cause.take() {
+                    self.earlier_stops.push(c);
+                }
+                "link lost: waiting for the RMP to come back (then the handshake again)"
+            }
+            WaitCause::HandshakeLost => "link lost during the handshake: waiting for the RMP again",
+        };
+        EventRecord::new(k, t_ns, EventLevel::Warning, EventKind::Waiting, msg)
+            .with_detail(format_args!("{}", self.bus.describe()))
+    }
+
     /// One cycle at nominal time `t_s` (deadline `deadline_ns`, woken at `woke_ns`): the six
     /// steps of ARCHITECTURE.md's "One cycle", one method each. Returns `false` when the run
     /// is over. Allocation-free.
@@ -970,6 +998,11 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         let read = self.read(k, t_s, woke_ns);
         let estimate = self.estimate(k, t_s, read.status.as_ref());
         let decision = self.supervise(k, t_s, &read, &estimate, duration_s);
+        if decision.action == Action::Idle {
+            // Waiting for the robot: nothing is written (what was received is logged).
+            self.record_received(&estimate);
+            return true;
+        }
         let Some(act) = self.act(k, t_s, decision.action, estimate.observation, deadline_ns) else {
             // No command this cycle, but what was received is still logged.
             self.record_received(&estimate);
@@ -1183,12 +1216,24 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                     omega_rad_s: o.yaw_rate_rad_s,
                 });
             }
+            // Not controlling (waiting, the handshake, a safe stop): the pose is not used, and
+            // the counters jump (a robot back with counters of its own, the integrator reset):
+            // the next set is the new baseline, the pose stays where it is.
+            Err(_) if !self.controlling() => self.control.rebase_pose(),
             Err(e) => est.fault = Some(e),
         }
         if self.armed_at_s.is_some() {
             self.motion.max_pitch = self.motion.max_pitch.max(s.pitch_rad.abs());
         }
         est
+    }
+
+    /// The supervisor lets the controller act (armed, degraded) or ramps it down (stopping).
+    fn controlling(&self) -> bool {
+        matches!(
+            self.supervisor.state(),
+            State::Running | State::Degraded | State::Stopping
+        )
     }
 
     /// Step 3, supervise: this cycle's inputs (the read, the estimate, outside commands,
@@ -1263,6 +1308,8 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         };
         Some(match action {
             Action::Exit => return None,
+            // handled by the cycle (nothing written); zero if it ever got here
+            Action::Idle => act(Command::STOP, CommandSource::Zero, None, None),
             Action::Control => match observation {
                 Some(o) => match self.control_with_budget(&o, deadline_ns) {
                     Ok(out) => {
@@ -1842,6 +1889,7 @@ fn safe_stop_text(r: &SafeStopReason) -> (&'static str, f64) {
 fn record_state(s: State) -> rmp_log::SupervisorState {
     use rmp_log::SupervisorState as R;
     match s {
+        State::Waiting => R::Waiting,
         State::Starting(_) => R::Starting,
         State::Running => R::Running,
         State::Degraded => R::Degraded,

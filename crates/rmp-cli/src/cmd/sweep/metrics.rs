@@ -255,6 +255,7 @@ pub fn run_case(plan: &Plan, case: &Case, log: Option<&Path>) -> Result<CaseResu
         signals: false,
         duration_s: Some(duration_s),
         live: None,
+        wait_for_robot: false,
     };
     let outcome = run::drive(bus, VirtualClock::new(), &cfg, &opts, "virtual")
         .map_err(|e| at(e.to_string()))?;
