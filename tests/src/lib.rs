@@ -8,5 +8,6 @@
 pub mod foxglove_ws;
 pub mod hil;
 pub mod netns;
+pub mod phase;
 pub mod python;
 pub mod rmp_bin;

@@ -1259,6 +1259,10 @@ hil_test! {
         let cycles = t["cycles"].as_u64().unwrap_or(0) + t["skipped_cycles"].as_u64().unwrap_or(0);
         assert!(cycles as f64 >= 59.0 / PERIOD_S, "only {cycles} cycles in 60 s");
         assert!(log.finished);
+        // The phase lock (on by default) holds on the CAN bus (issue 24 item 4).
+        let lock = rmp_tests::phase::locked(&log).unwrap_or_else(|e| panic!("phase lock on {}: {e}", ctx.bus()));
+        ctx.metric("phase_locked_after_first_status_s", format!("{:.3}", lock.locked_at_s - lock.first_status_s));
+        ctx.metric("phase_status_age_median_us", format!("{:.0}", lock.status_age_median_s * 1e6));
         // Bounds that hold under emulation too (measured values: README, hil.rs constants).
         let p99_s = lat["p99_s"].as_f64().unwrap_or(f64::INFINITY);
         let share = overruns as f64 / cycles.max(1) as f64;

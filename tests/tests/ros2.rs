@@ -2234,6 +2234,11 @@ ros2_test! {
         assert!(events[0].contains("limits.max_v_m_s = 0.3"), "{events:?}");
         assert!(events[1].contains("ros2.invert_linear_vel_cmds = 1"), "{events:?}");
         assert!(events[2].contains("motor_timeout_s = 0.25"), "{events:?}");
+        // The phase lock (on by default) holds with the bridge running (issue 24 item 4).
+        let data = rmp_log::read_log(&log).unwrap_or_else(|e| panic!("reading {}: {e}", log.display()));
+        let lock = rmp_tests::phase::locked(&data).unwrap_or_else(|e| panic!("phase lock with --ros2: {e}"));
+        metric("phase_locked_after_first_status_s", format!("{:.3}", lock.locked_at_s - lock.first_status_s));
+        metric("phase_status_age_median_us", format!("{:.0}", lock.status_age_median_s * 1e6));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

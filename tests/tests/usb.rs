@@ -385,6 +385,19 @@ fn circle_oriolo_balance_and_timing() {
             );
         }
         metric("circle", "overruns", &t["overruns"]);
+        // The phase lock (on by default) holds over the pty (issue 24 item 4).
+        let lock =
+            rmp_tests::phase::locked(&rl).unwrap_or_else(|e| panic!("phase lock over USB: {e}"));
+        metric(
+            "circle",
+            "phase_locked_after_first_status_s",
+            format!("{:.3}", lock.locked_at_s - lock.first_status_s),
+        );
+        metric(
+            "circle",
+            "phase_status_age_median_us",
+            format!("{:.0}", lock.status_age_median_s * 1e6),
+        );
         metric(
             "circle",
             "degraded_cycles",

@@ -190,14 +190,22 @@ fn recovers_hidden_robots_and_closes_the_loop() {
             let std = p["std"].as_f64().expect("std");
             let err = (value - truth) / truth;
             eprintln!(
-                "robot {i}: {path:<34} {value:>9.4} ± {std:.4}  truth {truth:<7} error {:+.2} %",
-                100.0 * err
+                "robot {i}: {path:<34} {value:>9.4} ± {std:.4}  truth {truth:<7} error {:+.2} % ({:+.2} σ)",
+                100.0 * err,
+                (value - truth) / std
             );
             assert!(
                 err.abs() < tol,
                 "robot {i}: {path} = {value} ± {std}, truth {truth}"
             );
             assert_eq!(p["verdict"], "identified");
+            // Honest on a long log too: within 3 reported standard errors of the truth (before
+            // the sensitivity term: COM −3.1 σ, viscous +4.2 σ on these 92 s runs).
+            let z = (value - truth) / std;
+            assert!(
+                z.abs() <= 3.0,
+                "robot {i}: {path} = {value} ± {std}, truth {truth}: {z:+.2} σ, a confident wrong number"
+            );
         }
         // The fitted model re-simulates the log at least ten times better than the tables do,
         // in every quantity (measured: 30-60 times; a fit that barely improves fails).

@@ -59,6 +59,10 @@ pub struct Args {
     /// Standard deviation of the Gaussian that smooths and differentiates every signal, s.
     #[arg(long, value_name = "S", default_value_t = Options::default().smoothing_s)]
     pub smoothing_s: f64,
+    /// How well the torque's time is known against the motion signals, s: the fit's change
+    /// with the torque moved by ± this is part of every standard error (0 leaves it out).
+    #[arg(long, value_name = "S", default_value_t = Options::default().torque_timing_uncertainty_s)]
+    pub torque_timing_uncertainty_s: f64,
 }
 
 /// `--torque`.
@@ -265,6 +269,7 @@ pub fn run(args: Args) -> Result<ExitCode, IdentifyCmdError> {
     let options = Options {
         torque_timing,
         smoothing_s: args.smoothing_s,
+        torque_timing_uncertainty_s: args.torque_timing_uncertainty_s,
         ..Options::default()
     };
     let id = identify::identify(&segments, &prior, &options)?;

@@ -61,7 +61,10 @@
 //!    (smoothing correlates neighbouring rows; without it the errors would be ~5× too small),
 //!    plus the covariance of a delete-a-block jackknife over 8 contiguous blocks of rows
 //!    (`jackknife`): model error structures the residuals over seconds, and the blocks'
-//!    refits then disagree by more than the analytic errors allow. A torque that is a
+//!    refits then disagree by more than the analytic errors allow. A bias that stays the same
+//!    all through the log is in neither: the fit's change when the smoothing doubles and when
+//!    the torque moves by ±`torque_timing_uncertainty_s` (1 ms) is added too
+//!    (`sensitivity`). A torque that is a
 //!    snapshot ([`TorqueTiming::Snapshot`]) biases the fit by many standard errors in a way
 //!    no residual statistic shows: every parameter is then `not identifiable (model error: …)`.
 //! 4. **Verdicts.** A base parameter whose excitation is below a threshold (RMS forward,
@@ -87,6 +90,7 @@
 mod jackknife;
 mod predict;
 mod regress;
+mod sensitivity;
 mod signals;
 mod smooth;
 
@@ -140,6 +144,14 @@ pub struct Options {
     pub horizon_s: f64,
     /// What the logged torque of a sample is (default [`TorqueTiming::Instant`]).
     pub torque_timing: TorqueTiming,
+    /// Moves the logged torque this much later against the motion signals, s (default 0): a
+    /// known transport delay; the sensitivity fits use ±[`Options::torque_timing_uncertainty_s`].
+    pub torque_shift_s: f64,
+    /// How well the torque's time is known against the motion signals, s (default 1 ms: a status
+    /// set spans ~2 ms of CAN frames, and where in the period the firmware samples each value
+    /// is not in the log). The fit's change when the torque moves by ± this is part of every
+    /// standard error (see [`sensitivity`]); 0 leaves it out.
+    pub torque_timing_uncertainty_s: f64,
 }
 
 /// What a sample's torque stands for.
@@ -200,6 +212,8 @@ impl Default for Options {
             std_floor: [0.0, 0.0, 0.0, 0.0, 0.02, 0.05],
             horizon_s: 0.5,
             torque_timing: TorqueTiming::Instant,
+            torque_shift_s: 0.0,
+            torque_timing_uncertainty_s: 0.001,
         }
     }
 }
@@ -385,6 +399,18 @@ fn check_options(o: &Options) -> Result<(), IdentifyError> {
     if !(o.max_pitch_rad.is_finite() && o.max_pitch_rad > 0.0) {
         return bad("max_pitch_rad", o.max_pitch_rad, "must be > 0");
     }
+    if !(o.torque_shift_s.is_finite() && o.torque_shift_s.abs() <= 0.1) {
+        return bad("torque_shift_s", o.torque_shift_s, "must be within ±0.1 s");
+    }
+    if !(o.torque_timing_uncertainty_s.is_finite()
+        && (0.0..=0.01).contains(&o.torque_timing_uncertainty_s))
+    {
+        return bad(
+            "torque_timing_uncertainty_s",
+            o.torque_timing_uncertainty_s,
+            "must be in [0, 0.01] s",
+        );
+    }
     if !(o.huber_k.is_finite() && o.huber_k > 0.0) {
         return bad("huber_k", o.huber_k, "must be > 0");
     }
@@ -444,7 +470,7 @@ pub fn smooth_segments(
             options.smoothing_s,
             prior.wheel_radius_m,
             prior.half_track_m,
-            options.torque_timing,
+            (options.torque_timing, options.torque_shift_s),
             prior.friction.coulomb_smoothing_rad_s,
         );
         usable += s.len();
@@ -619,17 +645,7 @@ pub fn identify(
 ) -> Result<Identification, IdentifyError> {
     let smoothed = smooth_segments(segments, prior, options)?;
     let eps = prior.friction.coulomb_smoothing_rad_s;
-    let consts = RowConstants {
-        r: prior.wheel_radius_m,
-        l: prior.half_track_m,
-        g: prior.gravity_m_s2,
-        k: Constants::from_parameters(prior).m22_sin2,
-        max_pitch_rad: options.max_pitch_rad,
-    };
-    let mut rows = Rows::default();
-    for (i, s) in smoothed.iter().enumerate() {
-        rows.push_segment(i, s, &consts);
-    }
+    let rows = rows_of(&smoothed, prior, options);
     let excitation = measure_excitation(&smoothed, options, eps);
     let prior_base = base_of(prior);
     let mut held: [Option<String>; N_BASE] = excitation_gates(&excitation, &options.excitation);
@@ -651,7 +667,10 @@ pub fn identify(
         } else {
             regress::solve(&rows, &fixed, options.huber_k, options.iterations)
         };
-        let solution = solution.map(|s| with_jackknife(s, &rows, &fixed, options));
+        let solution = solution.map(|s| {
+            let s = with_jackknife(s, &rows, &fixed, options);
+            sensitivity::with_sensitivity(s, segments, prior, options, &fixed)
+        });
         let Some(sol) = solution else {
             // Rank deficient (or nothing left to fit): every free parameter is unidentifiable.
             let mut changed = false;
@@ -708,6 +727,22 @@ pub fn identify(
             );
         }
     }
+}
+
+/// The stacked rows of (I.1)–(I.3) for every sample of `smoothed`.
+fn rows_of(smoothed: &[Smoothed], prior: &Parameters, options: &Options) -> Rows {
+    let consts = RowConstants {
+        r: prior.wheel_radius_m,
+        l: prior.half_track_m,
+        g: prior.gravity_m_s2,
+        k: Constants::from_parameters(prior).m22_sin2,
+        max_pitch_rad: options.max_pitch_rad,
+    };
+    let mut rows = Rows::default();
+    for (i, s) in smoothed.iter().enumerate() {
+        rows.push_segment(i, s, &consts);
+    }
+    rows
 }
 
 /// The verdict text of [`TorqueTiming::Snapshot`].

@@ -79,14 +79,27 @@ fn column(samples: &[Sample], f: impl Fn(&Sample) -> f64) -> Vec<f64> {
 const LIGHT_SMOOTHING_S: f64 = 0.015;
 
 /// Torques placed at their samples' times: period means are centred half a period early, so
-/// the mean of two neighbours is the torque at the sample between them.
-fn centred(mut tau: Vec<f64>, timing: TorqueTiming) -> Vec<f64> {
+/// the mean of two neighbours is the torque at the sample between them. `shift` (in samples)
+/// then moves the torque that much later against the motion signals (linear interpolation,
+/// held at the ends): the sensitivity fits of [`super::sensitivity`] use ±1 ms.
+fn centred(mut tau: Vec<f64>, timing: TorqueTiming, shift: f64) -> Vec<f64> {
     if timing == TorqueTiming::PeriodMean {
         for i in 0..tau.len().saturating_sub(1) {
             tau[i] = 0.5 * (tau[i] + tau[i + 1]);
         }
     }
-    tau
+    if shift == 0.0 || tau.len() < 2 {
+        return tau;
+    }
+    let last = (tau.len() - 1) as f64;
+    (0..tau.len())
+        .map(|i| {
+            let at = (i as f64 - shift).clamp(0.0, last);
+            let k = (at.floor() as usize).min(tau.len() - 2);
+            let f = at - k as f64;
+            tau[k] * (1.0 - f) + tau[k + 1] * f
+        })
+        .collect()
 }
 
 /// Smooths one segment with a Gaussian of `sigma_s`; `wheel_radius_m` and `half_track_m` turn
@@ -97,9 +110,10 @@ pub(crate) fn smooth_segment(
     sigma_s: f64,
     wheel_radius_m: f64,
     half_track_m: f64,
-    torque_timing: TorqueTiming,
+    (torque_timing, torque_shift_s): (TorqueTiming, f64),
     coulomb_smoothing_rad_s: f64,
 ) -> Smoothed {
+    let shift = torque_shift_s / dt_s;
     let k = Kernel::gaussian(sigma_s, dt_s);
     let light = Kernel::gaussian(LIGHT_SMOOTHING_S.min(sigma_s), dt_s);
     let x = column(samples, |s| 0.5 * (s.left_wheel_m + s.right_wheel_m));
@@ -148,10 +162,12 @@ pub(crate) fn smooth_segment(
             k.value(&centred(
                 column(samples, |s| s.left_torque_nm),
                 torque_timing,
+                shift,
             )),
             k.value(&centred(
                 column(samples, |s| s.right_torque_nm),
                 torque_timing,
+                shift,
             )),
         ],
         alpha_dot_rad_s: alpha_dot,
