@@ -333,6 +333,11 @@ impl Peer {
     /// Starts the Cyclone DDS peer in `ns`, in DDS domain `domain`, subscribing `subs`
     /// (`rt/odom=nav_msgs/Odometry:sensor`, …), and waits until its participant exists.
     fn start(ns: &Netns, domain: u32, subs: &[&str]) -> Self {
+        Self::start_with_clients(ns, domain, subs, &[])
+    }
+
+    /// [`Peer::start`] with more std_srvs/Trigger clients (`rmp/reset_odometry`).
+    fn start_with_clients(ns: &Netns, domain: u32, subs: &[&str], clients: &[&str]) -> Self {
         let dir = rmp_tests::python::workspace_root().join("tests/ros2");
         let mut cmd = ns.command(rmp_tests::python::python());
         cmd.arg(dir.join("peer.py"))
@@ -341,6 +346,9 @@ impl Peer {
         // The parameter clients too (`ros2 param` makes them before its call).
         for (svc, _) in ros2::params::SERVICE_NAMES {
             cmd.args(["--client", &format!("rmp/{svc}")]);
+        }
+        for c in clients {
+            cmd.args(["--client", c]);
         }
         Self::spawn(cmd, PeerKind::Cyclone, subs)
     }
@@ -2239,6 +2247,62 @@ ros2_test! {
         let lock = rmp_tests::phase::locked(&data).unwrap_or_else(|e| panic!("phase lock with --ros2: {e}"));
         metric("phase_locked_after_first_status_s", format!("{:.3}", lock.locked_at_s - lock.first_status_s));
         metric("phase_status_age_median_us", format!("{:.0}", lock.status_age_median_s * 1e6));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+ros2_test! {
+    /// `~/reset_odometry` (std_srvs/Trigger) over DDS: driven about 0.6 m along x, the robot at
+    /// rest, the call answers success; /odom then reads the initial pose (the origin) and
+    /// continues from there when driven again (no jump back, the twist unchanged); the loop
+    /// logs `odometry-reset` with the pose it left.
+    fn reset_odometry_restarts_the_pose_at_the_origin() {
+        let _turn = turn();
+        let ns = netns();
+        let dir = std::env::temp_dir().join(format!("rmp-ros2-reset-odom-log-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("log dir");
+        let log = dir.join("run.mcap");
+        let log_arg = log.to_string_lossy().to_string();
+        let mut rmp = Rmp::start(&ns, "reset-odom", 0, "", &["--duration", "0", "--log", &log_arg]);
+        std::thread::sleep(Duration::from_secs(1));
+        let subs = consumer_subs("");
+        let mut peer =
+            Peer::start_with_clients(&ns, 0, &as_strs(&subs), &["rmp/reset_odometry"]);
+        assert!(wait_samples(&mut peer, "rt/odom", 1, Duration::from_secs(20)), "no /odom");
+        drive(&mut peer, "rt/cmd_vel", 0.4, 1.5);
+        // at rest (the command times out, the robot stops)
+        peer.collect(Duration::from_millis(1500));
+        let before = odoms(&peer, "rt/odom", 0);
+        let x_before = before.last().map_or(f64::NAN, |o| o.x);
+        metric("reset_odometry_x_before_m", format!("{x_before:.3}"));
+        assert!(x_before > 0.3, "driven only {x_before} m");
+        let (r, latency) = peer.call("rmp/reset_odometry");
+        metric("reset_odometry_call_latency_ms", format!("{:.1}", latency * 1e3));
+        assert_eq!(r["success"], true, "{r}");
+        peer.collect(Duration::from_millis(500));
+        let from = peer.events.len();
+        peer.collect(Duration::from_millis(300));
+        let after = odoms(&peer, "rt/odom", from);
+        let x_after = after.last().map_or(f64::NAN, |o| o.x);
+        metric("reset_odometry_x_after_m", format!("{x_after:.4}"));
+        assert!(x_after.abs() < 0.02, "x {x_after} m after the reset");
+        // driven again: from the origin, not from where it was
+        let from = peer.events.len();
+        drive(&mut peer, "rt/cmd_vel", 0.4, 1.0);
+        peer.collect(Duration::from_millis(1000));
+        let again = odoms(&peer, "rt/odom", from);
+        let x_again = again.last().map_or(f64::NAN, |o| o.x);
+        metric("reset_odometry_x_driven_again_m", format!("{x_again:.3}"));
+        assert!(x_again > 0.15 && x_again < x_before, "x {x_again} m driven again");
+        assert!(rmp.is_running());
+        // On /events, read by the mcap library: once, with the pose it left.
+        let (r, _) = peer.call("rmp/stop");
+        assert_eq!(r["success"], true, "{r}");
+        let status = rmp.wait(Duration::from_secs(10));
+        assert!(status.success(), "{status}");
+        let events = log_events_with(&log, "odometry-reset");
+        assert_eq!(events.len(), 1, "{events:?}");
+        assert!(events[0].contains("ros2: (0."), "{events:?}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

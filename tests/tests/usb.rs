@@ -958,3 +958,211 @@ fn sigint_is_a_controlled_stop() {
         Ok(())
     });
 }
+
+/// `rmp sim --usb pty --log LOG` (its own log name: a run meets several simulators), and its pty.
+fn start_sim_logged(dir: &Path, name: &str, log: &str) -> (Proc, String) {
+    let a = args(&["sim", "--usb", "pty", "--log", log]);
+    let mut sim = Proc::spawn(dir, name, &rmp_bin(), &a);
+    let until = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < until {
+        let out = sim.stdout();
+        if let Some(first) = out.lines().next().filter(|_| out.contains('\n')) {
+            let pty = first
+                .strip_prefix("rmp sim: USB on ")
+                .unwrap_or_else(|| panic!("first line {first:?} does not name the pty"));
+            return (sim, pty.to_string());
+        }
+        assert!(sim.running(), "rmp sim exited early\n{}", sim.output());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("rmp sim printed no pty within 10 s\n{}", sim.output());
+}
+
+/// Points `link` at `target` in one step (a new symlink renamed over the old one), as udev
+/// moves `/dev/serial/by-id/…` to the new `ttyUSBn` of a device plugged in again.
+fn point_link(link: &Path, target: &str) {
+    let tmp = link.with_extension("new");
+    let _ = std::fs::remove_file(&tmp);
+    std::os::unix::fs::symlink(target, &tmp)
+        .unwrap_or_else(|e| panic!("symlink {}: {e}", tmp.display()));
+    std::fs::rename(&tmp, link).unwrap_or_else(|e| panic!("rename {}: {e}", link.display()));
+}
+
+/// A driver that waits for its robot (issue 23 item 5), over the pty at a fixed path (a symlink,
+/// as udev's): the run starts with no device at the path (waits, writes nothing), the simulator
+/// appears (handshake, armed, the circle driven), is killed three times and started again at the
+/// same path (each time: a bus-fault safe stop, waiting, the device reopened off the control
+/// thread, the handshake again, armed and held at zero: the plan is not resumed), and SIGUSR1
+/// (the operator's re-arm) releases the hold (the circle again). The simulators' own logs are
+/// the witness of what reached the robot.
+#[test]
+fn a_device_that_goes_away_is_waited_for_and_reopened_at_the_same_path() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = work_dir("reconnect");
+    let link = dir.join("rmp-tty");
+    let link_s = link.display().to_string();
+    let mut a = strs(&circle(None))
+        .iter()
+        .map(|s| s.to_string())
+        .collect::<Vec<_>>();
+    a.push("--wait-for-robot".into());
+    let mut run = start_run(&dir, &link_s, &strs(&a));
+    // Absent: the run stays up.
+    wait_moving(&mut run, Duration::from_millis(1500));
+    let (mut sim, pty) = start_sim_logged(&dir, "sim0", "sim0.mcap");
+    point_link(&link, &pty);
+    wait_moving(&mut run, Duration::from_secs(3));
+    const RECONNECTS: usize = 3;
+    for n in 1..=RECONNECTS {
+        sim.kill();
+        wait_moving(&mut run, Duration::from_millis(800));
+        let (s, pty) = start_sim_logged(&dir, &format!("sim{n}"), &format!("sim{n}.mcap"));
+        sim = s;
+        point_link(&link, &pty);
+        wait_moving(&mut run, Duration::from_millis(2500));
+    }
+    run.signal(libc::SIGUSR1);
+    wait_moving(&mut run, Duration::from_secs(2));
+    run.signal(libc::SIGINT);
+    run.expect_success(Duration::from_secs(20));
+    finish_sim(&mut sim);
+    let rl = log(&dir, "run.mcap");
+    let kinds = |k: &str| events(&rl, k);
+    let waiting = kinds("waiting");
+    let armed = kinds("armed");
+    let stops = kinds("safe-stop");
+    let brief: Vec<String> = rl
+        .events
+        .iter()
+        .filter(|e| e.kind != "link-resync" && e.kind != "overrun")
+        .map(|e| {
+            format!(
+                "{:.3} {} {} {}",
+                e.t_ns as f64 * 1e-9,
+                e.kind,
+                e.message,
+                e.detail
+            )
+        })
+        .collect();
+    let brief = brief.join("\n");
+    // Waiting at the start, before anything was written.
+    assert_eq!(waiting[0].cycle, 0, "{brief}");
+    assert!(
+        waiting[0].detail.contains(&link_s),
+        "{:?}",
+        waiting[0].detail
+    );
+    // Nothing written while waiting: no 0x413 from a waiting event to the next handshake step.
+    for w in &waiting {
+        let next_step = rl
+            .events
+            .iter()
+            .find(|e| e.kind == "startup" && e.cycle > w.cycle)
+            .map_or(u64::MAX, |e| e.cycle);
+        let written = rl
+            .can_tx
+            .iter()
+            .filter(|f| f.cycle > w.cycle && f.cycle < next_step)
+            .count();
+        assert_eq!(
+            written, 0,
+            "frames written while waiting from cycle {}",
+            w.cycle
+        );
+    }
+    // Each kill a safe stop for the bus, then waiting and armed again. A loaded host can starve
+    // the (unprivileged) simulator into a status gap: a StatusLost stop, itself a link loss
+    // the run waits out the same way; counted, not failed.
+    let bus_stops: Vec<_> = stops.iter().filter(|s| s.detail.contains("Bus")).collect();
+    let others: Vec<_> = stops
+        .iter()
+        .filter(|s| !s.detail.contains("Bus"))
+        .map(|s| s.detail.to_string())
+        .collect();
+    metric("reconnect", "status_gap_stops", others.len());
+    assert!(
+        others.iter().all(|d| d.contains("StatusLost")),
+        "safe stops other than the link's: {others:?}\n{brief}"
+    );
+    assert_eq!(bus_stops.len(), RECONNECTS, "{brief}");
+    let after = |list: &[&rmp_log::EventEntry], cycle: u64| {
+        list.iter()
+            .find(|e| e.cycle > cycle)
+            .map(|e| (e.cycle, e.t_ns))
+            .unwrap_or_else(|| panic!("nothing after cycle {cycle}\n{brief}"))
+    };
+    let rearm = kinds("rearm");
+    assert_eq!(rearm.len(), 1, "{brief}");
+    let moving = |from: u64, to: u64| {
+        rl.command
+            .iter()
+            .filter(|c| c.cycle > from && c.cycle < to)
+            .filter(|c| c.v_cmd_m_s != 0.0 || c.omega_cmd_rad_s != 0.0)
+            .count()
+    };
+    assert!(
+        moving(armed[0].cycle, bus_stops[0].cycle) > 100,
+        "the first arm drives"
+    );
+    // Held after the first rejoin until the operator's re-arm, whatever happened between;
+    // moving again after it.
+    let (rejoined, _) = after(&armed, bus_stops[0].cycle);
+    assert_eq!(
+        moving(rejoined, rearm[0].cycle),
+        0,
+        "moved after a rejoin without a command\n{brief}"
+    );
+    let (rearmed, _) = after(&armed, rearm[0].cycle);
+    let moved = moving(rearmed, u64::MAX);
+    metric("reconnect", "moving_cycles_after_rearm", moved);
+    assert!(moved > 10, "the re-arm restarts the plan\n{brief}");
+    // The reconnect time: the device back at the path → armed, from the runtime's log (the
+    // bus-down-end is the first read of the reopened device) and from each simulator's log (its
+    // clock starts before it prints the pty; the first host frame it reads is the reopen).
+    let ends = kinds("bus-down-end");
+    let mut reopen_to_armed = Vec::new();
+    let mut back_to_first_frame = Vec::new();
+    for (n, stop) in bus_stops.iter().enumerate() {
+        let (end_cycle, end_ns) = after(&ends, stop.cycle);
+        let (_, armed_ns) = after(&armed, end_cycle.saturating_sub(1));
+        reopen_to_armed.push((armed_ns as f64 - end_ns as f64) * 1e-9);
+        let sl = log(&dir, &format!("sim{}.mcap", n + 1));
+        let first = sl
+            .can_rx
+            .iter()
+            .find(|f| f.id == 0x413)
+            .unwrap_or_else(|| panic!("sim{} read no command", n + 1));
+        back_to_first_frame.push(first.t_ns as f64 * 1e-9);
+    }
+    let mut all: Vec<f64> = reopen_to_armed
+        .iter()
+        .zip(&back_to_first_frame)
+        .map(|(a, b)| a + b)
+        .collect();
+    let median = rmp_log::quantile::median(&mut all);
+    let list = |v: &[f64]| v.iter().map(|s| ms(*s)).collect::<Vec<_>>().join(",");
+    metric("reconnect", "reopen_to_armed_ms", list(&reopen_to_armed));
+    metric(
+        "reconnect",
+        "sim_start_to_first_command_ms",
+        list(&back_to_first_frame),
+    );
+    metric("reconnect", "device_back_to_armed_median_ms", ms(median));
+    assert!(median < 1.0, "reconnect {:.0} ms", median * 1e3);
+    // The pose continues across the rejoins (no jump), as /odom would show it.
+    for (n, stop) in bus_stops.iter().enumerate() {
+        let (armed_cycle, _) = after(&armed, stop.cycle);
+        let before = rl.pose.iter().rev().find(|p| p.cycle < stop.cycle);
+        let after = rl.pose.iter().find(|p| p.cycle > armed_cycle);
+        if let (Some(b), Some(a)) = (before, after) {
+            let jump = (a.x_m - b.x_m).hypot(a.y_m - b.y_m);
+            metric(
+                "reconnect",
+                &format!("pose_jump_{}_m", n + 1),
+                format!("{jump:.4}"),
+            );
+            assert!(jump < 0.05, "pose jumped {jump:.3} m at rejoin {}", n + 1);
+        }
+    }
+}
