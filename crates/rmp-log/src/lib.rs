@@ -45,6 +45,10 @@
 //!
 //! Every record carries the executor `cycle`, so one cycle's records join by cycle index.
 //!
+//! A long run's log may be split into parts at cycle boundaries ([`LogSplit`]: by size and
+//! by time), each a complete MCAP file, read back as one by [`read_run`] ([`parts`] names
+//! them); [`retention`] deletes rmp's oldest runs to a quota and an age.
+//!
 //! This crate never touches the bus or the clock of the loop; it owns the file only.
 
 #![warn(missing_docs)]
@@ -57,12 +61,14 @@ pub mod json;
 mod mcap_file;
 mod meta;
 pub mod output;
+pub mod parts;
 pub mod proto;
 mod publish;
 pub mod quantile;
 mod queue;
 mod reader;
 mod record;
+pub mod retention;
 mod scan;
 pub mod schema;
 mod sink;
@@ -76,7 +82,7 @@ pub use error::LogError;
 pub use meta::{GIT_COMMIT, LOG_STATS_METADATA_NAME, RMP_VERSION, RUN_METADATA_NAME, RunMetadata};
 pub use queue::{DEFAULT_QUEUE_CAPACITY, LogSender};
 pub use reader::{
-    EventEntry, LogData, LogEntry, LogReader, SignalsEntry, WriterCounters, read_log,
+    EventEntry, LogData, LogEntry, LogReader, SignalsEntry, WriterCounters, read_log, read_run,
 };
 pub use record::{
     CanFrameRecord, CommandRecord, CommandSource, EVENT_DETAIL_CAPACITY, EVENT_VALUE_CAPACITY,
@@ -88,6 +94,6 @@ pub use scan::Damage;
 pub use sink::Sink;
 pub use tap::{LiveTap, TAP_CHUNK_BYTES, TapCounters, TapReader};
 pub use writer::{
-    LogCompression, LogCompressionSetting, LogHandle, LogOptions, LogStats, LogWriter,
-    encode_message, thread_cpu_ns,
+    LogCompression, LogCompressionSetting, LogHandle, LogOptions, LogSplit, LogStats, LogWriter,
+    RETENTION_EVENT_KIND, encode_message, thread_cpu_ns,
 };

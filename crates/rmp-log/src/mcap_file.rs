@@ -367,6 +367,12 @@ impl<W: Write> McapFile<W> {
         r
     }
 
+    /// Bytes of the file so far: what was written plus the open chunk's uncompressed records
+    /// (an upper bound of what the chunk adds; the summary adds a few kB at the end).
+    pub fn bytes_so_far(&self) -> u64 {
+        self.out.position + self.chunk.records.len() as u64
+    }
+
     /// Closes the open chunk (if it holds anything) and flushes the output.
     pub fn flush(&mut self) -> io::Result<()> {
         self.close_chunk()?;

@@ -703,9 +703,13 @@ impl<R: Read> Iterator for LogReader<R> {
 /// Everything in a log, collected by kind (the tools' view of a run).
 #[derive(Clone, Debug, Default)]
 pub struct LogData {
-    /// The file.
+    /// The file (of a split run read with [`read_run`]: its first part).
     pub path: PathBuf,
-    /// File size in bytes.
+    /// The files read, in order: `path` alone, or every part of a split run.
+    pub parts: Vec<PathBuf>,
+    /// Part numbers missing between the first and last part read (deleted by hand).
+    pub missing_parts: Vec<u32>,
+    /// File size in bytes (of a split run: all parts).
     pub bytes: u64,
     /// Run metadata (`rmp.run`), if present.
     pub run: Option<RunMetadata>,
@@ -755,6 +759,7 @@ pub fn read_log(path: impl AsRef<Path>) -> Result<LogData, LogError> {
     let mut reader = LogReader::open(path)?;
     let mut data = LogData {
         path: path.to_path_buf(),
+        parts: vec![path.to_path_buf()],
         bytes: std::fs::metadata(path).map(|m| m.len()).unwrap_or(0),
         ..LogData::default()
     };
@@ -795,4 +800,67 @@ pub fn read_log(path: impl AsRef<Path>) -> Result<LogData, LogError> {
         });
     }
     Ok(data)
+}
+
+/// Reads a whole run into memory: every part of a split run in order, as one (the rule of
+/// [`crate::parts::run_parts`]: `path` may be any part, or the run's name), or `path` alone.
+///
+/// The parts' records are joined in order (each record is in exactly one part: a part ends
+/// at a cycle boundary); the run metadata is the first part's, the writer's counters the
+/// last part's (they count the whole run); a damaged stretch or a part cut short is reported
+/// with the part's file name in front of its reason.
+pub fn read_run(path: impl AsRef<Path>) -> Result<LogData, LogError> {
+    let parts = crate::parts::run_parts(path.as_ref())?;
+    let [first, ..] = parts.as_slice() else {
+        return read_log(path);
+    };
+    if parts.len() == 1 {
+        return read_log(first);
+    }
+    let mut all = LogData {
+        path: first.clone(),
+        parts: parts.clone(),
+        missing_parts: crate::parts::missing_parts(&parts),
+        finished: true,
+        ..LogData::default()
+    };
+    let mut stops = Vec::new();
+    for (i, p) in parts.iter().enumerate() {
+        let d = read_log(p)?;
+        let name = p
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        all.bytes += d.bytes;
+        if all.run.is_none() {
+            all.run = d.run;
+        }
+        if i + 1 == parts.len() {
+            all.writer = d.writer;
+        }
+        all.finished &= d.finished;
+        if let Some(r) = d.stop_reason {
+            stops.push(format!("{name}: {r}"));
+        }
+        all.damage.extend(d.damage.into_iter().map(|mut x| {
+            x.reason = format!("{name}: {}", x.reason);
+            x
+        }));
+        for (topic, n) in d.channel_counts {
+            *all.channel_counts.entry(topic).or_insert(0) += n;
+        }
+        all.can_rx.extend(d.can_rx);
+        all.can_tx.extend(d.can_tx);
+        all.status.extend(d.status);
+        all.pose.extend(d.pose);
+        all.command.extend(d.command);
+        all.signals.extend(d.signals);
+        all.timing.extend(d.timing);
+        all.events.extend(d.events);
+        all.sim_truth.extend(d.sim_truth);
+    }
+    if !stops.is_empty() {
+        all.stop_reason = Some(stops.join("; "));
+    }
+    Ok(all)
 }

@@ -22,10 +22,12 @@ use serde::Serialize;
 use super::error::LogError;
 use super::mcap_file::{ChunkCompression, McapFile, McapFileOptions};
 use super::meta::{LOG_STATS_METADATA_NAME, RUN_METADATA_NAME, RunMetadata};
+use super::parts::{PART_METADATA_NAME, part_metadata, part_path, run_stem};
 use super::proto::{encode as pb, schema as proto_schema};
 use super::publish::{Publisher, PublisherOptions};
 use super::queue::{DEFAULT_QUEUE_CAPACITY, LogSender, QueueCounters, log_queue};
 use super::record::{CanFrameRecord, LogRecord, SignalsRecord};
+use super::retention::{self, Retention};
 use super::schema;
 use super::sink::Sink;
 use super::tf::{self, RobotGeometry};
@@ -152,6 +154,30 @@ pub struct LogOptions {
     pub metadata: RunMetadata,
     /// The robot drawn on `/tf` and `/scene` (see [`super::tf`]); None: neither channel.
     pub geometry: Option<RobotGeometry>,
+    /// When the log starts a new part (off by default: one file).
+    pub split: LogSplit,
+    /// Which old runs in the log's directory are deleted, at the start and at every new part
+    /// (off by default; see [`crate::retention`]).
+    pub retention: Retention,
+}
+
+/// When a run's log starts a new part (`run.log_split_mb`, `run.log_split_minutes`; zero
+/// turns a limit off, both zero: one file). The part closes at the first cycle boundary after
+/// either limit is reached, so no cycle's records are split between two parts; see
+/// [`crate::parts`] for the names.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LogSplit {
+    /// A part closes once it holds this many bytes (0: no size limit).
+    pub max_bytes: u64,
+    /// A part closes once its records span this much log time, ns (0: no time limit).
+    pub max_duration_ns: u64,
+}
+
+impl LogSplit {
+    /// True when either limit is set.
+    pub fn is_on(&self) -> bool {
+        self.max_bytes > 0 || self.max_duration_ns > 0
+    }
 }
 
 impl Default for LogOptions {
@@ -168,6 +194,8 @@ impl Default for LogOptions {
             overwrite: false,
             metadata: RunMetadata::for_this_build(),
             geometry: Some(RobotGeometry::default()),
+            split: LogSplit::default(),
+            retention: Retention::default(),
         }
     }
 }
@@ -232,6 +260,18 @@ impl LogOptions {
         self
     }
 
+    /// Splits the log into parts (see [`LogSplit`]).
+    pub fn with_split(mut self, split: LogSplit) -> Self {
+        self.split = split;
+        self
+    }
+
+    /// Deletes old runs in the log's directory (see [`crate::retention`]).
+    pub fn with_retention(mut self, retention: Retention) -> Self {
+        self.retention = retention;
+        self
+    }
+
     /// Sets the robot drawn on `/tf` and `/scene` (None: no such channels).
     pub fn with_geometry(mut self, geometry: Option<RobotGeometry>) -> Self {
         self.geometry = geometry;
@@ -283,6 +323,15 @@ pub struct LogStats {
     pub writer_cpu_ns: u64,
     /// Chunk compression of the file.
     pub compression: LogCompression,
+    /// Files written: 1 unsplit, else the number of parts.
+    pub parts: u32,
+    /// Longest wall time the writer spent starting a new part (closing the old one: summary,
+    /// footer, sync; opening the next: file, lock, header, metadata, retention), ns.
+    pub split_ns_max: u64,
+    /// Files retention deleted during the run.
+    pub deleted_files: u64,
+    /// Bytes of those files.
+    pub deleted_bytes: u64,
 }
 
 /// CPU time of the calling thread, ns (0 if the clock is unavailable).
@@ -309,6 +358,24 @@ const EXISTS: &str =
     "the file exists; rmp never overwrites it without --overwrite (or choose another --log)";
 /// Why a missing directory is not made.
 const NO_DIRS: &str = "rmp creates only its default log directory, run.log_dir";
+
+/// Opens `path` ([`open_locked`]) buffered, with a second handle for `fdatasync` when `sync`.
+fn open_output(
+    path: &Path,
+    overwrite: bool,
+    sync: bool,
+) -> Result<(BufWriter<File>, Option<File>), LogError> {
+    let file = open_locked(path, overwrite)?;
+    let sync_file = if sync {
+        Some(file.try_clone().map_err(|source| LogError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?)
+    } else {
+        None
+    };
+    Ok((BufWriter::new(file), sync_file))
+}
 
 /// Opens `path` for a new log: a new file, or with `overwrite` an existing regular file, and
 /// takes its exclusive lock before anything is truncated.
@@ -372,29 +439,32 @@ impl LogWriter {
         options: LogOptions,
     ) -> Result<(LogSender, LogHandle), LogError> {
         let started = Instant::now();
-        let path = path.as_ref().to_path_buf();
+        let given = path.as_ref().to_path_buf();
+        // Split: the first part's name is fixed from the start (`<run>-0001.mcap`).
+        let stem = run_stem(&given);
+        let path = if options.split.is_on() {
+            part_path(&stem, 1)
+        } else {
+            given
+        };
         let io_err = |source| LogError::Io {
             path: path.clone(),
             source,
         };
-        let file = open_locked(&path, options.overwrite)?;
-        let sync_file = if options.sync_on_flush {
-            Some(file.try_clone().map_err(io_err)?)
-        } else {
-            None
-        };
+        let (out, sync_file) = open_output(&path, options.overwrite, options.sync_on_flush)?;
         let (mut sender, receiver) = log_queue(options.queue_capacity);
         let (done, result) = mpsc::channel();
         let mut encoder = Encoder::new(
             path.clone(),
-            BufWriter::new(file),
+            stem,
+            out,
             sync_file,
             &options,
             Arc::clone(&receiver.counters),
             done,
         )?;
-        encoder.write_run_metadata(&options.metadata)?;
-        encoder.flush()?;
+        encoder.start_file()?;
+        encoder.apply_retention()?;
 
         let stop = Arc::new(AtomicBool::new(false));
         let thread_stop = Arc::clone(&stop);
@@ -547,7 +617,28 @@ struct Encoder {
     last_t_ns: u64,
     batch: FrameBatch,
     robot: Option<LogRobot>,
+    /// The run's name (the log path without `.mcap`): parts are numbered from it.
+    stem: PathBuf,
+    split: LogSplit,
+    retention: Retention,
+    overwrite: bool,
+    file_options: McapFileOptions,
+    /// `rmp.run`, written into every part.
+    run_meta: BTreeMap<String, String>,
+    /// The part being written (from 1), 0 when the log is not split.
+    part: u32,
+    /// Log time of the first record of the part being written.
+    part_start_ns: Option<u64>,
+    /// Cycle of the last record written (a new cycle is where a part may end).
+    last_cycle: Option<u64>,
+    /// Bytes of the parts closed so far.
+    closed_bytes: u64,
+    /// The run being written alone was found over the quota (said once).
+    quota_warned: bool,
 }
+
+/// The kind of the writer's own `/events` messages: retention's deletions and warnings.
+pub const RETENTION_EVENT_KIND: &str = "log-retention";
 
 /// Most frames batched into one `/can/*` message.
 const MAX_FRAMES_PER_MESSAGE: usize = 64;
@@ -564,8 +655,10 @@ struct FrameBatch {
 }
 
 impl Encoder {
+    #[allow(clippy::too_many_arguments)]
     fn new(
         path: PathBuf,
+        stem: PathBuf,
         out: BufWriter<File>,
         sync_file: Option<File>,
         options: &LogOptions,
@@ -584,17 +677,18 @@ impl Encoder {
                 threads: options.compression_threads,
             },
         };
-        let writer = McapFile::new(
-            out,
-            McapFileOptions {
-                profile: String::new(),
-                library: format!("rmp {}", super::meta::RMP_VERSION),
-                chunk_size: usize::try_from(options.chunk_size).unwrap_or(usize::MAX),
-                compression,
-                crcs: options.chunk_crcs,
-            },
-        )
-        .map_err(|source| LogError::Io {
+        let file_options = McapFileOptions {
+            profile: String::new(),
+            library: format!(
+                "{}{}",
+                super::parts::LIBRARY_PREFIX,
+                super::meta::RMP_VERSION
+            ),
+            chunk_size: usize::try_from(options.chunk_size).unwrap_or(usize::MAX),
+            compression,
+            crcs: options.chunk_crcs,
+        };
+        let writer = McapFile::new(out, file_options.clone()).map_err(|source| LogError::Io {
             path: path.clone(),
             source,
         })?;
@@ -612,6 +706,7 @@ impl Encoder {
             buf: Vec::with_capacity(4096),
             stats: LogStats {
                 compression: options.compression,
+                parts: 1,
                 ..LogStats::default()
             },
             last_t_ns: 0,
@@ -624,6 +719,17 @@ impl Encoder {
                 json: Vec::with_capacity(2048),
                 last_wheels_ns: None,
             }),
+            stem,
+            split: options.split,
+            retention: options.retention,
+            overwrite: options.overwrite,
+            file_options,
+            run_meta: options.metadata.to_map(),
+            part: u32::from(options.split.is_on()),
+            part_start_ns: None,
+            last_cycle: None,
+            closed_bytes: 0,
+            quota_warned: false,
         })
     }
 
@@ -644,11 +750,172 @@ impl Encoder {
         }
     }
 
-    fn write_run_metadata(&mut self, meta: &RunMetadata) -> Result<(), LogError> {
-        let r = self
-            .writer()?
-            .write_metadata(RUN_METADATA_NAME, &meta.to_map());
-        r.map_err(|e| self.io_err(e))
+    /// The start of a file after its header: a part's `rmp.part` record (first, so a reader
+    /// finds it in the file's first bytes), the run metadata, and a flush.
+    fn start_file(&mut self) -> Result<(), LogError> {
+        if self.part > 0 {
+            let run = self.stem.file_name().unwrap_or_default().to_string_lossy();
+            let m = part_metadata(&run, self.part);
+            let r = self.writer()?.write_metadata(PART_METADATA_NAME, &m);
+            r.map_err(|e| self.io_err(e))?;
+        }
+        let meta = std::mem::take(&mut self.run_meta);
+        let r = self.writer()?.write_metadata(RUN_METADATA_NAME, &meta);
+        self.run_meta = meta;
+        r.map_err(|e| self.io_err(e))?;
+        self.flush()
+    }
+
+    /// Starts the next part at a cycle boundary once the part being written is over a limit.
+    fn split_if_due(&mut self, r: &LogRecord) -> Result<(), LogError> {
+        let (cycle, t_ns) = (r.cycle(), r.t_ns());
+        let start_ns = *self.part_start_ns.get_or_insert(t_ns);
+        let new_cycle = self.last_cycle.is_some_and(|c| c != cycle);
+        self.last_cycle = Some(cycle);
+        if !new_cycle {
+            return Ok(());
+        }
+        let bytes = self.writer.as_ref().map_or(0, McapFile::bytes_so_far);
+        let size_due = self.split.max_bytes > 0 && bytes >= self.split.max_bytes;
+        let time_due = self.split.max_duration_ns > 0
+            && t_ns.saturating_sub(start_ns) >= self.split.max_duration_ns;
+        if size_due || time_due {
+            self.next_part()?;
+            self.part_start_ns = Some(t_ns);
+        }
+        Ok(())
+    }
+
+    /// Closes the part being written (a complete file: summary, footer, sync) and opens the
+    /// next, with the run's metadata; then retention. Never inlined: the cold path of a split,
+    /// and what `examples/split_cost.rs` measures under callgrind by this name.
+    #[inline(never)]
+    fn next_part(&mut self) -> Result<(), LogError> {
+        let started = Instant::now();
+        self.close_file()?;
+        self.part += 1;
+        let path = part_path(&self.stem, self.part);
+        let (out, sync_file) = open_output(&path, self.overwrite, self.sync_file.is_some())?;
+        self.sync_file = sync_file;
+        self.path = path;
+        let w = McapFile::new(out, self.file_options.clone()).map_err(|e| self.io_err(e))?;
+        self.writer = Some(w);
+        // Each part registers its channels and schemas again, so it reads alone.
+        self.channels = Channels::default();
+        self.start_file()?;
+        self.apply_retention()?;
+        self.last_flush = Instant::now();
+        self.stats.parts = self.part;
+        let ns = started.elapsed().as_nanos() as u64;
+        self.stats.split_ns_max = self.stats.split_ns_max.max(ns);
+        Ok(())
+    }
+
+    /// Deletes old runs in the log's directory (see [`crate::retention`]); each deletion is
+    /// an `/events` message (`log-retention`) and a line on stderr.
+    fn apply_retention(&mut self) -> Result<(), LogError> {
+        if !self.retention.is_on() {
+            return Ok(());
+        }
+        let dir = match self.stem.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let current = self
+            .stem
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned());
+        let results = match retention::apply(&dir, current.as_deref(), &self.retention) {
+            Ok(r) => r,
+            Err(e) => {
+                let detail = format!("{}: {e}", dir.display());
+                eprintln!("rmp: log retention: cannot list {detail}");
+                return self.write_event(
+                    3,
+                    "log retention could not list the log directory",
+                    &detail,
+                    &[],
+                );
+            }
+        };
+        for r in results {
+            match r {
+                Ok(d) => {
+                    self.stats.deleted_files += 1;
+                    self.stats.deleted_bytes += d.bytes;
+                    let what = if d.current_run {
+                        "deleted a closed part of the run being written"
+                    } else {
+                        "deleted an old run's log"
+                    };
+                    let detail = format!("{} ({})", d.path.display(), d.why.as_str());
+                    eprintln!(
+                        "rmp: log retention: {what}: {} ({:.1} MB, {})",
+                        d.path.display(),
+                        d.bytes as f64 / 1e6,
+                        match d.why {
+                            retention::Why::Quota => "over run.log_keep_gb",
+                            retention::Why::Age => "older than run.log_keep_days",
+                        }
+                    );
+                    self.write_event(2, what, &detail, &[d.bytes as f64])?;
+                }
+                Err((p, e)) => {
+                    let detail = format!("{}: {e}", p.display());
+                    eprintln!("rmp: log retention: cannot delete {detail}");
+                    self.write_event(3, "log retention could not delete a file", &detail, &[])?;
+                }
+            }
+        }
+        let quota = self.retention.keep_bytes;
+        if quota > 0 && !self.quota_warned {
+            let own = retention::own_bytes(&dir);
+            if own > quota {
+                self.quota_warned = true;
+                let detail = format!(
+                    "{:.2} GB of rmp logs in {} over run.log_keep_gb = {:.2}: nothing left to delete but the part being written (and runs being written by others)",
+                    own as f64 / retention::GB,
+                    dir.display(),
+                    quota as f64 / retention::GB
+                );
+                eprintln!("rmp: log retention: warning: {detail}");
+                self.write_event(3, "log directory over its quota", &detail, &[own as f64])?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The writer's own event on `/events` (`log-retention`), at the last log time.
+    fn write_event(
+        &mut self,
+        level: u8,
+        message: &str,
+        detail: &str,
+        values: &[f64],
+    ) -> Result<(), LogError> {
+        let ch = self.channel(
+            |c| &mut c.events,
+            schema::TOPIC_EVENTS,
+            proto_schema::events,
+        )?;
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        pb::event(
+            &mut buf,
+            &pb::EventFields {
+                t_ns: self.last_t_ns,
+                cycle: self.last_cycle.unwrap_or(0),
+                level,
+                message,
+                detail,
+                kind: RETENTION_EVENT_KIND,
+                values,
+            },
+        );
+        let t = self.last_t_ns;
+        let r = self.emit(ch, t, &buf);
+        self.buf = buf;
+        r
     }
 
     /// Registers a protobuf channel: its schema (a serialized `FileDescriptorSet`) and the
@@ -743,6 +1010,9 @@ impl Encoder {
     }
 
     fn write_record(&mut self, r: &LogRecord) -> Result<(), LogError> {
+        if self.split.is_on() {
+            self.split_if_due(r)?;
+        }
         let ch = match r {
             LogRecord::CanRx(f) => return self.add_frame(f, false),
             LogRecord::CanTx(f) => return self.add_frame(f, true),
@@ -959,6 +1229,19 @@ impl Encoder {
 
     fn finish_file(&mut self) -> Result<LogStats, LogError> {
         let started = Instant::now();
+        if self.writer.is_none() {
+            return Ok(self.stats);
+        }
+        self.close_file()?;
+        self.stats.bytes = self.closed_bytes;
+        self.stats.writer_cpu_ns = thread_cpu_ns();
+        self.stats.finish_ns = started.elapsed().as_nanos() as u64;
+        Ok(self.stats)
+    }
+
+    /// Writes the last messages, the `rmp.log` counters (the run's so far), the summary and
+    /// footer of the file being written, and syncs and closes it.
+    fn close_file(&mut self) -> Result<(), LogError> {
         self.flush_frames()?;
         self.write_log_stats()?;
         let mut meta = BTreeMap::new();
@@ -974,7 +1257,7 @@ impl Encoder {
         }
         let mut writer = match self.writer.take() {
             Some(w) => w,
-            None => return Ok(self.stats),
+            None => return Ok(()),
         };
         let mut out = writer
             .write_metadata(LOG_STATS_METADATA_NAME, &meta)
@@ -990,10 +1273,8 @@ impl Encoder {
             file.sync_all().map_err(io)?;
         }
         self.stats.flushes += 1;
-        self.stats.bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
-        self.stats.writer_cpu_ns = thread_cpu_ns();
-        self.stats.finish_ns = started.elapsed().as_nanos() as u64;
-        Ok(self.stats)
+        self.closed_bytes += file.metadata().map(|m| m.len()).unwrap_or(0);
+        Ok(())
     }
 }
 

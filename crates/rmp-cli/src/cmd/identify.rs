@@ -20,12 +20,13 @@ use rmp_model::identify::{self, Identification, Options, Prediction, Sample, Tor
 use serde_json::{Value, json};
 
 use crate::config::{Config, LoadError};
-use rmp_log::{CommandSource, LogData, LogError, read_log};
+use rmp_log::{CommandSource, LogData, LogError, read_run};
 
 /// Arguments of `rmp identify`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
-    /// Run logs (MCAP) of the robot, e.g. of an `excitation` manoeuvre.
+    /// Run logs (MCAP) of the robot, e.g. of an `excitation` manoeuvre. A split run's log is
+    /// read whole from any one part (see `rmp log --help`).
     #[arg(required = true, value_name = "LOG")]
     pub logs: Vec<PathBuf>,
     /// Print the result as JSON (`{"parameters": {...}, "fit": {...}}`).
@@ -246,8 +247,14 @@ pub fn run(args: Args) -> Result<ExitCode, IdentifyCmdError> {
     }
     let mut logs = Vec::new();
     let mut prior_truth = None;
+    // A split run given by two of its parts is read once (each path reads the whole run).
+    let mut seen: Vec<Vec<PathBuf>> = Vec::new();
     for path in &args.logs {
-        let data = read_log(path)?;
+        let data = read_run(path)?;
+        if seen.contains(&data.parts) {
+            continue;
+        }
+        seen.push(data.parts.clone());
         if let Some(reason) = &data.stop_reason {
             eprintln!(
                 "rmp: warning: {}: log cut short ({reason}); using what was written",

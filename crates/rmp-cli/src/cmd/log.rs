@@ -8,10 +8,19 @@ use rmp_log::compress::{compress_log, compress_log_in_place};
 use rmp_log::export::{cycle_table, write_csv};
 use rmp_log::output::AtomicOutput;
 use rmp_log::summary::LogSummary;
-use rmp_log::{LogCompression, LogData, LogError, read_log};
+use rmp_log::{LogCompression, LogData, LogError, read_run};
+
+/// How every `rmp log` tool (and `rmp plot`, `rmp replay`, `rmp identify`) finds a run's files.
+pub const PARTS_HELP: &str = "\
+A split run (run.log_split_mb / run.log_split_minutes) is written as parts RUN-0001.mcap,
+RUN-0002.mcap, ... (each a complete MCAP file that also reads alone). Give any one part, or
+the run's name (runs/RUN or runs/RUN.mcap), and every part of the run is read, in order, as
+one log. A file is a part when its name ends in -NNNN.mcap and its rmp.part metadata says so;
+any other file is read alone. `rmp log compress` compresses each part in place.";
 
 /// Arguments of `rmp log`.
 #[derive(Debug, Clone, clap::Args)]
+#[command(after_help = PARTS_HELP)]
 pub struct Args {
     /// What to do with the log.
     #[command(subcommand)]
@@ -24,7 +33,7 @@ pub enum LogCommand {
     /// Cycles, duration, period/jitter/compute time (median, p99, max), overruns, dropped log
     /// records, faults and channel counts. Reads logs cut short (kill -9) up to their last flush.
     Summary {
-        /// The MCAP log.
+        /// The MCAP log (of a split run: any part, or the run's name).
         log: PathBuf,
         /// Print JSON instead of text.
         #[arg(long)]
@@ -33,7 +42,7 @@ pub enum LogCommand {
     /// One row per cycle: pose, pitch, velocities, the command sent, the reference and (in
     /// simulation) the ground truth, joined by cycle index.
     Export {
-        /// The MCAP log.
+        /// The MCAP log (of a split run: any part, or the run's name).
         log: PathBuf,
         /// Write CSV (the only format so far; required so others can be added).
         #[arg(long, required = true)]
@@ -46,7 +55,7 @@ pub enum LogCommand {
     /// Replaces LOG, atomically, unless `-o` names another file; a log that was cut short is
     /// only copied to another file.
     Compress {
-        /// The MCAP log.
+        /// The MCAP log (of a split run: any part, or the run's name).
         log: PathBuf,
         /// Write the copy here instead of replacing LOG.
         #[arg(short, long, value_name = "FILE")]
@@ -58,6 +67,14 @@ pub enum LogCommand {
 pub fn warn_damage(data: &LogData, doing: &str) {
     for d in &data.damage {
         eprintln!("rmp: warning: {}: {d}; skipped", data.path.display());
+    }
+    if !data.missing_parts.is_empty() {
+        let list: Vec<String> = data.missing_parts.iter().map(u32::to_string).collect();
+        eprintln!(
+            "rmp: warning: {}: part(s) {} of the run missing; {doing}",
+            data.path.display(),
+            list.join(", ")
+        );
     }
     if let Some(reason) = &data.stop_reason {
         eprintln!(
@@ -86,7 +103,7 @@ pub fn run(args: Args) -> Result<ExitCode, LogError> {
 fn run_inner(args: Args) -> Result<ExitCode, LogError> {
     match args.command {
         LogCommand::Summary { log, json } => {
-            let data = read_log(&log)?;
+            let data = read_run(&log)?;
             warn_damage(&data, "summarising what was readable");
             let summary = LogSummary::of(&data);
             let mut out = std::io::stdout().lock();
@@ -110,7 +127,7 @@ fn run_inner(args: Args) -> Result<ExitCode, LogError> {
             csv: _,
             output,
         } => {
-            let data = read_log(&log)?;
+            let data = read_run(&log)?;
             warn_damage(&data, "exporting what was readable");
             let table = cycle_table(&data);
             match output {
@@ -140,42 +157,60 @@ fn run_inner(args: Args) -> Result<ExitCode, LogError> {
             Ok(ExitCode::SUCCESS)
         }
         LogCommand::Compress { log, output } => {
-            let report = match &output {
-                Some(out) => compress_log(&log, out, LogCompression::Zstd)?,
-                None => compress_log_in_place(&log, LogCompression::Zstd)?,
-            };
-            let written = output.as_ref().unwrap_or(&log);
-            for d in &report.damage {
-                eprintln!("rmp: warning: {}: {d}; skipped", log.display());
+            let parts = rmp_log::parts::run_parts(&log)?;
+            if parts.len() > 1 && output.is_some() {
+                return Err(LogError::Refused {
+                    path: log,
+                    why: format!(
+                        "a split run ({} parts) is compressed in place, part by part: give no -o",
+                        parts.len()
+                    ),
+                });
             }
-            if let Some(reason) = &report.stop_reason {
-                eprintln!(
-                    "rmp: warning: {}: log cut short ({reason}); copied what was readable",
-                    log.display()
-                );
+            for part in parts {
+                compress_one(part, output.clone())?;
             }
-            if report.skipped_records > 0 {
-                eprintln!(
-                    "rmp: warning: {}: {} private or unknown records not copied",
-                    log.display(),
-                    report.skipped_records
-                );
-            }
-            writeln!(
-                std::io::stdout().lock(),
-                "{}: {} messages, {} metadata records, {} attachments; {:.1} MB -> {:.1} MB (zstd chunks)",
-                written.display(),
-                report.messages,
-                report.metadata,
-                report.attachments,
-                report.bytes_in as f64 / 1e6,
-                report.bytes_out as f64 / 1e6
-            )
-            .map_err(|source| LogError::Io {
-                path: PathBuf::from("<stdout>"),
-                source,
-            })?;
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// `rmp log compress` of one file.
+fn compress_one(log: PathBuf, output: Option<PathBuf>) -> Result<(), LogError> {
+    let report = match &output {
+        Some(out) => compress_log(&log, out, LogCompression::Zstd)?,
+        None => compress_log_in_place(&log, LogCompression::Zstd)?,
+    };
+    let written = output.as_ref().unwrap_or(&log);
+    for d in &report.damage {
+        eprintln!("rmp: warning: {}: {d}; skipped", log.display());
+    }
+    if let Some(reason) = &report.stop_reason {
+        eprintln!(
+            "rmp: warning: {}: log cut short ({reason}); copied what was readable",
+            log.display()
+        );
+    }
+    if report.skipped_records > 0 {
+        eprintln!(
+            "rmp: warning: {}: {} private or unknown records not copied",
+            log.display(),
+            report.skipped_records
+        );
+    }
+    writeln!(
+        std::io::stdout().lock(),
+        "{}: {} messages, {} metadata records, {} attachments; {:.1} MB -> {:.1} MB (zstd chunks)",
+        written.display(),
+        report.messages,
+        report.metadata,
+        report.attachments,
+        report.bytes_in as f64 / 1e6,
+        report.bytes_out as f64 / 1e6
+    )
+    .map_err(|source| LogError::Io {
+        path: PathBuf::from("<stdout>"),
+        source,
+    })?;
+    Ok(())
 }

@@ -15,7 +15,7 @@ use plotters::prelude::*;
 use rmp_log::export::{CycleRow, CycleTable, cycle_table};
 use rmp_log::output::{AtomicOutput, check_output_target};
 use rmp_log::summary::LogSummary;
-use rmp_log::{LogData, LogError, read_log};
+use rmp_log::{LogData, LogError, read_run};
 
 static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 const FONT_FAMILY: &str = "sans-serif";
@@ -25,7 +25,7 @@ pub(crate) const PLOT_FONT: &str = FONT_FAMILY;
 /// Arguments of `rmp plot`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
-    /// The MCAP log.
+    /// The MCAP log (a split run's: any part, or the run's name; all parts are read).
     pub log: PathBuf,
     /// Output image; the extension picks the format (`.png` or `.svg`).
     #[arg(short, long, value_name = "FILE.png|FILE.svg")]
@@ -110,7 +110,7 @@ pub(crate) fn register_plot_font() -> Result<(), PlotError> {
 
 /// Runs `rmp plot`.
 pub fn run(args: Args) -> Result<ExitCode, PlotError> {
-    let data = read_log(&args.log)?;
+    let data = read_run(&args.log)?;
     super::log::warn_damage(&data, "plotting what was readable");
     // Checked before the work; the image goes to a temporary file renamed over the output
     // only when complete (a full disk leaves no empty or partial image).

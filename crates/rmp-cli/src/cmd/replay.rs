@@ -26,7 +26,7 @@ use rmp_can::{Command, RawFrame, ResetIntegrators, StatusAssembler};
 use serde::Serialize;
 
 use crate::config::{Config, ConfigError};
-use rmp_log::{CommandRecord, CommandSource, LogData, LogError, read_log};
+use rmp_log::{CommandRecord, CommandSource, LogData, LogError, read_run};
 
 /// Configuration command id of "reset integrators" (docs/protocol.md, table 5.2).
 const CONFIG_RESET_INTEGRATORS: u16 = 50;
@@ -34,7 +34,8 @@ const CONFIG_RESET_INTEGRATORS: u16 = 50;
 /// Arguments of `rmp replay`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
-    /// The MCAP log of a run.
+    /// The MCAP log of a run (a split run's: any part, or the run's name; all parts are
+    /// replayed, in order).
     pub log: PathBuf,
     /// Print the report as JSON.
     #[arg(long)]
@@ -146,7 +147,7 @@ impl fmt::Display for ReplayReport {
 
 /// Runs `rmp replay`.
 pub fn run(args: Args) -> Result<ExitCode, ReplayError> {
-    let data = read_log(&args.log)?;
+    let data = read_run(&args.log)?;
     let report = replay(&data, args.max_listed)?;
     if args.json {
         match serde_json::to_string_pretty(&report) {
@@ -190,7 +191,7 @@ impl Recorder {
     }
 }
 
-/// Replays a log read with [`read_log`]; lists at most `max_listed` mismatches.
+/// Replays a log read with [`read_run`]; lists at most `max_listed` mismatches.
 pub fn replay(data: &LogData, max_listed: usize) -> Result<ReplayReport, ReplayError> {
     let path = data.path.clone();
     let missing = |what: &str| ReplayError::Missing {

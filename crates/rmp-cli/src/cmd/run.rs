@@ -473,7 +473,10 @@ pub fn default_log_path(dir: &Path) -> PathBuf {
     );
     let mut p = dir.join(format!("{name}.mcap"));
     let mut n = 1;
-    while p.exists() {
+    // A split run's first part is `<name>-0001.mcap`: that name is taken too.
+    let taken =
+        |p: &Path| p.exists() || rmp_log::parts::part_path(&p.with_extension(""), 1).exists();
+    while taken(&p) {
         p = dir.join(format!("{name}-{n}.mcap"));
         n += 1;
     }
@@ -632,7 +635,10 @@ pub(crate) fn drive<B: Bus, C: Clock>(
                 // kill -9 loses at most the last flush interval; a power loss may lose more.
                 o = o.with_sync_on_flush(false);
             }
-            let o = o.with_geometry(Some(RobotGeometry::from_parameters(&cfg.robot)));
+            let o = o
+                .with_geometry(Some(RobotGeometry::from_parameters(&cfg.robot)))
+                .with_split(cfg.run.log_split())
+                .with_retention(cfg.run.log_retention());
             let (s, h) = LogWriter::create(p, o)?;
             (Some(s), Some(h))
         }
@@ -1198,7 +1204,7 @@ impl RunOutcome {
         }
         if let Some((p, s)) = &self.log {
             o.push_str(&format!(
-                "  log: {} ({} records, {} dropped, {:.1} MB, {} chunks)\n",
+                "  log: {} ({} records, {} dropped, {:.1} MB, {} chunks{})\n",
                 p.display(),
                 s.written,
                 s.dropped,
@@ -1206,8 +1212,19 @@ impl RunOutcome {
                 match s.compression {
                     LogCompression::None => "uncompressed",
                     c => c.as_str(),
+                },
+                match s.parts {
+                    0 | 1 => String::new(),
+                    n => format!(", {n} parts: the tools read them all from the first"),
                 }
             ));
+            if s.deleted_files > 0 {
+                o.push_str(&format!(
+                    "  log retention: {} old file(s) deleted ({:.1} MB; see /events)\n",
+                    s.deleted_files,
+                    s.deleted_bytes as f64 / 1e6
+                ));
+            }
             if s.compression == LogCompression::None {
                 o.push_str(&format!(
                     "  shrink it (~6x): rmp log compress {}\n",
@@ -1262,6 +1279,34 @@ fn live_settings(args: &Args, cfg: &Config) -> Result<Option<rmp_live::LiveSetti
     Ok(Some(s))
 }
 
+/// Reports on stderr, before the run starts, a disk too full for what the log may grow to
+/// under the retention settings (the numbers `rmp doctor`'s `disk.free` uses).
+fn report_disk(log: &Path, cfg: &Config) {
+    use rmp_log::retention::{DiskVerdict, disk_verdict, free_bytes, own_bytes};
+    let dir = match log.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let free = match free_bytes(dir) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("rmp run: warning: free disk in {}: {e}", dir.display());
+            return;
+        }
+    };
+    match disk_verdict(free, own_bytes(dir), &cfg.run.log_retention()) {
+        DiskVerdict::Enough => {}
+        DiskVerdict::Low(what) => eprintln!(
+            "rmp run: warning: disk low in {}: {what}; set run.log_keep_gb below the free space (rmp doctor checks it)",
+            dir.display()
+        ),
+        DiskVerdict::Full(what) => eprintln!(
+            "rmp run: warning: disk nearly full in {}: {what}; the log may stop when it is full (the run goes on)",
+            dir.display()
+        ),
+    }
+}
+
 /// Runs `rmp run`.
 pub fn run(args: Args) -> Result<ExitCode, RunError> {
     let cfg = prepare_config(&args)?;
@@ -1287,6 +1332,9 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
             Some(default_log_path(&cfg.run.log_dir))
         }
     };
+    if let Some(p) = &log_path {
+        report_disk(p, &cfg);
+    }
     let live = live_settings(&args, &cfg)?;
     if live.is_some() && !args.realtime && matches!(bus, BusChoice::Sim) {
         eprintln!("rmp run: --live paces the simulation in real time (as --realtime)");

@@ -43,6 +43,12 @@ pub const BOUNDS: &[Bound] = &[
     B::closed("run.x0.2", -TAU, TAU, "rad"),
     B::closed("run.x0.3", -FRAC_PI_2, FRAC_PI_2, "rad"),
     B::closed("run.seed", 0.0, i64::MAX as f64, ""),
+    // a part of 10^6 MB (1 TB) or a week; 0 turns each off
+    B::closed("run.log_split_mb", 0.0, 1.0e6, "MB"),
+    B::closed("run.log_split_minutes", 0.0, WEEK_S / 60.0, "min"),
+    // a petabyte; ten years
+    B::closed("run.log_keep_gb", 0.0, 1.0e6, "GB"),
+    B::closed("run.log_keep_days", 0.0, 3650.0, "days"),
     // ---- executor
     B::closed("executor.period_s", 0.001, 1.0, "s"),
     B::closed("executor.spin_us", 0.0, 1.0e6, "µs"),

@@ -60,6 +60,21 @@ pub struct RunSettings {
     /// the run; logs are ~2.6x larger, ~8.8 MB a minute: `rmp log compress` shrinks them); or
     /// "zstd", "lz4", "none".
     pub log_compression: rmp_log::LogCompressionSetting,
+    /// Start a new log part once the part being written holds this many MB (10^6 bytes), at
+    /// the next cycle boundary; 0 = no size limit. Parts are `<run>-0001.mcap`, `-0002`, ...,
+    /// each a complete MCAP file; every rmp tool reads a run's parts as one.
+    pub log_split_mb: f64,
+    /// Start a new log part once the part being written spans this many minutes of run time;
+    /// 0 = no time limit (with log_split_mb also 0: one file per run, `<run>.mcap`).
+    pub log_split_minutes: f64,
+    /// Keep at most this many GB (10^9 bytes) of rmp's run logs in run.log_dir: the oldest
+    /// finished runs are deleted first, at the start of a run and at every new part (logged on
+    /// /events); 0 = no quota. Only files rmp wrote are deleted: default run names
+    /// (`<UTC timestamp>[-N][-NNNN].mcap`) whose MCAP header says rmp wrote them.
+    pub log_keep_gb: f64,
+    /// Delete rmp's run logs in run.log_dir older than this many days (by their newest file),
+    /// with the same rules as log_keep_gb; 0 = no age limit.
+    pub log_keep_days: f64,
 }
 
 impl Default for RunSettings {
@@ -72,6 +87,10 @@ impl Default for RunSettings {
             seed: 1,
             log_dir: PathBuf::from("runs"),
             log_compression: rmp_log::LogCompressionSetting::Auto,
+            log_split_mb: 0.0,
+            log_split_minutes: 0.0,
+            log_keep_gb: 0.0,
+            log_keep_days: 0.0,
         }
     }
 }
@@ -80,6 +99,26 @@ impl RunSettings {
     /// The initial pose (x, y, θ).
     pub fn initial_pose(&self) -> Pose {
         Pose::new(self.x0[0], self.x0[1], self.x0[2])
+    }
+
+    /// When the log starts a new part (`log_split_mb`, `log_split_minutes`).
+    pub fn log_split(&self) -> rmp_log::LogSplit {
+        rmp_log::LogSplit {
+            max_bytes: (self.log_split_mb * 1e6) as u64,
+            max_duration_ns: (self.log_split_minutes * 60e9) as u64,
+        }
+    }
+
+    /// Which old runs are deleted (`log_keep_gb`, `log_keep_days`), keeping room under the
+    /// quota for one more part of `log_split_mb`.
+    pub fn log_retention(&self) -> rmp_log::retention::Retention {
+        rmp_log::retention::Retention {
+            keep_bytes: (self.log_keep_gb * rmp_log::retention::GB) as u64,
+            // NaN, negative or infinite (refused by the bounds anyway): no age limit.
+            keep_age: std::time::Duration::try_from_secs_f64(self.log_keep_days * 86_400.0)
+                .unwrap_or_default(),
+            reserve_bytes: (self.log_split_mb * 1e6) as u64,
+        }
     }
 }
 

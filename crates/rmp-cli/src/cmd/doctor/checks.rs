@@ -72,12 +72,9 @@ impl Check {
 /// The RMP's CAN bit rate.
 pub const RMP_BITRATE: u64 = 500_000;
 
-/// A day of real-time logging at ~4.7 MB a minute (zstd chunks), bytes.
-pub const LOG_BYTES_PER_DAY: u64 = 4_700_000 * 60 * 24;
-
-/// Below this much free disk in the log directory a run is refused by doctor, bytes (an hour
-/// of logging with margin).
-pub const DISK_FAIL_BYTES: u64 = 1 << 30;
+/// A day of real-time logging, and the free disk below which doctor fails: the numbers
+/// `rmp run`'s up-front disk check uses too (rmp-log's retention module).
+pub use rmp_log::retention::{DISK_FULL_BYTES as DISK_FAIL_BYTES, LOG_BYTES_PER_DAY};
 
 /// Every check, in the order printed.
 pub fn all(f: &Facts) -> Vec<Check> {
@@ -343,8 +340,12 @@ pub fn preempt_rt(realtime_flag: Option<bool>, kernel_version: &str) -> Check {
     }
 }
 
-/// Free space in the log directory: FAIL under 1 GiB, WARN under a day of logging.
+/// Free space in the log directory against what the logs may grow to: with `run.log_keep_gb`,
+/// the quota's room not yet used by rmp's logs (and one more part); without, a day of
+/// logging. WARN below that, FAIL below it and under 1 GiB (`rmp run` reports the same
+/// verdict before it starts: [`rmp_log::retention::disk_verdict`]).
 pub fn disk(d: &Result<DiskFacts, String>) -> Check {
+    use rmp_log::retention::{DiskVerdict, disk_verdict};
     let d = match d {
         Ok(d) => d,
         Err(e) => {
@@ -366,20 +367,15 @@ pub fn disk(d: &Result<DiskFacts, String>) -> Check {
         );
     }
     let detail = format!("{gib:.1} GiB free in {dir} (~{hours:.0} h of real-time logging)");
-    if d.free_bytes < DISK_FAIL_BYTES {
-        Check::fail(
-            "disk.free",
-            detail,
-            "delete or move old runs (rmp log files are runs/*.mcap), or set run.log_dir to a larger disk",
-        )
-    } else if d.free_bytes < LOG_BYTES_PER_DAY {
-        Check::warn(
-            "disk.free",
-            detail,
-            "less than a day of logging: move old runs away, or set run.log_dir to a larger disk",
-        )
+    let fix = if d.retention.keep_bytes > 0 {
+        "lower run.log_keep_gb below the free space, or set run.log_dir to a larger disk"
     } else {
-        Check::pass("disk.free", detail)
+        "set run.log_keep_gb (and run.log_split_minutes) so rmp deletes its oldest runs, move old runs away, or set run.log_dir to a larger disk"
+    };
+    match disk_verdict(d.free_bytes, d.own_bytes, &d.retention) {
+        DiskVerdict::Full(what) => Check::fail("disk.free", format!("{detail}: {what}"), fix),
+        DiskVerdict::Low(what) => Check::warn("disk.free", format!("{detail}: {what}"), fix),
+        DiskVerdict::Enough => Check::pass("disk.free", detail),
     }
 }
 
@@ -590,6 +586,8 @@ mod tests {
             dir: PathBuf::from("runs"),
             free_bytes: bytes,
             writable: true,
+            own_bytes: 0,
+            retention: Default::default(),
         })
     }
 
@@ -602,9 +600,36 @@ mod tests {
             dir: PathBuf::from("/"),
             free_bytes: 50 << 30,
             writable: false,
+            own_bytes: 0,
+            retention: Default::default(),
         });
         assert_eq!(disk(&ro).level, Level::Fail);
         assert_eq!(disk(&Err("no such dir".into())).level, Level::Fail);
+    }
+
+    #[test]
+    fn the_disk_check_follows_the_retention_quota() {
+        let with = |free_bytes: u64, own_bytes: u64, keep_gb: f64| {
+            disk(&Ok(DiskFacts {
+                dir: PathBuf::from("runs"),
+                free_bytes,
+                writable: true,
+                own_bytes,
+                retention: rmp_log::retention::Retention {
+                    keep_bytes: (keep_gb * 1e9) as u64,
+                    ..Default::default()
+                },
+            }))
+            .level
+        };
+        // 3 GiB free: less than a day without a quota, room for a 2 GB quota.
+        assert_eq!(with(3 << 30, 0, 0.0), Level::Warn);
+        assert_eq!(with(3 << 30, 0, 2.0), Level::Pass);
+        // A 100 GB quota on 50 GiB free: the disk fills before retention deletes.
+        assert_eq!(with(50 << 30, 0, 100.0), Level::Warn);
+        // ... unless rmp's logs already use most of it.
+        assert_eq!(with(50 << 30, 80_000_000_000, 100.0), Level::Pass);
+        assert_eq!(with(100 << 20, 0, 100.0), Level::Fail);
     }
 
     #[test]

@@ -44,6 +44,10 @@ pub struct DiskFacts {
     pub free_bytes: u64,
     /// This user may create files there.
     pub writable: bool,
+    /// Bytes of rmp's run logs already there (what `run.log_keep_gb` counts).
+    pub own_bytes: u64,
+    /// The configured retention (`run.log_keep_gb`, `run.log_keep_days`).
+    pub retention: rmp_log::retention::Retention,
 }
 
 /// The kernel's view of the wall clock's synchronisation (adjtimex).
@@ -315,8 +319,9 @@ pub fn kernel() -> (Option<bool>, String) {
     (flag, version)
 }
 
-/// Free space and writability of `dir` (or its nearest existing parent, where it would be made).
-pub fn disk(dir: &Path) -> Result<DiskFacts, String> {
+/// Free space and writability of `dir` (or its nearest existing parent, where it would be
+/// made), and rmp's logs there under `retention`.
+pub fn disk(dir: &Path, retention: rmp_log::retention::Retention) -> Result<DiskFacts, String> {
     let mut d = dir.to_path_buf();
     while !d.exists() {
         d = match d.parent() {
@@ -339,9 +344,11 @@ pub fn disk(dir: &Path) -> Result<DiskFacts, String> {
         (st, libc::access(c.as_ptr(), libc::W_OK) == 0)
     };
     Ok(DiskFacts {
+        own_bytes: rmp_log::retention::own_bytes(&d),
         dir: d,
         free_bytes: st.f_bavail * st.f_frsize,
         writable,
+        retention,
     })
 }
 

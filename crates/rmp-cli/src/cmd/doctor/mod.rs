@@ -114,7 +114,7 @@ pub fn collect(bus: &str, path: Option<&std::path::Path>) -> Facts {
         governors: facts::governors(),
         realtime_flag,
         kernel_version,
-        disk: facts::disk(&cfg.run.log_dir),
+        disk: facts::disk(&cfg.run.log_dir, cfg.run.log_retention()),
         clock: facts::clock(),
         config,
         ros2_enabled: cfg.ros2.enabled,
