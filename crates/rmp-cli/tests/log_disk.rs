@@ -88,8 +88,17 @@ fn a_disk_smaller_than_the_quota_is_reported_before_the_run_and_by_doctor() {
     let detail = disk["detail"].as_str().expect("detail");
     // Doctor and the run say the same, from the same numbers.
     let same = "the logs may grow by 1000000.00 GB before run.log_keep_gb = 1000000.00";
-    assert!(detail.contains(same) && warning.contains(same), "{detail} / {warning}");
-    assert!(disk["fix"].as_str().expect("fix").contains("run.log_keep_gb"), "{disk}");
+    assert!(
+        detail.contains(same) && warning.contains(same),
+        "{detail} / {warning}"
+    );
+    assert!(
+        disk["fix"]
+            .as_str()
+            .expect("fix")
+            .contains("run.log_keep_gb"),
+        "{disk}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -98,7 +107,10 @@ fn a_quota_the_disk_holds_is_no_warning() {
     let dir = scratch("tiny");
     let cfg = config(&dir, "0.001");
     let stderr = run_stderr(&cfg);
-    assert!(!stderr.contains("disk low") && !stderr.contains("disk nearly full"), "{stderr}");
+    assert!(
+        !stderr.contains("disk low") && !stderr.contains("disk nearly full"),
+        "{stderr}"
+    );
     assert_eq!(doctor_disk(&cfg)["level"], "PASS");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -5,10 +5,11 @@
 //! writers the same records (a sink on the first writer's publisher hands every record to
 //! the other two): unsplit, split by size, split by time. Then:
 //!
-//! - rmp's own reader: [`rmp_log::read_run`] of the split runs (given the first part, a middle
-//!   part, or the run's name) gives the unsplit log's records, every one, in order; each part
-//!   alone ([`rmp_log::read_log`]) is finished, undamaged, carries the run metadata, and the
-//!   parts' records add up to the run's.
+//! - rmp's own reader: the first part, a middle part and the run's name all name the same
+//!   parts ([`rmp_log::parts::run_parts`]); [`rmp_log::read_run`] of the run split by time
+//!   gives the unsplit log's records, every one, in order; each part of the run split by size
+//!   read alone ([`rmp_log::read_log`]) is finished, undamaged, carries the run metadata, holds
+//!   whole cycles only (none in two parts), and the parts joined are the unsplit records.
 //! - the independent reader: the Python `mcap` reader with every CRC checked reads each part
 //!   alone (its summary: statistics, channels, schemas; its `rmp.run` and `rmp.part` metadata)
 //!   and the messages of the parts in order, on every channel but the writer's own
@@ -268,13 +269,10 @@ fn a_30_minute_run_split_by_size_and_by_time_is_the_unsplit_run_record_for_recor
         let parts = rmp_log::parts::run_parts(&given).expect("the run's parts");
         assert_eq!(parts, size_parts, "from {}", given.display());
     }
-    let run = rmp_log::read_run(&size_parts[1]).expect("read by size");
-    assert_eq!(run.parts, size_parts);
-    assert!(run.finished && run.damage.is_empty() && run.stop_reason.is_none());
-    same_records(&unsplit, &run, "by size, from its second part");
-    drop(run);
+    // By time: read as one from its last part.
     let run = rmp_log::read_run(time_parts.last().expect("parts")).expect("read by time");
     assert_eq!(run.parts, time_parts);
+    assert!(run.finished && run.damage.is_empty() && run.stop_reason.is_none());
     same_records(&unsplit, &run, "by time, from its last part");
     assert_eq!(
         run.writer, unsplit.writer,
@@ -282,30 +280,46 @@ fn a_30_minute_run_split_by_size_and_by_time_is_the_unsplit_run_record_for_recor
     );
     drop(run);
 
-    // Each part alone.
-    for parts in [&size_parts, &time_parts] {
-        let mut statuses = 0;
-        let mut last_cycle = None;
-        for p in parts.iter() {
-            let d = rmp_log::read_log(p).expect("part alone");
-            assert!(d.finished && d.damage.is_empty(), "{}", p.display());
-            assert_eq!(d.run, unsplit.run, "{}: rmp.run", p.display());
-            // No cycle is in two parts: every record of a part is of a later cycle than every
-            // record of the part before.
-            let (first, last) = cycle_span(&d);
-            if let Some(c) = last_cycle {
-                assert_eq!(
-                    first,
-                    c + 1,
-                    "{}: the cycle after the last part's",
-                    p.display()
-                );
-            }
-            last_cycle = Some(last);
-            statuses += d.status.len();
+    // By size: each part alone, then joined (the size limit falls anywhere in a cycle: this
+    // is where a part could cut one).
+    let mut joined = LogData::default();
+    let mut last_cycle = None;
+    for p in &size_parts {
+        let d = rmp_log::read_log(p).expect("part alone");
+        assert!(d.finished && d.damage.is_empty(), "{}", p.display());
+        assert_eq!(d.run, unsplit.run, "{}: rmp.run", p.display());
+        // No cycle is in two parts: every record of a part is of a later cycle than every
+        // record of the part before.
+        let (first, last) = cycle_span(&d);
+        if let Some(c) = last_cycle {
+            assert_eq!(
+                first,
+                c + 1,
+                "{}: the cycle after the last part's",
+                p.display()
+            );
         }
-        assert_eq!(statuses, unsplit.status.len());
+        last_cycle = Some(last);
+        joined.run = joined.run.or(d.run);
+        for (topic, n) in d.channel_counts {
+            *joined.channel_counts.entry(topic).or_insert(0) += n;
+        }
+        joined.status.extend(d.status);
+        joined.pose.extend(d.pose);
+        joined.command.extend(d.command);
+        joined.signals.extend(d.signals);
+        joined.timing.extend(d.timing);
+        joined.events.extend(d.events);
+        joined.can_rx.extend(d.can_rx);
+        joined.can_tx.extend(d.can_tx);
+        joined.sim_truth.extend(d.sim_truth);
     }
+    same_records(
+        &unsplit,
+        &joined,
+        "by size, its parts read alone and joined",
+    );
+    drop(joined);
 
     // The independent reader, CRCs checked.
     let py = python();

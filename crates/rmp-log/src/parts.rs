@@ -34,8 +34,8 @@ pub const PART_DIGITS: usize = 4;
 pub const LIBRARY_PREFIX: &str = "rmp ";
 
 /// How much of a file's start [`read_head`] reads at most: the header and the `rmp.part`
-/// record are a few dozen bytes.
-const HEAD_BYTES: u64 = 64 * 1024;
+/// record are a few dozen bytes (retention reads this much of every candidate file).
+const HEAD_BYTES: u64 = 4096;
 
 /// Part `part`'s path of the run whose name (path without `.mcap`) is `stem`:
 /// `<stem>-0001.mcap`.

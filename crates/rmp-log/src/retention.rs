@@ -139,7 +139,7 @@ fn run_of_file_name(name: &str) -> Option<&str> {
 }
 
 /// True when another open file description holds an `flock` on `path` (a writer).
-fn is_locked(path: &Path) -> bool {
+pub(crate) fn is_locked(path: &Path) -> bool {
     let Ok(f) = File::open(path) else {
         return false;
     };

@@ -359,6 +359,33 @@ const EXISTS: &str =
 /// Why a missing directory is not made.
 const NO_DIRS: &str = "rmp creates only its default log directory, run.log_dir";
 
+/// Before a split run named `stem` starts: parts of an earlier run of that name would be
+/// read as this run's, so they are refused, or with `overwrite` removed (unless a writer
+/// still holds one).
+fn clear_old_parts(stem: &Path, overwrite: bool) -> Result<(), LogError> {
+    for (_, p) in super::parts::parts_of_run(stem)? {
+        let refused = |why: &str| LogError::Refused {
+            path: p.clone(),
+            why: why.into(),
+        };
+        if !overwrite {
+            return Err(refused(
+                "a part of an earlier run of this name exists; rmp never overwrites it without --overwrite (or choose another --log)",
+            ));
+        }
+        if retention::is_locked(&p) {
+            return Err(refused(
+                "another rmp run is writing this log (the file is locked); choose another --log",
+            ));
+        }
+        std::fs::remove_file(&p).map_err(|source| LogError::Io {
+            path: p.clone(),
+            source,
+        })?;
+    }
+    Ok(())
+}
+
 /// Opens `path` ([`open_locked`]) buffered, with a second handle for `fdatasync` when `sync`.
 fn open_output(
     path: &Path,
@@ -443,6 +470,7 @@ impl LogWriter {
         // Split: the first part's name is fixed from the start (`<run>-0001.mcap`).
         let stem = run_stem(&given);
         let path = if options.split.is_on() {
+            clear_old_parts(&stem, options.overwrite)?;
             part_path(&stem, 1)
         } else {
             given
