@@ -661,8 +661,6 @@ struct Encoder {
     last_cycle: Option<u64>,
     /// Bytes of the parts closed so far.
     closed_bytes: u64,
-    /// The run being written alone was found over the quota (said once).
-    quota_warned: bool,
 }
 
 /// The kind of the writer's own `/events` messages: retention's deletions and warnings.
@@ -757,7 +755,6 @@ impl Encoder {
             part_start_ns: None,
             last_cycle: None,
             closed_bytes: 0,
-            quota_warned: false,
         })
     }
 
@@ -895,11 +892,11 @@ impl Encoder {
                 }
             }
         }
+        // Still over after that: said in every part (each part reads alone).
         let quota = self.retention.keep_bytes;
-        if quota > 0 && !self.quota_warned {
+        if quota > 0 {
             let own = retention::own_bytes(&dir);
             if own > quota {
-                self.quota_warned = true;
                 let detail = format!(
                     "{:.2} GB of rmp logs in {} over run.log_keep_gb = {:.2}: nothing left to delete but the part being written (and runs being written by others)",
                     own as f64 / retention::GB,

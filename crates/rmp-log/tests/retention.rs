@@ -46,19 +46,22 @@ fn old_run(path: &Path, split: LogSplit, cycles: u64, age: Duration) {
     send(&mut tx, 0, cycles);
     drop(tx);
     h.finish().expect("finish");
-    let t = SystemTime::now() - age;
     let stem = path.with_extension("");
     for p in std::iter::once(path.to_path_buf())
         .chain((1..10).map(|n| rmp_log::parts::part_path(&stem, n)))
+        .filter(|p| p.exists())
     {
-        if p.exists() {
-            File::options()
-                .write(true)
-                .open(&p)
-                .and_then(|f| f.set_modified(t))
-                .expect("set mtime");
-        }
+        set_age(&p, age);
     }
+}
+
+/// Sets `p`'s modification time `ago` back.
+fn set_age(p: &Path, ago: Duration) {
+    File::options()
+        .write(true)
+        .open(p)
+        .and_then(|f| f.set_modified(SystemTime::now() - ago))
+        .expect("set mtime");
 }
 
 fn size(p: &Path) -> u64 {
@@ -134,6 +137,15 @@ fn a_small_quota_keeps_the_newest_runs_the_current_one_and_every_foreign_file() 
         LogWriter::create(dir.join("20261130T000000Z.mcap"), options()).expect("other");
     send(&mut other_tx, 0, 100);
     std::thread::sleep(Duration::from_millis(1200)); // its first flush
+    // All of them older than any run: without the rules that spare them, they would go first.
+    for n in [
+        "20261101T000000Z.mcap",
+        "20261102T000000Z.mcap",
+        "notes.txt",
+        "20261130T000000Z.mcap",
+    ] {
+        set_age(&dir.join(n), DAY * 40);
+    }
     let before = names(&dir);
 
     let run_bytes = size(&dir.join("20261201T000000Z.mcap"));
@@ -284,5 +296,52 @@ fn a_run_over_the_quota_alone_loses_its_oldest_closed_parts_never_the_open_one()
         stats.deleted_files as usize,
         stats.parts as usize - left.len()
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_quota_below_one_part_keeps_only_the_part_being_written_and_says_so() {
+    let dir = scratch("below");
+    let current = dir.join("20261224T000000Z.mcap");
+    // A part starts with the run's metadata, here 50 kB of config: each new part alone is
+    // over the quota from its first byte.
+    let mut meta = rmp_log::RunMetadata::for_this_build();
+    meta.config_toml = "x = 1\n".repeat(10_000);
+    let (mut tx, h) = LogWriter::create(
+        &current,
+        options()
+            .with_metadata(meta)
+            .with_split(LogSplit {
+                max_bytes: 100_000,
+                max_duration_ns: 0,
+            })
+            .with_retention(Retention {
+                keep_bytes: 30_000,
+                ..Retention::default()
+            }),
+    )
+    .expect("current run");
+    send(&mut tx, 0, 10_000);
+    drop(tx);
+    let stats = h.finish().expect("finish");
+    assert!(stats.parts >= 3, "{} parts", stats.parts);
+    let last = format!("20261224T000000Z-{:04}.mcap", stats.parts);
+    assert_eq!(names(&dir), [last.clone()], "only the part written last");
+    let run = rmp_log::read_run(dir.join(&last)).expect("read the last part");
+    assert_eq!(run.status.last().map(|s| s.cycle), Some(9_999));
+    let events = retention_events(&dir.join(&last));
+    assert!(
+        events.iter().any(|e| e
+            .message
+            .starts_with("deleted a closed part of the run being written")),
+        "{events:?}"
+    );
+    assert!(
+        events
+            .iter()
+            .any(|e| e.message.starts_with("log directory over its quota")),
+        "the part being written alone over the quota is said: {events:?}"
+    );
+    assert_eq!(stats.deleted_files, u64::from(stats.parts) - 1);
     let _ = std::fs::remove_dir_all(&dir);
 }
