@@ -326,7 +326,7 @@ fn a_quota_below_one_part_keeps_only_the_part_being_written_and_says_so() {
     let stats = h.finish().expect("finish");
     assert!(stats.parts >= 3, "{} parts", stats.parts);
     let last = format!("20261224T000000Z-{:04}.mcap", stats.parts);
-    assert_eq!(names(&dir), [last.clone()], "only the part written last");
+    assert_eq!(names(&dir), [last.as_str()], "only the part written last");
     let run = rmp_log::read_run(dir.join(&last)).expect("read the last part");
     assert_eq!(run.status.last().map(|s| s.cycle), Some(9_999));
     let events = retention_events(&dir.join(&last));
