@@ -239,6 +239,10 @@ fn a_30_minute_run_split_by_size_and_by_time_is_the_unsplit_run_record_for_recor
     assert!(cycles as f64 >= RUN_S * 99.0, "{cycles} cycles");
     let size_parts = files_in(&dir.join("size"));
     let time_parts = files_in(&dir.join("time"));
+    for p in size_parts.iter().chain(&time_parts) {
+        let len = std::fs::metadata(p).expect("part").len();
+        eprintln!("{}: {:.2} MB", p.display(), len as f64 / 1e6);
+    }
     assert_eq!(files_in(&dir.join("whole")), vec![whole.clone()]);
     for (i, p) in time_parts.iter().enumerate() {
         let want = dir.join(format!("time/run-{:04}.mcap", i + 1));
