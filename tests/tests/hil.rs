@@ -1437,3 +1437,69 @@ fn late_commands(trace: &Trace, stalls: &[(Duration, Duration)]) -> (usize, Vec<
     }
     (late, unexplained)
 }
+
+hil_test! {
+    /// Issue 23: `rmp run --wait-for-robot` started before the robot writes nothing on the bus
+    /// while the robot is absent and arms when the simulator starts. A bus-off error frame stops
+    /// it (zero commands), it waits, performs the handshake again and holds the robot still (the
+    /// circle's plan at zero) until SIGUSR1 re-arms it; then it drives again. The simulator
+    /// leaving (status lost) and returning at the same interface is the same: stop, silence
+    /// while it is gone, handshake on its return, held still.
+    fn waits_for_the_robot_and_rejoins(ctx) {
+        let mut rig = Rig::new(ctx);
+        let mut args = circle_args(None);
+        args.push("--wait-for-robot".into());
+        let mut run = rig.run(&strs(&args));
+        std::thread::sleep(Duration::from_secs(2));
+        let t_sim = rig.now();
+        let mut sim = start_sim(&rig, &[]);
+        assert!(wait_for_motion(ctx.bus(), Duration::from_secs(30)), "never moved after the robot appeared\n{}", run.output());
+        std::thread::sleep(Duration::from_secs(2));
+        let inj = can::open(ctx.bus(), false).expect("open injector");
+        let t_err = rig.now();
+        inj.write_frame(&can::error_frame(CAN_ERR_BUSOFF, &[0; 8])).expect("inject");
+        std::thread::sleep(Duration::from_secs(3));
+        let t_rearm = rig.now();
+        run.signal(libc::SIGUSR1);
+        assert!(wait_for_motion(ctx.bus(), Duration::from_secs(15)), "never moved after the re-arm\n{}", run.output());
+        std::thread::sleep(Duration::from_secs(1));
+        let t_gone = rig.now();
+        sim.signal(libc::SIGINT);
+        let _ = sim.wait_for(Duration::from_secs(5));
+        std::thread::sleep(Duration::from_secs(2));
+        let t_back = rig.now();
+        let mut sim = start_sim(&rig, &[]);
+        std::thread::sleep(Duration::from_secs(4));
+        run.signal(libc::SIGINT);
+        run.expect_success(Duration::from_secs(20));
+        sim.signal(libc::SIGINT);
+        let _ = sim.wait_for(Duration::from_secs(5));
+        let trace = rig.trace();
+        let log = log_of(&rig);
+        let cmds = trace.commands();
+        let diag = |from: Duration, to: Duration| timeline(&trace, &log, from, to);
+        // Absent robot: no 0x413 at all (unacknowledged frames would only climb to bus-off).
+        let early = cmds.iter().filter(|c| c.t < t_sim).count();
+        assert_eq!(early, 0, "0x413 frames on the bus before the robot was there\n{}", diag(Duration::ZERO, t_sim));
+        // After the bus-off: a handshake again (commands on the bus), all of them zero until the
+        // operator's re-arm.
+        let held: Vec<_> = cmds.iter().filter(|c| c.t > t_err + Duration::from_millis(30) && c.t < t_rearm).collect();
+        assert!(held.len() > 100, "only {} commands between the bus-off and the re-arm: no handshake again\n{}", held.len(), diag(t_err, t_rearm));
+        assert!(held.iter().all(|c| trace::is_zero(&c.v)), "a non-zero command after the bus-off before the re-arm\n{}", diag(t_err, t_rearm));
+        // The simulator gone: silence once the stop is sent; back: handshake, held still.
+        let gone_to_back: Vec<_> = cmds.iter().filter(|c| c.t > t_gone + Duration::from_millis(500) && c.t < t_back).collect();
+        assert!(gone_to_back.is_empty(), "{} commands while the robot was gone\n{}", gone_to_back.len(), diag(t_gone, t_back));
+        let after_back: Vec<_> = cmds.iter().filter(|c| c.t > t_back).collect();
+        assert!(after_back.len() > 100, "only {} commands after the robot returned\n{}", after_back.len(), diag(t_back, rig.now()));
+        assert!(after_back.iter().all(|c| trace::is_zero(&c.v)), "a non-zero command after the robot returned without a re-arm\n{}", diag(t_back, rig.now()));
+        let rejoin_ms = ms(after_back[0].t - t_back);
+        ctx.metric("first_command_after_return_ms", format!("{rejoin_ms:.0}"));
+        let armed = events(&log, "armed");
+        let waiting = events(&log, "waiting");
+        ctx.metric("armed_events", armed.len());
+        ctx.metric("waiting_events", waiting.len());
+        // Armed at the start, after the bus-off, at the re-arm, after the return.
+        assert!(armed.len() >= 4, "armed events {:?}", armed.iter().map(|e| (e.t_ns, &e.message)).collect::<Vec<_>>());
+        assert!(waiting.len() >= 3, "waiting events {:?}", waiting.iter().map(|e| (e.t_ns, &e.message)).collect::<Vec<_>>());
+    }
+}
