@@ -44,6 +44,17 @@ impl Host {
         config.initial.y_m = start.y_m;
         config.initial.heading_rad = start.theta_rad;
         config.initial.pitch_rad = pitch_rad;
+        Self::with_config(config)
+    }
+
+    /// A host on a simulator of any configuration (robot, faults), starting at its initial pose.
+    fn with_config(config: SimConfig) -> Self {
+        let mode = config.firmware.initial_mode;
+        let start = Pose::new(
+            config.initial.x_m,
+            config.initial.y_m,
+            config.initial.heading_rad,
+        );
         let sim = Simulator::new(config, 7).expect("valid sim config");
         let platform = *sim.platform();
         let drive = DiffDrive::from_parameters(&sim.config().robot).expect("valid robot");
@@ -352,4 +363,131 @@ fn tractor_lqr_tracker_and_mpc_balance_in_the_simulator() {
     // No solve may fall back to the LQR here (the time limit is lifted): a fallback is a
     // solver failure, not a timing artefact.
     assert_eq!(fallbacks, Some(0.0), "mpc-balance fell back to the LQR");
+}
+
+/// How a push test's robot differs from the default: the body's mass and centre-of-mass
+/// distance as factors.
+#[derive(Clone, Copy, Debug)]
+struct Variant {
+    mass: f64,
+    com: f64,
+}
+
+const NOMINAL: Variant = Variant {
+    mass: 1.0,
+    com: 1.0,
+};
+
+/// Cycles of a push run: 10 s.
+const PUSH_RUN_CYCLES: usize = 1000;
+
+/// Tractor mode, upright at rest, a forward push of `impulse_n_s` at 2 s, 10 s in all: the
+/// ground truth of every cycle up to the first touch of the support, and whether it touched.
+fn push_run(name: &str, impulse_n_s: f64, v: Variant) -> (Vec<GroundTruth>, bool) {
+    let mut config = SimConfig::default();
+    config.firmware.initial_mode = OperationalMode::Tractor;
+    config.robot.pendulum.mass_kg *= v.mass;
+    config.robot.pendulum.com_distance_m *= v.com;
+    config.faults = vec![format!("impulse@2={impulse_n_s}")];
+    let mut host = Host::with_config(config);
+    // The controller is designed for the nominal robot: the variant is the plant's alone.
+    let mut ctl = build(name, None, &rmp_model::Parameters::rmp100()).expect("controller builds");
+    let mut truth = Vec::new();
+    for _ in 0..PUSH_RUN_CYCLES {
+        host.cycle(ctl.as_mut());
+        let t = host.truth();
+        truth.push(t);
+        if t.in_contact {
+            return (truth, true);
+        }
+    }
+    (truth, false)
+}
+
+/// Push recovery (issue 25): `lqr-recovery` holds pushes the LQR cannot, on the default robot
+/// and with the body's mass ±20 % and its centre-of-mass distance ±15 % (the controller knows
+/// only the nominal robot). Each point is also run with `lqr-regulator`, which must touch the
+/// support there, so the test bites. The points: just above the LQR's largest, and 90 % of the
+/// bound for any controller (rmp-control's `push_bound`: 28.9, 25.0, 32.7, 29.1, 28.8 N·s).
+#[test]
+fn lqr_recovery_holds_pushes_the_lqr_cannot() {
+    let cases = [
+        (NOMINAL, [21.5, 26.0]),
+        (
+            Variant {
+                mass: 0.8,
+                com: 1.0,
+            },
+            [18.5, 22.5],
+        ),
+        (
+            Variant {
+                mass: 1.2,
+                com: 1.0,
+            },
+            [24.5, 29.5],
+        ),
+        (
+            Variant {
+                mass: 1.0,
+                com: 0.85,
+            },
+            [21.5, 26.5],
+        ),
+        (
+            Variant {
+                mass: 1.0,
+                com: 1.15,
+            },
+            [21.5, 26.0],
+        ),
+    ];
+    for (v, points) in cases {
+        for j in points {
+            let (lqr, lqr_fell) = push_run("lqr-regulator", j, v);
+            let (rec, rec_fell) = push_run("lqr-recovery", j, v);
+            let peak =
+                |tr: &[GroundTruth]| tr.iter().map(|t| t.pitch_rad.abs()).fold(0.0, f64::max);
+            println!(
+                "{v:?} push {j} N·s: lqr-regulator fell {lqr_fell} (max |α| {:.3}), lqr-recovery fell {rec_fell} (max |α| {:.3})",
+                peak(&lqr),
+                peak(&rec)
+            );
+            assert!(
+                lqr_fell,
+                "{v:?} {j} N·s: the LQR held (the test would not bite)"
+            );
+            assert!(!rec_fell, "{v:?} {j} N·s: lqr-recovery touched the support");
+            let end = rec.last().expect("ran");
+            // Upright and nearly stopped 8 s after the push (the LQR brakes from up to 1 m/s).
+            assert!(
+                end.pitch_rad.abs() < 0.02 && end.velocity_m_s.abs() < 0.2,
+                "{v:?} {j} N·s: not settled at the end: {end:?}"
+            );
+        }
+    }
+    for j in [-26.0, 10.0] {
+        let (_, fell) = push_run("lqr-recovery", j, NOMINAL);
+        assert!(!fell, "{j} N·s: lqr-recovery touched the support");
+    }
+}
+
+/// The recovery is deterministic: the same push twice gives the same run bit for bit.
+#[test]
+fn lqr_recovery_push_runs_repeat_bit_for_bit() {
+    let bits = |tr: &[GroundTruth]| {
+        tr.iter()
+            .flat_map(|t| {
+                [
+                    t.pitch_rad.to_bits(),
+                    t.forward_m.to_bits(),
+                    t.velocity_m_s.to_bits(),
+                ]
+            })
+            .collect::<Vec<u64>>()
+    };
+    let (a, _) = push_run("lqr-recovery", 26.0, NOMINAL);
+    let (b, _) = push_run("lqr-recovery", 26.0, NOMINAL);
+    assert_eq!(a.len(), PUSH_RUN_CYCLES);
+    assert_eq!(bits(&a), bits(&b));
 }

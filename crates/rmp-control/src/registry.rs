@@ -21,6 +21,7 @@ use crate::mpc::tracker::{MpcTracker, MpcTrackerConfig};
 use crate::tractor::lqr::{
     LqrIntegral, LqrIntegralConfig, LqrRegulator, LqrRegulatorConfig, LqrTracker, LqrTrackerConfig,
 };
+use crate::tractor::recovery::LqrRecoveryConfig;
 use crate::trajectory::{Trajectory, TrajectoryConfig};
 use crate::unicycle::oriolo::{
     OrioloRegulator, OrioloRegulatorConfig, OrioloTracker, OrioloTrackerConfig,
@@ -117,6 +118,7 @@ pub const REGISTRY: &[Registration] = &[
     Registration::of::<LqrRegulatorConfig>(),
     Registration::of::<LqrTrackerConfig>(),
     Registration::of::<LqrIntegralConfig>(),
+    Registration::of::<LqrRecoveryConfig>(),
     Registration::of::<MpcBalanceConfig>(),
     Registration::of::<MpcTrackerConfig>(),
     Registration::of::<ExternalConfig>(),
@@ -309,6 +311,18 @@ impl Registered for LqrIntegralConfig {
     const SUMMARY: &'static str = "LQR with integral action on the position, tractor mode";
     fn build(self, params: &Parameters) -> Result<Box<dyn Controller>, ConfigError> {
         Ok(Box::new(LqrIntegral::new(self, params)?))
+    }
+}
+
+impl Registered for LqrRecoveryConfig {
+    const NAME: &'static str = "lqr-recovery";
+    const MODE: ModeNeeded = ModeNeeded::Tractor;
+    const SUMMARY: &'static str =
+        "LQR balance with a bang-bang push-recovery mode on the firmware's ramp, tractor mode";
+    fn build(self, params: &Parameters) -> Result<Box<dyn Controller>, ConfigError> {
+        Ok(Box::new(crate::tractor::recovery::LqrRecovery::new(
+            self, params,
+        )?))
     }
 }
 

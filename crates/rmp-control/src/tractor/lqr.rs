@@ -242,6 +242,11 @@ impl TorqueStage {
         ));
     }
 
+    /// Restarts the torque integrals (7.2) at `cmd` (bumpless hand-over from another law).
+    pub(crate) fn restart_at(&mut self, cmd: VelocityCommand) {
+        self.conv.set(cmd);
+    }
+
     pub(crate) fn apply(
         &mut self,
         tau: [f64; 2],
@@ -296,6 +301,16 @@ impl LqrRegulator {
     /// The (saturated) wheel torques of the last step, [τ_l, τ_r] (N·m).
     pub fn torque_nm(&self) -> [f64; 2] {
         self.stage.tau
+    }
+
+    /// Moves the position set-point x_r (m), e.g. to where a push left the robot.
+    pub fn set_setpoint_x_m(&mut self, x_m: f64) {
+        self.cfg.setpoint_x_m = x_m;
+    }
+
+    /// Restarts the (7.2) integrals at `cmd` (bumpless hand-over from another law).
+    pub(crate) fn restart_at(&mut self, cmd: VelocityCommand) {
+        self.stage.restart_at(cmd);
     }
 
     /// The torque law alone: τ = −K(z − z_set), unsaturated.

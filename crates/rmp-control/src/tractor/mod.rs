@@ -8,9 +8,13 @@
 //!
 //! - [`lqr`]: LQR regulator (3.20)–(3.22), trajectory tracker, and the 7-state variant with
 //!   integral action on x_r (§7.1.1).
+//! - [`push_bound`]: the largest push any tractor-mode controller can recover from.
+//! - [`recovery`]: `lqr-recovery`, the LQR with a bang-bang push-recovery mode.
 //! - [`crate::mpc`] holds the constrained MPC on the same model.
 
 pub mod lqr;
+pub mod push_bound;
+pub mod recovery;
 
 use rmp_model::Parameters;
 use serde::{Deserialize, Serialize};
