@@ -259,6 +259,7 @@ fn armed_cycles_allocate_nothing() {
         ("lqr-regulator", DriveMode::Tractor, false),
         ("lqr-tracker", DriveMode::Tractor, false),
         ("lqr-integral", DriveMode::Tractor, false),
+        ("lqr-recovery", DriveMode::Tractor, false),
         ("mpc-balance", DriveMode::Tractor, false),
         ("mpc-balance", DriveMode::Tractor, true),
         ("mpc-tracker", DriveMode::Balance, false),
