@@ -128,8 +128,11 @@ impl Plan {
         };
         // The first case must make a valid configuration (keys exist, values in range).
         let first = plan.case(0);
-        run::prepare_config(&first.run_args(&plan))
+        let cfg = run::prepare_config(&first.run_args(&plan))
             .map_err(|e| format!("case 0 ({}): {e}", first.command_line(&plan)))?;
+        for c in &plan.spec.controllers {
+            run::check_controller_mode(c, cfg.run.mode).map_err(|e| e.to_string())?;
+        }
         Ok(plan)
     }
 
@@ -276,6 +279,11 @@ fn resolve_axis(
             .ok_or_else(|| {
                 format!("{name}: relative = true needs a number in the base configuration")
             })?;
+        if v == 0.0 {
+            return Err(format!(
+                "{name}: relative = true, but the base configuration's value is 0 (give absolute values)"
+            ));
+        }
         Some(v)
     } else {
         None
@@ -456,5 +464,21 @@ j = { values = [10.0, 20.0, 30.0] }
         )
         .unwrap_err();
         assert!(e.contains("nope"), "{e}");
+        let e = Plan::new(
+            Spec::parse("controllers = [\"lqr-regulator\"]\n[grid]\n\"sim.robot.friction.viscous_nm_s_rad\" = { values = [1.5], relative = true }")
+                .unwrap(),
+            Path::new("s.toml"),
+        )
+        .unwrap_err();
+        assert!(e.contains("value is 0"), "{e}");
+        let e = Plan::new(
+            Spec::parse(
+                "controllers = [\"lqr-regulator\", \"oriolo-tracker\"]\nmode = \"tractor\"",
+            )
+            .unwrap(),
+            Path::new("s.toml"),
+        )
+        .unwrap_err();
+        assert!(e.contains("oriolo-tracker needs --mode balance"), "{e}");
     }
 }

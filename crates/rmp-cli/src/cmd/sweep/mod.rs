@@ -57,8 +57,8 @@ pub struct Args {
     /// merge`.
     #[arg(long, value_name = "K/N")]
     pub shard: Option<Shard>,
-    /// Keep the MCAP log of every failed case in DIR (`case-<index>.mcap`; the case is run
-    /// again with a log).
+    /// Keep the MCAP log of every failed case in DIR (`case-<index>.mcap`, replaced if there;
+    /// the case is run again with a log).
     #[arg(long, value_name = "DIR")]
     pub log_failures: Option<PathBuf>,
     /// Print the report as JSON.

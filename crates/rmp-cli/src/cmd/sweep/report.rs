@@ -367,13 +367,15 @@ impl Report {
                 ));
             }
             if let Some(pr) = self.push_recovery.get(c) {
-                o.push_str(&format!(
-                    "    push recovery: every push up to {} N·s held; first failure at {} N·s\n",
-                    pr.max_recovered_impulse_n_s
-                        .map_or("(none)".into(), |j| format!("{j}")),
-                    pr.first_failed_impulse_n_s
-                        .map_or("(none)".into(), |j| format!("{j}"))
-                ));
+                let line = match (pr.max_recovered_impulse_n_s, pr.first_failed_impulse_n_s) {
+                    (Some(j), Some(f)) => {
+                        format!("held every push up to {j} N·s; the first failure at {f} N·s")
+                    }
+                    (Some(j), None) => format!("held every push (up to {j} N·s)"),
+                    (None, Some(f)) => format!("failed at the smallest push, {f} N·s"),
+                    (None, None) => "no cases".to_string(),
+                };
+                o.push_str(&format!("    push recovery: {line}\n"));
             }
             for w in r.failed.iter().take(3) {
                 o.push_str(&format!(
