@@ -22,9 +22,11 @@ pub const ENVELOPE_BIN_S: f64 = 0.05;
 /// How a case ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Outcome {
-    /// Upright to the end, no safe stop.
+    /// Upright at the end, no safe stop (the body may have touched its support and come back:
+    /// `support_contact_s`).
     Stood,
-    /// The body touched its support or the floor.
+    /// The supervisor's fall or pitch-limit stop, or the body lying on its support or the floor
+    /// at the end: what `rmp run` reports as a fall.
     Fell,
     /// The supervisor stopped the robot (without a fall).
     SafeStop,
@@ -65,8 +67,8 @@ pub struct CaseMetrics {
     pub cause: String,
     /// When the supervisor first safe-stopped the robot, s.
     pub safe_stop_s: Option<f64>,
-    /// When the body first touched its support or the floor, s.
-    pub fell_at_s: Option<f64>,
+    /// When the body first touched its support or the floor, s (a case can recover from it).
+    pub support_contact_s: Option<f64>,
     /// Max |pitch| of the truth, rad.
     pub max_abs_pitch_rad: f64,
     /// Tracking error (estimate vs reference), RMS, m (trackers only).
@@ -76,7 +78,7 @@ pub struct CaseMetrics {
     /// Max over the second half, m.
     pub tracking_max_second_half_m: Option<f64>,
     /// From the first disturbance (or the start) until |pitch| stayed within the settle
-    /// band, s; `None` for a case that fell.
+    /// band, s; `None` for a case that did not stand.
     pub settling_s: Option<f64>,
     /// Max |wheel torque|, N·m (at the wheel).
     pub peak_torque_nm: f64,
@@ -130,7 +132,8 @@ struct Meter {
     band_rad: f64,
     wheel_radius_m: f64,
     last_t_s: f64,
-    fell_at_s: Option<f64>,
+    contact_s: Option<f64>,
+    in_contact_at_end: bool,
     max_abs_pitch_rad: f64,
     peak_torque_nm: f64,
     peak_speed_m_s: f64,
@@ -145,9 +148,10 @@ impl Meter {
         if t_s > self.duration_s + 1e-9 {
             return;
         }
-        if g.in_contact && self.fell_at_s.is_none() {
-            self.fell_at_s = Some(t_s);
+        if g.in_contact && self.contact_s.is_none() {
+            self.contact_s = Some(t_s);
         }
+        self.in_contact_at_end = g.in_contact;
         let p = g.pitch_rad;
         self.max_abs_pitch_rad = self.max_abs_pitch_rad.max(p.abs());
         let dt = (t_s - self.last_t_s).max(0.0);
@@ -235,7 +239,8 @@ pub fn run_case(plan: &Plan, case: &Case, log: Option<&Path>) -> Result<CaseResu
             band_rad: plan.spec.settle_band_rad,
             wheel_radius_m: sim.config().robot.wheel_radius_m,
             last_t_s: 0.0,
-            fell_at_s: None,
+            contact_s: None,
+            in_contact_at_end: false,
             max_abs_pitch_rad: 0.0,
             peak_torque_nm: 0.0,
             peak_speed_m_s: 0.0,
@@ -271,30 +276,35 @@ pub fn run_case(plan: &Plan, case: &Case, log: Option<&Path>) -> Result<CaseResu
 }
 
 fn metrics_of(r: &rmp_runtime::executor::RunReport, m: Meter) -> CaseResult {
+    use rmp_runtime::supervisor::SafeStopReason;
     let stop = r.first_safe_stop.filter(|(t, _)| *t <= m.duration_s + 1e-9);
-    let (outcome, cause) = match (r.end, m.fell_at_s, stop) {
-        (RunEnd::StartupFailed(e), _, _) => (Outcome::StartupFailed, e.to_string()),
-        (_, Some(_), Some((_, s))) => (Outcome::Fell, s.to_string()),
-        (_, Some(_), None) => (Outcome::Fell, "contact".to_string()),
-        (_, None, Some((_, s))) => (Outcome::SafeStop, s.to_string()),
-        (_, None, None) => (Outcome::Stood, String::new()),
+    let fall_stop = matches!(
+        stop,
+        Some((
+            _,
+            SafeStopReason::Fall { .. } | SafeStopReason::PitchLimit { .. }
+        ))
+    );
+    let (outcome, cause) = match (r.end, stop) {
+        (RunEnd::StartupFailed(e), _) => (Outcome::StartupFailed, e.to_string()),
+        (_, Some((_, s))) if fall_stop => (Outcome::Fell, s.to_string()),
+        (_, Some((_, s))) => (Outcome::SafeStop, s.to_string()),
+        (_, None) if m.in_contact_at_end => (Outcome::Fell, "on its support".to_string()),
+        (_, None) => (Outcome::Stood, String::new()),
     };
     let mo = &r.motion;
     let tracked = mo.tracked_cycles > 0;
     let track = |v: f64| (tracked && v.is_finite()).then_some(v);
-    let settling_s = match m.fell_at_s {
-        Some(_) => None,
-        None => Some(
-            m.last_out_of_band_s
-                .map_or(0.0, |t| (t - m.disturbance_s).max(0.0)),
-        ),
-    };
+    let settling_s = (outcome == Outcome::Stood).then(|| {
+        m.last_out_of_band_s
+            .map_or(0.0, |t| (t - m.disturbance_s).max(0.0))
+    });
     CaseResult {
         metrics: CaseMetrics {
             outcome,
             cause,
             safe_stop_s: stop.map(|(t, _)| t),
-            fell_at_s: m.fell_at_s,
+            support_contact_s: m.contact_s,
             max_abs_pitch_rad: m.max_abs_pitch_rad,
             tracking_rms_m: track(mo.tracking_rms_m),
             tracking_max_m: track(mo.tracking_max_m),

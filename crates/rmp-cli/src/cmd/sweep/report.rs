@@ -116,6 +116,9 @@ pub struct PushRecovery {
     pub max_recovered_impulse_n_s: Option<f64>,
     /// The smallest impulse at which a case failed (null: none failed), N·s.
     pub first_failed_impulse_n_s: Option<f64>,
+    /// As `max_recovered_impulse_n_s`, counting a case whose body touched its support (and
+    /// came back) as failed too, N·s.
+    pub max_recovered_without_support_contact_n_s: Option<f64>,
     /// Per impulse value: [impulse, cases, stood].
     pub by_impulse: Vec<[f64; 3]>,
 }
@@ -273,7 +276,19 @@ fn push_recovery(rows: &[&Row], ij: usize) -> PushRecovery {
         .take_while(|b| b[2] == b[1])
         .last()
         .map(|b| b[0]);
+    let clean =
+        |r: &&&Row| r.metrics.outcome == Outcome::Stood && r.metrics.support_contact_s.is_none();
+    let max_clean = js
+        .iter()
+        .take_while(|j| {
+            rows.iter()
+                .filter(|r| r.values[ij].to_bits() == j.to_bits())
+                .all(|r| clean(&r))
+        })
+        .last()
+        .copied();
     PushRecovery {
+        max_recovered_without_support_contact_n_s: max_clean,
         max_recovered_impulse_n_s: max_recovered,
         first_failed_impulse_n_s: first_failed,
         by_impulse,
