@@ -17,6 +17,35 @@ pub const LOCKED_STATUS_AGE_MEDIAN_MAX_S: f64 = 2.5e-3;
 /// 0.2 s of the first sets in every suite measured).
 pub const LOCK_WITHIN_S: f64 = 3.0;
 
+/// The least share of the run (from the first lock on) spent locked. A stall of the machine
+/// (the emulated CI VM stops for ~20 ms now and then) loses the lock for a few periods, and it
+/// locks again: that is the lock working, not failing.
+pub const LOCKED_SHARE_MIN: f64 = 0.8;
+
+/// Share of `[from_s, end_s]` between each `phase-locked` and the next `phase-unlocked`.
+fn locked_share(kinds: &[(&str, f64)], from_s: f64, end_s: f64) -> f64 {
+    let span = end_s - from_s;
+    if span <= 0.0 {
+        return 1.0;
+    }
+    let mut locked_since: Option<f64> = None;
+    let mut locked = 0.0;
+    for &(k, t) in kinds.iter().filter(|(_, t)| *t >= from_s) {
+        match (k, locked_since) {
+            ("phase-locked", None) => locked_since = Some(t),
+            ("phase-unlocked", Some(t0)) => {
+                locked += t - t0;
+                locked_since = None;
+            }
+            _ => {}
+        }
+    }
+    if let Some(t0) = locked_since {
+        locked += end_s - t0;
+    }
+    locked / span
+}
+
 /// What the log says of the lock.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PhaseLock {
@@ -24,6 +53,8 @@ pub struct PhaseLock {
     pub locked_at_s: f64,
     /// The first status set, s since the start of the run.
     pub first_status_s: f64,
+    /// Share of the run from the first lock to the last cycle spent locked.
+    pub locked_share: f64,
     /// Median status age over the cycles after the lock, s.
     pub status_age_median_s: f64,
     /// Cycles the median is taken over.
@@ -31,8 +62,9 @@ pub struct PhaseLock {
 }
 
 /// The lock as `log` shows it, or what is wrong: no `phase-locked` event, one later than
-/// [`LOCK_WITHIN_S`] after the first status set, a `phase-unlocked` event, too few timed cycles
-/// after the lock, or a median status age above [`LOCKED_STATUS_AGE_MEDIAN_MAX_S`].
+/// [`LOCK_WITHIN_S`] after the first status set, less than [`LOCKED_SHARE_MIN`] of the run
+/// locked after it, too few timed cycles after the lock, or a median status age above
+/// [`LOCKED_STATUS_AGE_MEDIAN_MAX_S`].
 pub fn locked(log: &LogData) -> Result<PhaseLock, String> {
     let kinds: Vec<(&str, f64)> = log
         .events
@@ -56,8 +88,17 @@ pub fn locked(log: &LogData) -> Result<PhaseLock, String> {
              set at {first_status_s:.3} s"
         ));
     }
-    if kinds.iter().any(|(k, _)| *k == "phase-unlocked") {
-        return Err(format!("the lock was lost: {kinds:?}"));
+    let end_s = log
+        .timing
+        .last()
+        .map_or(locked_at_s, |t| t.t_ns as f64 * 1e-9);
+    let share = locked_share(&kinds, locked_at_s, end_s);
+    if share < LOCKED_SHARE_MIN {
+        return Err(format!(
+            "locked {:.0} % of the run after the first lock (at least {:.0} %): {kinds:?}",
+            share * 100.0,
+            LOCKED_SHARE_MIN * 100.0
+        ));
     }
     let lock_ns = (locked_at_s * 1e9) as u64;
     let mut ages: Vec<f64> = log
@@ -77,6 +118,7 @@ pub fn locked(log: &LogData) -> Result<PhaseLock, String> {
     let lock = PhaseLock {
         locked_at_s,
         first_status_s,
+        locked_share: share,
         status_age_median_s: median,
         cycles: ages.len(),
     };

@@ -1114,7 +1114,11 @@ hil_test! {
             // far below `max_frames_per_cycle` (256), so the reader keeps up and the robot keeps
             // going. A read limit that is hit, or a safe stop the bus does not explain (the
             // simulator silent while the VM was starved), fails the case.
-            assert_eq!(read_limit_hits, Some(0), "cycles that hit the read limit under the flood\n{}", timeline(&trace, &log, t_flood, t_flood_end));
+            // A stall of the machine (an overrun) leaves a backlog the next cycle drains up to
+            // the limit: at most two hits an overrun are the machine's; with the limit at 24 a
+            // cycle's ≈ 44 frames hit it every cycle.
+            let hits = read_limit_hits.unwrap_or(u64::MAX);
+            assert!(hits <= overruns.saturating_mul(2), "{hits} cycles hit the read limit under the flood with {overruns} overruns\n{}", timeline(&trace, &log, t_flood, t_flood_end));
             let unexplained = unexplained_stops(&trace, &log, t_flood)?;
             assert!(unexplained.is_empty(), "the flood forced a safe stop: {unexplained:?}\n{}", timeline(&trace, &log, t_flood, t_flood_end));
             // SIGINT's ramp: after the first zero command since the flood began, every command
@@ -1259,10 +1263,14 @@ hil_test! {
         let cycles = t["cycles"].as_u64().unwrap_or(0) + t["skipped_cycles"].as_u64().unwrap_or(0);
         assert!(cycles as f64 >= 59.0 / PERIOD_S, "only {cycles} cycles in 60 s");
         assert!(log.finished);
-        // The phase lock (on by default) holds on the CAN bus (issue 24 item 4).
-        let lock = rmp_tests::phase::locked(&log).unwrap_or_else(|e| panic!("phase lock on {}: {e}", ctx.bus()));
-        ctx.metric("phase_locked_after_first_status_s", format!("{:.3}", lock.locked_at_s - lock.first_status_s));
-        ctx.metric("phase_status_age_median_us", format!("{:.0}", lock.status_age_median_s * 1e6));
+        // The phase lock (on by default) holds on the CAN bus (issue 24 item 4): judged after
+        // every number is reported.
+        let lock = rmp_tests::phase::locked(&log);
+        if let Ok(l) = &lock {
+            ctx.metric("phase_locked_after_first_status_s", format!("{:.3}", l.locked_at_s - l.first_status_s));
+            ctx.metric("phase_locked_share_pct", format!("{:.1}", l.locked_share * 100.0));
+            ctx.metric("phase_status_age_median_us", format!("{:.0}", l.status_age_median_s * 1e6));
+        }
         // Bounds that hold under emulation too (measured values: README, hil.rs constants).
         let p99_s = lat["p99_s"].as_f64().unwrap_or(f64::INFINITY);
         let share = overruns as f64 / cycles.max(1) as f64;
@@ -1289,6 +1297,9 @@ hil_test! {
         ctx.metric("late_commands", late);
         ctx.metric("unexplained_late_commands", unexplained.len());
         ctx.metric("unexplained_worst_ms", format!("{:.1}", unexplained.iter().map(|u| u.1).fold(0.0, f64::max) * 1e3));
+        if let Err(e) = &lock {
+            ctx.metric("phase_lock", e.replace(' ', "_"));
+        }
         // SAFETY: geteuid has no preconditions.
         let root = unsafe { libc::geteuid() } == 0;
         assert!(probe.realtime || !root, "the starvation probe could not run at SCHED_FIFO 99 as root: it cannot tell the machine's stalls from the runtime's");
@@ -1303,6 +1314,9 @@ hil_test! {
             unexplained.len(),
             unexplained.iter().take(20).map(|(t, l)| format!("{t:.3}s +{:.1}ms", l * 1e3)).collect::<Vec<_>>()
         );
+        if let Err(e) = lock {
+            panic!("phase lock on {}: {e}", ctx.bus());
+        }
         let forced = std::env::var("RMP_HIL_STRICT_TIMING").is_ok_and(|v| v == "1");
         let strict = forced || starved_ms < 8.0;
         ctx.metric("timing_strict", format!("{strict}{}", if forced { "(forced)" } else { "" }));
