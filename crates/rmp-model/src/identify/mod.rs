@@ -150,7 +150,7 @@ pub struct Options {
     /// How well the torque's time is known against the motion signals, s (default 1 ms: a status
     /// set spans ~2 ms of CAN frames, and where in the period the firmware samples each value
     /// is not in the log). The fit's change when the torque moves by ± this is part of every
-    /// standard error (see [`sensitivity`]); 0 leaves it out.
+    /// standard error (the sensitivity term of the module docs); 0 leaves it out.
     pub torque_timing_uncertainty_s: f64,
 }
 
