@@ -113,6 +113,12 @@ pub const BOUNDS: &[Bound] = &[
     B::closed("controller.*.velocity_correction_per_s", 0.0, 1000.0, "1/s"),
     B::closed("controller.*.velocity_lag_s", 0.0, 10.0, "s"),
     // ---- controllers: unicycle gains (thesis §6.1, §6.2: all well below 10)
+    // lqr-recovery: the set-point ramp it plans with, its capture thresholds
+    B::above("controller.*.setpoint_accel_m_s2", 0.0, 50.0, "m/s²"),
+    B::above("controller.*.enter_capture_rad", 0.0, FRAC_PI_2, "rad"),
+    B::above("controller.*.exit_capture_rad", 0.0, FRAC_PI_2, "rad"),
+    B::above("controller.*.exit_pitch_rad", 0.0, FRAC_PI_2, "rad"),
+    B::above("controller.*.switch_fraction", 0.0, 1.0, ""),
     B::closed("controller.*.kp1", 0.0, 1000.0, ""),
     B::closed("controller.*.kp2", 0.0, 1000.0, ""),
     B::closed("controller.*.kd1", 0.0, 1000.0, ""),
@@ -340,6 +346,8 @@ pub const ALIASES: &[(&str, &str)] = &[
     ("controller.*.regulator.limits.", "limits."),
     ("controller.*.regulator.", "controller.*."),
     ("controller.*.tractor.", "controller.*."),
+    // lqr-recovery's balance law (the lqr-regulator table)
+    ("controller.*.lqr.", "controller.*."),
 ];
 
 /// A number outside its range (or without one).
