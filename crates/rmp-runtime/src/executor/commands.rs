@@ -309,11 +309,37 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             self.apply_setting(k, t_ns, *set, *origin);
         }
         if let Some(origin) = d.reset_odometry {
-            self.reset_odometry(k, t_ns, origin);
+            match self.reset_refusal(origin, t_s) {
+                None => self.reset_odometry(k, t_ns, origin),
+                Some(why) => self.event(
+                    EventRecord::new(
+                        k,
+                        t_ns,
+                        EventLevel::Warning,
+                        EventKind::CommandRefused,
+                        "odometry reset refused",
+                    )
+                    .with_detail(format_args!("{origin}: {why}")),
+                ),
+            }
         }
         Requests {
             stop: self.commands.stop_latched,
             rearm: d.rearm.is_some(),
+        }
+    }
+
+    /// Why an odometry reset from `origin` is refused now, if it is: a goal is being driven to
+    /// (its target is in the odometry frame: a reset would move it under the robot), or another
+    /// source holds command authority (it drives by this frame). Static texts: no allocation.
+    fn reset_refusal(&self, origin: Origin, t_s: f64) -> Option<&'static str> {
+        let owner = self.commands.arbiter.as_ref()?.owner(t_s)?;
+        if owner.goal_active {
+            Some("a goal is being driven to in the odometry frame")
+        } else if owner.origin != origin {
+            Some("another source holds command authority")
+        } else {
+            None
         }
     }
 
