@@ -385,24 +385,21 @@ fn circle_oriolo_balance_and_timing() {
             );
         }
         metric("circle", "overruns", &t["overruns"]);
-        // The phase lock (on by default) over the pty (issue 24 item 4): reported, not yet
-        // enforced. The first CI run found no `phase-locked` event at all over USB (the lock
-        // holds on CAN and with ROS 2); the cause is not found yet.
-        match rmp_tests::phase::locked(&rl) {
-            Ok(lock) => {
-                metric(
-                    "circle",
-                    "phase_locked_after_first_status_s",
-                    format!("{:.3}", lock.locked_at_s - lock.first_status_s),
-                );
-                metric(
-                    "circle",
-                    "phase_status_age_median_us",
-                    format!("{:.0}", lock.status_age_median_s * 1e6),
-                );
-            }
-            Err(e) => metric("circle", "phase_lock_not_enforced", e.replace(' ', "_")),
-        }
+        // The phase lock (on by default) over the pty (issue 24 item 4). A pty stamps what it
+        // reads when it is read, and the simulator's clock is the host's: before the search
+        // for the arrival (executor/phase.rs) the sets landed outside the wait at a fixed
+        // phase and the lock never engaged (the first CI runs: no `phase-locked` event).
+        let lock = rmp_tests::phase::locked(&rl).unwrap_or_else(|e| panic!("USB phase lock: {e}"));
+        metric(
+            "circle",
+            "phase_locked_after_first_status_s",
+            format!("{:.3}", lock.locked_at_s - lock.first_status_s),
+        );
+        metric(
+            "circle",
+            "phase_status_age_median_us",
+            format!("{:.0}", lock.status_age_median_s * 1e6),
+        );
         metric(
             "circle",
             "degraded_cycles",

@@ -3,6 +3,9 @@
 //! at 1 s, tractor mode), run through the same code as `rmp sweep` (`run_cases`).
 //!
 //! `cargo bench -p rmp-cli --bench sweep_throughput`; the ratio is the two groups' throughput.
+//! The two groups run minutes apart, so on a VM whose cores change speed the ratio wanders
+//! (1.69 and 2.2 within minutes): `rmp bench sweep` alternates the two and gives the median
+//! ratio beside the machine's own ceiling.
 
 use std::path::Path;
 

@@ -20,10 +20,14 @@ use rmp_runtime::bus::{Bus, BusEvent, RecvError, SendError, Truth};
 use rmp_runtime::clock::MonotonicClock;
 use rmp_runtime::executor::{Executor, RunReport, RunSignals};
 
-/// The real-time simulator bus, recording the simulator's time of every command.
+/// The real-time simulator bus, recording the simulator's time of every command. With
+/// `read_times` it stamps each frame with the time it was read, as a USB serial link does (no
+/// kernel arrival times): a set found waiting at the wake-up then says only that it came before.
 struct Witness {
     inner: SimBus,
     command_sim_ns: Vec<u64>,
+    read_times: bool,
+    last_read: Option<std::time::SystemTime>,
 }
 
 impl Bus for Witness {
@@ -34,6 +38,7 @@ impl Bus for Witness {
         self.inner.sync(t_s)
     }
     fn try_recv(&mut self) -> Result<Option<BusEvent>, RecvError> {
+        self.last_read = Some(std::time::SystemTime::now());
         self.inner.try_recv()
     }
     fn try_send(&mut self, frame: &RawFrame) -> Result<(), SendError> {
@@ -42,10 +47,14 @@ impl Bus for Witness {
         r
     }
     fn last_receive_time(&self) -> Option<std::time::SystemTime> {
-        self.inner.last_receive_time()
+        if self.read_times {
+            self.last_read
+        } else {
+            self.inner.last_receive_time()
+        }
     }
     fn receive_times_are_arrivals(&self) -> bool {
-        self.inner.receive_times_are_arrivals()
+        !self.read_times && self.inner.receive_times_are_arrivals()
     }
     fn wait_readable(&mut self, timeout: std::time::Duration) -> bool {
         self.inner.wait_readable(timeout)
@@ -66,6 +75,15 @@ fn scratch(name: &str) -> PathBuf {
 /// (kind, t_s) and its timing records.
 type Outcome = (RunReport, Vec<u64>, Vec<(String, f64)>, Vec<TimingRecord>);
 
+/// How the link stamps what it receives.
+#[derive(Clone, Copy, PartialEq)]
+enum Stamps {
+    /// When the frame reached the host (a kernel timestamp: CAN).
+    Arrivals,
+    /// When it was read (a USB serial link).
+    ReadTimes,
+}
+
 /// A real-time run of `duration_s` with the CU clock at `ppm` from `phase_s`; the report,
 /// the simulator's time of each command, and the log's events (kind, t_s).
 fn run(
@@ -75,6 +93,27 @@ fn run(
     duration_s: f64,
     faults: &[&str],
     lock: bool,
+) -> Outcome {
+    run_with(
+        name,
+        ppm,
+        phase_s,
+        duration_s,
+        faults,
+        lock,
+        Stamps::Arrivals,
+    )
+}
+
+/// [`run`] on a link with the given receive stamps.
+fn run_with(
+    name: &str,
+    ppm: f64,
+    phase_s: f64,
+    duration_s: f64,
+    faults: &[&str],
+    lock: bool,
+    stamps: Stamps,
 ) -> Outcome {
     let mut cfg = Config::default();
     cfg.run.duration_s = duration_s;
@@ -87,6 +126,8 @@ fn run(
     let bus = Witness {
         inner: SimBus::realtime(build_sim(&cfg).expect("sim")),
         command_sim_ns: Vec::new(),
+        read_times: stamps == Stamps::ReadTimes,
+        last_read: None,
     };
     let path = scratch(name);
     let (log, handle) =
@@ -107,6 +148,17 @@ fn run(
     let (bus, _) = exec.into_parts();
     let data = read_log(&path).expect("read log");
     let _ = std::fs::remove_file(&path);
+    if std::env::var_os("RMP_PHASE_DEBUG").is_some() {
+        for e in &data.events {
+            eprintln!(
+                "EV {} {:.3} {} {:?}",
+                e.kind,
+                e.t_ns as f64 * 1e-9,
+                e.message,
+                e.detail
+            );
+        }
+    }
     let events = data
         .events
         .iter()
@@ -146,7 +198,11 @@ fn per_period(command_sim_ns: &[u64], from_s: f64, to_s: f64) -> (usize, usize, 
 }
 
 fn check_locked(name: &str, ppm: f64, phase_s: f64) {
-    let (report, cmds, events, timing) = run(name, ppm, phase_s, 4.0, &[], true);
+    check_locked_with(name, ppm, phase_s, Stamps::Arrivals)
+}
+
+fn check_locked_with(name: &str, ppm: f64, phase_s: f64, stamps: Stamps) {
+    let (report, cmds, events, timing) = run_with(name, ppm, phase_s, 4.0, &[], true, stamps);
     let locked_at = events
         .iter()
         .find(|(k, _)| k == "phase-locked")
@@ -201,6 +257,21 @@ fn locks_with_the_cu_clock_500_ppm_fast() {
 #[test]
 fn locks_with_the_cu_clock_500_ppm_slow() {
     check_locked("slow", -500.0, 0.0021);
+}
+
+/// A USB link stamps frames when they are read, and its robot's clock may run with the host's
+/// (the simulator over a pseudo-terminal does exactly): each set arrives 5 ms after a deadline,
+/// beyond the 2 ms wait, so it is always found waiting at the next wake-up and never measured
+/// unless the grid searches for it.
+#[test]
+fn locks_on_a_link_with_read_times_and_no_drift() {
+    check_locked_with("read-times", 0.0, 0.005, Stamps::ReadTimes);
+}
+
+/// The same with the robot's clock 500 ppm slow, from another phase.
+#[test]
+fn locks_on_a_link_with_read_times_500_ppm_slow() {
+    check_locked_with("read-times-slow", -500.0, 0.0071, Stamps::ReadTimes);
 }
 
 #[test]

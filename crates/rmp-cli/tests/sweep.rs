@@ -247,3 +247,60 @@ fn a_failed_cases_command_line_reproduces_it() {
     assert_eq!(checked, [2, 2], "{table}");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// `rmp bench sweep` on a spec file: the report's shape and counts (its numbers are timings,
+/// judged in the bench's own report, never here), and the ceiling's scratch folder is gone.
+#[test]
+fn bench_sweep_reports_both_speedups() {
+    let dir = tmp("bench");
+    std::fs::write(dir.join("spec.toml"), SPEC).unwrap();
+    let out = Command::new(RMP)
+        .args(["bench", "sweep"])
+        .arg(dir.join("spec.toml"))
+        .args(["--repeats", "1", "--threads", "2", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "rmp bench sweep: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["cases"], 16);
+    assert_eq!(r["threads"], 2);
+    assert_eq!(r["target_speedup"], 1.8);
+    for key in [
+        "one_thread_cases_per_s",
+        "n_threads_cases_per_s",
+        "process_speedups",
+    ] {
+        let v = r[key].as_array().unwrap_or_else(|| panic!("{key}: {r}"));
+        assert_eq!(v.len(), 1, "{key}");
+        assert!(
+            v.iter().all(|x| x.as_f64().is_some_and(|x| x > 0.0)),
+            "{key}: {r}"
+        );
+    }
+    assert!(r["speedup_median"].as_f64().is_some_and(|x| x > 0.0));
+    let pid_dirs = std::fs::read_dir(std::env::temp_dir())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with("rmp-bench-sweep-")
+        })
+        .count();
+    assert_eq!(pid_dirs, 0, "the ceiling's scratch folder was left behind");
+    let bad = Command::new(RMP)
+        .args(["bench", "sweep", "/nonexistent/spec.toml"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("/nonexistent/spec.toml"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

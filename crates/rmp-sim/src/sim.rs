@@ -725,6 +725,15 @@ impl Simulator {
         self.tx.front().map(|t| t.at_ns)
     }
 
+    /// When the next status set falls due (the next multiple of the status period after the
+    /// present), ns: a real-time driver with nothing queued sleeps until then, not for a
+    /// fixed tick (`rmp sim` slept ≤ 1 ms and sent its sets up to 1.1 ms late, a sawtooth
+    /// against its own clock that a host's phase lock chased).
+    pub fn next_status_ns(&self) -> u64 {
+        let p = self.timing.period_ns.max(1);
+        (self.clock_ns / p + 1) * p
+    }
+
     /// The next event (firmware actions, faults, rejected frames), oldest first.
     pub fn poll_event(&mut self) -> Option<SimEvent> {
         self.events.pop_front()

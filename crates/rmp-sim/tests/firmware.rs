@@ -51,6 +51,30 @@ fn status_set_every_10_ms_in_order() {
     }
 }
 
+/// A real-time driver with nothing queued sleeps until `next_status_ns`: the next multiple of
+/// the status period after the present, and nothing is queued before it.
+#[test]
+fn next_status_is_the_next_period_boundary() {
+    let mut h = tractor();
+    // Each turn starts on a boundary (the last turn's set) and moves within the period.
+    for offset_ns in [1, 4_999_999, 9_999_999, 0, 5_000_000] {
+        let t_ns = h.sim.now_ns() + offset_ns;
+        h.sim.advance_to_ns(t_ns).unwrap();
+        while h.sim.poll_transmit().is_some() {}
+        let due = h.sim.next_status_ns();
+        assert_eq!(due, (t_ns / CYCLE_NS + 1) * CYCLE_NS, "at {t_ns} ns");
+        assert_eq!(h.sim.next_transmit_ns(), None, "at {t_ns} ns");
+        h.sim.advance_to_ns(due - 1).unwrap();
+        assert_eq!(
+            h.sim.next_transmit_ns(),
+            None,
+            "a set queued before {due} ns"
+        );
+        h.sim.advance_to_ns(due).unwrap();
+        assert_eq!(h.sim.next_transmit_ns(), Some(due));
+    }
+}
+
 #[test]
 fn frames_carry_quantised_truth() {
     let mut config = SimConfig::default();

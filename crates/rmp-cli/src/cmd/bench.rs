@@ -11,6 +11,8 @@
 //!   and with N subscribed WebSocket clients — the loop's CPU per cycle and its difference
 //!   (target ≤ +2 µs with 4 clients) — and a client's `/cmd_vel` → 0x413 on the bus latency
 //!   p99 (target one period plus 2 ms). See [`super::bench_live`].
+//! - `rmp bench sweep`: `rmp sweep`'s cases per second on one thread and on every core, and
+//!   the speedup (target ≥ 1.8 on two cores). See [`super::bench_sweep`].
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -57,6 +59,11 @@ fn repeat_count(text: &str) -> Result<usize, String> {
 /// `--live-clients`: 1..=64 WebSocket clients.
 fn client_count(text: &str) -> Result<usize, String> {
     count_within(text, 1..=64)
+}
+
+/// `--threads`: 1..=1024 worker threads.
+fn thread_count(text: &str) -> Result<usize, String> {
+    count_within(text, 1..=1024)
 }
 
 /// `--duration`: finite seconds > 0 (0 would mean "until SIGINT", a bench that never ends).
@@ -126,6 +133,21 @@ pub enum Which {
         /// of `--duration` each.
         #[arg(long, value_name = "N", value_parser = client_count)]
         live_clients: Option<usize>,
+    },
+    /// `rmp sweep`'s cases per second on one thread and on N, alternating, and the speedup.
+    Sweep {
+        /// A sweep spec (default: a built-in one, 48 tractor cases of 10 s with pushes).
+        #[arg(value_name = "SPEC.toml")]
+        spec: Option<PathBuf>,
+        /// Worker threads of the parallel side (default: one per core).
+        #[arg(long, value_name = "N", value_parser = thread_count)]
+        threads: Option<usize>,
+        /// Pairs of runs (1 thread, N threads), 1..=1000 (medians are reported).
+        #[arg(long, default_value_t = 5, value_parser = repeat_count)]
+        repeats: usize,
+        /// Skip the machine's ceiling (the same cases as N `rmp sweep` processes at once).
+        #[arg(long)]
+        no_ceiling: bool,
     },
 }
 
@@ -563,6 +585,23 @@ pub fn run(args: Args) -> Result<ExitCode, RunError> {
                 }
             };
             print_stdout(&text);
+        }
+        Which::Sweep {
+            spec,
+            threads,
+            repeats,
+            no_ceiling,
+        } => {
+            let r = super::bench_sweep::sweep_bench(spec.as_deref(), threads, repeats, !no_ceiling)
+                .map_err(|message| RunError::Arg {
+                    option: "SPEC.toml",
+                    message,
+                })?;
+            print_stdout(&report_text(
+                args.json,
+                &r,
+                super::bench_sweep::SweepBenchReport::text,
+            ));
         }
     }
     Ok(ExitCode::SUCCESS)

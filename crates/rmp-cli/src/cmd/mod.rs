@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_live;
+pub mod bench_sweep;
 pub mod bringup;
 pub mod config;
 pub mod decode;

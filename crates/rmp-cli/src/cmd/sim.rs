@@ -361,12 +361,10 @@ pub fn run(args: Args) -> Result<ExitCode, SimError> {
         // sleep until the next frame is due (at most one tick), waking early for a command
         let now = monotonic_now_ns().saturating_sub(start);
         bus.idle(now);
-        let next = sim
+        let due = sim
             .next_transmit_ns()
-            .map_or(tick, |t| {
-                Duration::from_nanos(cu.host_ns(t).saturating_sub(now))
-            })
-            .min(tick);
+            .unwrap_or_else(|| sim.next_status_ns());
+        let next = Duration::from_nanos(cu.host_ns(due).saturating_sub(now)).min(tick);
         if !next.is_zero() {
             bus.wait(next);
         }

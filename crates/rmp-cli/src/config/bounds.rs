@@ -359,29 +359,37 @@ pub struct Violation {
     pub message: String,
 }
 
-/// Whether pattern segment `pat` (with `*` wildcards inside it) matches `seg`.
+/// Whether pattern segment `pat` (with `*` wildcards inside it) matches `seg`. No allocation:
+/// a sweep validates a configuration per case, and this runs for every number against every
+/// range.
 fn segment_matches(pat: &str, seg: &str) -> bool {
-    let parts: Vec<&str> = pat.split('*').collect();
-    if parts.len() == 1 {
+    let Some((first, tail)) = pat.split_once('*') else {
         return pat == seg;
-    }
-    let (first, last) = (parts[0], parts[parts.len() - 1]);
-    if !seg.starts_with(first) || !seg[first.len()..].ends_with(last) {
+    };
+    let (mids, last) = tail.rsplit_once('*').unwrap_or(("", tail));
+    if seg.len() < first.len() + last.len() || !seg.starts_with(first) || !seg.ends_with(last) {
         return false;
     }
     let mut rest = &seg[first.len()..seg.len() - last.len()];
-    for mid in &parts[1..parts.len() - 1] {
+    for mid in mids.split('*').filter(|m| !m.is_empty()) {
         match rest.find(mid) {
             Some(i) => rest = &rest[i + mid.len()..],
             None => return false,
         }
     }
-    first.len() + last.len() <= seg.len()
+    true
 }
 
+/// Whether dotted `pattern` matches `path` segment for segment (same length).
 fn path_matches(pattern: &str, path: &[&str]) -> bool {
-    let pat: Vec<&str> = pattern.split('.').collect();
-    pat.len() == path.len() && pat.iter().zip(path).all(|(p, s)| segment_matches(p, s))
+    let mut segs = path.iter();
+    for p in pattern.split('.') {
+        match segs.next() {
+            Some(s) if segment_matches(p, s) => {}
+            _ => return false,
+        }
+    }
+    segs.next().is_none()
 }
 
 /// The range of the number at `path` (segments), following [`ALIASES`].
@@ -390,10 +398,16 @@ pub fn bound_of(path: &[&str]) -> Option<&'static Bound> {
         return Some(b);
     }
     for (from, to) in ALIASES {
-        let from: Vec<&str> = from.trim_end_matches('.').split('.').collect();
-        if path.len() > from.len() && from.iter().zip(path).all(|(p, s)| segment_matches(p, s)) {
+        let from = from.trim_end_matches('.');
+        let n = from.split('.').count();
+        if path.len() > n
+            && from
+                .split('.')
+                .zip(path)
+                .all(|(p, s)| segment_matches(p, s))
+        {
             let mut aliased: Vec<&str> = to.trim_end_matches('.').split('.').collect();
-            aliased.extend_from_slice(&path[from.len()..]);
+            aliased.extend_from_slice(&path[n..]);
             if let Some(b) = bound_of(&aliased) {
                 return Some(b);
             }
@@ -436,16 +450,15 @@ fn walk(
         _ => return Ok(()),
     };
     let segments: Vec<&str> = path.iter().map(String::as_str).collect();
-    let dotted = segments.join(".");
     match bound_of(&segments) {
         Some(b) if b.contains(number) => Ok(()),
         Some(b) => Err(Violation {
-            path: dotted,
+            path: segments.join("."),
             message: b.refusal(&shown(value)),
         }),
         None if default == Some(value) => Ok(()),
         None => Err(Violation {
-            path: dotted,
+            path: segments.join("."),
             message: format!(
                 "{} has no physical range defined (rmp-cli config/bounds.rs): refused",
                 shown(value)
@@ -532,6 +545,39 @@ mod tests {
         assert!(segment_matches("*_v", "low_v"));
         assert!(!segment_matches("*_v", "_"));
         assert!(segment_matches("initial_*_scale", "initial_turn_scale"));
+        assert!(segment_matches("*", ""));
+        assert!(segment_matches("a*b*c", "abc"));
+        assert!(!segment_matches("a*b*c", "acb"));
+        assert!(!segment_matches("ab*ba", "aba"));
+        assert!(path_matches(
+            "controller.*.q_diag.*",
+            &["controller", "lqr", "q_diag", "0"]
+        ));
+        assert!(!path_matches(
+            "controller.*.q_diag",
+            &["controller", "lqr", "q_diag", "0"]
+        ));
+        assert!(!path_matches(
+            "controller.*.q_diag.*",
+            &["controller", "lqr", "q_diag"]
+        ));
+    }
+
+    /// A glob matcher by backtracking, the reference for the allocation-free one.
+    fn glob(pat: &[u8], seg: &[u8]) -> bool {
+        match (pat.first(), seg.first()) {
+            (None, None) => true,
+            (Some(b'*'), _) => glob(&pat[1..], seg) || (!seg.is_empty() && glob(pat, &seg[1..])),
+            (Some(p), Some(s)) if p == s => glob(&pat[1..], &seg[1..]),
+            _ => false,
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn segment_matching_is_globbing(pat in "[ab*_]{0,7}", seg in "[ab_]{0,7}") {
+            proptest::prop_assert_eq!(segment_matches(&pat, &seg), glob(pat.as_bytes(), seg.as_bytes()));
+        }
     }
 
     #[test]

@@ -192,10 +192,11 @@ impl Bus for SimBus {
         };
         self.catch_up();
         let limit = now.saturating_add(timeout.as_nanos() as Nanos);
-        let due = self
+        let at = self
             .sim
             .next_transmit_ns()
-            .map_or(limit, |at| self.cu.host_ns(at).clamp(now, limit));
+            .unwrap_or_else(|| self.sim.next_status_ns());
+        let due = self.cu.host_ns(at).clamp(now, limit);
         if due > now {
             sleep_until_abs(origin + due);
         }

@@ -26,6 +26,15 @@
 //!   that it proves the cycle late, below); the target is then `guard` *before* the expected
 //!   arrival, so the set lands while the cycle waits for it (`status_wait_us`) and its read
 //!   time is its arrival.
+//! - Search (read-time links, not locked): while sets keep being found waiting at the wake-up
+//!   (`SEARCH_AFTER` in a row), each deadline moves earlier by half the wait window, until a
+//!   set lands during the wait and is measured. Half the window per cycle cannot step over
+//!   the arrival, and one period is swept in at most 2·period/window cycles (10 at the
+//!   defaults: 0.1 s). Without it, a robot whose clock runs with the host's (the simulator
+//!   over a pseudo-terminal; a robot within a few ppm) whose sets land outside the window
+//!   would never be measured, and never locked. The search gives up after sweeping
+//!   `SEARCH_PERIODS` periods without a measurement (a link whose sets never land in the
+//!   wait), and starts again after the next measurement.
 //!
 //! Pure: times are ns on the run's clock handed in by the executor; no clock, no allocation.
 
@@ -49,6 +58,10 @@ const SILENCE_PERIODS: u64 = 5;
 const MAX_SLEW_FRACTION: f64 = 0.05;
 /// Bound of the period estimate around nominal (ppm).
 const MAX_PERIOD_PPM: f64 = 1000.0;
+/// Sets found waiting in a row before a read-time link searches for the arrival.
+const SEARCH_AFTER: u32 = 2;
+/// Periods a search sweeps before it gives up.
+const SEARCH_PERIODS: f64 = 2.0;
 
 /// Lock state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -106,6 +119,10 @@ pub struct PhaseLock {
     last_arrival_ns: Option<u64>,
     guard_ns: f64,
     window_ns: f64,
+    /// Sets found waiting at the wake-up since the last measured arrival.
+    waiting_in_row: u32,
+    /// How far the current search moved the deadlines, ns.
+    searched_ns: f64,
 }
 
 impl PhaseLock {
@@ -125,6 +142,8 @@ impl PhaseLock {
             last_arrival_ns: None,
             guard_ns: guard_ns as f64,
             window_ns: (window_ns as f64).min(0.25 * p),
+            waiting_in_row: 0,
+            searched_ns: 0.0,
         }
     }
 
@@ -155,6 +174,13 @@ impl PhaseLock {
 
     /// A complete set whose last frame arrived at `arrival_ns`.
     pub fn on_arrival(&mut self, arrival_ns: u64) -> Option<LockEvent> {
+        self.waiting_in_row = 0;
+        self.searched_ns = 0.0;
+        self.measure(arrival_ns)
+    }
+
+    /// The estimator's step on an arrival at `arrival_ns`.
+    fn measure(&mut self, arrival_ns: u64) -> Option<LockEvent> {
         let a = arrival_ns as f64;
         self.last_arrival_ns = Some(arrival_ns);
         if self.state == LockState::Free {
@@ -208,6 +234,7 @@ impl PhaseLock {
     /// before `woke_ns`. If that is before the prediction, the cadence is earlier than
     /// estimated: the prediction moves towards it (the lower bound is all there is).
     pub fn on_arrival_before(&mut self, woke_ns: u64) -> Option<LockEvent> {
+        self.waiting_in_row = self.waiting_in_row.saturating_add(1);
         if self.state == LockState::Free {
             return None;
         }
@@ -216,7 +243,7 @@ impl PhaseLock {
         let m = ((w - self.next_ns) / self.period_ns).round();
         let predicted = self.next_ns + m * self.period_ns;
         if w < predicted {
-            return self.on_arrival(woke_ns);
+            return self.measure(woke_ns);
         }
         self.next_ns = predicted + self.period_ns;
         None
@@ -233,13 +260,36 @@ impl PhaseLock {
         None
     }
 
+    /// The search's move of the next deadline (see the module docs): half the wait window
+    /// earlier while sets keep being found waiting, 0 otherwise.
+    fn search_step_ns(&mut self) -> i64 {
+        let step = (0.5 * self.window_ns).min(MAX_SLEW_FRACTION * self.nominal_ns);
+        if self.waiting_in_row < SEARCH_AFTER
+            || step < 1.0
+            || self.searched_ns >= SEARCH_PERIODS * self.nominal_ns
+        {
+            return 0;
+        }
+        self.searched_ns += step;
+        -(step.round() as i64)
+    }
+
+    /// Whether the search has moved the deadlines (a read-time link looking for its arrival).
+    pub fn searching(&self) -> bool {
+        self.searched_ns > 0.0
+    }
+
     /// How far to move a deadline at `deadline_ns` (ns, signed; 0 unless locked): towards
     /// `guard` after the expected arrival (`arrivals` true: the link stamps arrivals) or
     /// `guard` before it (read times), by at most 5 % of the period, never across an
     /// expected arrival.
-    pub fn correction_ns(&self, deadline_ns: u64, arrivals: bool) -> i64 {
+    pub fn correction_ns(&mut self, deadline_ns: u64, arrivals: bool) -> i64 {
         if self.state != LockState::Locked {
-            return 0;
+            return if arrivals || self.state != LockState::Free {
+                0
+            } else {
+                self.search_step_ns()
+            };
         }
         let p = self.period_ns;
         // Phase of the deadline after the expected arrival, in (−window, p − window].
@@ -344,6 +394,34 @@ mod tests {
         // Read-time links: the target is before the arrival.
         let c = lock.correction_ns(ACQUIRE_SETS as u64 * P + 1_000_000, false);
         assert_eq!(c, -300_000);
+    }
+
+    /// A read-time link whose sets are always found waiting: after two, each deadline moves
+    /// half the wait window (here capped at 5 % of the period) earlier; a measured arrival
+    /// ends the search; a search that swept two periods gives up; links with arrival stamps
+    /// never search.
+    #[test]
+    fn read_time_links_search_for_the_arrival() {
+        let mut lock = PhaseLock::new(P, 300_000, 2_000_000);
+        lock.on_arrival_before(P);
+        assert_eq!(lock.correction_ns(2 * P, false), 0);
+        lock.on_arrival_before(2 * P);
+        assert_eq!(lock.correction_ns(3 * P, true), 0);
+        assert_eq!(lock.correction_ns(3 * P, false), -500_000);
+        assert!(lock.searching());
+        lock.on_arrival(3 * P - 400_000);
+        assert!(!lock.searching());
+        assert_eq!(lock.correction_ns(4 * P, false), 0);
+        // Found waiting again and again (Free: the arrival above was one good set, then the
+        // lock forgets it on the next loss); the search stops after two periods.
+        let mut lock = PhaseLock::new(P, 300_000, 2_000_000);
+        let mut moved = 0;
+        for n in 1..200 {
+            lock.on_arrival_before(n * P);
+            moved -= lock.correction_ns(n * P, false);
+        }
+        assert_eq!(moved, 2 * P as i64);
+        assert!(lock.searching());
     }
 
     #[test]
