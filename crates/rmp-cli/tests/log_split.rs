@@ -1,7 +1,7 @@
 //! A long run's log split into parts (`run.log_split_mb`, `run.log_split_minutes`) is the
 //! unsplit log, record for record, and each part is a complete MCAP file that reads alone.
 //!
-//! One 30-minute virtual-time run of the real executor on the simulator feeds three log
+//! One 6-minute virtual-time run of the real executor on the simulator feeds three log
 //! writers the same records (a sink on the first writer's publisher hands every record to
 //! the other two): unsplit, split by size, split by time. Then:
 //!
@@ -25,12 +25,13 @@ use rmp_runtime::bus::sim::SimBus;
 use rmp_runtime::clock::VirtualClock;
 use rmp_runtime::executor::{Executor, RunSignals};
 
-/// Robot time of the run, s.
-const RUN_S: f64 = 1800.0;
+/// Robot time of the run, s (6 minutes: a 30-minute run with 30 MB and 7-minute parts took
+/// 151 s of CI's time for the same checks; sizes and counts scale with it).
+const RUN_S: f64 = 360.0;
 /// The size split, bytes.
-const PART_BYTES: u64 = 30_000_000;
-/// The time split: 7 minutes (parts 0-7, 7-14, 14-21, 21-28, 28-30 min).
-const PART_NS: u64 = 7 * 60 * 1_000_000_000;
+const PART_BYTES: u64 = 6_000_000;
+/// The time split: 84 s (parts 0-84, 84-168, 168-252, 252-336, 336-360 s).
+const PART_NS: u64 = 84 * 1_000_000_000;
 
 /// Hands every record the first writer gets to the other writers too.
 struct Tee(Vec<LogSender>);
@@ -228,7 +229,7 @@ print(json.dumps(out))
 "#;
 
 #[test]
-fn a_30_minute_run_split_by_size_and_by_time_is_the_unsplit_run_record_for_record() {
+fn a_6_minute_run_split_by_size_and_by_time_is_the_unsplit_run_record_for_record() {
     let dir = scratch();
     let (whole, by_size, by_time) = (
         dir.join("whole/run.mcap"),
