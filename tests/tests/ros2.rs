@@ -2255,7 +2255,8 @@ ros2_test! {
     /// `~/reset_odometry` (std_srvs/Trigger) over DDS: driven about 0.6 m along x, the robot at
     /// rest, the call answers success; /odom then reads the initial pose (the origin) and
     /// continues from there when driven again (no jump back, the twist unchanged); the loop
-    /// logs `odometry-reset` with the pose it left.
+    /// logs `odometry-reset` with the pose it left. A reset while a goal is driven to answers
+    /// `success: false` with the loop's reason.
     fn reset_odometry_restarts_the_pose_at_the_origin() {
         let _turn = turn();
         let ns = netns();
@@ -2295,6 +2296,23 @@ ros2_test! {
         metric("reset_odometry_x_driven_again_m", format!("{x_again:.3}"));
         assert!(x_again > 0.15 && x_again < x_before, "x {x_again} m driven again");
         assert!(rmp.is_running());
+        // A reset while a goal is being driven to is refused by the loop (the goal is in the
+        // odometry frame), and the call answers that verdict, not "queued".
+        let here = odoms(&peer, "rt/odom", from).last().map_or((0.0, 0.0), |o| (o.x, o.y));
+        peer.publish(
+            "rt/goal_pose",
+            "geometry_msgs/PoseStamped",
+            json!({"header": {"frame_id": "odom"},
+                   "pose": {"position": {"x": here.0 + 1.5, "y": here.1},
+                            "orientation": {"z": 0.0, "w": 1.0}}}),
+            0.0,
+            0.0,
+        );
+        peer.collect(Duration::from_millis(400));
+        let (r, _) = peer.call("rmp/reset_odometry");
+        metric("reset_odometry_during_goal", r["message"].as_str().unwrap_or("").replace(' ', "_"));
+        assert_eq!(r["success"], false, "a reset during a goal answered {r}");
+        assert!(r["message"].as_str().is_some_and(|m| m.contains("goal")), "{r}");
         // On /events, read by the mcap library: once, with the pose it left.
         let (r, _) = peer.call("rmp/stop");
         assert_eq!(r["success"], true, "{r}");

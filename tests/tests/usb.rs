@@ -229,7 +229,9 @@ fn disturbed(dir: &Path, rl: &LogData) -> Result<(), String> {
     let Some((from, to)) = rl
         .can_rx
         .windows(2)
-        .filter(|w| w[1].t_ns <= stop.t_ns)
+        // the gaps that began before the stop, the one the stop fell in included (frames
+        // resume after it)
+        .filter(|w| w[0].t_ns <= stop.t_ns)
         .map(|w| (w[0].t_ns, w[1].t_ns))
         .max_by_key(|(a, b)| b.saturating_sub(*a))
     else {

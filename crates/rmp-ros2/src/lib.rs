@@ -49,8 +49,11 @@
 //!   SafetyFilter and the supervisor, held `motor_timeout_s` then ramped to zero.
 //!   `~/stop`: the controlled stop (as the first Ctrl-C); `~/rearm`: re-arm after a safe stop
 //!   (SIGUSR1's rules); `~/reset_odometry`: the pose restarts at the initial pose (inbox
-//!   `Command::ResetOdometry`, logged `odometry-reset`). All answer `success = true` once the
-//!   request is queued.
+//!   `Command::ResetOdometry`, logged `odometry-reset`). `~/stop` and `~/rearm` answer
+//!   `success = true` once the request is queued; `~/reset_odometry` answers with the loop's
+//!   verdict (`success = false` with its reason when the loop refuses the reset: a goal being
+//!   driven to, or another source holding command authority; or when no verdict came within
+//!   0.5 s).
 //! - Parameters ([`params`]): `ros2 param list|get|set|describe /rmp` over the six
 //!   rcl_interfaces services (`~/list_parameters`, …, same QoS and mapping as `~/stop`);
 //!   `/parameter_events` on each accepted set. Settable: `limits.max_v_m_s` and

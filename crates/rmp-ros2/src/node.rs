@@ -514,6 +514,7 @@ impl Ros2Bridge {
                 last_report: Instant::now(),
                 stats: BridgeStats::default(),
                 ring_dropped: 0,
+                pending_reset: None,
             },
         };
         let stop_worker = Arc::clone(&stop);
@@ -618,7 +619,15 @@ struct Relay {
     stats: BridgeStats,
     /// Records the sink's ring dropped so far.
     ring_dropped: u64,
+    /// A `~/reset_odometry` call queued to the loop and not yet answered: its request and
+    /// when it was queued. It is answered with the loop's verdict (`odometry-reset`, or the
+    /// `command-refused` that names the odometry reset), or after [`RESET_VERDICT_TIMEOUT`].
+    pending_reset: Option<(ros2_client::RmwRequestId, Instant)>,
 }
+
+/// How long a `~/reset_odometry` call waits for the loop's verdict before it is answered as
+/// failed (the loop takes it within a cycle or two; a loop that does not is not running).
+const RESET_VERDICT_TIMEOUT: Duration = Duration::from_millis(500);
 
 impl Worker {
     fn run(mut self, stop: &AtomicBool) -> BridgeStats {
@@ -731,12 +740,21 @@ impl Relay {
                         break;
                     }
                 };
-                let (success, message) = self.service_call(which);
-                let server = self.trigger_server(which);
-                let reply = TriggerResponse { success, message };
-                if server.send_response(req, reply).is_err() {
-                    self.dds_error();
+                if which == Command::ResetOdometry && self.pending_reset.is_some() {
+                    let message = "refused: an odometry reset is already waiting for the \
+                                   control loop's verdict"
+                        .to_string();
+                    self.answer(which, req, false, message);
+                    continue;
                 }
+                let (success, message) = self.service_call(which);
+                if which == Command::ResetOdometry && success {
+                    // Queued: the answer is the loop's verdict (it refuses a reset while a goal
+                    // is driven to or another source holds command authority).
+                    self.pending_reset = Some((req, Instant::now()));
+                    continue;
+                }
+                self.answer(which, req, success, message);
             }
         }
     }
@@ -814,6 +832,31 @@ impl Relay {
 
     /// Does a `~/stop` (never refused: the shared stop request) or a `~/rearm` (rate limited;
     /// refused with the loop's reason); the service's answer.
+    /// Sends a Trigger service's answer.
+    fn answer(
+        &mut self,
+        which: Command,
+        req: ros2_client::RmwRequestId,
+        success: bool,
+        message: String,
+    ) {
+        let reply = TriggerResponse { success, message };
+        if self
+            .trigger_server(which)
+            .send_response(req, reply)
+            .is_err()
+        {
+            self.dds_error();
+        }
+    }
+
+    /// Answers the pending `~/reset_odometry` call, if there is one.
+    fn answer_reset(&mut self, success: bool, message: String) {
+        if let Some((req, _)) = self.pending_reset.take() {
+            self.answer(Command::ResetOdometry, req, success, message);
+        }
+    }
+
     /// The Trigger server of a service command (stop, re-arm, odometry reset).
     fn trigger_server(&self, which: Command) -> &Server<TriggerRequest, TriggerResponse> {
         match which {
@@ -993,6 +1036,14 @@ impl Relay {
 
     fn event(&mut self, ev: &EventRecord) {
         match ev.kind {
+            EventKind::OdometryReset => self.answer_reset(
+                true,
+                "odometry reset: the pose restarts at the initial pose".into(),
+            ),
+            EventKind::CommandRefused if ev.message == "odometry reset refused" => {
+                let why = format!("odometry reset refused by the control loop: {}", ev.detail);
+                self.answer_reset(false, why);
+            }
             EventKind::SafeStop => self.diag.safe_stops += 1,
             // The run's last cycle writes no command: its state comes with the event.
             EventKind::Finished => self.diag.state = SupervisorState::Finished,
@@ -1013,8 +1064,19 @@ impl Relay {
         }
     }
 
-    /// `/diagnostics` when due or changed; refusal reports.
+    /// `/diagnostics` when due or changed; refusal reports; a reset call the loop never
+    /// answered.
     fn periodic(&mut self) {
+        if self
+            .pending_reset
+            .is_some_and(|(_, at)| at.elapsed() >= RESET_VERDICT_TIMEOUT)
+        {
+            let why = format!(
+                "odometry reset: no verdict from the control loop within {} ms",
+                RESET_VERDICT_TIMEOUT.as_millis()
+            );
+            self.answer_reset(false, why);
+        }
         let d = &self.diag;
         let due = match self.last_diag {
             None => true,
