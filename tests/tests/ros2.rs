@@ -2210,8 +2210,21 @@ ros2_test! {
         assert!((v_after - 0.3).abs() < 0.05, "v {v_after} with limits.max_v_m_s 0.3");
         assert!(v_max < 0.36, "v reached {v_max} with limits.max_v_m_s 0.3");
 
-        // Atomically: the linear inversion and a 0.25 s hold (lowered: a hold above the
-        // configured 0.5 s is refused); /cmd_vel +0.2 then drives backwards.
+        // The inversion is refused while the robot moves (it would reverse it at once).
+        peer.publish("rt/cmd_vel", "geometry_msgs/Twist", twist(0.2, 0.0), 20.0, 2.0);
+        peer.collect(Duration::from_millis(1200));
+        let r = peer.param_call("set_parameters", param("ros2.invert_linear_vel_cmds", "bool", json!(true)));
+        let reason = r["results"][0]["reason"].as_str().unwrap_or("").to_string();
+        metric("invert_while_moving", reason.replace(' ', "_"));
+        assert_eq!(r["results"][0]["successful"], false, "an inversion while moving answered {r}");
+        assert!(reason.contains("only at rest"), "{r}");
+        assert!(
+            peer.wait_for(Duration::from_secs(10), |e| e["ev"] == "published" && e["topic"] == "rt/cmd_vel"),
+            "publishing rt/cmd_vel ended"
+        );
+
+        // Atomically, at rest: the linear inversion and a 0.25 s hold (lowered: a hold above
+        // the configured 0.5 s is refused); /cmd_vel +0.2 then drives backwards.
         peer.collect(Duration::from_secs(3));
         let r = peer.param_call(
             "set_parameters_atomically",

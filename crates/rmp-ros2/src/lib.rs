@@ -58,7 +58,8 @@
 //!   rcl_interfaces services (`~/list_parameters`, …, same QoS and mapping as `~/stop`);
 //!   `/parameter_events` on each accepted set. Settable: `limits.max_v_m_s` and
 //!   `limits.max_omega_rad_s` (lowered, up to the configured value), `ros2.motor_timeout_s`,
-//!   the invert flags; the rest read-only.
+//!   the invert flags (at rest only); the rest read-only. Sets share the services' rate
+//!   limit.
 //! - Service request ids: `[ros2] service_mapping = "enhanced"` (Fast DDS, the default) or
 //!   `"cyclone"` (rmw_cyclonedds_cpp: the 16-byte header before the request).
 

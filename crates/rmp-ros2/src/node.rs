@@ -625,6 +625,14 @@ struct Relay {
     pending_reset: Option<(ros2_client::RmwRequestId, Instant)>,
 }
 
+/// A wheel slower than this (m/s) is at rest, for the invert flags.
+const AT_REST_M_S: f64 = 0.02;
+
+/// Whether the last status set shows a wheel turning faster than [`AT_REST_M_S`].
+fn robot_moves(s: &StatusRecord) -> bool {
+    s.left_wheel_m_s.abs() > AT_REST_M_S || s.right_wheel_m_s.abs() > AT_REST_M_S
+}
+
 /// How long a `~/reset_odometry` call waits for the loop's verdict before it is answered as
 /// failed (the loop takes it within a cycle or two; a loop that does not is not running).
 const RESET_VERDICT_TIMEOUT: Duration = Duration::from_millis(500);
@@ -766,7 +774,32 @@ impl Relay {
         let commands = &self.commands;
         let options = &mut self.options;
         let cmd_timeout_s = &mut self.cmd_timeout_s;
+        let service_rate = &mut self.service_rate;
+        let rate_per_s = self.service_rate_per_s;
+        let moving = self.last_status.as_ref().is_some_and(robot_moves);
+        let mut flooded = 0u32;
         let mut apply = |name: &str, effect: Effect| -> Result<(), String> {
+            // Parameter sets share the services' rate limit: a peer cannot flood the inbox
+            // with settings any more than with re-arms.
+            if !service_rate.admit(Instant::now()) {
+                flooded += 1;
+                return Err(format!(
+                    "{name} refused: more than {rate_per_s} service calls and parameter sets a \
+                     second (rate limit)"
+                ));
+            }
+            // A flipped direction reverses a moving robot at once: only at rest.
+            let flips = match effect {
+                Effect::InvertLinear(b) => b != options.invert_linear,
+                Effect::InvertAngular(b) => b != options.invert_angular,
+                _ => false,
+            };
+            if flips && moving {
+                return Err(format!(
+                    "{name} refused while the robot moves: the invert flags change only at rest \
+                     (wheels under {AT_REST_M_S} m/s)"
+                ));
+            }
             let static_name = match effect {
                 Effect::InvertLinear(_) => "ros2.invert_linear_vel_cmds",
                 _ => "ros2.invert_angular_vel_cmds",
@@ -806,6 +839,9 @@ impl Relay {
         for _ in 0..bad {
             self.refuse(Rejection::BadCdr);
         }
+        for _ in 0..flooded {
+            self.refuse(Rejection::ServiceFlood);
+        }
     }
 
     /// The next `/cmd_vel` sample's command or why it is refused (`BadCdr`: it did not
@@ -830,8 +866,6 @@ impl Relay {
         }
     }
 
-    /// Does a `~/stop` (never refused: the shared stop request) or a `~/rearm` (rate limited;
-    /// refused with the loop's reason); the service's answer.
     /// Sends a Trigger service's answer.
     fn answer(
         &mut self,
@@ -866,6 +900,8 @@ impl Relay {
         }
     }
 
+    /// Does a `~/stop` (never refused: the shared stop request), or queues a `~/rearm` or a
+    /// `~/reset_odometry` (rate limited); the service's answer, or for a reset the queueing's.
     fn service_call(&mut self, which: Command) -> (bool, String) {
         if which == Command::Stop {
             self.commands.stop();
