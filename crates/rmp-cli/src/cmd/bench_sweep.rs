@@ -116,28 +116,40 @@ fn processes_wall_s(spec: &Path, n: usize, scratch: &Path) -> Result<f64, String
     let exe =
         std::env::current_exe().map_err(|e| format!("cannot find the rmp executable: {e}"))?;
     let t0 = Instant::now();
-    let children: Vec<_> = (1..=n)
-        .map(|k| {
-            let mut cmd = std::process::Command::new(&exe);
-            cmd.arg("sweep")
-                .arg(spec)
-                .args(["--threads", "1", "--quiet", "--no-plots", "-o"])
-                .arg(scratch.join(format!("shard-{k}")))
-                .stdout(std::process::Stdio::null());
-            if n > 1 {
-                cmd.args(["--shard", &format!("{k}/{n}")]);
+    let mut children = Vec::with_capacity(n);
+    for k in 1..=n {
+        let mut cmd = std::process::Command::new(&exe);
+        cmd.arg("sweep")
+            .arg(spec)
+            .args(["--threads", "1", "--quiet", "--no-plots", "-o"])
+            .arg(scratch.join(format!("shard-{k}")))
+            .stdout(std::process::Stdio::null());
+        if n > 1 {
+            cmd.args(["--shard", &format!("{k}/{n}")]);
+        }
+        match cmd.spawn() {
+            Ok(c) => children.push(c),
+            Err(e) => {
+                // No orphan keeps sweeping after the bench gave up.
+                for mut c in children {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                }
+                return Err(format!("cannot start {}: {e}", exe.display()));
             }
-            cmd.spawn()
-                .map_err(|e| format!("cannot start {}: {e}", exe.display()))
-        })
-        .collect::<Result<_, _>>()?;
-    for mut c in children {
-        let status = c.wait().map_err(|e| format!("rmp sweep process: {e}"))?;
-        if !status.success() {
-            return Err(format!("an rmp sweep process ended with {status}"));
         }
     }
-    Ok(t0.elapsed().as_secs_f64())
+    // Every child waited for, then the first failure named.
+    let statuses: Vec<_> = children.iter_mut().map(|c| c.wait()).collect();
+    let wall_s = t0.elapsed().as_secs_f64();
+    for s in statuses {
+        match s {
+            Ok(st) if st.success() => {}
+            Ok(st) => return Err(format!("an rmp sweep process ended with {st}")),
+            Err(e) => return Err(format!("rmp sweep process: {e}")),
+        }
+    }
+    Ok(wall_s)
 }
 
 /// A scratch folder for the ceiling's processes: the spec and their outputs; removed on drop.
