@@ -1291,7 +1291,13 @@ hil_test! {
             .iter()
             .map(|(a, b)| (a.saturating_duration_since(t0), b.saturating_duration_since(t0)))
             .collect();
-        let (late, unexplained) = late_commands(&trace, &stalls);
+        let (late, unexplained_at) = late_command_indices(&trace, &stalls);
+        // The runtime's own view of those cycles (reported: the lead for item 2's cause).
+        match runtime_view_of_late_commands(&trace, &log, &unexplained_at) {
+            Some(v) => ctx.metric("unexplained_runtime_view", v.iter().take(20).cloned().collect::<Vec<_>>().join(",")),
+            None => ctx.metric("unexplained_runtime_view", "not_aligned:_bus_and_log_commands_differ"),
+        }
+        let unexplained: Vec<(f64, f64)> = unexplained_at.iter().map(|&(_, t, l)| (t, l)).collect();
         ctx.metric("probe_realtime", probe.realtime);
         ctx.metric("probe_stalls", stalls.len());
         ctx.metric("late_commands", late);
@@ -1435,14 +1441,17 @@ const STALL_TOLERANCE_S: f64 = 0.003;
 
 /// Late commands on the bus (a gap to the previous command beyond one period +
 /// [`LATE_COMMAND_S`]): how many, and those no probe stall explains (none overlapping the gap
-/// as long as its lateness less [`STALL_TOLERANCE_S`]) with their time and lateness, s. The
-/// probe runs above the runtime's priority, so only the machine's stalls show in it: a late
-/// command without one is the runtime's own.
-fn late_commands(trace: &Trace, stalls: &[(Duration, Duration)]) -> (usize, Vec<(f64, f64)>) {
+/// as long as its lateness less [`STALL_TOLERANCE_S`]) with their index among the bus's
+/// commands, time and lateness, s. The probe runs above the runtime's priority, so only the
+/// machine's stalls show in it: a late command without one is the runtime's own.
+fn late_command_indices(
+    trace: &Trace,
+    stalls: &[(Duration, Duration)],
+) -> (usize, Vec<(usize, f64, f64)>) {
     let cmds = trace.commands();
     let mut late = 0;
     let mut unexplained = Vec::new();
-    for w in cmds.windows(2) {
+    for (i, w) in cmds.windows(2).enumerate() {
         let lateness = (w[1].t - w[0].t).as_secs_f64() - PERIOD_S;
         if lateness <= LATE_COMMAND_S {
             continue;
@@ -1454,10 +1463,55 @@ fn late_commands(trace: &Trace, stalls: &[(Duration, Duration)]) -> (usize, Vec<
             .map(|(from, to)| (*to - *from).as_secs_f64())
             .fold(0.0, f64::max);
         if stall < lateness - STALL_TOLERANCE_S {
-            unexplained.push((w[1].t.as_secs_f64(), lateness));
+            unexplained.push((i + 1, w[1].t.as_secs_f64(), lateness));
         }
     }
     (late, unexplained)
+}
+
+/// What the runtime's own log says of the cycles of the late commands no probe stall explains
+/// (a report for the next investigation, never a verdict): the n-th 0x413 on the bus is the
+/// n-th 0x413 the runtime logged, so each late command has its cycle k. Per command: the cycles
+/// since the one before (2 or more: the runtime skipped cycles, an overrun), cycle k's wake-up
+/// lateness and compute time, and cycle k−1's compute time, ms. `None` when the bus and the log
+/// hold different numbers of commands (no alignment).
+fn runtime_view_of_late_commands(
+    trace: &Trace,
+    log: &LogData,
+    unexplained: &[(usize, f64, f64)],
+) -> Option<Vec<String>> {
+    let on_bus = trace.commands().len();
+    let sent: Vec<u64> = log
+        .can_tx
+        .iter()
+        .filter(|f| f.id == rmp_can::id::COMMAND)
+        .map(|f| f.cycle)
+        .collect();
+    if sent.len() != on_bus {
+        return None;
+    }
+    let timing: std::collections::BTreeMap<u64, &rmp_log::TimingRecord> =
+        log.timing.iter().map(|t| (t.cycle, t)).collect();
+    let ms_of = |k: u64, f: fn(&rmp_log::TimingRecord) -> f64| {
+        timing.get(&k).map_or(f64::NAN, |t| f(t) * 1e3)
+    };
+    Some(
+        unexplained
+            .iter()
+            .filter(|(i, _, _)| *i >= 1 && *i < sent.len())
+            .map(|&(i, t, late)| {
+                let (k, before) = (sent[i], sent[i - 1]);
+                format!(
+                    "{t:.3}s+{:.1}ms:k={k},dk={},wake={:.1}ms,compute={:.1}ms,prev_compute={:.1}ms",
+                    late * 1e3,
+                    k.saturating_sub(before),
+                    ms_of(k, |r| r.wake_jitter_s),
+                    ms_of(k, |r| r.compute_s),
+                    ms_of(k.saturating_sub(1), |r| r.compute_s),
+                )
+            })
+            .collect(),
+    )
 }
 
 hil_test! {
