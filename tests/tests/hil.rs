@@ -1347,7 +1347,7 @@ hil_test! {
 /// starved at a load of 11–18 the VM measured 14.5, 34.4 and 49.5 ms, with the probe seeing
 /// the guest stopped for 1.0–2.3 s: there this bound, like the command-gap bound, fails.
 const TIMING_LATENCY_P99_MAX_S: f64 = 0.010;
-/// Late commands in 60 s that no stall of the machine explains (see [`late_commands`]).
+/// Late commands in 60 s that no stall of the machine explains (see [`late_command_indices`]).
 const TIMING_UNEXPLAINED_LATE_MAX: usize = 2;
 /// Share of the 6000 cycles that may overrun.
 const TIMING_OVERRUN_SHARE_MAX: f64 = 0.25;
@@ -1371,7 +1371,7 @@ const STALL_MIN_MS: f64 = 1.0;
 /// deadlines for `length`. A stall of the CPU (the host not running this VM's virtual CPU, the
 /// kernel not preempting) of S ms makes a probe at least S − 1 ms late; the runtime's own
 /// lateness does not. Each stall is kept with its interval, so a late command on the bus can be
-/// matched with the stall that explains it (see [`late_commands`]).
+/// matched with the stall that explains it (see [`late_command_indices`]).
 fn starvation_probe(length: Duration) -> std::thread::JoinHandle<ProbeReport> {
     std::thread::spawn(move || {
         let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
