@@ -1274,6 +1274,9 @@ hil_test! {
         // Bounds that hold under emulation too (measured values: README, hil.rs constants).
         let p99_s = lat["p99_s"].as_f64().unwrap_or(f64::INFINITY);
         let share = overruns as f64 / cycles.max(1) as f64;
+        // The monitor's start, before `trace()` stops the monitor (after it `t0()` would be
+        // now, and every stall of the probe would map to zero length at the start).
+        let t0 = rig.t0();
         let trace = rig.trace();
         let cmds = trace.commands();
         let gap = cmds.windows(2).map(|w| w[1].t - w[0].t).max().unwrap_or(Duration::MAX);
@@ -1285,7 +1288,6 @@ hil_test! {
         assert!(gap.as_secs_f64() <= TIMING_COMMAND_GAP_MAX_S, "{:.1} ms between two commands on the bus (bound {:.0} ms)", ms(gap), TIMING_COMMAND_GAP_MAX_S * 1e3);
         // Relative to the machine: every late command on the bus needs a stall the probe saw
         // (on the same time base: the monitor's); one without is the runtime's own lateness.
-        let t0 = rig.t0();
         let stalls: Vec<(Duration, Duration)> = probe
             .stalls
             .iter()
@@ -1314,18 +1316,24 @@ hil_test! {
             // so the probe's stalls do not separate the two. Said, not passed silently.
             ctx.metric("timing_relative_note", "not_root:_the_probe-relative_lateness_check_was_not_made");
         }
-        // Reported, not yet asserted: the first CI runs under KVM showed 6 late commands in
-        // 60 s (5–18 ms) with no stall of the probe to explain them, and 6 overruns the runtime
-        // logged itself. Their cause (the runtime, the simulator, or something the probe cannot
-        // see) is not found yet, so the bound is not enforced; `timing_relative_check` says so.
+        // Enforced where the probe is real-time (root, as in CI). Until session 11 every late
+        // command looked unexplained: the stalls were mapped against `rig.t0()` taken after
+        // `trace()` had stopped the monitor (so "now"), and every stall became zero length at
+        // zero. With the monitor's real start, 4 of 5 late commands matched a stall on a quiet
+        // machine under TCG; the bound leaves room for the rest on a loaded CI machine and is
+        // half of what a 12 ms busy-wait every 200th cycle makes (30).
         ctx.metric(
             "timing_relative_check",
-            if probe.realtime { "reported_not_enforced" } else { "not_made_not_root" },
+            if probe.realtime { "enforced" } else { "not_made_not_root" },
         );
         if probe.realtime && unexplained.len() > TIMING_UNEXPLAINED_LATE_MAX {
             ctx.metric(
                 "unexplained_late_at",
                 unexplained.iter().take(20).map(|(t, l)| format!("{t:.3}s+{:.1}ms", l * 1e3)).collect::<Vec<_>>().join(","),
+            );
+            panic!(
+                "{} late commands in 60 s that no stall of the machine explains (at most {TIMING_UNEXPLAINED_LATE_MAX}): the runtime's own lateness",
+                unexplained.len()
             );
         }
         if let Err(e) = lock {
@@ -1348,7 +1356,7 @@ hil_test! {
 /// the guest stopped for 1.0–2.3 s: there this bound, like the command-gap bound, fails.
 const TIMING_LATENCY_P99_MAX_S: f64 = 0.010;
 /// Late commands in 60 s that no stall of the machine explains (see [`late_command_indices`]).
-const TIMING_UNEXPLAINED_LATE_MAX: usize = 2;
+const TIMING_UNEXPLAINED_LATE_MAX: usize = 15;
 /// Share of the 6000 cycles that may overrun.
 const TIMING_OVERRUN_SHARE_MAX: f64 = 0.25;
 /// Longest silence between two 0x413 commands on the bus: the firmware's 0.4 s command
