@@ -148,17 +148,6 @@ fn run_with(
     let (bus, _) = exec.into_parts();
     let data = read_log(&path).expect("read log");
     let _ = std::fs::remove_file(&path);
-    if std::env::var_os("RMP_PHASE_DEBUG").is_some() {
-        for e in &data.events {
-            eprintln!(
-                "EV {} {:.3} {} {:?}",
-                e.kind,
-                e.t_ns as f64 * 1e-9,
-                e.message,
-                e.detail
-            );
-        }
-    }
     let events = data
         .events
         .iter()

@@ -633,6 +633,13 @@ fn robot_moves(s: &StatusRecord) -> bool {
     s.left_wheel_m_s.abs() > AT_REST_M_S || s.right_wheel_m_s.abs() > AT_REST_M_S
 }
 
+/// Whether an event's detail names this bridge's origin first (`ros2: …`).
+fn from_ros2(ev: &EventRecord) -> bool {
+    ev.detail
+        .strip_prefix(rmp_runtime::inbox::Origin::Ros2.as_str())
+        .is_some_and(|rest| rest.starts_with(':'))
+}
+
 /// How long a `~/reset_odometry` call waits for the loop's verdict before it is answered as
 /// failed (the loop takes it within a cycle or two; a loop that does not is not running).
 const RESET_VERDICT_TIMEOUT: Duration = Duration::from_millis(500);
@@ -1072,11 +1079,15 @@ impl Relay {
 
     fn event(&mut self, ev: &EventRecord) {
         match ev.kind {
-            EventKind::OdometryReset => self.answer_reset(
+            // Only a verdict on a reset from this bridge answers its call (the events name the
+            // origin first): another source's reset, or its refusal, is not ours.
+            EventKind::OdometryReset if from_ros2(ev) => self.answer_reset(
                 true,
                 "odometry reset: the pose restarts at the initial pose".into(),
             ),
-            EventKind::CommandRefused if ev.message == "odometry reset refused" => {
+            EventKind::CommandRefused
+                if ev.message == "odometry reset refused" && from_ros2(ev) =>
+            {
                 let why = format!("odometry reset refused by the control loop: {}", ev.detail);
                 self.answer_reset(false, why);
             }
