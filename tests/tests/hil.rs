@@ -1300,6 +1300,16 @@ hil_test! {
             None => ctx.metric("unexplained_runtime_view", "not_aligned:_bus_and_log_commands_differ"),
         }
         let unexplained: Vec<(f64, f64)> = unexplained_at.iter().map(|&(_, t, l)| (t, l)).collect();
+        // The first cycles as the runtime saw them (start-up cost: the first read, records, code).
+        ctx.metric(
+            "first_cycles",
+            log.timing
+                .iter()
+                .take(3)
+                .map(|r| format!("k={}:wake={:.1}ms,compute={:.1}ms,latency={:.1}ms", r.cycle, r.wake_jitter_s * 1e3, r.compute_s * 1e3, r.latency_s * 1e3))
+                .collect::<Vec<_>>()
+                .join(","),
+        );
         ctx.metric("probe_realtime", probe.realtime);
         ctx.metric("probe_stalls", stalls.len());
         ctx.metric("late_commands", late);
@@ -1316,32 +1326,56 @@ hil_test! {
             // so the probe's stalls do not separate the two. Said, not passed silently.
             ctx.metric("timing_relative_note", "not_root:_the_probe-relative_lateness_check_was_not_made");
         }
-        // Enforced where the probe is real-time (root, as in CI). Until session 11 every late
-        // command looked unexplained: the stalls were mapped against `rig.t0()` taken after
-        // `trace()` had stopped the monitor (so "now"), and every stall became zero length at
-        // zero. With the monitor's real start, 4 of 5 late commands matched a stall on a quiet
-        // machine under TCG; the bound leaves room for the rest on a loaded CI machine and is
-        // half of what a 12 ms busy-wait every 200th cycle makes (30).
+        if let Err(e) = lock {
+            panic!("phase lock on {}: {e}", ctx.bus());
+        }
+        let forced = std::env::var("RMP_HIL_STRICT_TIMING").is_ok_and(|v| v == "1");
+        if rmp_tests::hil::instruction_counted_clock() {
+            // The VM's clock counts instructions (TCG, as in CI): no load on the host reaches
+            // the guest's time, so every late command and every overrun is the work of the
+            // code in the guest. None is allowed (measured: 0 and 0, latency p99 19 µs; a 12 ms
+            // busy-wait every 200th cycle makes 30 of each).
+            ctx.metric("vm_clock", "instruction_counted");
+            ctx.metric("timing_relative_check", "enforced:instruction-counted_clock");
+            ctx.metric("timing_strict", "true(instruction-counted_clock)");
+            assert!(
+                late == 0 && overruns == 0,
+                "{late} late commands and {overruns} overruns in 60 s on the VM's instruction-counted clock (none allowed: no host load reaches it){}",
+                if unexplained.is_empty() { String::new() } else { format!("; late at {}", late_list(&unexplained)) }
+            );
+            return;
+        }
+        // On the host's clock (KVM, or a kernel with vcan): judged against the probe above the
+        // runtime, where it is real-time (root). Until session 11 every late command looked
+        // unexplained: the stalls were mapped against `rig.t0()` taken after `trace()` had
+        // stopped the monitor (so "now"), and every stall became zero length at zero.
+        ctx.metric("vm_clock", "host");
         ctx.metric(
             "timing_relative_check",
             if probe.realtime { "enforced" } else { "not_made_not_root" },
         );
         if probe.realtime && unexplained.len() > TIMING_UNEXPLAINED_LATE_MAX {
-            ctx.metric(
-                "unexplained_late_at",
-                unexplained.iter().take(20).map(|(t, l)| format!("{t:.3}s+{:.1}ms", l * 1e3)).collect::<Vec<_>>().join(","),
-            );
+            ctx.metric("unexplained_late_at", late_list(&unexplained));
             panic!(
                 "{} late commands in 60 s that no stall of the machine explains (at most {TIMING_UNEXPLAINED_LATE_MAX}): the runtime's own lateness",
                 unexplained.len()
             );
         }
-        if let Err(e) = lock {
-            panic!("phase lock on {}: {e}", ctx.bus());
-        }
-        let forced = std::env::var("RMP_HIL_STRICT_TIMING").is_ok_and(|v| v == "1");
-        let strict = forced || starved_ms < 8.0;
+        // Overruns: none at all when forced; otherwise each needs the probe's stalls to cover
+        // its lateness (where the probe is real-time and the log aligns with the bus).
+        let overrun_check = unexplained_overruns(&trace, &log, &stalls).filter(|_| probe.realtime && !forced);
+        let strict = forced || (overrun_check.is_none() && starved_ms < 8.0);
         ctx.metric("timing_strict", format!("{strict}{}", if forced { "(forced)" } else { "" }));
+        if let Some(unexplained) = &overrun_check {
+            ctx.metric("overruns_check", "each_covered_by_stalls");
+            ctx.metric("unexplained_overruns", unexplained.len());
+            assert!(
+                unexplained.is_empty(),
+                "{} of {overruns} overruns without stalls of the machine to explain them (the runtime's own): {}",
+                unexplained.len(),
+                unexplained.join(",")
+            );
+        }
         if strict {
             assert_eq!(overruns, 0, "overruns in 60 s while the probe saw at most {starved_ms:.1} ms lateness (strict: {})", if forced { "RMP_HIL_STRICT_TIMING=1" } else { "no stall ≥ 8 ms" });
         }
@@ -1475,6 +1509,73 @@ fn late_command_indices(
         }
     }
     (late, unexplained)
+}
+
+/// Late commands as `<t>s+<lateness>ms`, the first 20.
+fn late_list(late: &[(f64, f64)]) -> String {
+    late.iter()
+        .take(20)
+        .map(|(t, l)| format!("{t:.3}s+{:.1}ms", l * 1e3))
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// An overrun is explained when the probe's stalls cover all of the overrun cycle's lateness
+/// (its finish after its deadline) but this much, s: the cycle's own wake-up latency and
+/// compute under emulation (p99 ≈ 2 ms) with a margin.
+const OVERRUN_TOLERANCE_S: f64 = 0.003;
+
+/// The overruns in the log that the probe's stalls do not explain, each as
+/// `k=<cycle>+<lateness>ms(stalled=<covered>ms)`. Overrun cycle k ran from its deadline to its
+/// finish, L later; its command went on the bus at its end (the bus's receive time t), so the
+/// cycle covered [t − L, t]. The time any CPU's probe was stalled in that interval (each stall
+/// widened by the probe's 1 ms resolution, overlaps merged) must reach L less
+/// [`OVERRUN_TOLERANCE_S`]. The probe runs above the runtime, so a cycle that ran long on its
+/// own work has no such stall. `None` when the bus and the log hold different numbers of
+/// commands (no alignment, as in [`runtime_view_of_late_commands`]).
+fn unexplained_overruns(
+    trace: &Trace,
+    log: &LogData,
+    stalls: &[(Duration, Duration)],
+) -> Option<Vec<String>> {
+    let cmds = trace.commands();
+    let sent: Vec<u64> = log
+        .can_tx
+        .iter()
+        .filter(|f| f.id == rmp_can::id::COMMAND)
+        .map(|f| f.cycle)
+        .collect();
+    if sent.len() != cmds.len() || cmds.is_empty() {
+        return None;
+    }
+    let resolution = Duration::from_millis(1);
+    let mut widened: Vec<(Duration, Duration)> = stalls
+        .iter()
+        .map(|&(a, b)| (a.saturating_sub(resolution), b))
+        .collect();
+    widened.sort();
+    let unexplained = events(log, "overrun")
+        .into_iter()
+        .filter_map(|e| {
+            let lateness_s = e.values.get(1).copied().unwrap_or(f64::INFINITY);
+            // Cycle k's command, or the first one after it when k sent none.
+            let i = sent.partition_point(|&k| k < e.cycle).min(cmds.len() - 1);
+            let end = cmds[i].t + resolution;
+            let start = cmds[i]
+                .t
+                .saturating_sub(Duration::from_secs_f64(lateness_s.clamp(0.0, 1.0)) + resolution);
+            let stalled = rmp_tests::hil::trace::covered(&widened, start, end).as_secs_f64();
+            (stalled < lateness_s - OVERRUN_TOLERANCE_S).then(|| {
+                format!(
+                    "k={}+{:.1}ms(stalled={:.1}ms)",
+                    e.cycle,
+                    lateness_s * 1e3,
+                    stalled * 1e3
+                )
+            })
+        })
+        .collect();
+    Some(unexplained)
 }
 
 /// What the runtime's own log says of the cycles of the late commands no probe stall explains

@@ -25,6 +25,20 @@ pub mod rig;
 pub mod trace;
 pub mod vm;
 
+/// The guest kernel's command-line parameter that names the VM's clock ([`ICOUNT_CLOCK`] or
+/// `host`).
+pub const CLOCK_PARAM: &str = "rmp_hil_clock";
+/// The value of [`CLOCK_PARAM`] for qemu's instruction-counted clock (see `vm::qemu`).
+pub const ICOUNT_CLOCK: &str = "icount";
+
+/// Whether this process runs in the HIL VM on qemu's instruction-counted clock: its time is
+/// its own instructions' (1 ns each), so no load on the host reaches the timing it measures,
+/// and a late cycle is the work of the code in the guest.
+pub fn instruction_counted_clock() -> bool {
+    let want = format!("{CLOCK_PARAM}={ICOUNT_CLOCK}");
+    std::fs::read_to_string("/proc/cmdline").is_ok_and(|c| c.split_whitespace().any(|w| w == want))
+}
+
 use std::fmt::Display;
 use std::io::Write;
 use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};

@@ -161,3 +161,33 @@ pub fn median_max_ms(values: &mut [f64]) -> (f64, f64) {
     let median = rmp_log::quantile::median(values);
     (median, values[values.len() - 1])
 }
+
+/// How much of [start, end] the intervals (sorted by start) cover, overlaps counted once.
+pub fn covered(sorted: &[(Duration, Duration)], start: Duration, end: Duration) -> Duration {
+    let mut total = Duration::ZERO;
+    let mut reached = start;
+    for &(a, b) in sorted {
+        let (a, b) = (a.max(reached), b.min(end));
+        if b > a {
+            total += b - a;
+            reached = b;
+        }
+    }
+    total
+}
+
+#[cfg(test)]
+#[test]
+fn covered_counts_overlapping_stalls_once_and_only_inside_the_interval() {
+    let ms = Duration::from_millis;
+    let stalls = [
+        (ms(0), ms(5)),
+        (ms(3), ms(8)),
+        (ms(20), ms(30)),
+        (ms(40), ms(41)),
+    ];
+    assert_eq!(covered(&stalls, ms(2), ms(25)), ms(6) + ms(5));
+    assert_eq!(covered(&stalls, ms(9), ms(19)), ms(0));
+    assert_eq!(covered(&stalls, ms(0), ms(100)), ms(8) + ms(10) + ms(1));
+    assert_eq!(covered(&stalls, ms(4), ms(4)), ms(0));
+}

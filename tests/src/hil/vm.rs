@@ -674,6 +674,7 @@ fn accelerators() -> Vec<&'static str> {
     match std::env::var("RMP_HIL_ACCEL").as_deref() {
         Ok("kvm") => return vec!["kvm"],
         Ok("tcg") => return vec!["tcg"],
+        Ok("tcg-host") => return vec!["tcg-host"],
         _ => {}
     }
     let kvm_opens = std::fs::OpenOptions::new()
@@ -698,14 +699,39 @@ fn timeout() -> Duration {
     Duration::from_secs(s)
 }
 
+/// The qemu command for `accel`. Under KVM: up to 2 CPUs on the host's clock. Under TCG
+/// ("tcg", the default without KVM): one CPU on an instruction-counted clock (`-icount
+/// shift=0,sleep=off`: each guest instruction takes 1 ns of guest time and idle time is skipped),
+/// so the guest's timing is its own work and no load on the host reaches it. Session 12
+/// measured why: under multi-threaded TCG on the host's clock, 60 s runs of `timing_60s` on an
+/// idle host had 0–30 late commands and 1–15 overruns with cycles computing for 5–34 ms while
+/// no probe above the runtime stalled (emulation slows the runtime's own code, where a sleeping
+/// probe cannot see it), so no check of the runtime's timing could be fair there. icount needs
+/// one CPU here (qemu 7.2 hangs bringing up a second). "tcg-host" (`RMP_HIL_ACCEL=tcg-host`)
+/// is the old multi-threaded mode on the host's clock.
 fn qemu(accel: &str, kernel: &Kernel, initramfs: &Path, console: &Path, results: &Path) -> Command {
     let cpus = std::thread::available_parallelism()
         .map(|n| n.get().min(2))
         .unwrap_or(1);
     let mut cmd = Command::new("qemu-system-x86_64");
-    match accel {
-        "kvm" => cmd.args(["-accel", "kvm", "-cpu", "host"]),
-        _ => cmd.args(["-accel", "tcg,thread=multi"]),
+    let (cpus, clock) = match accel {
+        "kvm" => {
+            cmd.args(["-accel", "kvm", "-cpu", "host"]);
+            (cpus, "host")
+        }
+        "tcg-host" => {
+            cmd.args(["-accel", "tcg,thread=multi"]);
+            (cpus, "host")
+        }
+        _ => {
+            cmd.args([
+                "-accel",
+                "tcg,thread=single",
+                "-icount",
+                "shift=0,sleep=off",
+            ]);
+            (1, super::ICOUNT_CLOCK)
+        }
     };
     cmd.args([
         "-nodefaults",
@@ -722,7 +748,10 @@ fn qemu(accel: &str, kernel: &Kernel, initramfs: &Path, console: &Path, results:
     .arg(initramfs)
     .args([
         "-append",
-        "console=ttyS0 quiet panic=-1 oops=panic mitigations=off",
+        &format!(
+            "console=ttyS0 quiet panic=-1 oops=panic mitigations=off {}={clock}",
+            super::CLOCK_PARAM
+        ),
     ])
     .arg("-serial")
     .arg(format!("file:{}", console.display()))
