@@ -1336,6 +1336,10 @@ hil_test! {
             // code in the guest. None is allowed (measured: 0 and 0, latency p99 19 µs; a 12 ms
             // busy-wait every 200th cycle makes 30 of each).
             ctx.metric("vm_clock", "instruction_counted");
+            // And the run it timed drove throughout: a safe stop would time a robot at rest.
+            let stops: Vec<String> = events(&log, "safe-stop").iter().map(|e| format!("cycle {} {}", e.cycle, e.detail)).collect();
+            ctx.metric("safe_stops", stops.len());
+            assert!(stops.is_empty(), "safe stops in the timed run: {stops:?}");
             ctx.metric("timing_relative_check", "enforced:instruction-counted_clock");
             ctx.metric("timing_strict", "true(instruction-counted_clock)");
             assert!(

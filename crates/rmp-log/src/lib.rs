@@ -86,7 +86,7 @@ pub use reader::{
 };
 pub use record::{
     CanFrameRecord, CommandRecord, CommandSource, EVENT_DETAIL_CAPACITY, EVENT_VALUE_CAPACITY,
-    EventKind, EventLevel, EventRecord, LogRecord, NS_PER_S, PoseRecord, SIGNAL_CAPACITY,
+    EventKind, EventLevel, EventRecord, LogRecord, NS_PER_S, Origin, PoseRecord, SIGNAL_CAPACITY,
     SignalList, SignalsRecord, SimTruthRecord, StatusRecord, SupervisorState, TimingRecord,
     ns_to_s,
 };

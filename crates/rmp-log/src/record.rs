@@ -710,6 +710,48 @@ pub const EVENT_DETAIL_CAPACITY: usize = 64;
 /// Number of numeric values an event can carry.
 pub const EVENT_VALUE_CAPACITY: usize = 4;
 
+/// Where an outside command came from: the source named on its events (`EventRecord::origin`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Origin {
+    /// A client of the live server (its connection id).
+    Live {
+        /// The server's client id.
+        client: u32,
+    },
+    /// The ROS 2 bridge.
+    Ros2,
+    /// A program using rmp-cli as a library.
+    Api,
+}
+
+impl fmt::Display for Origin {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Origin::Live { client } => write!(f, "live client {client}"),
+            other => f.write_str(other.as_str()),
+        }
+    }
+}
+
+impl Origin {
+    /// Kebab-case name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Origin::Live { .. } => "live",
+            Origin::Ros2 => "ros2",
+            Origin::Api => "api",
+        }
+    }
+
+    /// The live client id, or 0.
+    pub fn client(self) -> u32 {
+        match self {
+            Origin::Live { client } => client,
+            _ => 0,
+        }
+    }
+}
+
 /// A lifecycle event or fault (`/events`, written as `foxglove.Log`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EventRecord {
@@ -726,6 +768,9 @@ pub struct EventRecord {
     /// Optional formatted detail (frame id, field name), truncated to
     /// [`EVENT_DETAIL_CAPACITY`] bytes.
     pub detail: ArrayString<EVENT_DETAIL_CAPACITY>,
+    /// The outside source the event concerns (a refused command's sender, a reset's caller),
+    /// typed, so a source reads its own verdicts without parsing the detail.
+    pub origin: Option<Origin>,
     values: [f64; EVENT_VALUE_CAPACITY],
     n_values: u8,
 }
@@ -746,6 +791,7 @@ impl EventRecord {
             kind,
             message,
             detail: ArrayString::new(),
+            origin: None,
             values: [0.0; EVENT_VALUE_CAPACITY],
             n_values: 0,
         }
@@ -767,6 +813,12 @@ impl EventRecord {
         self.detail.clear();
         let mut w = Truncating(&mut self.detail);
         let _ = w.write_fmt(args);
+        self
+    }
+
+    /// Names the outside source the event concerns.
+    pub fn with_origin(mut self, origin: Origin) -> Self {
+        self.origin = Some(origin);
         self
     }
 

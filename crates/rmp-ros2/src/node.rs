@@ -633,11 +633,9 @@ fn robot_moves(s: &StatusRecord) -> bool {
     s.left_wheel_m_s.abs() > AT_REST_M_S || s.right_wheel_m_s.abs() > AT_REST_M_S
 }
 
-/// Whether an event's detail names this bridge's origin first (`ros2: …`).
+/// Whether an event concerns this bridge (its typed origin is ROS 2).
 fn from_ros2(ev: &EventRecord) -> bool {
-    ev.detail
-        .strip_prefix(rmp_runtime::inbox::Origin::Ros2.as_str())
-        .is_some_and(|rest| rest.starts_with(':'))
+    ev.origin == Some(rmp_runtime::inbox::Origin::Ros2)
 }
 
 /// How long a `~/reset_odometry` call waits for the loop's verdict before it is answered as
@@ -1211,5 +1209,36 @@ fn send<M: serde::Serialize>(p: &Publisher<M>, m: M, stats: &mut BridgeStats) ->
             true
         }
         Err(_) => false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rmp_log::{EventKind, EventLevel, Origin};
+
+    fn reset(detail: &str) -> EventRecord {
+        EventRecord::new(
+            1,
+            0,
+            EventLevel::Info,
+            EventKind::OdometryReset,
+            "odometry restarted at the initial pose",
+        )
+        .with_detail(format_args!("{detail}"))
+    }
+
+    #[test]
+    fn only_an_event_typed_as_from_ros2_answers_the_bridge() {
+        assert!(from_ros2(
+            &reset("ros2: (0.8, 0, 0) -> (0, 0, 0)").with_origin(Origin::Ros2)
+        ));
+        // A detail that reads like ROS 2's is no origin: only the typed field counts.
+        assert!(!from_ros2(&reset("ros2: (0.8, 0, 0) -> (0, 0, 0)")));
+        let live = Origin::Live { client: 3 };
+        assert!(!from_ros2(&reset("ros2: spoofed").with_origin(live)));
+        assert!(!from_ros2(
+            &reset("live client 3: x").with_origin(Origin::Api)
+        ));
     }
 }

@@ -220,66 +220,27 @@ pub enum Command {
     },
 }
 
-/// Where a command came from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Origin {
-    /// A client of the live server (its connection id).
-    Live {
-        /// The server's client id.
-        client: u32,
-    },
-    /// The ROS 2 bridge.
-    Ros2,
-    /// A program using rmp-cli as a library.
-    Api,
-}
+/// Where a command came from (defined in rmp-log, so events can carry it typed).
+pub use rmp_log::Origin;
 
-impl std::fmt::Display for Origin {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Origin::Live { client } => write!(f, "live client {client}"),
-            other => f.write_str(other.as_str()),
-        }
+/// An origin as one number for an atomic (never 0).
+fn origin_code(origin: Origin) -> u64 {
+    match origin {
+        Origin::Live { client } => (1 << 32) | u64::from(client),
+        Origin::Ros2 => 2 << 32,
+        Origin::Api => 3 << 32,
     }
 }
 
-impl Origin {
-    /// The origin as one number for an atomic (never 0).
-    fn code(self) -> u64 {
-        match self {
-            Origin::Live { client } => (1 << 32) | u64::from(client),
-            Origin::Ros2 => 2 << 32,
-            Origin::Api => 3 << 32,
-        }
-    }
-
-    /// The origin of [`Origin::code`]'s number (None: 0 or not a code).
-    fn from_code(code: u64) -> Option<Origin> {
-        match code >> 32 {
-            1 => Some(Origin::Live {
-                client: (code & 0xFFFF_FFFF) as u32,
-            }),
-            2 => Some(Origin::Ros2),
-            3 => Some(Origin::Api),
-            _ => None,
-        }
-    }
-
-    /// Kebab-case name.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Origin::Live { .. } => "live",
-            Origin::Ros2 => "ros2",
-            Origin::Api => "api",
-        }
-    }
-
-    /// The live client id, or 0.
-    pub fn client(self) -> u32 {
-        match self {
-            Origin::Live { client } => client,
-            _ => 0,
-        }
+/// The origin of [`origin_code`]'s number (None: 0 or not a code).
+fn origin_from_code(code: u64) -> Option<Origin> {
+    match code >> 32 {
+        1 => Some(Origin::Live {
+            client: (code & 0xFFFF_FFFF) as u32,
+        }),
+        2 => Some(Origin::Ros2),
+        3 => Some(Origin::Api),
+        _ => None,
     }
 }
 
@@ -372,7 +333,7 @@ impl AuthorityView {
             RobotPhase::SafeStop => {}
         }
         let owner = self.owner.load(Ordering::Acquire);
-        let who = Origin::from_code(owner & ((1 << 48) - 1))?;
+        let who = origin_from_code(owner & ((1 << 48) - 1))?;
         let p = (owner >> 48) as u8;
         (who != origin && self.priority(origin) <= p).then_some(Refusal::NotOwner { owner: who })
     }
@@ -415,7 +376,7 @@ impl CommandSender {
                 let s = &self.counters;
                 let _ = s.stop.compare_exchange(
                     0,
-                    self.origin.code(),
+                    origin_code(self.origin),
                     Ordering::AcqRel,
                     Ordering::Relaxed,
                 );
@@ -623,7 +584,7 @@ impl Inbox {
     pub fn drain_with(&self, mut each: impl FnMut(&Entry)) -> Drained {
         let mut d = Drained::default();
         let stop = self.counters.stop.swap(0, Ordering::AcqRel);
-        d.stop = Origin::from_code(stop);
+        d.stop = origin_from_code(stop);
         let mut n_settings = 0;
         for _ in 0..self.queue.capacity() {
             if n_settings == MAX_SETTINGS {
@@ -691,7 +652,7 @@ impl Inbox {
         for (a, p) in v.priorities.iter().zip(ps) {
             a.store(p, Ordering::Relaxed);
         }
-        let code = owner.map_or(0, |(o, p)| o.code() | (u64::from(p) << 48));
+        let code = owner.map_or(0, |(o, p)| origin_code(o) | (u64::from(p) << 48));
         v.owner.store(code, Ordering::Release);
         let ph = match phase {
             RobotPhase::Starting => 1,

@@ -209,6 +209,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                     ep.key.origin,
                     OwnerNote(ep.key.refusal)
                 ))
+                .with_origin(ep.key.origin)
                 .with_value(f64::from(ep.count));
             self.event(e);
         }
@@ -257,7 +258,8 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 "{} client {}",
                 origin.as_str(),
                 origin.client()
-            ));
+            ))
+            .with_origin(origin);
             self.event(e);
         }
         if let Some(origin) = d.rearm {
@@ -272,7 +274,8 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 "{} client {}",
                 origin.as_str(),
                 origin.client()
-            ));
+            ))
+            .with_origin(origin);
             self.event(e);
         }
         for what in Rejection::ALL {
@@ -319,7 +322,8 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                         EventKind::CommandRefused,
                         "odometry reset refused",
                     )
-                    .with_detail(format_args!("{origin}: {why}")),
+                    .with_detail(format_args!("{origin}: {why}"))
+                    .with_origin(origin),
                 ),
             }
         }
@@ -361,6 +365,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
             "{origin}: ({:.3}, {:.3}, {:.3}) -> ({:.2}, {:.2}, {:.2})",
             was.x_m, was.y_m, was.theta_rad, to.x_m, to.y_m, to.theta_rad
         ))
+        .with_origin(origin)
         .with_value(was.x_m)
         .with_value(was.y_m)
         .with_value(was.theta_rad);
@@ -414,6 +419,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                 if verdict.is_err() { ": " } else { "" },
                 verdict.err().unwrap_or("")
             ))
+            .with_origin(origin)
             .with_value(value);
         let e = match second {
             Some(w) => e.with_value(w),
@@ -434,7 +440,8 @@ impl<B: Bus, C: Clock> Executor<B, C> {
         let e = match from {
             Some(f) => e.with_detail(format_args!("{} (from {f})", m.origin)),
             None => e.with_detail(format_args!("{}", m.origin)),
-        };
+        }
+        .with_origin(m.origin);
         self.event(e);
     }
 
