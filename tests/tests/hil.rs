@@ -1515,6 +1515,15 @@ fn late_command_indices(
     (late, unexplained)
 }
 
+/// The cycle of every 0x413 the runtime logged, in order: the n-th is the n-th on the bus.
+fn command_cycles(log: &LogData) -> Vec<u64> {
+    log.can_tx
+        .iter()
+        .filter(|f| f.id == rmp_can::id::COMMAND)
+        .map(|f| f.cycle)
+        .collect()
+}
+
 /// Late commands as `<t>s+<lateness>ms`, the first 20.
 fn late_list(late: &[(f64, f64)]) -> String {
     late.iter()
@@ -1543,12 +1552,7 @@ fn unexplained_overruns(
     stalls: &[(Duration, Duration)],
 ) -> Option<Vec<String>> {
     let cmds = trace.commands();
-    let sent: Vec<u64> = log
-        .can_tx
-        .iter()
-        .filter(|f| f.id == rmp_can::id::COMMAND)
-        .map(|f| f.cycle)
-        .collect();
+    let sent = command_cycles(log);
     if sent.len() != cmds.len() || cmds.is_empty() {
         return None;
     }
@@ -1594,12 +1598,7 @@ fn runtime_view_of_late_commands(
     unexplained: &[(usize, f64, f64)],
 ) -> Option<Vec<String>> {
     let on_bus = trace.commands().len();
-    let sent: Vec<u64> = log
-        .can_tx
-        .iter()
-        .filter(|f| f.id == rmp_can::id::COMMAND)
-        .map(|f| f.cycle)
-        .collect();
+    let sent = command_cycles(log);
     if sent.len() != on_bus {
         return None;
     }
