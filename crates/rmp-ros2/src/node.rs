@@ -1077,14 +1077,14 @@ impl Relay {
 
     fn event(&mut self, ev: &EventRecord) {
         match ev.kind {
-            // Only a verdict on a reset from this bridge answers its call (the events name the
-            // origin first): another source's reset, or its refusal, is not ours.
+            // Only a verdict on a reset from this bridge answers its call (the event's typed
+            // origin): another source's reset, or its refusal, is not ours.
             EventKind::OdometryReset if from_ros2(ev) => self.answer_reset(
                 true,
                 "odometry reset: the pose restarts at the initial pose".into(),
             ),
             EventKind::CommandRefused
-                if ev.message == "odometry reset refused" && from_ros2(ev) =>
+                if ev.message == rmp_runtime::inbox::ODOMETRY_RESET_REFUSED && from_ros2(ev) =>
             {
                 let why = format!("odometry reset refused by the control loop: {}", ev.detail);
                 self.answer_reset(false, why);

@@ -223,6 +223,10 @@ pub enum Command {
 /// Where a command came from (defined in rmp-log, so events can carry it typed).
 pub use rmp_log::Origin;
 
+/// The message of the `command-refused` event that refuses a [`Command::ResetOdometry`] (its
+/// origin names the caller): the caller's bridge matches on this constant, never on a copy.
+pub const ODOMETRY_RESET_REFUSED: &str = "odometry reset refused";
+
 /// An origin as one number for an atomic (never 0).
 fn origin_code(origin: Origin) -> u64 {
     match origin {

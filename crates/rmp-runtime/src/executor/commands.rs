@@ -320,7 +320,7 @@ impl<B: Bus, C: Clock> Executor<B, C> {
                         t_ns,
                         EventLevel::Warning,
                         EventKind::CommandRefused,
-                        "odometry reset refused",
+                        crate::inbox::ODOMETRY_RESET_REFUSED,
                     )
                     .with_detail(format_args!("{origin}: {why}"))
                     .with_origin(origin),
